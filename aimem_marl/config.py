@@ -1,0 +1,228 @@
+"""Configuration of the rod-bearing world: one frozen, validated dataclass.
+
+The paper leaves the geometry undefined (NOTES.md §1); every number below is ours, chosen so
+that the paper's four behaviours (Table I) can carry the rod to the target from each of the
+paper's four cardinal starts in a few dozen control steps. Units: metres, seconds, radians,
+kilograms, newtons.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+START_CHOICES: tuple[str, ...] = ("N", "E", "S", "W", "cardinal", "random")
+ACTION_TYPES: tuple[str, ...] = ("discrete", "continuous")
+
+
+def _require(condition: bool, name: str, expected: str, value: Any) -> None:
+    if not condition:
+        raise ValueError(f"RodBearingConfig.{name}: expected {expected}, got {value!r}")
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _circles(value: Any) -> bool:
+    return isinstance(value, tuple) and all(
+        isinstance(c, tuple) and len(c) == 3 and all(_finite(v) for v in c) and c[2] > 0
+        for c in value
+    )
+
+
+def _boxes(value: Any) -> bool:
+    return isinstance(value, tuple) and all(
+        isinstance(b, tuple) and len(b) == 4 and all(_finite(v) for v in b) and b[2] > 0 and b[3] > 0
+        for b in value
+    )
+
+
+@dataclass(frozen=True)
+class RodBearingConfig:
+    """Everything that defines one rod-bearing world.
+
+    Geometry: a square arena of side ``arena_size`` centred on the origin; the target is a
+    disc of radius ``target_radius`` (the paper's ``R_r``) at ``target``; ``hazards`` are discs
+    ``(x, y, radius)`` whose entry ends the episode as a failure; ``obstacles`` are static
+    axis-aligned boxes ``(x_centre, y_centre, width, height)``.
+
+    Robots: differential drive with wheel base ``wheel_base`` (the paper's ``l``), a disc body
+    of radius ``robot_radius`` and mass ``robot_mass``; wheel speeds are limited to
+    ``max_wheel_speed``. ``traction_force`` is the most force the wheels' grip can exert (the
+    tank idiom's pivot ``max_force``), ``turn_torque`` the most torque.
+
+    Rod: length ``rod_length`` between the two pivot joints on the robots' centres, mass
+    ``rod_mass``. When the force in either joint stays above ``tension_limit`` for longer than
+    ``grip_time`` seconds the rod is pulled out of the robots' grips: it is dropped. A brief
+    disagreement between the robots (one control step) makes the wheels slip; a sustained one
+    drops the rod.
+
+    Behaviours (discrete actions, the paper's Table I): A3/A4 drive at ``drive_speed``; A1/A2
+    rotate in place by ``turn_angle`` over one control step.
+
+    Time: each control step lasts ``control_dt`` seconds, split into ``substeps`` physics steps;
+    episodes are truncated after ``max_cycles`` control steps.
+
+    Start (``start``): ``"N"``, ``"E"``, ``"S"``, ``"W"`` place the rod's centre
+    ``start_distance`` from the target on that side of it, the team heading a quarter turn
+    counter-clockwise from that direction (N start: heading W), so the target lies to the
+    team's left and the team must turn before it can drive in; ``"cardinal"`` draws one of the
+    four per reset; ``"random"`` draws a uniform position (``start_distance`` to
+    ``arena_size/2 - rod_length`` from the target) and heading.
+
+    Reward (shared by both robots): ``progress_reward * (D_prev - D)`` each step, plus
+    ``success_reward`` on success, minus ``drop_penalty`` for a dropped rod, ``hazard_penalty``
+    for a hazard entry, ``step_penalty`` every step.
+    """
+
+    arena_size: float = 6.0
+    wheel_base: float = 0.3
+    robot_radius: float = 0.15
+    robot_mass: float = 1.0
+    max_wheel_speed: float = 0.5
+    drive_speed: float = 0.4
+    turn_angle: float = math.radians(20.0)
+    rod_length: float = 0.8
+    rod_mass: float = 0.5
+    traction_force: float = 30.0
+    turn_torque: float = 20.0
+    tension_limit: float = 20.0
+    grip_time: float = 0.4
+    target: tuple[float, float] = (0.0, 0.0)
+    target_radius: float = 0.35
+    hazards: tuple[tuple[float, float, float], ...] = ()
+    obstacles: tuple[tuple[float, float, float, float], ...] = ()
+    control_dt: float = 0.25
+    substeps: int = 10
+    max_cycles: int = 300
+    start: str = "cardinal"
+    start_distance: float = 2.2
+    action_type: str = "discrete"
+    obs_noise: float = 0.0
+    progress_reward: float = 1.0
+    success_reward: float = 10.0
+    drop_penalty: float = 10.0
+    hazard_penalty: float = 10.0
+    step_penalty: float = 0.01
+
+    def __post_init__(self) -> None:
+        positive = (
+            "arena_size",
+            "wheel_base",
+            "robot_radius",
+            "robot_mass",
+            "max_wheel_speed",
+            "drive_speed",
+            "turn_angle",
+            "rod_length",
+            "rod_mass",
+            "traction_force",
+            "turn_torque",
+            "tension_limit",
+            "grip_time",
+            "target_radius",
+            "control_dt",
+            "start_distance",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            _require(_finite(value) and value > 0, name, "a finite number > 0", value)
+        non_negative = (
+            "obs_noise",
+            "progress_reward",
+            "success_reward",
+            "drop_penalty",
+            "hazard_penalty",
+            "step_penalty",
+        )
+        for name in non_negative:
+            value = getattr(self, name)
+            _require(_finite(value) and value >= 0, name, "a finite number >= 0", value)
+        for name in ("substeps", "max_cycles"):
+            value = getattr(self, name)
+            _require(
+                isinstance(value, int) and not isinstance(value, bool) and value >= 1,
+                name,
+                "an integer >= 1",
+                value,
+            )
+        _require(self.start in START_CHOICES, "start", f"one of {START_CHOICES}", self.start)
+        _require(
+            self.action_type in ACTION_TYPES,
+            "action_type",
+            f"one of {ACTION_TYPES}",
+            self.action_type,
+        )
+        _require(
+            self.drive_speed <= self.max_wheel_speed,
+            "drive_speed",
+            f"<= max_wheel_speed ({self.max_wheel_speed})",
+            self.drive_speed,
+        )
+        turn_wheel_speed = self.turn_angle / self.control_dt * self.wheel_base / 2.0
+        _require(
+            turn_wheel_speed <= self.max_wheel_speed,
+            "turn_angle",
+            f"a turn whose wheel speed turn_angle/control_dt*wheel_base/2 <= max_wheel_speed "
+            f"({self.max_wheel_speed}); it needs {turn_wheel_speed:.3f}",
+            self.turn_angle,
+        )
+        _require(
+            self.robot_radius * 2 < self.rod_length,
+            "rod_length",
+            f"> 2 * robot_radius ({2 * self.robot_radius})",
+            self.rod_length,
+        )
+        half = self.arena_size / 2.0
+        _require(
+            isinstance(self.target, tuple)
+            and len(self.target) == 2
+            and all(_finite(v) and abs(v) < half for v in self.target),
+            "target",
+            f"a tuple (x, y) inside the arena (|x|, |y| < {half})",
+            self.target,
+        )
+        reach = self.start_distance + self.rod_length / 2 + self.robot_radius
+        _require(
+            max(abs(self.target[0]), abs(self.target[1])) + reach < half,
+            "start_distance",
+            f"a value that keeps the cardinal starts inside the arena "
+            f"(max |target| + start_distance + rod_length/2 + robot_radius < {half})",
+            self.start_distance,
+        )
+        _require(_circles(self.hazards), "hazards", "a tuple of (x, y, radius>0) tuples", self.hazards)
+        _require(
+            _boxes(self.obstacles),
+            "obstacles",
+            "a tuple of (x, y, width>0, height>0) tuples",
+            self.obstacles,
+        )
+
+    @property
+    def substep_dt(self) -> float:
+        """Physics step length, ``control_dt / substeps``."""
+        return self.control_dt / self.substeps
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready copy (tuples become lists)."""
+        return asdict(self)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> RodBearingConfig:
+        """Build from keyword arguments, naming any unknown one; lists become tuples."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise TypeError(
+                f"RodBearingConfig: unknown argument(s) {unknown}; known: {sorted(known)}"
+            )
+        converted: dict[str, Any] = {}
+        for key, value in kwargs.items():
+            if key == "target" and isinstance(value, list):
+                value = tuple(value)
+            if key in ("hazards", "obstacles") and isinstance(value, list | tuple):
+                value = tuple(tuple(v) if isinstance(v, list | tuple) else v for v in value)
+            converted[key] = value
+        return cls(**converted)

@@ -1,0 +1,86 @@
+"""Differential-drive kinematics: the paper's eqs. (1)-(6), exact.
+
+A pose is ``(x, y, theta)`` with ``theta`` the heading, counter-clockwise from +x, in
+radians. Wheel speeds ``V_l, V_r`` are in m/s, the wheel base ``l`` in metres.
+
+The paper integrates a pose by rotating it about the instantaneous centre of curvature
+(ICC) through ``omega * dt`` (eq. 6). That is exact for constant wheel speeds, but eq. (3)
+divides by ``V_r - V_l``: for equal wheel speeds (straight motion) R is infinite. We handle
+that limit explicitly with the straight-line displacement ``v dt`` along the heading (the
+limit of eq. 6 as ``omega -> 0``), and use the arc for every other case.
+
+Plain ``math`` floats, not numpy: these run once per robot per physics substep.
+"""
+
+from __future__ import annotations
+
+import math
+
+# Below this |omega * dt| the arc of eq. (6) is replaced by its straight-line limit; the
+# two agree to ~1e-13 m there, while the arc formula loses precision as R grows.
+STRAIGHT_EPS = 1e-9
+
+
+def wheel_speeds_from_arc(omega: float, radius: float, wheel_base: float) -> tuple[float, float]:
+    """Eqs. (1)-(2): wheel speeds ``(V_l, V_r)`` of a rotation ``omega`` about an ICC at ``radius``.
+
+    ``V_r = omega (R + l/2)`` (eq. 1), ``V_l = omega (R - l/2)`` (eq. 2).
+    """
+    return omega * (radius - wheel_base / 2.0), omega * (radius + wheel_base / 2.0)
+
+
+def icc_radius(v_left: float, v_right: float, wheel_base: float) -> float:
+    """Eq. (3): signed distance ``R`` from the ICC to the wheel-axle midpoint.
+
+    ``R = l/2 (V_l + V_r) / (V_r - V_l)``; ``math.inf`` for straight motion (``V_l == V_r``).
+    """
+    if v_right == v_left:
+        return math.inf
+    return wheel_base / 2.0 * (v_left + v_right) / (v_right - v_left)
+
+
+def angular_velocity(v_left: float, v_right: float, wheel_base: float) -> float:
+    """Eq. (4): ``omega = (V_r - V_l) / l``."""
+    return (v_right - v_left) / wheel_base
+
+
+def linear_velocity(v_left: float, v_right: float) -> float:
+    """Forward speed of the axle midpoint, ``v = (V_l + V_r) / 2`` (``omega R``, eqs. 1-4)."""
+    return 0.5 * (v_left + v_right)
+
+
+def icc(x: float, y: float, theta: float, radius: float) -> tuple[float, float]:
+    """Eq. (5): ``ICC = [x - R sin(theta), y + R cos(theta)]``."""
+    return x - radius * math.sin(theta), y + radius * math.cos(theta)
+
+
+def integrate_pose(
+    x: float,
+    y: float,
+    theta: float,
+    v_left: float,
+    v_right: float,
+    wheel_base: float,
+    dt: float,
+) -> tuple[float, float, float]:
+    """Eq. (6): the pose after ``dt`` seconds at constant wheel speeds, exactly.
+
+    Rotates ``(x - ICC_x, y - ICC_y)`` by ``omega dt`` about the ICC and adds ``omega dt`` to
+    the heading. For ``|omega dt| < STRAIGHT_EPS`` (including ``V_l == V_r``, where eq. 3's R is
+    infinite) the straight-line limit ``(x + v dt cos theta, y + v dt sin theta, theta)`` is
+    used. The returned heading is not wrapped.
+    """
+    omega = angular_velocity(v_left, v_right, wheel_base)
+    turn = omega * dt
+    if abs(turn) < STRAIGHT_EPS:
+        step = linear_velocity(v_left, v_right) * dt
+        return x + step * math.cos(theta), y + step * math.sin(theta), theta + turn
+    radius = icc_radius(v_left, v_right, wheel_base)
+    icc_x, icc_y = icc(x, y, theta, radius)
+    cos_t, sin_t = math.cos(turn), math.sin(turn)
+    dx, dy = x - icc_x, y - icc_y
+    return (
+        cos_t * dx - sin_t * dy + icc_x,
+        sin_t * dx + cos_t * dy + icc_y,
+        theta + turn,
+    )

@@ -1,0 +1,570 @@
+"""The rod-bearing problem as a PettingZoo parallel environment (``aimem/RodBearing-v0``)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import parallel_to_aec, wrappers
+
+from aimem_marl import encoding
+from aimem_marl.behaviours import N_BEHAVIOURS, behaviour_wheel_speeds
+from aimem_marl.config import RodBearingConfig
+from aimem_marl.physics import RodBearingWorld
+
+AGENTS: tuple[str, ...] = ("robot_0", "robot_1")
+
+OBS_FIELDS: tuple[str, ...] = (
+    "x",
+    "y",
+    "cos_heading",
+    "sin_heading",
+    "v_left",
+    "v_right",
+    "partner_dx",
+    "partner_dy",
+    "cos_rod_angle",
+    "sin_rod_angle",
+    "rod_tension",
+    "target_dx",
+    "target_dy",
+    "distance",
+    "time_fraction",
+)
+STATE_FIELDS: tuple[str, ...] = (
+    *(f"robot_{i}_{name}" for i in range(2) for name in ("x", "y", "cos", "sin", "v_left", "v_right")),
+    "rod_x",
+    "rod_y",
+    "rod_cos",
+    "rod_sin",
+    "rod_tension",
+    "target_x",
+    "target_y",
+    "distance",
+    "team_cos_heading",
+    "team_sin_heading",
+    "time_fraction",
+)
+OBS_DIM = len(OBS_FIELDS)
+STATE_DIM = len(STATE_FIELDS)
+# Tension is observed as a fraction of the limit, capped here (the rod drops above 1).
+TENSION_OBS_CAP = 2.0
+
+
+class RodBearingEnv(ParallelEnv):
+    """Two differential-drive robots carry a rod into a target area.
+
+    ## Description
+
+    The rod-bearing problem of the paper's section 3: a robot-team of two differential-drive
+    robots (``robot_0``, ``robot_1``) must carry a rod together into a circular target area
+    of radius ``R_r``. Each robot is its own agent; the rod couples them physically (pymunk):
+    it is held at its ends by pivot joints on the robots' centres, so when their motions
+    disagree the joints carry the conflict and, above a tension limit, the rod is dropped.
+    Robots are driven through the paper's kinematics, eqs. (1)-(6)
+    (:mod:`aimem_marl.kinematics`), with pymunk's tank idiom for traction
+    (:mod:`aimem_marl.physics`). The paper leaves the geometry undefined; ours is in
+    :class:`aimem_marl.config.RodBearingConfig`.
+
+    ## Action Space
+
+    ``action_type="discrete"``: ``Discrete(4)`` per robot, the paper's Table I
+    (:mod:`aimem_marl.behaviours`): 0 = A1 turn left by ``turn_angle``, 1 = A2 turn right,
+    2 = A3 forward at ``drive_speed``, 3 = A4 backward. Turns rotate the robot in place.
+
+    ``action_type="continuous"``: ``Box(-max_wheel_speed, max_wheel_speed, (2,), float32)``
+    per robot, the wheel speeds ``(V_l, V_r)`` in m/s.
+
+    An action dict with a missing or unknown agent, or an action outside its space or not
+    finite, raises ``ValueError`` naming the agent and the value.
+
+    ## Observation Space
+
+    Per robot, ``Box(float32)`` of shape ``(15,)``; positions in metres in the world frame,
+    relative vectors in the robot's own frame (x forward, y left):
+
+    ===  ================  ======================================  ===========  ==========
+    idx  name              meaning                                 min          max
+    ===  ================  ======================================  ===========  ==========
+    0    x                 own position x                          -arena/2     arena/2
+    1    y                 own position y                          -arena/2     arena/2
+    2    cos_heading       cos of own heading                      -1           1
+    3    sin_heading       sin of own heading                      -1           1
+    4    v_left            own left wheel speed (last command)     -v_max       v_max
+    5    v_right           own right wheel speed (last command)    -v_max       v_max
+    6    partner_dx        partner's position, own frame, x        -diag        diag
+    7    partner_dy        partner's position, own frame, y        -diag        diag
+    8    cos_rod_angle     cos of rod angle minus own heading      -1           1
+    9    sin_rod_angle     sin of rod angle minus own heading      -1           1
+    10   rod_tension       peak joint force / tension_limit        0            2
+    11   target_dx         target centre, own frame, x             -diag        diag
+    12   target_dy         target centre, own frame, y             -diag        diag
+    13   distance          D, rod centre to target centre          0            diag
+    14   time_fraction     control steps taken / max_cycles        0            1
+    ===  ================  ======================================  ===========  ==========
+
+    ``diag`` is the arena's diagonal. With ``obs_noise > 0`` Gaussian noise of that standard
+    deviation is added to indices 0-13 and the result clipped to the bounds. Observations
+    never depend on ``render_mode``.
+
+    ``state()`` (for centralised critics) is the noise-free ``Box(float32)`` of shape ``(23,)``
+    listed in :data:`STATE_FIELDS`: both robots' position, heading cos/sin and wheel speeds,
+    the rod's centre, angle cos/sin and tension, the target, ``D``, the team heading cos/sin
+    and the time fraction.
+
+    ``infos[agent]`` holds: ``distance`` (D), ``success``, ``rod_dropped``, ``hazard``,
+    ``rod_tension`` (N), ``path_length`` (rod centre, m), ``step``; the team's situation:
+    ``heading`` (circular mean of the robots'), ``bearing`` (target seen from the rod centre,
+    relative to the team heading), ``team_status``, ``target_status`` and ``antigen``
+    (``{"binary": int8[8], "bipolar": int8[8]}``, the paper's encoding,
+    :mod:`aimem_marl.encoding`); and the same for the robot itself: ``robot_heading``,
+    ``robot_bearing``, ``robot_team_status``, ``robot_target_status``, ``robot_antigen``.
+    Antigen arrays are read-only and shared; copy them to modify.
+
+    ## Rewards
+
+    One team reward, the same for both robots, each step:
+    ``progress_reward * (D_prev - D) - step_penalty``, plus ``success_reward`` when the rod's
+    centre enters the target, minus ``drop_penalty`` when the rod is dropped and
+    ``hazard_penalty`` when a robot or the rod's centre enters a hazard.
+
+    ## Starting State
+
+    ``start`` = ``"N"``, ``"E"``, ``"S"`` or ``"W"``: the rod's centre ``start_distance`` from
+    the target on that side, the team heading a quarter turn counter-clockwise from that
+    direction (N: heading W), robots side by side with the rod across the heading, at rest.
+    ``"cardinal"`` (default) draws one of the four at each reset; ``"random"`` a uniform
+    position and heading (see :class:`RodBearingConfig`). ``infos[agent]["start"]`` names it.
+
+    ## Episode End
+
+    Termination: success (``D <= target_radius``), rod dropped (joint force above
+    ``tension_limit`` for longer than ``grip_time``) or hazard entered. Truncation: ``max_cycles`` control steps. Both robots
+    finish together and leave ``agents``.
+
+    ## Arguments
+
+    ``parallel_env(render_mode=None, config=None, **kwargs)``: keyword arguments are fields of
+    :class:`RodBearingConfig` (``max_cycles``, ``action_type``, ``start``, ``target``, ...);
+    ``config`` passes a whole config instead. ``render_mode``: ``None``, ``"rgb_array"``
+    (``uint8`` H x W x 3) or ``"human"`` (pygame window).
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {
+        "name": "rod_bearing_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 8,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        config: RodBearingConfig | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if config is not None and kwargs:
+            raise TypeError("RodBearingEnv: pass either config or keyword fields, not both")
+        if config is None:
+            config = RodBearingConfig.from_kwargs(**kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: expected None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        self.config = config
+        self.render_mode = render_mode
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        self.max_cycles = config.max_cycles
+
+        half = config.arena_size / 2.0
+        diag = config.arena_size * math.sqrt(2.0)
+        v_max = config.max_wheel_speed
+        low = np.array(
+            [-half, -half, -1, -1, -v_max, -v_max, -diag, -diag, -1, -1, 0, -diag, -diag, 0, 0],
+            dtype=np.float32,
+        )
+        high = np.array(
+            [half, half, 1, 1, v_max, v_max, diag, diag, 1, 1, TENSION_OBS_CAP, diag, diag, diag, 1],
+            dtype=np.float32,
+        )
+        self._obs_low, self._obs_high = low, high
+        self._observation_spaces = {
+            a: gymnasium.spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents
+        }
+        if config.action_type == "discrete":
+            self._action_spaces = {
+                a: gymnasium.spaces.Discrete(N_BEHAVIOURS) for a in self.possible_agents
+            }
+        else:
+            self._action_spaces = {
+                a: gymnasium.spaces.Box(-v_max, v_max, (2,), dtype=np.float32)
+                for a in self.possible_agents
+            }
+        state_low = np.array(
+            [-half, -half, -1, -1, -v_max, -v_max] * 2
+            + [-half, -half, -1, -1, 0, -half, -half, 0, -1, -1, 0],
+            dtype=np.float32,
+        )
+        state_high = np.array(
+            [half, half, 1, 1, v_max, v_max] * 2
+            + [half, half, 1, 1, TENSION_OBS_CAP, half, half, diag, 1, 1, 1],
+            dtype=np.float32,
+        )
+        self.state_space = gymnasium.spaces.Box(state_low, state_high, dtype=np.float32)
+        self._behaviour_speeds = behaviour_wheel_speeds(config)
+        self._code = encoding.DEFAULT_CODE
+        self.np_random, _ = seeding.np_random(None)
+        self.world: RodBearingWorld | None = None
+        self._renderer: Any = None
+        self._steps = 0
+        self._distance = 0.0
+        self._path_length = 0.0
+        self._start_name = ""
+        self._trail: list[tuple[float, float]] = []
+        self._last_outcome = {"success": False, "rod_dropped": False, "hazard": False}
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Space:
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------- reset
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        """Start an episode; re-seeds only when ``seed`` is given.
+
+        ``options`` may hold ``"start"`` (one of the config's start choices) to override the
+        configured start for this episode, or ``"pose"`` = ``(x, y, heading)`` of the team.
+        """
+        if seed is not None:
+            self.np_random, _ = seeding.np_random(seed)
+        self.world = RodBearingWorld(self.config)
+        x, y, heading, name = self._start_pose(options or {})
+        self.world.place_team(x, y, heading)
+        self.agents = list(self.possible_agents)
+        self._steps = 0
+        self._distance = self._team_distance()
+        self._path_length = 0.0
+        self._start_name = name
+        self._trail = [self._rod_centre()]
+        self._last_outcome = {"success": False, "rod_dropped": False, "hazard": False}
+        observations = self._observations()
+        infos = self._infos()
+        if self.render_mode == "human":
+            self.render()
+        return observations, infos
+
+    def _start_pose(self, options: dict[str, Any]) -> tuple[float, float, float, str]:
+        cfg = self.config
+        if "pose" in options:
+            pose = tuple(float(v) for v in options["pose"])
+            if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+                raise ValueError(f"options['pose']: expected (x, y, heading), got {options['pose']!r}")
+            return pose[0], pose[1], pose[2], "pose"
+        start = options.get("start", cfg.start)
+        if start not in ("N", "E", "S", "W", "cardinal", "random"):
+            raise ValueError(
+                f"options['start']: expected one of N, E, S, W, cardinal, random; got {start!r}"
+            )
+        tx, ty = cfg.target
+        if start == "cardinal":
+            start = ("N", "E", "S", "W")[int(self.np_random.integers(4))]
+        if start == "random":
+            half = cfg.arena_size / 2.0
+            margin = cfg.rod_length / 2.0 + cfg.robot_radius + 0.1
+            while True:
+                x = float(self.np_random.uniform(-half + margin, half - margin))
+                y = float(self.np_random.uniform(-half + margin, half - margin))
+                if math.hypot(x - tx, y - ty) >= cfg.start_distance and self._clear_of_hazards(x, y):
+                    break
+            heading = float(self.np_random.uniform(-math.pi, math.pi))
+            return x, y, heading, "random"
+        direction = encoding.CARDINAL_HEADINGS[start]
+        x = tx + cfg.start_distance * math.cos(direction)
+        y = ty + cfg.start_distance * math.sin(direction)
+        return x, y, encoding.wrap_angle(direction + math.pi / 2.0), start
+
+    def _clear_of_hazards(self, x: float, y: float) -> bool:
+        reach = self.config.rod_length / 2.0 + self.config.robot_radius
+        return all(math.hypot(x - hx, y - hy) > r + reach for hx, hy, r in self.config.hazards)
+
+    # -------------------------------------------------------------------- step
+    def step(self, actions: dict[str, Any]) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        world = self.world
+        assert world is not None
+        wheel_speeds = self._wheel_speeds(actions)
+        previous = self._distance
+        px, py = self._trail[-1]
+        dropped = world.drive(wheel_speeds)
+        self._steps += 1
+
+        cfg = self.config
+        cx, cy = self._rod_centre()
+        self._path_length += math.hypot(cx - px, cy - py)
+        self._trail.append((cx, cy))
+        self._distance = distance = math.hypot(cx - cfg.target[0], cy - cfg.target[1])
+        success = distance <= cfg.target_radius
+        hazard = self._in_hazard()
+        self._last_outcome = {"success": success, "rod_dropped": dropped, "hazard": hazard}
+
+        reward = cfg.progress_reward * (previous - distance) - cfg.step_penalty
+        reward += cfg.success_reward * success
+        reward -= cfg.drop_penalty * dropped + cfg.hazard_penalty * hazard
+        terminated = bool(success or dropped or hazard)
+        truncated = (not terminated) and self._steps >= cfg.max_cycles
+
+        observations = self._observations()
+        infos = self._infos()
+        rewards = {a: float(reward) for a in self.agents}
+        terminations = {a: terminated for a in self.agents}
+        truncations = {a: truncated for a in self.agents}
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _wheel_speeds(self, actions: dict[str, Any]) -> list[tuple[float, float]]:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions: expected a dict keyed by agent, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self.agents]
+        if unknown:
+            raise ValueError(f"actions: unknown or finished agent(s) {unknown}; live agents {self.agents}")
+        speeds = []
+        discrete = self.config.action_type == "discrete"
+        v_max = self.config.max_wheel_speed
+        for agent in self.possible_agents:
+            if agent not in actions:
+                raise ValueError(f"actions: missing an action for agent {agent!r}")
+            action = actions[agent]
+            if discrete:
+                index = _as_discrete(agent, action)
+                speeds.append(self._behaviour_speeds[index])
+            else:
+                value = np.asarray(action, dtype=np.float64)
+                if value.shape != (2,):
+                    raise ValueError(
+                        f"actions[{agent!r}]: expected wheel speeds of shape (2,), got {action!r}"
+                    )
+                if not np.isfinite(value).all():
+                    raise ValueError(f"actions[{agent!r}]: wheel speeds must be finite, got {action!r}")
+                if np.abs(value).max() > v_max * (1 + 1e-6):
+                    raise ValueError(
+                        f"actions[{agent!r}]: wheel speeds must lie in [-{v_max}, {v_max}], got {action!r}"
+                    )
+                speeds.append((float(value[0]), float(value[1])))
+        return speeds
+
+    # ------------------------------------------------------------ observations
+    def _rod_centre(self) -> tuple[float, float]:
+        assert self.world is not None
+        x, y = self.world.rod.position
+        return float(x), float(y)
+
+    def _team_distance(self) -> float:
+        cx, cy = self._rod_centre()
+        return math.hypot(cx - self.config.target[0], cy - self.config.target[1])
+
+    def _in_hazard(self) -> bool:
+        if not self.config.hazards:
+            return False
+        assert self.world is not None
+        points = [self._rod_centre()] + [tuple(b.position) for b in self.world.robots]
+        margins = [0.0, self.config.robot_radius, self.config.robot_radius]
+        return any(
+            math.hypot(px - hx, py - hy) < r + margin
+            for hx, hy, r in self.config.hazards
+            for (px, py), margin in zip(points, margins, strict=True)
+        )
+
+    def _poses(self) -> list[tuple[float, float, float]]:
+        assert self.world is not None
+        return [(*b.position, b.angle) for b in self.world.robots]
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        world = self.world
+        assert world is not None
+        cfg = self.config
+        poses = self._poses()
+        tx, ty = cfg.target
+        rod_angle = world.rod.angle
+        tension = min(world.tension / cfg.tension_limit, TENSION_OBS_CAP)
+        time_fraction = min(self._steps / cfg.max_cycles, 1.0)
+        observations = {}
+        for i, agent in enumerate(self.agents):
+            x, y, theta = poses[i]
+            ox, oy, _ = poses[1 - i]
+            c, s = math.cos(theta), math.sin(theta)
+            pdx, pdy = ox - x, oy - y
+            gdx, gdy = tx - x, ty - y
+            v_left, v_right = world.wheel_speeds[i]
+            relative_rod = rod_angle - theta
+            obs = np.array(
+                [
+                    x,
+                    y,
+                    c,
+                    s,
+                    v_left,
+                    v_right,
+                    c * pdx + s * pdy,
+                    -s * pdx + c * pdy,
+                    math.cos(relative_rod),
+                    math.sin(relative_rod),
+                    tension,
+                    c * gdx + s * gdy,
+                    -s * gdx + c * gdy,
+                    self._distance,
+                    time_fraction,
+                ],
+                dtype=np.float32,
+            )
+            if cfg.obs_noise > 0:
+                obs[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
+            np.clip(obs, self._obs_low, self._obs_high, out=obs)
+            observations[agent] = obs
+        return observations
+
+    def team_heading(self) -> float:
+        """The team's heading: the circular mean of the two robots' headings."""
+        assert self.world is not None
+        a, b = (body.angle for body in self.world.robots)
+        return math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+
+    def state(self) -> np.ndarray:
+        world = self.world
+        if world is None:
+            raise RuntimeError("state() called before reset()")
+        cfg = self.config
+        values: list[float] = []
+        for (x, y, theta), (v_left, v_right) in zip(self._poses(), world.wheel_speeds, strict=True):
+            values += [x, y, math.cos(theta), math.sin(theta), v_left, v_right]
+        cx, cy = self._rod_centre()
+        heading = self.team_heading()
+        values += [
+            cx,
+            cy,
+            math.cos(world.rod.angle),
+            math.sin(world.rod.angle),
+            min(world.tension / cfg.tension_limit, TENSION_OBS_CAP),
+            cfg.target[0],
+            cfg.target[1],
+            self._distance,
+            math.cos(heading),
+            math.sin(heading),
+            min(self._steps / cfg.max_cycles, 1.0),
+        ]
+        state = np.array(values, dtype=np.float32)
+        return np.clip(state, self.state_space.low, self.state_space.high)
+
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        cfg = self.config
+        code = self._code
+        centre = self._rod_centre()
+        heading = self.team_heading()
+        bearing = encoding.target_bearing(heading, centre, cfg.target)
+        team = encoding.team_status(heading)
+        target = encoding.target_status(bearing)
+        team_antigen = {
+            "binary": code.encode(team, target, "binary"),
+            "bipolar": code.encode(team, target, "bipolar"),
+        }
+        assert self.world is not None
+        common = {
+            "distance": self._distance,
+            **self._last_outcome,
+            "rod_tension": self.world.tension,
+            "path_length": self._path_length,
+            "step": self._steps,
+            "start": self._start_name,
+            "heading": heading,
+            "bearing": bearing,
+            "team_status": team,
+            "target_status": target,
+            "antigen": team_antigen,
+        }
+        infos = {}
+        poses = self._poses()
+        for i, agent in enumerate(self.agents):
+            x, y, theta = poses[i]
+            robot_bearing = encoding.target_bearing(theta, (x, y), cfg.target)
+            r_team = encoding.team_status(theta)
+            r_target = encoding.target_status(robot_bearing)
+            infos[agent] = {
+                **common,
+                "robot_heading": encoding.wrap_angle(theta),
+                "robot_bearing": robot_bearing,
+                "robot_team_status": r_team,
+                "robot_target_status": r_target,
+                "robot_antigen": {
+                    "binary": code.encode(r_team, r_target, "binary"),
+                    "bipolar": code.encode(r_team, r_target, "bipolar"),
+                },
+            }
+        return infos
+
+    # --------------------------------------------------------------- rendering
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; nothing is drawn")
+            return None
+        if self.world is None:
+            raise RuntimeError("render() called before reset()")
+        if self._renderer is None:
+            from aimem_marl.render import Renderer
+
+            self._renderer = Renderer(self.config, self.render_mode, self.metadata["render_fps"])
+        return self._renderer.draw(self.world, self._trail)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _as_discrete(agent: str, action: Any) -> int:
+    if isinstance(action, bool) or not isinstance(action, int | np.integer):
+        if isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer):
+            action = int(action)
+        else:
+            raise ValueError(f"actions[{agent!r}]: expected an integer behaviour 0..3, got {action!r}")
+    if not 0 <= int(action) < N_BEHAVIOURS:
+        raise ValueError(f"actions[{agent!r}]: expected a behaviour in 0..3, got {action!r}")
+    return int(action)
+
+
+def parallel_env(render_mode: str | None = None, **kwargs: Any) -> RodBearingEnv:
+    """The native PettingZoo parallel environment (see :class:`RodBearingEnv`)."""
+    return RodBearingEnv(render_mode=render_mode, **kwargs)
+
+
+def raw_env(render_mode: str | None = None, **kwargs: Any):
+    """The AEC environment through PettingZoo's ``parallel_to_aec``, without wrappers."""
+    return parallel_to_aec(parallel_env(render_mode=render_mode, **kwargs))
+
+
+def env(render_mode: str | None = None, **kwargs: Any):
+    """The AEC environment with PettingZoo's usual wrappers (order enforcing)."""
+    aec = raw_env(render_mode=render_mode, **kwargs)
+    return wrappers.OrderEnforcingWrapper(aec)

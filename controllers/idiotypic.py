@@ -1,0 +1,406 @@
+"""The primary immune response: an idiotypic artificial immune network (the paper's eqs. 7-9).
+
+One B-cell (the robot-team, or one robot) holds ``N`` antibodies, one per behaviour of the
+paper's Table I (0 = A1 turn left, 1 = A2 turn right, 2 = A3 forward, 3 = A4 backward).
+Each antibody ``i`` has
+
+* a **stimulus** ``A_i``, integrated over time from eq. (7) (full) or eq. (8) (simplified);
+* a **concentration** ``a_i = squash(A_i)`` (eq. 9). The two are kept apart, as in the
+  behaviour-arbitration networks eq. (9) comes from (Ishiguro et al., ICEC'95): feeding the
+  squash back onto its own output, as the paper's notation ``c_i = squash(c_i)`` suggests,
+  drives every value to the same fixed point and erases the network's state.
+
+The antigen (the encoded situation, :mod:`aimem_marl.encoding`) stimulates antibody ``i``
+with a strength ``m_i`` that the network learns from the objective (the team's distance to
+target ``D``): after a behaviour ran, :meth:`IdiotypicNetwork.reinforce` moves its ``m_i``
+towards the improvement (D fell: stimulated; D rose: suppressed). The network selects the
+behaviour of highest concentration; exact ties are broken by a seeded generator (the
+paper's algorithm, steps 8-10).
+
+In the simplified mode (eq. 8, the paper's choice) antibodies do not interact, and from
+equal stimuli the choice is always ``argmax m_i``: a lookup table. The idiotypic terms of
+eq. (7), the matrix ``m_ij``, are what can make the network choose otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+Mode = Literal["full", "simplified"]
+Selection = Literal["max", "roulette"]
+MODES: tuple[str, ...] = ("full", "simplified")
+SELECTIONS: tuple[str, ...] = ("max", "roulette")
+
+
+@dataclass(frozen=True)
+class IdiotypicConfig:
+    """Configuration of an :class:`IdiotypicNetwork`.
+
+    Attributes:
+        n_antibodies: number of antibodies (behaviours); the paper's Table I has 4.
+        mode: ``"simplified"`` integrates eq. (8), the paper's choice (no interaction between
+            antibodies); ``"full"`` integrates eq. (7) with the idiotypic matrix ``m_ij``.
+        k3: suppression coefficient of eq. (7) (Farmer's k1). Default 1: stimulation and
+            suppression by the same matrix weigh the same.
+        k4: antigen stimulation coefficient (eqs. 7, 8). Default 1: ``m_i`` in [-1, 1] then
+            drives the stimulus at up to one unit of ``A`` per unit of time.
+        k5: death rate (eqs. 7, 8; Farmer's k2). Default 0.1: small, so an antibody whose
+            stimulation is unknown (``m_i = 0``) fades slowly, and one needs ``m_i > k5 / k4``
+            to grow.
+        dt: the Euler step (time units). Default 0.5, with ``substeps`` 2: one control step
+            integrates one unit of time. Euler's error is then a few per cent of the change
+            of ``A``, and the order of the stimuli under eq. (8), which is all that selection
+            reads, is exact for any ``dt`` that passes validation; finer steps cost more on
+            every control step.
+        substeps: Euler steps per control step (:meth:`IdiotypicNetwork.step`).
+        initial_stimulus: ``A_i`` after a reset. Default 0.5, where eq. (9) gives the
+            concentration 0.5: the middle of the squash, where it is most sensitive.
+        selection: ``"max"`` picks the highest concentration (the paper's step 8);
+            ``"roulette"`` samples from ``softmax(a / temperature)``.
+        temperature: the roulette's temperature, > 0 (unused by ``"max"``). Default 0.1:
+            concentrations lie in (0, 1), so their differences need sharpening.
+        learning_rate: step size in (0, 1] of the running average of improvements that
+            forms the antigen stimulation ``m_i``. Default 0.5: the latest outcome weighs
+            as much as all earlier ones together.
+        learn_idiotypic: whether :meth:`IdiotypicNetwork.reinforce` also learns ``m_ij``
+            (see there). Default False, as in the paper.
+        idiotypic_rate: step size in [0, 1] of that ``m_ij`` learning. Default 0.1.
+        idiotypic_matrix: the initial ``m_ij`` as an ``N x N`` tuple of tuples, or None for all
+            zeros (default). ``m_ij[j][i] > 0`` makes antibody ``j`` stimulate antibody ``i``
+            (eq. 7's first term) and antibody ``i`` suppress antibody ``j`` (its second term,
+            weighted by ``k3``).
+    """
+
+    n_antibodies: int = 4
+    mode: Mode = "simplified"
+    k3: float = 1.0
+    k4: float = 1.0
+    k5: float = 0.1
+    dt: float = 0.5
+    substeps: int = 2
+    initial_stimulus: float = 0.5
+    selection: Selection = "max"
+    temperature: float = 0.1
+    learning_rate: float = 0.5
+    learn_idiotypic: bool = False
+    idiotypic_rate: float = 0.1
+    idiotypic_matrix: tuple[tuple[float, ...], ...] | None = None
+
+    def __post_init__(self) -> None:
+        def is_int(value: object) -> bool:
+            return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+        def finite(name: str) -> float:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise ValueError(f"IdiotypicConfig.{name}: expected a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"IdiotypicConfig.{name}: expected a finite number, got {value}")
+            return float(value)
+
+        if not is_int(self.n_antibodies) or self.n_antibodies < 1:
+            raise ValueError(
+                f"IdiotypicConfig.n_antibodies: expected an integer >= 1, got {self.n_antibodies!r}"
+            )
+        if self.mode not in MODES:
+            raise ValueError(f"IdiotypicConfig.mode: expected one of {MODES}, got {self.mode!r}")
+        for name in ("k3", "k4", "k5"):
+            if finite(name) < 0:
+                raise ValueError(
+                    f"IdiotypicConfig.{name}: expected >= 0, got {getattr(self, name)}"
+                )
+        if finite("dt") <= 0:
+            raise ValueError(f"IdiotypicConfig.dt: expected > 0, got {self.dt}")
+        # With |m_i| <= 1, one Euler step keeps the stimuli's order (eq. 8 has a unique
+        # argmax winner) when dt * (k4 + k5) < 4, since the squash's slope is at most 1/4.
+        if self.dt * (self.k4 + self.k5) >= 4:
+            raise ValueError(
+                f"IdiotypicConfig.dt: expected dt * (k4 + k5) < 4 for a stable Euler step, "
+                f"got {self.dt} * ({self.k4} + {self.k5})"
+            )
+        if not is_int(self.substeps) or self.substeps < 1:
+            raise ValueError(
+                f"IdiotypicConfig.substeps: expected an integer >= 1, got {self.substeps!r}"
+            )
+        finite("initial_stimulus")
+        if self.selection not in SELECTIONS:
+            raise ValueError(
+                f"IdiotypicConfig.selection: expected one of {SELECTIONS}, got {self.selection!r}"
+            )
+        if finite("temperature") <= 0:
+            raise ValueError(f"IdiotypicConfig.temperature: expected > 0, got {self.temperature}")
+        if not 0 < finite("learning_rate") <= 1:
+            raise ValueError(
+                f"IdiotypicConfig.learning_rate: expected a value in (0, 1], "
+                f"got {self.learning_rate}"
+            )
+        if not isinstance(self.learn_idiotypic, bool | np.bool_):
+            raise ValueError(
+                f"IdiotypicConfig.learn_idiotypic: expected a bool, got {self.learn_idiotypic!r}"
+            )
+        if not 0 <= finite("idiotypic_rate") <= 1:
+            raise ValueError(
+                f"IdiotypicConfig.idiotypic_rate: expected a value in [0, 1], "
+                f"got {self.idiotypic_rate}"
+            )
+        if self.idiotypic_matrix is not None:
+            n = self.n_antibodies
+            try:
+                matrix = np.array(self.idiotypic_matrix, dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise ValueError(
+                    f"IdiotypicConfig.idiotypic_matrix: expected an {n} x {n} table of numbers "
+                    f"({error})"
+                ) from error
+            if matrix.shape != (n, n) or not np.isfinite(matrix).all():
+                raise ValueError(
+                    f"IdiotypicConfig.idiotypic_matrix: expected an {n} x {n} table of finite "
+                    f"numbers, got shape {matrix.shape}"
+                )
+            # Store as a hashable tuple of tuples of floats, whatever sequence was given.
+            object.__setattr__(
+                self, "idiotypic_matrix", tuple(tuple(float(v) for v in row) for row in matrix)
+            )
+
+    def initial_idiotypic_matrix(self) -> np.ndarray:
+        """The initial ``m_ij`` as a fresh float64 array, shape ``(N, N)``."""
+        if self.idiotypic_matrix is None:
+            return np.zeros((self.n_antibodies, self.n_antibodies))
+        return np.array(self.idiotypic_matrix, dtype=np.float64)
+
+
+# --- The paper's equations, one function each -------------------------------------------
+
+
+def squash(stimulus: np.ndarray | float) -> np.ndarray:
+    """Eq. (9): the concentration ``a = 1 / (1 + exp(0.5 - A))`` of a stimulus ``A``.
+
+    Applied to the stimulus, never to its own output (see the module docstring).
+    """
+    return 1.0 / (1.0 + np.exp(0.5 - np.asarray(stimulus, dtype=np.float64)))
+
+
+def idiotypic_rate(
+    a: np.ndarray,
+    m: np.ndarray,
+    m_ij: np.ndarray,
+    k3: float,
+    k4: float,
+    k5: float,
+) -> np.ndarray:
+    """Eq. (7), corrected: the rate of change of the stimuli, ``dA_i/dt``::
+
+        dA_i/dt = sum_j m_ji a_i a_j - k3 sum_k m_ik a_i a_k + k4 m_i a_i - k5 a_i
+
+    with ``a`` the concentrations, ``m`` the antigen stimulations and ``m_ij[j, i] = m_ji``.
+    The paper prints the first term as ``m_ji c_j c_j``, a typo: in Farmer, Packard and
+    Perelson (1986, Physica D 22:187), the source of the equation, antibody ``i`` is
+    stimulated in proportion to its own concentration times that of ``j`` (``m_ji c_i c_j``).
+    """
+    stimulation = m_ij.T @ a  # sum_j m_ji a_j
+    suppression = k3 * (m_ij @ a)  # k3 sum_k m_ik a_k
+    return (stimulation - suppression + k4 * m - k5) * a
+
+
+def simplified_rate(a: np.ndarray, m: np.ndarray, k4: float, k5: float) -> np.ndarray:
+    """Eq. (8): ``dA_i/dt = (k4 m_i - k5) a_i``, eq. (7) without the idiotypic terms."""
+    return (k4 * m - k5) * a
+
+
+def integrate_stimulus(
+    stimulus: np.ndarray,
+    m: np.ndarray,
+    m_ij: np.ndarray,
+    config: IdiotypicConfig,
+) -> np.ndarray:
+    """Forward-Euler integration of eq. (7) or (8) over ``config.substeps`` steps of ``dt``.
+
+    Each step evaluates the concentrations ``a = squash(A)`` (eq. 9) and moves the stimuli
+    by ``dt * dA/dt``. Returns the new stimuli; the input is not modified.
+    """
+    A = np.array(stimulus, dtype=np.float64)  # noqa: N806 - the paper's symbol
+    c = config
+    for _ in range(c.substeps):
+        a = squash(A)
+        if c.mode == "simplified":
+            A += c.dt * simplified_rate(a, m, c.k4, c.k5)
+        else:
+            A += c.dt * idiotypic_rate(a, m, m_ij, c.k3, c.k4, c.k5)
+    return A
+
+
+def antigen_key(antigen: np.ndarray | tuple[int, ...]) -> bytes:
+    """A dictionary key for an antigen: the bytes of its int8 values.
+
+    Accepts an encoded antigen array (binary or bipolar, any integer dtype) or a tuple such
+    as ``(team_status, target_status)``; equal values give equal keys whatever the dtype.
+    """
+    arr = np.asarray(antigen)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"antigen: expected a non-empty 1-d array, got shape {arr.shape}")
+    if arr.dtype == np.int8:  # the encoding's own dtype: the hot path
+        return arr.tobytes()
+    as_int8 = arr.astype(np.int8)
+    if not np.array_equal(as_int8, arr):
+        raise ValueError(f"antigen: expected small integer values, got {arr.tolist()}")
+    return as_int8.tobytes()
+
+
+# --- The network -------------------------------------------------------------------------
+
+
+class IdiotypicNetwork:
+    """One B-cell's idiotypic network: stimuli, learned antigen stimulation, selection.
+
+    A control step reads, in the paper's algorithm's order: :meth:`step` (update the
+    concentrations under the current antigen), :meth:`select` (the behaviour of highest
+    concentration), and, once the behaviour's effect on the objective is known,
+    :meth:`reinforce`.
+    """
+
+    def __init__(self, config: IdiotypicConfig | None = None, seed: int | None = None) -> None:
+        self.config = config if config is not None else IdiotypicConfig()
+        self._rng = np.random.default_rng(seed)
+        self._stimulation: dict[bytes, np.ndarray] = {}
+        self._stimulus = np.full(self.config.n_antibodies, self.config.initial_stimulus)
+        self._m_ij = self.config.initial_idiotypic_matrix()
+
+    # --- state ---------------------------------------------------------------------------
+
+    @property
+    def stimulus(self) -> np.ndarray:
+        """A copy of the stimuli ``A``, shape ``(N,)``."""
+        return self._stimulus.copy()
+
+    @property
+    def concentration(self) -> np.ndarray:
+        """The concentrations ``a = squash(A)`` (eq. 9), shape ``(N,)``."""
+        return squash(self._stimulus)
+
+    @property
+    def idiotypic_matrix(self) -> np.ndarray:
+        """A copy of the current ``m_ij``, shape ``(N, N)``."""
+        return self._m_ij.copy()
+
+    @property
+    def n_antigens(self) -> int:
+        """Number of antigens whose stimulation the network has learned."""
+        return len(self._stimulation)
+
+    def stimulation(self, antigen: np.ndarray | tuple[int, ...]) -> np.ndarray:
+        """A copy of the learned stimulation ``m`` of ``antigen`` (zeros if never reinforced)."""
+        m = self._stimulation.get(antigen_key(antigen))
+        return np.zeros(self.config.n_antibodies) if m is None else m.copy()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Full reset: stimuli to ``initial_stimulus``, learned ``m`` forgotten, ``m_ij`` back to
+        the config's. The generator is re-seeded only when ``seed`` is given."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._stimulation.clear()
+        self._m_ij = self.config.initial_idiotypic_matrix()
+        self.reset_stimulus()
+
+    def reset_stimulus(self) -> None:
+        """Stimuli back to ``initial_stimulus``; what was learned is kept."""
+        self._stimulus = np.full(self.config.n_antibodies, self.config.initial_stimulus)
+
+    def get_state(self) -> dict[str, Any]:
+        """A deep copy of the whole state (stimuli, learned tables, generator)."""
+        return {
+            "stimulus": self._stimulus.copy(),
+            "stimulation": {key: m.copy() for key, m in self._stimulation.items()},
+            "idiotypic_matrix": self._m_ij.copy(),
+            "rng": self._rng.bit_generator.state,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state returned by :meth:`get_state` (copied, so it can be reused)."""
+        n = self.config.n_antibodies
+        stimulus = np.array(state["stimulus"], dtype=np.float64)
+        m_ij = np.array(state["idiotypic_matrix"], dtype=np.float64)
+        stimulation = {
+            bytes(key): np.array(m, dtype=np.float64) for key, m in state["stimulation"].items()
+        }
+        if stimulus.shape != (n,) or m_ij.shape != (n, n):
+            raise ValueError(
+                f"state: expected stimulus ({n},) and idiotypic_matrix ({n}, {n}), "
+                f"got {stimulus.shape} and {m_ij.shape}"
+            )
+        if any(m.shape != (n,) for m in stimulation.values()):
+            raise ValueError(f"state: every stimulation vector must have shape ({n},)")
+        rng = np.random.default_rng()
+        rng.bit_generator.state = state["rng"]
+        self._stimulus, self._m_ij, self._stimulation, self._rng = (
+            stimulus,
+            m_ij,
+            stimulation,
+            rng,
+        )
+
+    # --- dynamics ------------------------------------------------------------------------
+
+    def step(self, antigen: np.ndarray | tuple[int, ...]) -> None:
+        """Integrate the stimuli over one control step under ``antigen`` (eq. 7 or 8)."""
+        m = self._stimulation.get(antigen_key(antigen))
+        if m is None:
+            m = np.zeros(self.config.n_antibodies)
+        self._stimulus = integrate_stimulus(self._stimulus, m, self._m_ij, self.config)
+
+    def select(self) -> int:
+        """The selected antibody (behaviour index).
+
+        ``"max"``: the highest concentration (step 8); an exact tie is broken uniformly at
+        random by the seeded generator ("pick behaviour from the available list", step 10).
+        ``"roulette"``: a sample from ``softmax(a / temperature)``.
+        """
+        a = squash(self._stimulus)
+        if self.config.selection == "roulette":
+            logits = a / self.config.temperature
+            p = np.exp(logits - logits.max())
+            return int(self._rng.choice(a.size, p=p / p.sum()))
+        values = a.tolist()  # plain floats: cheaper than numpy for N = 4
+        highest = max(values)
+        best = [i for i, value in enumerate(values) if value == highest]
+        if len(best) == 1:
+            return best[0]
+        return best[int(self._rng.integers(len(best)))]
+
+    def reinforce(
+        self, antigen: np.ndarray | tuple[int, ...], behaviour: int, improvement: float
+    ) -> None:
+        """Learn from the effect of ``behaviour`` run under ``antigen``.
+
+        ``improvement`` > 0 when the behaviour brought the objective closer (D fell). With
+        ``r = clip(improvement, -1, 1)`` and ``lr`` the learning rate, the antigen's
+        stimulation of that antibody becomes ``m_b <- (1 - lr) m_b + lr r``: stimulated after
+        a success, suppressed after a failure.
+
+        With ``learn_idiotypic``, the rewarded antibody ``b`` also learns to suppress the
+        others: for every ``j != b``, ``m_ij[j, b] <- (1 - rate) m_ij[j, b] + rate r``. In
+        eq. (7) a positive ``m_jb`` makes ``b`` stimulated by ``j`` and ``j`` suppressed by
+        ``b``, so a success shifts concentration from the others to ``b`` and a failure
+        (``r < 0``) the other way. The diagonal stays untouched.
+        """
+        n = self.config.n_antibodies
+        if isinstance(behaviour, bool) or not isinstance(behaviour, int | np.integer):
+            raise ValueError(f"behaviour: expected an integer index, got {behaviour!r}")
+        if not 0 <= behaviour < n:
+            raise ValueError(f"behaviour: expected an index in [0, {n - 1}], got {behaviour}")
+        if not math.isfinite(improvement):
+            raise ValueError(f"improvement: expected a finite number, got {improvement}")
+        r = min(1.0, max(-1.0, float(improvement)))
+        key = antigen_key(antigen)
+        m = self._stimulation.get(key)
+        if m is None:
+            m = self._stimulation[key] = np.zeros(n)
+        lr = self.config.learning_rate
+        m[behaviour] = (1.0 - lr) * m[behaviour] + lr * r
+        if self.config.learn_idiotypic:
+            rate = self.config.idiotypic_rate
+            others = np.arange(n) != behaviour
+            self._m_ij[others, behaviour] = (1.0 - rate) * self._m_ij[others, behaviour] + rate * r

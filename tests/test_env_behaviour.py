@@ -1,0 +1,307 @@
+"""Determinism, physics and bad input of RodBearing-v0."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import aimem_marl
+from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT
+from aimem_marl.config import RodBearingConfig
+from aimem_marl.rod_bearing import OBS_DIM, STATE_DIM
+
+BOTH = ("robot_0", "robot_1")
+
+
+def rollout(seed, steps=500, instance=None, action_type="discrete"):
+    """Seeded random team actions (both robots the same behaviour, so episodes last)."""
+    env = instance or aimem_marl.parallel_env(action_type=action_type, start="random", max_cycles=10**6)
+    obs, infos = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    trace = [np.concatenate([obs[a] for a in BOTH]).tobytes()]
+    for _ in range(steps):
+        if action_type == "discrete":
+            a = int(rng.integers(4))
+            actions = dict.fromkeys(BOTH, a)
+        else:
+            actions = {agent: rng.uniform(-0.5, 0.5, 2).astype(np.float32) for agent in BOTH}
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        trace.append(np.concatenate([obs[a] for a in env.possible_agents if a in obs]).tobytes())
+        trace.append(repr(sorted(rewards.items())).encode())
+        info = infos["robot_0"]
+        trace.append(repr((info["distance"], info["rod_tension"], info["path_length"],
+                           info["antigen"]["bipolar"].tolist(), info["robot_antigen"]["binary"].tolist())).encode())
+        if not env.agents:
+            obs, infos = env.reset()
+    return b"".join(trace), env
+
+
+def test_same_seed_gives_bit_identical_500_steps_and_after_second_reset():
+    first, env = rollout(3)
+    second, _ = rollout(3)
+    assert first == second
+    third, _ = rollout(3, instance=env)  # same instance, reset again with the seed
+    assert third == first
+    assert rollout(4)[0] != first
+
+
+def test_same_seed_is_bit_identical_in_a_fresh_process():
+    code = (
+        "import sys, hashlib; sys.path.insert(0, 'tests');"
+        "from test_env_behaviour import rollout;"
+        "print(hashlib.sha256(rollout(5, steps=300)[0]).hexdigest())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    import hashlib
+
+    assert out.stdout.strip() == hashlib.sha256(rollout(5, steps=300)[0]).hexdigest()
+
+
+def test_continuous_actions_are_deterministic_too():
+    assert rollout(1, steps=200, action_type="continuous")[0] == rollout(1, steps=200, action_type="continuous")[0]
+
+
+def make(**kwargs):
+    env = aimem_marl.parallel_env(**{"start": "N", **kwargs})
+    env.reset(seed=0)
+    return env
+
+
+def poses(env):
+    return [(b.position.x, b.position.y, b.angle) for b in env.world.robots]
+
+
+def test_equal_wheel_speeds_drive_straight():
+    env = make(action_type="continuous")
+    before = poses(env)
+    for _ in range(5):
+        env.step(dict.fromkeys(BOTH, np.array([0.4, 0.4], dtype=np.float32)))
+    after = poses(env)
+    heading = before[0][2]
+    for (x0, y0, t0), (x1, y1, t1) in zip(before, after, strict=True):
+        assert t1 == pytest.approx(t0, abs=1e-6)
+        # Displacement along the heading, none across it.
+        dx, dy = x1 - x0, y1 - y0
+        along = dx * math.cos(heading) + dy * math.sin(heading)
+        across = -dx * math.sin(heading) + dy * math.cos(heading)
+        assert along == pytest.approx(0.4 * 5 * env.config.control_dt, rel=0.05)
+        assert abs(across) < 1e-6
+
+
+def test_opposite_wheel_speeds_turn_in_place_by_the_expected_angle():
+    env = make()
+    before = poses(env)
+    env.step(dict.fromkeys(BOTH, TURN_LEFT))
+    # A zero command lets pymunk finish integrating the last substep's turn rate.
+    env.config.action_type  # discrete env: use a continuous one for the stop below
+    cont = make(action_type="continuous")
+    start = poses(cont)
+    omega = env.config.turn_angle / env.config.control_dt
+    w = omega * env.config.wheel_base / 2
+    cont.step(dict.fromkeys(BOTH, np.array([-w, w], dtype=np.float32)))
+    cont.step(dict.fromkeys(BOTH, np.array([0.0, 0.0], dtype=np.float32)))
+    for (x0, y0, t0), (x1, y1, t1) in zip(start, poses(cont), strict=True):
+        assert math.hypot(x1 - x0, y1 - y0) < 1e-6
+        assert t1 - t0 == pytest.approx(env.config.turn_angle, rel=1e-6)
+    turned = [t1 - t0 for (_, _, t0), (_, _, t1) in zip(before, poses(env), strict=True)]
+    assert all(0.8 * env.config.turn_angle < t <= env.config.turn_angle + 1e-9 for t in turned)
+
+
+def test_both_forward_translates_the_rod_without_rotating_it():
+    env = make()
+    angle = env.world.rod.angle
+    centre = env.world.rod.position
+    for _ in range(10):
+        env.step(dict.fromkeys(BOTH, FORWARD))
+    assert env.world.rod.angle == pytest.approx(angle, abs=1e-6)
+    moved = env.world.rod.position - centre
+    assert moved.length == pytest.approx(10 * env.config.drive_speed * env.config.control_dt, rel=0.05)
+
+
+def robot_gap(env):
+    a, b = env.world.robots
+    return (a.position - b.position).length
+
+
+def test_rod_length_stays_within_one_percent_under_10000_random_steps():
+    env = aimem_marl.parallel_env(start="random", max_cycles=10**6)
+    env.reset(seed=11)
+    rng = np.random.default_rng(11)
+    length = env.config.rod_length
+    worst = 0.0
+    for _ in range(10_000):
+        actions = {a: int(rng.integers(4)) for a in BOTH}
+        env.step(actions)
+        if env.world.rod_attached:
+            worst = max(worst, abs(robot_gap(env) - length) / length)
+        if not env.agents:
+            env.reset()
+    assert worst < 0.01
+
+
+def test_robots_pulling_apart_drop_the_rod():
+    env = make()
+    # Face the robots away from each other (robot_0 is on the team's left), then drive.
+    for _ in range(5):
+        env.step({"robot_0": TURN_LEFT, "robot_1": 1})
+        if not env.agents:
+            break
+    for _ in range(20):
+        if not env.agents:
+            break
+        _, _, terms, _, infos = env.step(dict.fromkeys(BOTH, FORWARD))
+    assert infos["robot_0"]["rod_dropped"] and terms["robot_0"]
+    assert not env.agents
+
+
+def test_disagreeing_for_one_step_slips_but_holds_the_rod():
+    env = make()
+    _, _, terms, _, infos = env.step({"robot_0": FORWARD, "robot_1": BACKWARD})
+    assert not terms["robot_0"] and infos["robot_0"]["rod_tension"] > env.config.tension_limit
+    for _ in range(3):
+        if not env.agents:
+            break
+        _, _, terms, _, infos = env.step({"robot_0": FORWARD, "robot_1": BACKWARD})
+    assert infos["robot_0"]["rod_dropped"]
+
+
+def test_100000_random_steps_never_nan_and_never_leave_the_arena():
+    env = aimem_marl.parallel_env(start="random", max_cycles=500, action_type="continuous")
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(2)
+    half = env.config.arena_size / 2
+    for i in range(100_000):
+        if i % 3:
+            a = rng.uniform(-0.5, 0.5, 2).astype(np.float32)
+            actions = dict.fromkeys(BOTH, a)
+        else:
+            actions = {agent: rng.uniform(-0.5, 0.5, 2).astype(np.float32) for agent in BOTH}
+        obs, _, _, _, _ = env.step(actions)
+        for body in (*env.world.robots, env.world.rod):
+            x, y = body.position
+            assert abs(x) < half and abs(y) < half, f"left the arena at step {i}"
+        for o in obs.values():
+            assert np.isfinite(o).all()
+        if not env.agents:
+            obs, _ = env.reset()
+
+
+def test_driving_into_a_wall_is_a_contact_not_a_teleport():
+    env = aimem_marl.parallel_env(action_type="discrete", max_cycles=200)
+    env.reset(seed=0, options={"pose": (2.0, 0.0, 0.0)})
+    half = env.config.arena_size / 2
+    for _ in range(60):
+        env.step(dict.fromkeys(BOTH, FORWARD))
+        if not env.agents:
+            break
+        for body in env.world.robots:
+            assert body.position.x < half - env.config.robot_radius + 0.05
+
+
+def test_success_terminates_with_bonus_and_agents_leave():
+    env = aimem_marl.parallel_env(max_cycles=100)
+    env.reset(seed=0, options={"pose": (0.0, 0.40, -math.pi / 2)})
+    _, rewards, terms, truncs, infos = env.step(dict.fromkeys(BOTH, FORWARD))
+    assert infos["robot_0"]["success"] and terms == {"robot_0": True, "robot_1": True}
+    assert rewards["robot_0"] > env.config.success_reward
+    assert env.agents == [] and not any(truncs.values())
+
+
+def test_entering_a_hazard_terminates_as_failure():
+    env = aimem_marl.parallel_env(hazards=((0.0, 1.0, 0.3),), max_cycles=100)
+    env.reset(seed=0, options={"pose": (0.0, 1.6, -math.pi / 2)})
+    for _ in range(10):
+        _, rewards, terms, _, infos = env.step(dict.fromkeys(BOTH, FORWARD))
+        if not env.agents:
+            break
+    assert infos["robot_0"]["hazard"] and not infos["robot_0"]["success"]
+    assert rewards["robot_0"] < 0
+
+
+def test_observations_match_spaces_and_do_not_depend_on_render_mode():
+    plain = aimem_marl.parallel_env(start="E")
+    drawn = aimem_marl.parallel_env(start="E", render_mode="rgb_array")
+    a, _ = plain.reset(seed=1)
+    b, _ = drawn.reset(seed=1)
+    for _ in range(5):
+        frame = drawn.render()
+        assert frame.dtype == np.uint8 and frame.shape[2] == 3
+        for agent in BOTH:
+            assert plain.observation_space(agent).contains(a[agent])
+            assert a[agent].shape == (OBS_DIM,)
+            np.testing.assert_array_equal(a[agent], b[agent])
+        a, *_ = plain.step(dict.fromkeys(BOTH, FORWARD))
+        b, *_ = drawn.step(dict.fromkeys(BOTH, FORWARD))
+    assert plain.state().shape == (STATE_DIM,) and plain.state_space.contains(plain.state())
+
+
+def test_cardinal_starts_put_the_target_on_the_left():
+    for start, team in zip("NESW", (3, 0, 1, 2), strict=True):
+        env = aimem_marl.parallel_env(start=start)
+        _, infos = env.reset(seed=0)
+        info = infos["robot_0"]
+        assert info["start"] == start
+        assert info["distance"] == pytest.approx(env.config.start_distance)
+        assert info["target_status"] == 1 and info["team_status"] == team
+
+
+@pytest.mark.parametrize(
+    "actions, match",
+    [
+        ({"robot_0": 2}, "missing an action for agent 'robot_1'"),
+        ({"robot_0": 2, "robot_1": 2, "robot_9": 1}, "robot_9"),
+        ({"robot_0": 4, "robot_1": 2}, r"actions\['robot_0'\].*0..3"),
+        ({"robot_0": 1.5, "robot_1": 2}, "robot_0"),
+        ({"robot_0": True, "robot_1": 2}, "robot_0"),
+        ([2, 2], "dict"),
+    ],
+)
+def test_bad_discrete_actions_raise_naming_the_agent(actions, match):
+    env = make()
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+
+
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        (np.array([0.1, np.nan]), "finite"),
+        (np.array([0.9, 0.0]), r"\[-0.5, 0.5\]"),
+        (np.array([0.1, 0.1, 0.1]), "shape"),
+    ],
+)
+def test_bad_continuous_actions_raise_naming_the_agent(value, match):
+    env = make(action_type="continuous")
+    with pytest.raises(ValueError, match=match):
+        env.step({"robot_0": np.zeros(2), "robot_1": value})
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("arena_size", -1.0),
+        ("wheel_base", float("nan")),
+        ("substeps", 0),
+        ("max_cycles", 2.5),
+        ("start", "NE"),
+        ("action_type", "hybrid"),
+        ("target", (10.0, 0.0)),
+        ("hazards", ((0.0, 0.0, -1.0),)),
+        ("obstacles", ((0.0, 0.0, 1.0),)),
+        ("drive_speed", 0.9),
+        ("turn_angle", 3.0),
+        ("obs_noise", -0.1),
+        ("start_distance", 5.0),
+        ("rod_length", 0.2),
+    ],
+)
+def test_bad_config_fields_raise_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"RodBearingConfig\.{field}"):
+        RodBearingConfig.from_kwargs(**{field: value})
+
+
+def test_unknown_keyword_is_named():
+    with pytest.raises(TypeError, match="max_cycle"):
+        aimem_marl.parallel_env(max_cycle=3)

@@ -1,0 +1,195 @@
+"""Recognition of noisy antigens (the paper's Figs. 8-9): statistics, probes, pinned rates."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aimem_marl.encoding import DEFAULT_CODE, hamming_distance
+from controllers.memory import MemoryConfig
+from experiments.recognition import (
+    PAPER_PATTERNS,
+    PAPER_RATES,
+    build_memory,
+    clopper_pearson,
+    exhaustive_probes,
+    nearest_neighbour_rate,
+    pattern_arrays,
+    plot_recognition,
+    random_probes,
+    recognition_by_level,
+    recognition_exhaustive,
+    recognition_paper_protocol,
+)
+
+BIPOLAR = MemoryConfig(representation="bipolar")
+BINARY_HYBRID = MemoryConfig(representation="binary", storage="hybrid")
+BINARY_HEBBIAN = MemoryConfig(representation="binary", storage="hebbian")
+
+
+def counts(results: dict) -> list[tuple[int, int]]:
+    return [(results[k].correct, results[k].n) for k in sorted(results)]
+
+
+# --- statistics --------------------------------------------------------------------------
+
+
+def test_clopper_pearson_matches_the_paper_rates_intervals() -> None:
+    # NOTES.md: 14/16 -> [61.7, 98.4] %, 8/16 -> [24.7, 75.3] %, 11/16 -> [41.3, 89.0] %.
+    np.testing.assert_allclose(clopper_pearson(14, 16), (0.617, 0.984), atol=5e-4)
+    np.testing.assert_allclose(clopper_pearson(8, 16), (0.247, 0.753), atol=5e-4)
+    np.testing.assert_allclose(clopper_pearson(11, 16), (0.413, 0.890), atol=5e-4)
+    assert clopper_pearson(16, 16)[1] == 1.0
+    assert clopper_pearson(0, 16)[0] == 0.0
+    with pytest.raises(ValueError, match="clopper_pearson"):
+        clopper_pearson(5, 4)
+
+
+# --- the pattern set and the probes -------------------------------------------------------
+
+
+def test_paper_patterns_pair_the_halves_one_to_one() -> None:
+    assert len(PAPER_PATTERNS) == 4  # p = 4, eq. (10)
+    assert sorted(p.team for p in PAPER_PATTERNS) == [0, 1, 2, 3]
+    assert sorted(p.target for p in PAPER_PATTERNS) == [0, 1, 2, 3]
+    assert sorted(p.behaviour for p in PAPER_PATTERNS) == [0, 1, 2, 3]
+    X, _ = pattern_arrays(representation="binary")  # noqa: N806
+    distances = {hamming_distance(X[i], X[j]) for i in range(4) for j in range(i + 1, 4)}
+    assert distances == {4}
+    np.testing.assert_array_equal(X[0], DEFAULT_CODE.encode(0, 0, "binary"))
+    bipolar, _ = pattern_arrays(representation="bipolar")
+    np.testing.assert_array_equal(bipolar @ bipolar.T, 8 * np.eye(4))  # orthogonal
+
+
+@pytest.mark.parametrize("representation", ["binary", "bipolar"])
+def test_exhaustive_probes_flip_every_combination_of_bits(representation: str) -> None:
+    X, _ = pattern_arrays(representation=representation)  # noqa: N806
+    for n_flips, per_pattern in ((0, 1), (1, 8), (2, 28)):
+        probes, source = exhaustive_probes(X, n_flips, representation)
+        assert probes.shape == (4 * per_pattern, 8)
+        for s in range(4):  # distinct per pattern (two patterns can share a probe)
+            assert len({p.tobytes() for p in probes[source == s]}) == per_pattern
+        assert all(
+            hamming_distance(p, X[s]) == n_flips for p, s in zip(probes, source, strict=True)
+        )
+        assert set(np.unique(probes)) <= ({0, 1} if representation == "binary" else {-1, 1})
+
+
+def test_random_probes_cycle_patterns_and_flip_distinct_bits() -> None:
+    X, _ = pattern_arrays(representation="bipolar")  # noqa: N806
+    probes, source = random_probes(X, 2, "bipolar", trials=16, seed=3)
+    np.testing.assert_array_equal(source, np.arange(16) % 4)
+    assert all(hamming_distance(p, X[s]) == 2 for p, s in zip(probes, source, strict=True))
+    again, _ = random_probes(X, 2, "bipolar", trials=16, seed=3)
+    np.testing.assert_array_equal(probes, again)
+
+
+# --- recognition ---------------------------------------------------------------------------
+
+
+def test_exhaustive_recognition_counts_every_probe() -> None:
+    memory, X, behaviours = build_memory(BIPOLAR)  # noqa: N806
+    result = recognition_exhaustive(memory, X, behaviours, 2)
+    assert result.n == 4 * math.comb(8, 2) == 112
+    assert result.correct + result.wrong + result.undecodable == 112
+    assert result.rate == result.correct / 112
+    assert result.ci_low <= result.rate <= result.ci_high
+
+
+def test_paper_protocol_is_deterministic_for_a_seed() -> None:
+    memory, X, behaviours = build_memory(BIPOLAR)  # noqa: N806
+    first = recognition_paper_protocol(memory, X, behaviours, 2, trials=16, seed=5)
+    assert first == recognition_paper_protocol(memory, X, behaviours, 2, trials=16, seed=5)
+    assert first.n == 16
+    rates = {recognition_paper_protocol(memory, X, behaviours, 2, seed=s).rate for s in range(20)}
+    assert len(rates) > 1  # the 16-trial sample really varies with the seed
+
+
+# Measured on PAPER_PATTERNS, every probe enumerated: (correct, n) at 0 / 1 / 2 flipped bits.
+# Every failure is undecodable (no suitable response), none a wrong behaviour.
+MEASURED_EXHAUSTIVE = {
+    "bipolar threshold, tie low": (BIPOLAR, [(4, 4), (24, 32), (48, 112)]),
+    "bipolar threshold, eq. 13 literal": (
+        MemoryConfig(tie_policy="high"),
+        [(4, 4), (8, 32), (0, 112)],
+    ),
+    "bipolar argmax": (MemoryConfig(readout="argmax"), [(4, 4), (32, 32), (48, 112)]),
+    "binary hybrid threshold": (BINARY_HYBRID, [(4, 4), (8, 32), (0, 112)]),
+    "binary hybrid argmax": (
+        MemoryConfig(representation="binary", storage="hybrid", readout="argmax"),
+        [(4, 4), (32, 32), (48, 112)],
+    ),
+    "binary hebbian threshold 0, tie low": (BINARY_HEBBIAN, [(4, 4), (8, 32), (0, 112)]),
+    "binary hebbian threshold 0, eq. 14 literal": (
+        MemoryConfig(representation="binary", tie_policy="high"),
+        [(0, 4), (0, 32), (0, 112)],
+    ),
+    "binary hebbian threshold 1, tie low": (
+        MemoryConfig(representation="binary", theta=1.0),
+        [(4, 4), (24, 32), (48, 112)],
+    ),
+    "binary hebbian argmax": (
+        MemoryConfig(representation="binary", readout="argmax"),
+        [(4, 4), (32, 32), (48, 112)],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(MEASURED_EXHAUSTIVE))
+def test_exhaustive_recognition_rates_of_paper_patterns_are_pinned(name: str) -> None:
+    config, expected = MEASURED_EXHAUSTIVE[name]
+    results = recognition_by_level(config, "exhaustive")
+    assert counts(results) == expected
+    assert all(r.wrong == 0 for r in results.values())
+
+
+def test_paper_protocol_rates_of_paper_patterns_are_pinned_for_seed_0() -> None:
+    # Level k draws with seed 0 + k; the 16-trial rates of the threshold memories.
+    assert counts(recognition_by_level(BIPOLAR, "paper", seed=0)) == [(16, 16), (11, 16), (7, 16)]
+    assert counts(recognition_by_level(BINARY_HYBRID, "paper", seed=0)) == [
+        (16, 16),
+        (5, 16),
+        (0, 16),
+    ]
+    argmax = MemoryConfig(readout="argmax")
+    assert counts(recognition_by_level(argmax, "paper", seed=0)) == [(16, 16), (16, 16), (7, 16)]
+
+
+def test_argmax_readout_equals_nearest_neighbour_on_the_same_probes() -> None:
+    for representation, storage in (("bipolar", "hebbian"), ("binary", "hybrid")):
+        config = MemoryConfig(representation=representation, storage=storage, readout="argmax")
+        memory, X, behaviours = build_memory(config)  # noqa: N806
+        for n_flips in (0, 1, 2):
+            nn = nearest_neighbour_rate(X, behaviours, n_flips, representation)
+            assert nn == recognition_exhaustive(memory, X, behaviours, n_flips)
+            nn = nearest_neighbour_rate(X, behaviours, n_flips, representation, "paper", seed=9)
+            assert nn == recognition_paper_protocol(memory, X, behaviours, n_flips, seed=9)
+
+
+def test_nearest_neighbour_rates_on_one_to_one_pairs() -> None:
+    # At 2 bits, 16 of each pattern's 28 probes are equally close to two or more patterns.
+    # Ties counted as failures: 100 / 100 / 42.9 %; ties broken at random (expected rate):
+    # 100 / 100 / 70.5 % (79/112), the figure in NOTES.md.
+    X, behaviours = pattern_arrays(representation="bipolar")  # noqa: N806
+    fail = [nearest_neighbour_rate(X, behaviours, k, "bipolar").rate for k in (0, 1, 2)]
+    np.testing.assert_allclose(fail, [1.0, 1.0, 48 / 112])
+    share = [
+        nearest_neighbour_rate(X, behaviours, k, "bipolar", ties="share").rate for k in (0, 1, 2)
+    ]
+    np.testing.assert_allclose(share, [1.0, 1.0, 79 / 112])
+    assert share[2] == pytest.approx(0.705, abs=5e-4)
+
+
+def test_paper_rates_are_the_published_values() -> None:
+    assert PAPER_RATES["binary"] == {0: 1.0, 1: 14 / 16, 2: 8 / 16}
+    assert PAPER_RATES["bipolar"] == {0: 1.0, 1: 14 / 16, 2: 11 / 16}
+
+
+def test_plot_recognition_writes_a_png_atomically(tmp_path: Path) -> None:
+    results = recognition_by_level(BIPOLAR, "paper", seed=0)
+    path = plot_recognition(results, tmp_path / "fig9.png", "bipolar", PAPER_RATES["bipolar"])
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["fig9.png"]
