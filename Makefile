@@ -17,9 +17,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 setup: $(STAMP)
 
-## The project's main job: regenerate the paper's results into runs/reproduce.
+## The project's main job (for now a demo episode; the paper reproduction replaces it).
 run: $(STAMP)
-	$(BIN)/aimem reproduce --out runs/reproduce
+	$(BIN)/aimem demo --out runs/demo
 
 ## A short demo episode (GIF + metrics).
 demo: $(STAMP)
