@@ -66,7 +66,8 @@ forward; left: turn left; right: turn right; behind: back up), each seen from a 
 heading, so that the two one-hot halves are paired one-to-one: every team status and every
 target status appears once, every behaviour once. Any two antigens then differ in 4 of 8
 bits (minimum Hamming distance 4), the best an 8-bit one-hot code allows for 4 patterns, and
-their bipolar versions are orthogonal, so noise-free recall is exact under every storage rule.
+their bipolar versions are orthogonal, so noise-free recall is exact for every storage rule
+except plain 0/1 Hebbian storage read by eq. (14) literally at ``theta = 0`` (every unit on).
 Encoded with :data:`aimem_marl.encoding.DEFAULT_CODE` by :func:`pattern_arrays`.
 """
 
@@ -367,16 +368,9 @@ def plot_recognition(
                 markersize=7,
                 label="paper",
             )
-        for k in levels:  # the counts above each error bar
+        for k in levels:  # the counts, at the foot of each bar
             result = results_by_level[k]
-            ax.annotate(
-                f"{result.correct:g}/{result.n}",
-                (k, result.ci_high),
-                textcoords="offset points",
-                xytext=(0, 3),
-                ha="center",
-                fontsize=8,
-            )
+            ax.text(k, 0.02, f"{result.correct:g}/{result.n}", ha="center", fontsize=8)
         ax.set_xticks(levels)
         ax.set_xlabel("noise (flipped bits of 8)")
         ax.set_ylabel("success ratio")

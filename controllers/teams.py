@@ -1,0 +1,378 @@
+"""Immune controllers for the robot-team: the paper's joint controller and per-robot networks.
+
+Every controller takes the parallel env's observations and infos and returns an action dict
+(``controller(observations, infos)``), and learns from the step's outcome in
+``controller.observe(actions, rewards, infos)``. Its memory persists across episodes: a
+primary-response episode fills it, the next episode's secondary response uses it;
+``controller.reset()`` starts a new episode (the idiotypic networks start afresh, the memory
+is kept).
+
+* :class:`JointTeamController`, the paper's design: one B-cell (idiotypic network) and one
+  hetero-associative memory for the robot-team, fed the team's antigen
+  (``infos[agent]["antigen"]``); both robots execute the team's behaviour.
+* :class:`PerRobotController`, the study's extension: one B-cell per robot, fed that robot's
+  own antigen (``infos[agent]["robot_antigen"]``); the memory is ``"shared"`` (one object both
+  robots read and write) or ``"private"`` (one each). Optional coupling between the two
+  robots' networks: eq. (7)'s inter-B-cell terms, which the paper switched off.
+
+The objective. The paper's affinity is the team's distance to target ``D``; its algorithm
+reinforces a behaviour when it "fulfils the objective". A turn in place leaves ``D``
+unchanged, so with ``D`` alone a turn could never be learned. Our objective is
+``J = D + kappa |bearing|`` (bearing of the target relative to the heading), with ``kappa``
+chosen so that a turn step is worth exactly as much as a forward step when the target is at
+the edge of the front sector (45 deg): ``kappa = drive_step cos(45 deg) / turn_angle``. Set
+``bearing_weight=0`` for the paper's pure-``D`` objective.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from aimem_marl.config import RodBearingConfig
+from controllers.idiotypic import (
+    IdiotypicConfig,
+    IdiotypicNetwork,
+    antigen_key,
+)
+from controllers.memory import HeteroAssociativeMemory, MemoryConfig
+
+SOURCES: tuple[str, ...] = ("memory", "network")
+# A rise of D below this (metres) is physics jitter (a turn in place moves the rod's centre
+# by ~1e-4 m), not a step away from the target.
+DISTANCE_JITTER = 1e-3
+MEMORY_MODES: tuple[str, ...] = ("shared", "private")
+
+
+@dataclass(frozen=True)
+class ImmuneConfig:
+    """How an immune controller learns and decides.
+
+    Attributes:
+        network: the idiotypic network of each B-cell (:class:`IdiotypicConfig`).
+        memory: the hetero-associative memory (:class:`MemoryConfig`); its ``representation``
+            also picks the antigen form read from the env's infos.
+        bearing_weight: ``kappa`` of the objective ``J = D + kappa |bearing|`` (m/rad), >= 0;
+            None (default) derives it from the env: ``drive_step cos(45 deg) / turn_angle``.
+        use_memory: consult the memory before the network (the algorithm's step 2). False
+            makes every episode a primary response.
+        memorize: add fulfilling behaviours to the memory (the algorithm's step 15).
+        fulfil_threshold: the objective is "fulfilled" when ``J`` fell by more than this
+            fraction of a forward step and ``D`` did not rise (beyond physics jitter).
+            Default 0.05.
+        keep_network: keep the networks' learned antigen stimulation across episodes. False
+            (default): the primary response is transient and the memory alone carries what
+            was learned into the next episode.
+        coupling: strength of the inter-B-cell coupling between the two robots' networks
+            (per-robot only), >= 0. 0 (default) is the paper's choice.
+    """
+
+    network: IdiotypicConfig = field(default_factory=IdiotypicConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    bearing_weight: float | None = None
+    use_memory: bool = True
+    memorize: bool = True
+    fulfil_threshold: float = 0.05
+    keep_network: bool = False
+    coupling: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.network, IdiotypicConfig):
+            raise ValueError(f"ImmuneConfig.network: expected an IdiotypicConfig, got {self.network!r}")
+        if not isinstance(self.memory, MemoryConfig):
+            raise ValueError(f"ImmuneConfig.memory: expected a MemoryConfig, got {self.memory!r}")
+        if self.bearing_weight is not None and not (
+            math.isfinite(self.bearing_weight) and self.bearing_weight >= 0
+        ):
+            raise ValueError(
+                f"ImmuneConfig.bearing_weight: expected None or a finite value >= 0, "
+                f"got {self.bearing_weight}"
+            )
+        if not (math.isfinite(self.fulfil_threshold) and 0 <= self.fulfil_threshold < 1):
+            raise ValueError(
+                f"ImmuneConfig.fulfil_threshold: expected a value in [0, 1), got {self.fulfil_threshold}"
+            )
+        if not (math.isfinite(self.coupling) and self.coupling >= 0):
+            raise ValueError(f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}")
+
+
+def default_bearing_weight(env_config: RodBearingConfig) -> float:
+    """``kappa`` such that a turn step equals a forward step at 45 deg bearing (m/rad)."""
+    drive_step = env_config.drive_speed * env_config.control_dt
+    return drive_step * math.cos(math.pi / 4) / env_config.turn_angle
+
+
+def objective(distance: float, bearing: float, bearing_weight: float) -> float:
+    """The objective the B-cells reinforce against: ``J = D + kappa |bearing|`` (lower is better)."""
+    return distance + bearing_weight * abs(bearing)
+
+
+@dataclass
+class Decision:
+    """One B-cell's choice in one control step, kept until its effect is known."""
+
+    antigen: np.ndarray
+    behaviour: int
+    source: str  # "memory" or "network"
+    objective_before: float
+    distance_before: float
+
+
+class BCell:
+    """One B-cell: an idiotypic network, a memory it reads and writes, and the algorithm's steps.
+
+    :meth:`respond` is steps 2-11 of the paper's "Primary Immune Memory Response" algorithm,
+    :meth:`learn` steps 12-16. The memory may be shared with another B-cell.
+    """
+
+    def __init__(
+        self,
+        network: IdiotypicNetwork,
+        memory: HeteroAssociativeMemory,
+        config: ImmuneConfig,
+        bearing_weight: float,
+        drive_step: float,
+    ) -> None:
+        self.network = network
+        self.memory = memory
+        self.config = config
+        self.bearing_weight = bearing_weight
+        self.drive_step = drive_step
+        self.decision: Decision | None = None
+        self._last_key: bytes | None = None
+        # Antigens whose recalled response failed this episode: not "suitable" (step 3).
+        self._unsuitable: set[bytes] = set()
+        self.counts = {"memory": 0, "network": 0, "memorized": 0, "fulfilled": 0}
+
+    def reset(self) -> None:
+        """A new episode: memory kept; the network's stimuli start level and, unless
+        ``config.keep_network``, what it learned (the transient primary response) is forgotten."""
+        if self.config.keep_network:
+            self.network.reset_stimulus()
+        else:
+            self.network.reset()
+        self.decision = None
+        self._last_key = None
+        self._unsuitable.clear()
+        self.counts = {"memory": 0, "network": 0, "memorized": 0, "fulfilled": 0}
+
+    def respond(self, antigen: np.ndarray, distance: float, bearing: float) -> Decision:
+        """Choose a behaviour for ``antigen`` (the algorithm's steps 2-11)."""
+        before = objective(distance, bearing, self.bearing_weight)
+        key = antigen_key(antigen)
+        # Step 2: check the immune memory for a response.
+        if self.config.use_memory and len(self.memory) and key not in self._unsuitable:
+            recalled = self.memory.recall(antigen)
+            # Steps 3-5: a suitable response is executed (the secondary response). A recall
+            # that failed to fulfil the objective earlier in this episode is not suitable.
+            if recalled is not None:
+                self.counts["memory"] += 1
+                self.decision = Decision(antigen, recalled, "memory", before, distance)
+                return self.decision
+        # Step 6: else the primary response. A new antigen is a new encounter: the stimuli
+        # start level, so eq. (8) picks the antibody the antigen stimulates most.
+        if key != self._last_key:
+            self.network.reset_stimulus()
+            self._last_key = key
+        # Steps 7-8: update and check the concentrations, select the highest;
+        # steps 9-10: ties are broken by the seeded generator (IdiotypicNetwork.select).
+        self.network.step(antigen)
+        behaviour = self.network.select()
+        self.counts["network"] += 1
+        # Step 11: the caller executes the behaviour.
+        self.decision = Decision(antigen, behaviour, "network", before, distance)
+        return self.decision
+
+    def learn(self, distance: float, bearing: float) -> bool:
+        """Learn from the executed behaviour's effect (steps 12-16); True if it was memorised."""
+        decision = self.decision
+        if decision is None:
+            return False
+        after = objective(distance, bearing, self.bearing_weight)
+        # Step 13: the behaviour's effect on the objective, in forward steps. It is fulfilled
+        # (step 14) when J fell and D did not rise (beyond physics jitter).
+        improvement = (decision.objective_before - after) / self.drive_step
+        fulfilled = (
+            improvement > self.config.fulfil_threshold
+            and distance <= decision.distance_before + DISTANCE_JITTER
+        )
+        # Step 12: update the concentrations: the antigen stimulates the antibody whose
+        # behaviour fulfilled the objective, in proportion to the gain, and fully suppresses
+        # one that did not (a small rise of D must not leave a failing behaviour in charge).
+        self.network.reinforce(decision.antigen, decision.behaviour, improvement if fulfilled else -1.0)
+        memorised = False
+        if fulfilled:
+            self.counts["fulfilled"] += 1
+        elif decision.source == "memory":
+            self._unsuitable.add(antigen_key(decision.antigen))
+        # Step 15: add the behaviour to the memory, if it is the network's best for this
+        # antigen (one association per antigen: the latest best replaces the old one).
+        if fulfilled and self.config.memorize and decision.source == "network":
+            stimulation = self.network.stimulation(decision.antigen)
+            if stimulation[decision.behaviour] >= stimulation.max():
+                self.memory.memorize(decision.antigen, decision.behaviour)
+                memorised = True
+                self.counts["memorized"] += 1
+        # Step 16: end if; steps 17-18 (check the environment and the team's state) are
+        # the next call of respond() with the new antigen.
+        self.decision = None
+        return memorised
+
+
+def _env_config(env: Any) -> RodBearingConfig:
+    config = getattr(env, "config", env)
+    if not isinstance(config, RodBearingConfig):
+        raise ValueError(f"env: expected a RodBearingEnv or RodBearingConfig, got {type(env).__name__}")
+    if config.action_type != "discrete":
+        raise ValueError(
+            "env: immune controllers select the paper's Table I behaviours and need "
+            f"action_type='discrete', got {config.action_type!r}"
+        )
+    return config
+
+
+class _ImmuneController:
+    """What the joint and per-robot controllers share: config, objective scale, memories."""
+
+    agents: tuple[str, ...] = ("robot_0", "robot_1")
+
+    def __init__(self, env: Any, config: ImmuneConfig | None, seed: int) -> None:
+        self.env_config = _env_config(env)
+        self.config = config if config is not None else ImmuneConfig()
+        if self.config.network.n_antibodies != 4:
+            raise ValueError("ImmuneConfig.network.n_antibodies: expected 4 (Table I's behaviours)")
+        self.seed = int(seed)
+        self.representation = self.config.memory.representation
+        weight = self.config.bearing_weight
+        self.bearing_weight = default_bearing_weight(self.env_config) if weight is None else weight
+        self.drive_step = self.env_config.drive_speed * self.env_config.control_dt
+        self.cells: list[BCell] = []
+
+    def _cell(self, seed: int, memory: HeteroAssociativeMemory) -> BCell:
+        network = IdiotypicNetwork(self.config.network, seed=seed)
+        return BCell(network, memory, self.config, self.bearing_weight, self.drive_step)
+
+    def reset(self) -> None:
+        """Start an episode: networks afresh, memory kept."""
+        for cell in self.cells:
+            cell.reset()
+
+    @property
+    def memories(self) -> list[HeteroAssociativeMemory]:
+        """The distinct memories (one when shared or joint, two when private)."""
+        distinct: list[HeteroAssociativeMemory] = []
+        for cell in self.cells:
+            if all(cell.memory is not m for m in distinct):
+                distinct.append(cell.memory)
+        return distinct
+
+    def memory_size(self) -> int:
+        """Stored associations, summed over the distinct memories."""
+        return sum(len(m) for m in self.memories)
+
+    def counts(self) -> dict[str, int]:
+        """Decisions taken from memory / network and memorisations this episode, over B-cells."""
+        total = {"memory": 0, "network": 0, "memorized": 0, "fulfilled": 0}
+        for cell in self.cells:
+            for key, value in cell.counts.items():
+                total[key] += value
+        return total
+
+
+class JointTeamController(_ImmuneController):
+    """The paper's controller: one B-cell and one memory for the robot-team.
+
+    The team's antigen, distance and bearing come from ``infos[agent]`` (identical for both
+    robots); both robots receive the team's behaviour, so the team moves as one.
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        config: ImmuneConfig | None = None,
+        seed: int = 0,
+        memory: HeteroAssociativeMemory | None = None,
+    ) -> None:
+        super().__init__(env, config, seed)
+        self.memory = memory if memory is not None else HeteroAssociativeMemory(self.config.memory)
+        self.cells = [self._cell(self.seed, self.memory)]
+
+    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> dict[str, int]:
+        info = next(iter(infos.values()))
+        decision = self.cells[0].respond(info["antigen"][self.representation], info["distance"], info["bearing"])
+        return dict.fromkeys(observations, decision.behaviour)
+
+    def observe(self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]) -> None:
+        info = next(iter(infos.values()))
+        self.cells[0].learn(info["distance"], info["bearing"])
+
+
+class PerRobotController(_ImmuneController):
+    """One B-cell per robot, each acting on its own antigen; memory shared or private.
+
+    Robot ``i``'s B-cell reads ``infos[robot_i]["robot_antigen"]`` and its own bearing
+    (``robot_bearing``), with the team's distance ``D`` as the shared affinity. With
+    ``memory="shared"`` both B-cells read and write one memory, so a rule memorised from one
+    robot's experience is recalled for the other; ``"private"`` gives each its own. With
+    ``config.coupling > 0`` each robot's concentrations stimulate the same antibody and
+    suppress the others in its partner (eq. 7's inter-B-cell terms, :func:`coupling_rate`).
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        config: ImmuneConfig | None = None,
+        seed: int = 0,
+        memory: str = "shared",
+    ) -> None:
+        super().__init__(env, config, seed)
+        if memory not in MEMORY_MODES:
+            raise ValueError(f"memory: expected one of {MEMORY_MODES}, got {memory!r}")
+        self.memory_mode = memory
+        shared = HeteroAssociativeMemory(self.config.memory)
+        self.cells = [
+            self._cell(
+                self.seed * 2 + i,
+                shared if memory == "shared" else HeteroAssociativeMemory(self.config.memory),
+            )
+            for i in range(len(self.agents))
+        ]
+
+    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> dict[str, int]:
+        if self.config.coupling > 0:
+            self._couple()
+        actions = {}
+        for agent, cell in zip(self.agents, self.cells, strict=True):
+            if agent not in observations:
+                continue
+            info = infos[agent]
+            decision = cell.respond(
+                info["robot_antigen"][self.representation], info["distance"], info["robot_bearing"]
+            )
+            actions[agent] = decision.behaviour
+        return actions
+
+    def _couple(self) -> None:
+        """Eq. (7)'s inter-B-cell terms: each robot's antibodies act on its partner's stimuli."""
+        first, second = (cell.network for cell in self.cells)
+        a, b = first.concentration, second.concentration
+        dt = self.config.network.dt
+        first.add_stimulus(dt * _coupling_rate(a, b, self.config.coupling, self.config.network.k3))
+        second.add_stimulus(dt * _coupling_rate(b, a, self.config.coupling, self.config.network.k3))
+
+    def observe(self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]) -> None:
+        for agent, cell in zip(self.agents, self.cells, strict=True):
+            if agent in infos:
+                info = infos[agent]
+                cell.learn(info["distance"], info["robot_bearing"])
+
+
+def _coupling_rate(a: np.ndarray, partner: np.ndarray, strength: float, k3: float) -> np.ndarray:
+    """TEMP"""
+    n = a.size
+    m = strength * np.eye(n)
+    others = strength * (np.ones((n, n)) - np.eye(n)) / (n - 1)
+    return (m.T @ partner) * a - k3 * (others @ partner) * a
