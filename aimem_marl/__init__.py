@@ -13,7 +13,15 @@ from aimem_marl.rod_bearing import AGENTS, RodBearingEnv, env, parallel_env, raw
 
 ENV_ID = "aimem/RodBearing-v0"
 
-__all__ = ["AGENTS", "ENV_ID", "RodBearingConfig", "RodBearingEnv", "env", "parallel_env", "raw_env"]
+__all__ = [
+    "AGENTS",
+    "ENV_ID",
+    "RodBearingConfig",
+    "RodBearingEnv",
+    "env",
+    "parallel_env",
+    "raw_env",
+]
 __version__ = "0.1.0"
 
 

@@ -34,7 +34,11 @@ def _circles(value: Any) -> bool:
 
 def _boxes(value: Any) -> bool:
     return isinstance(value, tuple) and all(
-        isinstance(b, tuple) and len(b) == 4 and all(_finite(v) for v in b) and b[2] > 0 and b[3] > 0
+        isinstance(b, tuple)
+        and len(b) == 4
+        and all(_finite(v) for v in b)
+        and b[2] > 0
+        and b[3] > 0
         for b in value
     )
 
@@ -192,7 +196,9 @@ class RodBearingConfig:
             f"(max |target| + start_distance + rod_length/2 + robot_radius < {half})",
             self.start_distance,
         )
-        _require(_circles(self.hazards), "hazards", "a tuple of (x, y, radius>0) tuples", self.hazards)
+        _require(
+            _circles(self.hazards), "hazards", "a tuple of (x, y, radius>0) tuples", self.hazards
+        )
         _require(
             _boxes(self.obstacles),
             "obstacles",

@@ -146,7 +146,9 @@ class AntigenCode:
         """Length of one antigen."""
         return int(self.codewords.shape[2])
 
-    def encode(self, team: int, target: int, representation: Representation = "bipolar") -> np.ndarray:
+    def encode(
+        self, team: int, target: int, representation: Representation = "bipolar"
+    ) -> np.ndarray:
         """The read-only antigen of (team status, target status) in ``representation``."""
         if representation == "bipolar":
             return self._bipolar[team, target]  # type: ignore[attr-defined]

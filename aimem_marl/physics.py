@@ -78,7 +78,9 @@ class RodBearingWorld:
         static = self.space.static_body
         for x, y, width, height in self.config.obstacles:
             w, h = width / 2.0, height / 2.0
-            box = pymunk.Poly(static, [(x - w, y - h), (x + w, y - h), (x + w, y + h), (x - w, y + h)])
+            box = pymunk.Poly(
+                static, [(x - w, y - h), (x + w, y - h), (x + w, y + h), (x - w, y + h)]
+            )
             box.friction = 0.5
             self.space.add(box)
 

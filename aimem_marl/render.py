@@ -1,4 +1,5 @@
-"""Drawing the rod-bearing world with pygame: arena, target, hazards, obstacles, robots, rod, trail."""
+"""Drawing the rod-bearing world with pygame: arena, target, hazards, obstacles, robots, rod,
+trail."""
 
 from __future__ import annotations
 
@@ -68,14 +69,21 @@ class Renderer:
         rod = world.rod
         half = cfg.rod_length / 2.0
         ends = [rod.local_to_world((half, 0.0)), rod.local_to_world((-half, 0.0))]
-        colour = tension_colour(world.tension / cfg.tension_limit) if world.rod_attached else (90, 90, 90)
+        colour = (
+            tension_colour(world.tension / cfg.tension_limit)
+            if world.rod_attached
+            else (90, 90, 90)
+        )
         pg.draw.line(screen, colour, self._px(*ends[0]), self._px(*ends[1]), 5)
         radius = int(cfg.robot_radius * self.scale)
         for body, body_colour in zip(world.robots, _ROBOT, strict=True):
             x, y = body.position
             centre = self._px(x, y)
             pg.draw.circle(screen, body_colour, centre, radius)
-            nose = self._px(x + cfg.robot_radius * math.cos(body.angle), y + cfg.robot_radius * math.sin(body.angle))
+            nose = self._px(
+                x + cfg.robot_radius * math.cos(body.angle),
+                y + cfg.robot_radius * math.sin(body.angle),
+            )
             pg.draw.line(screen, (255, 255, 255), centre, nose, 3)
         pg.draw.rect(screen, (40, 40, 40), (0, 0, SIZE, SIZE), 2)
         if self.mode == "human":
@@ -84,7 +92,9 @@ class Renderer:
             if self.clock is not None:
                 self.clock.tick(self.fps)
             return None
-        return np.ascontiguousarray(np.transpose(pg.surfarray.array3d(screen), (1, 0, 2)), dtype=np.uint8)
+        return np.ascontiguousarray(
+            np.transpose(pg.surfarray.array3d(screen), (1, 0, 2)), dtype=np.uint8
+        )
 
     def close(self) -> None:
         if self.mode == "human":

@@ -36,7 +36,11 @@ OBS_FIELDS: tuple[str, ...] = (
     "time_fraction",
 )
 STATE_FIELDS: tuple[str, ...] = (
-    *(f"robot_{i}_{name}" for i in range(2) for name in ("x", "y", "cos", "sin", "v_left", "v_right")),
+    *(
+        f"robot_{i}_{name}"
+        for i in range(2)
+        for name in ("x", "y", "cos", "sin", "v_left", "v_right")
+    ),
     "rod_x",
     "rod_y",
     "rod_cos",
@@ -121,8 +125,10 @@ class RodBearingEnv(ParallelEnv):
     ``heading`` (circular mean of the robots'), ``bearing`` (target seen from the rod centre,
     relative to the team heading), ``team_status``, ``target_status`` and ``antigen``
     (``{"binary": int8[8], "bipolar": int8[8]}``, the paper's encoding,
-    :mod:`aimem_marl.encoding`); and the same for the robot itself: ``robot_heading``,
-    ``robot_bearing``, ``robot_team_status``, ``robot_target_status``, ``robot_antigen``.
+    :mod:`aimem_marl.encoding`); and the same for the robot itself: ``robot_heading`` (its
+    own), ``robot_bearing`` (the target seen from the midpoint of the two robots, relative to
+    the robot's own heading: what the robot can compute from its own observation, indices
+    0-3, 6-7), ``robot_team_status``, ``robot_target_status``, ``robot_antigen``.
     Antigen arrays are read-only and shared; copy them to modify.
 
     ## Rewards
@@ -143,7 +149,8 @@ class RodBearingEnv(ParallelEnv):
     ## Episode End
 
     Termination: success (``D <= target_radius``), rod dropped (joint force above
-    ``tension_limit`` for longer than ``grip_time``) or hazard entered. Truncation: ``max_cycles`` control steps. Both robots
+    ``tension_limit`` for longer than ``grip_time``) or hazard entered. Truncation:
+    ``max_cycles`` control steps. Both robots
     finish together and leave ``agents``.
 
     ## Arguments
@@ -194,7 +201,23 @@ class RodBearingEnv(ParallelEnv):
             dtype=np.float32,
         )
         high = np.array(
-            [half, half, 1, 1, v_max, v_max, diag, diag, 1, 1, TENSION_OBS_CAP, diag, diag, diag, 1],
+            [
+                half,
+                half,
+                1,
+                1,
+                v_max,
+                v_max,
+                diag,
+                diag,
+                1,
+                1,
+                TENSION_OBS_CAP,
+                diag,
+                diag,
+                diag,
+                1,
+            ],
             dtype=np.float32,
         )
         self._obs_low, self._obs_high = low, high
@@ -272,7 +295,9 @@ class RodBearingEnv(ParallelEnv):
         if "pose" in options:
             pose = tuple(float(v) for v in options["pose"])
             if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-                raise ValueError(f"options['pose']: expected (x, y, heading), got {options['pose']!r}")
+                raise ValueError(
+                    f"options['pose']: expected (x, y, heading), got {options['pose']!r}"
+                )
             return pose[0], pose[1], pose[2], "pose"
         start = options.get("start", cfg.start)
         if start not in ("N", "E", "S", "W", "cardinal", "random"):
@@ -288,7 +313,9 @@ class RodBearingEnv(ParallelEnv):
             while True:
                 x = float(self.np_random.uniform(-half + margin, half - margin))
                 y = float(self.np_random.uniform(-half + margin, half - margin))
-                if math.hypot(x - tx, y - ty) >= cfg.start_distance and self._clear_of_hazards(x, y):
+                if math.hypot(x - tx, y - ty) >= cfg.start_distance and self._clear_of_hazards(
+                    x, y
+                ):
                     break
             heading = float(self.np_random.uniform(-math.pi, math.pi))
             return x, y, heading, "random"
@@ -302,7 +329,9 @@ class RodBearingEnv(ParallelEnv):
         return all(math.hypot(x - hx, y - hy) > r + reach for hx, hy, r in self.config.hazards)
 
     # -------------------------------------------------------------------- step
-    def step(self, actions: dict[str, Any]) -> tuple[
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
         dict[str, np.ndarray],
         dict[str, float],
         dict[str, bool],
@@ -347,10 +376,14 @@ class RodBearingEnv(ParallelEnv):
 
     def _wheel_speeds(self, actions: dict[str, Any]) -> list[tuple[float, float]]:
         if not isinstance(actions, dict):
-            raise ValueError(f"actions: expected a dict keyed by agent, got {type(actions).__name__}")
+            raise ValueError(
+                f"actions: expected a dict keyed by agent, got {type(actions).__name__}"
+            )
         unknown = [a for a in actions if a not in self.agents]
         if unknown:
-            raise ValueError(f"actions: unknown or finished agent(s) {unknown}; live agents {self.agents}")
+            raise ValueError(
+                f"actions: unknown or finished agent(s) {unknown}; live agents {self.agents}"
+            )
         speeds = []
         discrete = self.config.action_type == "discrete"
         v_max = self.config.max_wheel_speed
@@ -368,10 +401,13 @@ class RodBearingEnv(ParallelEnv):
                         f"actions[{agent!r}]: expected wheel speeds of shape (2,), got {action!r}"
                     )
                 if not np.isfinite(value).all():
-                    raise ValueError(f"actions[{agent!r}]: wheel speeds must be finite, got {action!r}")
+                    raise ValueError(
+                        f"actions[{agent!r}]: wheel speeds must be finite, got {action!r}"
+                    )
                 if np.abs(value).max() > v_max * (1 + 1e-6):
                     raise ValueError(
-                        f"actions[{agent!r}]: wheel speeds must lie in [-{v_max}, {v_max}], got {action!r}"
+                        f"actions[{agent!r}]: wheel speeds must lie in [-{v_max}, {v_max}], "
+                        f"got {action!r}"
                     )
                 speeds.append((float(value[0]), float(value[1])))
         return speeds
@@ -506,9 +542,14 @@ class RodBearingEnv(ParallelEnv):
         }
         infos = {}
         poses = self._poses()
+        # Each robot's own situation: its own heading, and the target seen from the midpoint
+        # of the two robots (what a robot computes from its own observation: its position
+        # plus half its partner's relative position), so that two robots facing the same
+        # way share an antigen.
+        midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
         for i, agent in enumerate(self.agents):
-            x, y, theta = poses[i]
-            robot_bearing = encoding.target_bearing(theta, (x, y), cfg.target)
+            theta = poses[i][2]
+            robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
             r_team = encoding.team_status(theta)
             r_target = encoding.target_status(robot_bearing)
             infos[agent] = {
@@ -545,10 +586,16 @@ class RodBearingEnv(ParallelEnv):
 
 def _as_discrete(agent: str, action: Any) -> int:
     if isinstance(action, bool) or not isinstance(action, int | np.integer):
-        if isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer):
+        if (
+            isinstance(action, np.ndarray)
+            and action.shape == ()
+            and np.issubdtype(action.dtype, np.integer)
+        ):
             action = int(action)
         else:
-            raise ValueError(f"actions[{agent!r}]: expected an integer behaviour 0..3, got {action!r}")
+            raise ValueError(
+                f"actions[{agent!r}]: expected an integer behaviour 0..3, got {action!r}"
+            )
     if not 0 <= int(action) < N_BEHAVIOURS:
         raise ValueError(f"actions[{agent!r}]: expected a behaviour in 0..3, got {action!r}")
     return int(action)

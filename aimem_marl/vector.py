@@ -68,9 +68,13 @@ class RodBearingVecEnv:
     world shares the one config. Call :meth:`reset` first.
     """
 
-    def __init__(self, num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"RodBearingVecEnv.num_envs: expected an integer >= 1, got {num_envs!r}")
+            raise ValueError(
+                f"RodBearingVecEnv.num_envs: expected an integer >= 1, got {num_envs!r}"
+            )
         if config is not None and kwargs:
             raise TypeError("RodBearingVecEnv: pass either config or keyword fields, not both")
         if config is None:
@@ -176,7 +180,9 @@ class RodBearingVecEnv:
                 f"({self.config.action_type}), got {actions.shape}"
             )
         if self.discrete and not np.issubdtype(actions.dtype, np.integer):
-            raise ValueError(f"RodBearingVecEnv.step: expected integer behaviours, got {actions.dtype}")
+            raise ValueError(
+                f"RodBearingVecEnv.step: expected integer behaviours, got {actions.dtype}"
+            )
         return actions
 
     def _write_observation(self, out: np.ndarray, i: int, obs: dict[str, np.ndarray]) -> None:
@@ -218,6 +224,8 @@ class RodBearingVecEnv:
             env.close()
 
 
-def vector_env(num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any) -> RodBearingVecEnv:
+def vector_env(
+    num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any
+) -> RodBearingVecEnv:
     """``num_envs`` batched rod-bearing worlds (see :class:`RodBearingVecEnv`)."""
     return RodBearingVecEnv(num_envs, config=config, **kwargs)

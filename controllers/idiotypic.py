@@ -206,6 +206,18 @@ def idiotypic_rate(
     return (stimulation - suppression + k4 * m - k5) * a
 
 
+def coupling_rate(a: np.ndarray, partner: np.ndarray, m_cross: np.ndarray, k3: float) -> np.ndarray:
+    """Eq. (7)'s inter-B-cell terms: the partner's antibodies acting on this B-cell's stimuli.
+
+    ``dA_i/dt += sum_j m_ji a_i b_j - k3 sum_k m_ik a_i b_k`` with ``b`` the partner B-cell's
+    concentrations and ``m_cross[j, i] = m_ji`` the cross-network matrix: the same two terms
+    as :func:`idiotypic_rate`, with the partner's antibodies in place of this network's own.
+    The paper switched these off ("neither stimulation nor suppression is allowed to happen
+    between" the robots); the per-robot controllers offer them as an option.
+    """
+    return (m_cross.T @ partner - k3 * (m_cross @ partner)) * a
+
+
 def simplified_rate(a: np.ndarray, m: np.ndarray, k4: float, k5: float) -> np.ndarray:
     """Eq. (8): ``dA_i/dt = (k4 m_i - k5) a_i``, eq. (7) without the idiotypic terms."""
     return (k4 * m - k5) * a
@@ -350,6 +362,34 @@ class IdiotypicNetwork:
         if m is None:
             m = np.zeros(self.config.n_antibodies)
         self._stimulus = integrate_stimulus(self._stimulus, m, self._m_ij, self.config)
+
+    def add_stimulus(self, delta: np.ndarray) -> None:
+        """Add ``delta`` to the stimuli (an outside influence, e.g. a coupled partner network)."""
+        delta = np.asarray(delta, dtype=np.float64)
+        if delta.shape != self._stimulus.shape or not np.isfinite(delta).all():
+            raise ValueError(
+                f"delta: expected {self._stimulus.shape[0]} finite values, got {delta!r}"
+            )
+        self._stimulus = self._stimulus + delta
+
+    def prime(self, antigen: np.ndarray | tuple[int, ...], stimulation: np.ndarray) -> bool:
+        """Set the antigen stimulation ``m`` of an antigen the network has not learned yet.
+
+        A cross-reactive head start: the memory's closest-match suggestion for an antigen it
+        cannot recall exactly (clipped to [-1, 1]). Returns False, changing nothing, when the
+        network has already learned this antigen.
+        """
+        key = antigen_key(antigen)
+        if key in self._stimulation:
+            return False
+        m = np.clip(np.asarray(stimulation, dtype=np.float64), -1.0, 1.0)
+        if m.shape != (self.config.n_antibodies,) or not np.isfinite(m).all():
+            raise ValueError(
+                f"stimulation: expected {self.config.n_antibodies} finite values, "
+                f"got {stimulation!r}"
+            )
+        self._stimulation[key] = m.copy()
+        return True
 
     def select(self) -> int:
         """The selected antibody (behaviour index).

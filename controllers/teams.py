@@ -37,6 +37,7 @@ from controllers.idiotypic import (
     IdiotypicConfig,
     IdiotypicNetwork,
     antigen_key,
+    coupling_rate,
 )
 from controllers.memory import HeteroAssociativeMemory, MemoryConfig
 
@@ -63,6 +64,12 @@ class ImmuneConfig:
         fulfil_threshold: the objective is "fulfilled" when ``J`` fell by more than this
             fraction of a forward step and ``D`` did not rise (beyond physics jitter).
             Default 0.05.
+        memorize_threshold: the least gain (in forward steps) that makes a fulfilling
+            behaviour worth memorising. Default 0.6: a turn towards the target gains
+            cos(45 deg) ~ 0.71 and a forward step towards a target in the front sector at
+            least ~0.65, while driving on with the target off to the side gains less.
+        prime_from_memory: start the network's stimulation of an antigen it has not learned
+            with the memory's net input (a cross-reactive head start). Default True.
         keep_network: keep the networks' learned antigen stimulation across episodes. False
             (default): the primary response is transient and the memory alone carries what
             was learned into the next episode.
@@ -76,12 +83,16 @@ class ImmuneConfig:
     use_memory: bool = True
     memorize: bool = True
     fulfil_threshold: float = 0.05
+    memorize_threshold: float = 0.0
+    prime_from_memory: bool = True
     keep_network: bool = False
     coupling: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, IdiotypicConfig):
-            raise ValueError(f"ImmuneConfig.network: expected an IdiotypicConfig, got {self.network!r}")
+            raise ValueError(
+                f"ImmuneConfig.network: expected an IdiotypicConfig, got {self.network!r}"
+            )
         if not isinstance(self.memory, MemoryConfig):
             raise ValueError(f"ImmuneConfig.memory: expected a MemoryConfig, got {self.memory!r}")
         if self.bearing_weight is not None and not (
@@ -93,10 +104,18 @@ class ImmuneConfig:
             )
         if not (math.isfinite(self.fulfil_threshold) and 0 <= self.fulfil_threshold < 1):
             raise ValueError(
-                f"ImmuneConfig.fulfil_threshold: expected a value in [0, 1), got {self.fulfil_threshold}"
+                f"ImmuneConfig.fulfil_threshold: expected a value in [0, 1), "
+                f"got {self.fulfil_threshold}"
+            )
+        if not (math.isfinite(self.memorize_threshold) and self.memorize_threshold >= 0):
+            raise ValueError(
+                f"ImmuneConfig.memorize_threshold: expected a finite value >= 0, "
+                f"got {self.memorize_threshold}"
             )
         if not (math.isfinite(self.coupling) and self.coupling >= 0):
-            raise ValueError(f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}")
+            raise ValueError(
+                f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}"
+            )
 
 
 def default_bearing_weight(env_config: RodBearingConfig) -> float:
@@ -106,7 +125,7 @@ def default_bearing_weight(env_config: RodBearingConfig) -> float:
 
 
 def objective(distance: float, bearing: float, bearing_weight: float) -> float:
-    """The objective the B-cells reinforce against: ``J = D + kappa |bearing|`` (lower is better)."""
+    """The objective the B-cells reinforce: ``J = D + kappa |bearing|`` (lower is better)."""
     return distance + bearing_weight * abs(bearing)
 
 
@@ -164,6 +183,7 @@ class BCell:
         before = objective(distance, bearing, self.bearing_weight)
         key = antigen_key(antigen)
         # Step 2: check the immune memory for a response.
+        recalled = None
         if self.config.use_memory and len(self.memory) and key not in self._unsuitable:
             recalled = self.memory.recall(antigen)
             # Steps 3-5: a suitable response is executed (the secondary response). A recall
@@ -173,10 +193,17 @@ class BCell:
                 self.decision = Decision(antigen, recalled, "memory", before, distance)
                 return self.decision
         # Step 6: else the primary response. A new antigen is a new encounter: the stimuli
-        # start level, so eq. (8) picks the antibody the antigen stimulates most.
+        # start level, so eq. (8) picks the antibody the antigen stimulates most. An antigen
+        # the network has not met is primed with the memory's closest-match suggestion (its
+        # net input, eq. 12), when the memory holds anything.
         if key != self._last_key:
             self.network.reset_stimulus()
             self._last_key = key
+            if self.config.prime_from_memory and self.config.use_memory and len(self.memory):
+                y_net = self.memory.recall_net(antigen)
+                scale = float(np.abs(y_net).max())
+                if scale > 0:
+                    self.network.prime(antigen, 0.5 * y_net / scale)
         # Steps 7-8: update and check the concentrations, select the highest;
         # steps 9-10: ties are broken by the seeded generator (IdiotypicNetwork.select).
         self.network.step(antigen)
@@ -202,15 +229,19 @@ class BCell:
         # Step 12: update the concentrations: the antigen stimulates the antibody whose
         # behaviour fulfilled the objective, in proportion to the gain, and fully suppresses
         # one that did not (a small rise of D must not leave a failing behaviour in charge).
-        self.network.reinforce(decision.antigen, decision.behaviour, improvement if fulfilled else -1.0)
+        self.network.reinforce(
+            decision.antigen, decision.behaviour, improvement if fulfilled else -1.0
+        )
         memorised = False
         if fulfilled:
             self.counts["fulfilled"] += 1
         elif decision.source == "memory":
             self._unsuitable.add(antigen_key(decision.antigen))
         # Step 15: add the behaviour to the memory, if it is the network's best for this
-        # antigen (one association per antigen: the latest best replaces the old one).
-        if fulfilled and self.config.memorize and decision.source == "network":
+        # antigen and its gain is at least memorize_threshold forward steps (one association
+        # per antigen: the latest best replaces the old one).
+        strong = improvement >= self.config.memorize_threshold
+        if fulfilled and strong and self.config.memorize and decision.source == "network":
             stimulation = self.network.stimulation(decision.antigen)
             if stimulation[decision.behaviour] >= stimulation.max():
                 self.memory.memorize(decision.antigen, decision.behaviour)
@@ -225,7 +256,9 @@ class BCell:
 def _env_config(env: Any) -> RodBearingConfig:
     config = getattr(env, "config", env)
     if not isinstance(config, RodBearingConfig):
-        raise ValueError(f"env: expected a RodBearingEnv or RodBearingConfig, got {type(env).__name__}")
+        raise ValueError(
+            f"env: expected a RodBearingEnv or RodBearingConfig, got {type(env).__name__}"
+        )
     if config.action_type != "discrete":
         raise ValueError(
             "env: immune controllers select the paper's Table I behaviours and need "
@@ -300,12 +333,18 @@ class JointTeamController(_ImmuneController):
         self.memory = memory if memory is not None else HeteroAssociativeMemory(self.config.memory)
         self.cells = [self._cell(self.seed, self.memory)]
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> dict[str, int]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, int]:
         info = next(iter(infos.values()))
-        decision = self.cells[0].respond(info["antigen"][self.representation], info["distance"], info["bearing"])
+        decision = self.cells[0].respond(
+            info["antigen"][self.representation], info["distance"], info["bearing"]
+        )
         return dict.fromkeys(observations, decision.behaviour)
 
-    def observe(self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]) -> None:
+    def observe(
+        self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]
+    ) -> None:
         info = next(iter(infos.values()))
         self.cells[0].learn(info["distance"], info["bearing"])
 
@@ -341,7 +380,9 @@ class PerRobotController(_ImmuneController):
             for i in range(len(self.agents))
         ]
 
-    def __call__(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> dict[str, int]:
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, int]:
         if self.config.coupling > 0:
             self._couple()
         actions = {}
@@ -360,19 +401,17 @@ class PerRobotController(_ImmuneController):
         first, second = (cell.network for cell in self.cells)
         a, b = first.concentration, second.concentration
         dt = self.config.network.dt
-        first.add_stimulus(dt * _coupling_rate(a, b, self.config.coupling, self.config.network.k3))
-        second.add_stimulus(dt * _coupling_rate(b, a, self.config.coupling, self.config.network.k3))
+        # m_ji between the robots: the same behaviour stimulates, every other suppresses.
+        n = a.size
+        m_cross = self.config.coupling * (np.eye(n) - (1.0 - np.eye(n)) / (n - 1))
+        k3 = self.config.network.k3
+        first.add_stimulus(dt * coupling_rate(a, b, m_cross, k3))
+        second.add_stimulus(dt * coupling_rate(b, a, m_cross, k3))
 
-    def observe(self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]) -> None:
+    def observe(
+        self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]
+    ) -> None:
         for agent, cell in zip(self.agents, self.cells, strict=True):
             if agent in infos:
                 info = infos[agent]
                 cell.learn(info["distance"], info["robot_bearing"])
-
-
-def _coupling_rate(a: np.ndarray, partner: np.ndarray, strength: float, k3: float) -> np.ndarray:
-    """TEMP"""
-    n = a.size
-    m = strength * np.eye(n)
-    others = strength * (np.ones((n, n)) - np.eye(n)) / (n - 1)
-    return (m.T @ partner) * a - k3 * (others @ partner) * a

@@ -49,7 +49,7 @@ def env_rate(steps: int, seed: int) -> float:
 
 
 def raw_pymunk_rate(steps: int, seed: int) -> float:
-    """The floor: the same pymunk scene, its control bodies set and stepped with no env around it."""
+    """The floor: the same pymunk scene, its control bodies set and stepped, no env around it."""
     env = aimem_marl.parallel_env(start="random")
     env.reset(seed=seed)
     world = RodBearingWorld(env.config)
@@ -88,7 +88,10 @@ def mpe2_rate(steps: int, seed: int) -> float | None:
 
 
 def main(args: argparse.Namespace) -> int:
-    print(f"benchmark: {args.steps} control steps, 10 physics substeps each, no render, best of {args.repeats}")
+    print(
+        f"benchmark: {args.steps} control steps, 10 physics substeps each, no render, "
+        f"best of {args.repeats}"
+    )
     env = _best(lambda: env_rate(args.steps, args.seed), args.repeats)
     raw = _best(lambda: raw_pymunk_rate(args.steps, args.seed), args.repeats)
     print(f"RodBearing-v0 parallel step : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
@@ -96,9 +99,14 @@ def main(args: argparse.Namespace) -> int:
     print(f"env step time / floor       : {raw / env:10.2f} x   (target <= 4)")
     mpe = mpe2_rate(args.steps, args.seed)
     if mpe is None:
-        print("mpe2 simple_spread_v3       :  not installed (pip install -c constraints.txt '.[bench]')")
+        print(
+            "mpe2 simple_spread_v3       :  not installed "
+            "(pip install -c constraints.txt '.[bench]')"
+        )
     else:
-        mpe = max([mpe] + [mpe2_rate(args.steps, args.seed) or 0.0 for _ in range(args.repeats - 1)])
+        mpe = max(
+            [mpe] + [mpe2_rate(args.steps, args.seed) or 0.0 for _ in range(args.repeats - 1)]
+        )
         print(f"mpe2 simple_spread_v3       : {mpe:10.0f} steps/s")
         print(f"RodBearing-v0 / simple_spread: {env / mpe:9.2f} x   (target >= 1.5)")
     for name, fn in EXTRA_BENCHMARKS.items():

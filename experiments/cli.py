@@ -42,7 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("command", choices=sorted(available), help="what to run")
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in available:
-        parser.print_help() if not argv or argv[0] in ("-h", "--help") else parser.parse_args(argv[:1])
+        parser.print_help() if not argv or argv[0] in ("-h", "--help") else parser.parse_args(
+            argv[:1]
+        )
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     name = argv[0]
     module = importlib.import_module(available[name])

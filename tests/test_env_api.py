@@ -39,7 +39,9 @@ def test_max_cycles(action_type):
     # A rod that cannot be dropped, so that random actions run into the truncation.
     module = types.SimpleNamespace(
         env=lambda **kw: aimem_marl.env(action_type=action_type, grip_time=1e9, **kw),
-        parallel_env=lambda **kw: aimem_marl.parallel_env(action_type=action_type, grip_time=1e9, **kw),
+        parallel_env=lambda **kw: aimem_marl.parallel_env(
+            action_type=action_type, grip_time=1e9, **kw
+        ),
     )
     max_cycles_test(module)
 
@@ -51,7 +53,9 @@ def test_render(action_type):
 
 @pytest.mark.parametrize("action_type", ACTION_TYPES)
 def test_state(action_type):
-    state_test(aimem_marl.env(action_type=action_type), aimem_marl.parallel_env(action_type=action_type))
+    state_test(
+        aimem_marl.env(action_type=action_type), aimem_marl.parallel_env(action_type=action_type)
+    )
 
 
 def test_registered_with_pettingzoo():

@@ -17,7 +17,9 @@ BOTH = ("robot_0", "robot_1")
 
 def rollout(seed, steps=500, instance=None, action_type="discrete"):
     """Seeded random team actions (both robots the same behaviour, so episodes last)."""
-    env = instance or aimem_marl.parallel_env(action_type=action_type, start="random", max_cycles=10**6)
+    env = instance or aimem_marl.parallel_env(
+        action_type=action_type, start="random", max_cycles=10**6
+    )
     obs, infos = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     trace = [np.concatenate([obs[a] for a in BOTH]).tobytes()]
@@ -31,8 +33,17 @@ def rollout(seed, steps=500, instance=None, action_type="discrete"):
         trace.append(np.concatenate([obs[a] for a in env.possible_agents if a in obs]).tobytes())
         trace.append(repr(sorted(rewards.items())).encode())
         info = infos["robot_0"]
-        trace.append(repr((info["distance"], info["rod_tension"], info["path_length"],
-                           info["antigen"]["bipolar"].tolist(), info["robot_antigen"]["binary"].tolist())).encode())
+        trace.append(
+            repr(
+                (
+                    info["distance"],
+                    info["rod_tension"],
+                    info["path_length"],
+                    info["antigen"]["bipolar"].tolist(),
+                    info["robot_antigen"]["binary"].tolist(),
+                )
+            ).encode()
+        )
         if not env.agents:
             obs, infos = env.reset()
     return b"".join(trace), env
@@ -60,7 +71,10 @@ def test_same_seed_is_bit_identical_in_a_fresh_process():
 
 
 def test_continuous_actions_are_deterministic_too():
-    assert rollout(1, steps=200, action_type="continuous")[0] == rollout(1, steps=200, action_type="continuous")[0]
+    assert (
+        rollout(1, steps=200, action_type="continuous")[0]
+        == rollout(1, steps=200, action_type="continuous")[0]
+    )
 
 
 def make(**kwargs):
@@ -95,7 +109,7 @@ def test_opposite_wheel_speeds_turn_in_place_by_the_expected_angle():
     before = poses(env)
     env.step(dict.fromkeys(BOTH, TURN_LEFT))
     # A zero command lets pymunk finish integrating the last substep's turn rate.
-    env.config.action_type  # discrete env: use a continuous one for the stop below
+    # A continuous env lets a zero command finish the last substep's turn rate.
     cont = make(action_type="continuous")
     start = poses(cont)
     omega = env.config.turn_angle / env.config.control_dt
@@ -117,7 +131,9 @@ def test_both_forward_translates_the_rod_without_rotating_it():
         env.step(dict.fromkeys(BOTH, FORWARD))
     assert env.world.rod.angle == pytest.approx(angle, abs=1e-6)
     moved = env.world.rod.position - centre
-    assert moved.length == pytest.approx(10 * env.config.drive_speed * env.config.control_dt, rel=0.05)
+    assert moved.length == pytest.approx(
+        10 * env.config.drive_speed * env.config.control_dt, rel=0.05
+    )
 
 
 def robot_gap(env):
