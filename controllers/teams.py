@@ -401,12 +401,14 @@ class PerRobotController(_ImmuneController):
         first, second = (cell.network for cell in self.cells)
         a, b = first.concentration, second.concentration
         dt = self.config.network.dt
-        # m_ji between the robots: the same behaviour stimulates, every other suppresses.
+        # m_ji between the robots: the partner's antibody for the same behaviour stimulates
+        # (+c), each of its others suppresses (-c / (N - 1)). The matrix is symmetric, and
+        # with a symmetric matrix eq. (7)'s stimulation and k3-suppression terms cancel at
+        # k3 = 1, so the sign of m carries both roles and the cross k3 is 0.
         n = a.size
         m_cross = self.config.coupling * (np.eye(n) - (1.0 - np.eye(n)) / (n - 1))
-        k3 = self.config.network.k3
-        first.add_stimulus(dt * coupling_rate(a, b, m_cross, k3))
-        second.add_stimulus(dt * coupling_rate(b, a, m_cross, k3))
+        first.add_stimulus(dt * coupling_rate(a, b, m_cross, 0.0))
+        second.add_stimulus(dt * coupling_rate(b, a, m_cross, 0.0))
 
     def observe(
         self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]

@@ -1,0 +1,170 @@
+"""The immune controllers on the environment: primary then secondary response, team wiring."""
+
+import math
+
+import numpy as np
+import pytest
+
+import aimem_marl
+from aimem_marl.behaviours import FORWARD, TURN_LEFT
+from aimem_marl.encoding import DEFAULT_CODE
+from controllers.idiotypic import coupling_rate
+from controllers.teams import (
+    DISTANCE_JITTER,
+    ImmuneConfig,
+    JointTeamController,
+    PerRobotController,
+    default_bearing_weight,
+    objective,
+)
+from experiments.common import run_episode
+
+
+def primary_then_secondary(controller, env, seed):
+    controller.reset()
+    primary, _ = run_episode(env, controller, seed=seed, on_step=controller.observe)
+    rules = controller.memory_size()
+    controller.reset()
+    secondary, _ = run_episode(env, controller, seed=seed, on_step=controller.observe)
+    return primary, rules, secondary
+
+
+@pytest.mark.parametrize("seed, start", list(enumerate("NESW")))
+def test_joint_secondary_response_is_faster_and_monotone(seed, start):
+    env = aimem_marl.parallel_env(start=start, max_cycles=300)
+    controller = JointTeamController(env, seed=seed)
+    primary, rules, secondary = primary_then_secondary(controller, env, seed)
+    assert primary.success and primary.steps < env.config.max_cycles
+    assert rules > 0
+    assert secondary.success and secondary.steps < primary.steps
+    rises = np.diff(secondary.distances)
+    assert rises.max() <= DISTANCE_JITTER, f"D rose by {rises.max():.4f} m in the secondary"
+    assert primary.distance_increases > secondary.distance_increases == 0
+
+
+def test_joint_controller_gives_both_robots_the_team_behaviour_and_keeps_memory():
+    env = aimem_marl.parallel_env(start="E")
+    controller = JointTeamController(env, seed=3)
+    observations, infos = env.reset(seed=3)
+    actions = controller(observations, infos)
+    assert actions["robot_0"] == actions["robot_1"]
+    controller.reset()
+    run_episode(env, controller, seed=3, on_step=controller.observe)
+    stored = controller.memory.pairs
+    controller.reset()  # a new episode: the memory persists
+    assert len(controller.memory) == len(stored) > 0
+    assert controller.cells[0].network.n_antigens == 0  # the network starts afresh
+
+
+def test_without_memory_every_episode_is_a_primary_response():
+    env = aimem_marl.parallel_env(start="N")
+    controller = JointTeamController(env, seed=0, config=ImmuneConfig(use_memory=False))
+    first, _, second = primary_then_secondary(controller, env, 0)
+    assert controller.counts()["memory"] == 0
+    assert second.distance_increases > 0
+
+
+def _teach_robot_0(controller, env):
+    """Feed robot_0's B-cell one turn towards a target on its left: a fulfilled objective."""
+    antigen = DEFAULT_CODE.encode(0, 1, "bipolar")  # heading N, target on the left
+    cell = controller.cells[0]
+    cell.respond(antigen, distance=2.0, bearing=1.2)
+    cell.decision.behaviour = TURN_LEFT  # the behaviour the network happened to run
+    cell.network.reinforce(antigen, TURN_LEFT, 0.0)
+    cell.learn(distance=2.0, bearing=1.2 - env.config.turn_angle)
+    return antigen
+
+
+def test_shared_memory_recalls_robot_0s_rule_for_robot_1():
+    env = aimem_marl.parallel_env()
+    controller = PerRobotController(env, seed=0, memory="shared")
+    antigen = _teach_robot_0(controller, env)
+    assert controller.memory_size() == 1
+    decision = controller.cells[1].respond(antigen, distance=2.0, bearing=1.2)
+    assert (decision.source, decision.behaviour) == ("memory", TURN_LEFT)
+
+
+def test_private_memory_keeps_robot_0s_rule_from_robot_1():
+    env = aimem_marl.parallel_env()
+    controller = PerRobotController(env, seed=0, memory="private")
+    antigen = _teach_robot_0(controller, env)
+    assert [len(m) for m in controller.memories] == [1, 0]
+    decision = controller.cells[1].respond(antigen, distance=2.0, bearing=1.2)
+    assert decision.source == "network"
+
+
+def test_per_robot_shared_memory_learns_the_task_and_repeats_it():
+    env = aimem_marl.parallel_env(start="N", max_cycles=300)
+    controller = PerRobotController(env, seed=1, memory="shared")
+    primary, _, secondary = primary_then_secondary(controller, env, 1)
+    assert primary.success and secondary.success
+    assert secondary.steps < primary.steps and secondary.distance_increases == 0
+
+
+def test_a_recalled_response_that_fails_is_not_suitable_again_this_episode():
+    env = aimem_marl.parallel_env()
+    controller = JointTeamController(env, seed=0)
+    cell = controller.cells[0]
+    antigen = DEFAULT_CODE.encode(1, 0, "bipolar")
+    controller.memory.memorize(antigen, FORWARD)
+    assert cell.respond(antigen, 2.0, 0.0).source == "memory"
+    cell.learn(distance=2.05, bearing=0.0)  # D rose: the recalled response failed
+    assert cell.respond(antigen, 2.05, 0.0).source == "network"
+    cell.reset()
+    assert cell.respond(antigen, 2.05, 0.0).source == "memory"
+
+
+def test_objective_weights_a_turn_like_a_forward_step_at_45_degrees():
+    cfg = aimem_marl.RodBearingConfig()
+    kappa = default_bearing_weight(cfg)
+    drive_step = cfg.drive_speed * cfg.control_dt
+    assert kappa * cfg.turn_angle == pytest.approx(drive_step * math.cos(math.pi / 4))
+    assert objective(2.0, -0.5, kappa) == pytest.approx(2.0 + 0.5 * kappa)
+
+
+def test_coupling_rate_is_eq7_between_b_cells():
+    a = np.array([0.6, 0.5, 0.4, 0.3])
+    b = np.array([0.7, 0.2, 0.1, 0.2])
+    m = np.array([[0.0, 0.5, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]])
+    # Antibody 0 of the partner stimulates antibody 1 here (m_01 = 0.5): +0.5 * a_1 * b_0;
+    # antibody 0 here is suppressed by the partner's antibody 1: -k3 * 0.5 * a_0 * b_1.
+    expected = np.array([-2.0 * 0.5 * 0.6 * 0.2, 0.5 * 0.5 * 0.7, 0.0, 0.0])
+    np.testing.assert_allclose(coupling_rate(a, b, m, k3=2.0), expected)
+
+
+def test_coupling_pulls_the_robots_towards_the_same_behaviour():
+    env = aimem_marl.parallel_env(start="N")
+    controller = PerRobotController(env, seed=0, config=ImmuneConfig(coupling=1.0))
+    first, second = (cell.network for cell in controller.cells)
+    first.add_stimulus(np.array([0.0, 0.0, 2.0, 0.0]))  # robot_0 leans forward
+    before = second.stimulus
+    controller._couple()
+    change = second.stimulus - before
+    assert change.argmax() == FORWARD and change[FORWARD] > 0
+
+
+def test_immune_controllers_need_discrete_actions_and_valid_config():
+    with pytest.raises(ValueError, match="action_type='discrete'"):
+        JointTeamController(aimem_marl.parallel_env(action_type="continuous"))
+    with pytest.raises(ValueError, match="memory"):
+        PerRobotController(aimem_marl.parallel_env(), memory="pooled")
+    with pytest.raises(ValueError, match="ImmuneConfig.bearing_weight"):
+        ImmuneConfig(bearing_weight=-1.0)
+    with pytest.raises(ValueError, match="ImmuneConfig.coupling"):
+        ImmuneConfig(coupling=float("nan"))
+
+
+def test_same_seed_same_decisions():
+    def trace(seed):
+        env = aimem_marl.parallel_env(start="cardinal")
+        controller = PerRobotController(env, seed=seed, memory="private")
+        out = []
+        for episode in range(2):
+            controller.reset()
+            result, _ = run_episode(
+                env, controller, seed=seed + episode, on_step=controller.observe
+            )
+            out.append((result.steps, tuple(result.distances)))
+        return out
+
+    assert trace(5) == trace(5)
