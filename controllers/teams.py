@@ -417,3 +417,34 @@ class PerRobotController(_ImmuneController):
             if agent in infos:
                 info = infos[agent]
                 cell.learn(info["distance"], info["robot_bearing"])
+
+
+def primary_immune_memory_response(
+    env: Any,
+    controller: JointTeamController | PerRobotController,
+    seed: int | None = None,
+    options: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """The paper's "Primary Immune Memory Response" algorithm, run for one episode.
+
+    The outer loop of the algorithm; its inner steps live in :meth:`BCell.respond` (steps
+    2-11) and :meth:`BCell.learn` (steps 12-16), one B-cell per network. Returns the
+    ``infos`` of ``robot_0`` after each control step (the first entry is the reset's).
+    With a filled memory the same loop is the secondary response: step 3 finds a suitable
+    response and the network is not consulted.
+    """
+    controller.reset()
+    observations, infos = env.reset(seed=seed, options=options)
+    trace = [infos[env.possible_agents[0]]]
+    # Step 1: do while D > R_r (the env terminates on success, a dropped rod or a hazard,
+    # and truncates at max_cycles).
+    while env.agents:
+        # Steps 2-11: consult the memory, else select by concentration; execute.
+        actions = controller(observations, infos)
+        observations, rewards, _, _, infos = env.step(actions)
+        # Steps 12-16: update the concentrations, check the objective, memorise.
+        controller.observe(actions, rewards, infos)
+        # Steps 17-18: check the environment and the robot-team's state (the new infos).
+        trace.append(infos[env.possible_agents[0]])
+    # Step 19: end while.
+    return trace

@@ -168,3 +168,16 @@ def test_same_seed_same_decisions():
         return out
 
     assert trace(5) == trace(5)
+
+
+def test_algorithm_loop_matches_the_episode_runner():
+    env = aimem_marl.parallel_env(start="W")
+    from controllers.teams import primary_immune_memory_response
+
+    a = JointTeamController(env, seed=2)
+    trace = primary_immune_memory_response(env, a, seed=2)
+    b = JointTeamController(env, seed=2)
+    b.reset()
+    result, _ = run_episode(env, b, seed=2, on_step=b.observe)
+    assert [info["distance"] for info in trace] == result.distances
+    assert trace[-1]["success"] and len(a.memory) == len(b.memory) > 0
