@@ -321,3 +321,26 @@ def test_bad_config_fields_raise_naming_the_field(field, value):
 def test_unknown_keyword_is_named():
     with pytest.raises(TypeError, match="max_cycle"):
         aimem_marl.parallel_env(max_cycle=3)
+
+
+def test_an_obstacle_is_a_contact_not_a_teleport():
+    env = aimem_marl.parallel_env(obstacles=((0.0, 0.0, 0.4, 2.0),), max_cycles=200)
+    env.reset(seed=0, options={"pose": (-1.5, 0.0, 0.0)})
+    for _ in range(40):
+        env.step(dict.fromkeys(BOTH, FORWARD))
+        if not env.agents:
+            break
+        for body in (*env.world.robots, env.world.rod):
+            assert body.position.x < -0.2, "passed through the obstacle"
+
+
+def test_observation_noise_is_seeded_and_leaves_state_and_infos_clean():
+    noisy = aimem_marl.parallel_env(start="S", obs_noise=0.05)
+    clean = aimem_marl.parallel_env(start="S")
+    a, info_a = noisy.reset(seed=4)
+    b, info_b = clean.reset(seed=4)
+    assert not np.array_equal(a["robot_0"], b["robot_0"])
+    assert info_a["robot_0"]["distance"] == info_b["robot_0"]["distance"]
+    np.testing.assert_array_equal(noisy.state(), clean.state())
+    again, _ = noisy.reset(seed=4)
+    np.testing.assert_array_equal(again["robot_0"], a["robot_0"])
