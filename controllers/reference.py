@@ -14,11 +14,13 @@ The oracle is the upper bound every learner is measured against, for either acti
   pose every step absorbs what the kinematic model leaves out (acceleration from rest,
   wheel slip). With 20-degree turns a 90-degree turn cannot be made exactly, so a single
   straight leg may miss the target: the second leg is what makes the plan optimal.
-* **continuous** (wheel speeds): the team is driven as one rigid body about the rod's
-  centre, at the wheel limit. Each step it turns towards the target (or its reverse, whichever
-  is nearer) as fast as the wheels allow and spends the rest of the wheel-speed budget on
-  driving; each robot's wheel speeds are those that move its end of the rod with the rigid
-  body, so the rod is never strained either.
+* **continuous** (wheel speeds): both robots get the same wheel speeds, so they move
+  identically, the rod is carried without strain and the team is one differential-drive
+  body at the rod's centre. Each step it turns towards the target (or its reverse, whichever
+  is nearer) as fast as the wheels allow, cancelling at most the whole error in one step, and
+  drives with the rest of the wheel-speed budget (``|v| + |omega| l/2 <= max_wheel_speed``).
+  (Rotating the team rigidly about the rod's centre, each robot on its own arc, strains the
+  rod beyond its limit from rest in this physics: the robots' arcs lead their anchors.)
 
 The oracle ignores hazards and obstacles (the default scenario has none).
 """
@@ -58,15 +60,14 @@ class RandomPolicy:
 
 # The planner aims at a disc this much smaller than the target, so that the model's small
 # errors (acceleration from rest, slip) do not turn a plan's last step into a miss.
-_PLAN_MARGIN = 0.8
+_PLAN_MARGIN = 0.7
 
 
 class OracleController:
     """The scripted team that knows the geometry (see the module docstring for both action types).
 
-    ``OracleController(env)`` reads the geometry from ``env.config``; the pose of the team
-    comes from each step's infos (``distance``, ``heading``, ``bearing``: noise-free) and, for
-    continuous actions, the robots' positions and headings from the observations.
+    ``OracleController(env)`` reads the geometry from ``env.config``; the team's situation
+    comes from each step's infos (``distance`` and ``bearing``, noise-free).
     """
 
     def __init__(self, env: Any) -> None:
@@ -88,12 +89,10 @@ class OracleController:
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
     ) -> dict[str, Any]:
         info = next(iter(infos.values()))
-        heading = float(info["heading"])
         bearing = float(info["bearing"])
-        distance = float(info["distance"])
         if not self.discrete:
-            return self._wheel_speeds(observations, heading, bearing)
-        behaviour = self.plan(distance, heading, bearing)[0]
+            return self._wheel_speeds(observations, bearing)
+        behaviour = self.plan(float(info["distance"]), bearing)[0]
         return {agent: behaviour for agent in observations}
 
     # ------------------------------------------------------------- discrete
@@ -110,7 +109,7 @@ class OracleController:
         error = bearing if abs(bearing) <= abs(reverse) else reverse
         return TURN_LEFT if error > 0 else TURN_RIGHT
 
-    def plan(self, distance: float, heading: float, bearing: float) -> tuple[int, int]:
+    def plan(self, distance: float, bearing: float) -> tuple[int, int]:
         """``(first behaviour, plan length in steps)`` of the shortest turn-drive-turn-drive plan.
 
         The team's kinematic model: a turn rotates the heading by ``turn_angle`` in place, a
@@ -162,34 +161,21 @@ class OracleController:
         return (FORWARD if j2 == 0 else BACKWARD), int(cost[best])
 
     # ----------------------------------------------------------- continuous
-    def _wheel_speeds(
-        self, observations: dict[str, np.ndarray], heading: float, bearing: float
-    ) -> dict[str, np.ndarray]:
-        """Rigid-body team motion at the wheel limit: turn towards the target, drive with the rest."""
+    def _wheel_speeds(self, observations: dict[str, np.ndarray], bearing: float) -> dict[str, np.ndarray]:
+        """The same wheel speeds for both robots: the team moves as one differential-drive body.
+
+        Turn towards the target (or its reverse, whichever is nearer) as fast as the wheels
+        allow, at most the whole error in one step, and drive with what the wheel limit
+        leaves: ``|v| + |omega| l / 2 <= max_wheel_speed``.
+        """
         cfg = self.config
-        v_max = cfg.max_wheel_speed
-        half_base = cfg.wheel_base / 2.0
+        v_max, half_base = cfg.max_wheel_speed, cfg.wheel_base / 2.0
         forward = abs(bearing) <= math.pi / 2.0
-        sign = 1.0 if forward else -1.0
         error = bearing if forward else math.remainder(bearing + math.pi, 2.0 * math.pi)
-        # Each robot's lateral offset from the rod's centre, in the team's frame (left +).
-        positions = np.array([observations[a][:2] for a in self.agents], dtype=np.float64)
-        centre = positions.mean(axis=0)
-        left = np.array([-math.sin(heading), math.cos(heading)])
-        offsets = (positions - centre) @ left
-        # Wheel budget: a robot at lateral offset y turning at omega needs |v - omega y| +
-        # |omega| l/2 <= v_max. Turn first (cancel the error within one step if possible).
-        reach = float(np.max(np.abs(offsets))) + half_base
-        omega = float(np.clip(error / cfg.control_dt, -v_max / reach, v_max / reach))
-        speed = (v_max - abs(omega) * reach) * max(0.0, math.cos(error))
-        actions = {}
-        for agent, offset, obs in zip(self.agents, offsets, observations.values(), strict=True):
-            robot_heading = math.atan2(float(obs[3]), float(obs[2]))
-            # Keep each robot aligned with the team (a small correction, within the budget).
-            correction = math.remainder(heading - robot_heading, 2.0 * math.pi) / cfg.control_dt
-            robot_omega = omega + 0.5 * correction
-            v = sign * speed - omega * offset
-            wheels = np.array([v - robot_omega * half_base, v + robot_omega * half_base])
-            scale = max(1.0, float(np.max(np.abs(wheels))) / v_max)
-            actions[agent] = (wheels / scale).astype(np.float32)
-        return actions
+        omega_max = v_max / half_base
+        omega = float(np.clip(error / cfg.control_dt, -omega_max, omega_max))
+        speed = (v_max - abs(omega) * half_base) * max(0.0, math.cos(error))
+        v = speed if forward else -speed
+        wheels = np.array([v - omega * half_base, v + omega * half_base], dtype=np.float32)
+        wheels = np.clip(wheels, -v_max, v_max)
+        return {agent: wheels.copy() for agent in observations}
