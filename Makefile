@@ -17,9 +17,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 setup: $(STAMP)
 
-## The project's main job (for now a demo episode; the paper reproduction replaces it).
+## The project's main job: regenerate the paper's results (runs/reproduce/REPORT.md).
 run: $(STAMP)
-	$(BIN)/aimem demo --out runs/demo
+	$(BIN)/aimem reproduce --out runs/reproduce
 
 ## A short demo episode (GIF + metrics).
 demo: $(STAMP)

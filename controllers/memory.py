@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from typing import Literal
 import numpy as np
 
 from aimem_marl.encoding import ANTIGEN_SIZE, N_STATUS, REPRESENTATIONS, Representation
+from aimem_marl.io import atomic_open
 
 Storage = Literal["hebbian", "hybrid"]
 Readout = Literal["threshold", "argmax"]
@@ -378,16 +378,8 @@ class HeteroAssociativeMemory:
         }
         for field in dataclasses.fields(MemoryConfig):
             arrays[f"config.{field.name}"] = np.array(getattr(self.config, field.name))
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez(handle, **arrays)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(path) as handle:
+            np.savez(handle, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> HeteroAssociativeMemory:

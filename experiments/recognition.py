@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 from scipy.stats import beta
 
 from aimem_marl.encoding import DEFAULT_CODE, AntigenCode, Representation
+from aimem_marl.io import atomic_open
 from controllers.memory import HeteroAssociativeMemory, MemoryConfig
 
 # The paper's success ratios (section 6, Figs. 8-9) by representation and flipped bits.
@@ -379,14 +379,8 @@ def plot_recognition(
         ax.legend(loc="upper right", fontsize=8, ncol=2)
         fig.tight_layout()
         fmt = path.suffix.lstrip(".") or "png"
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                fig.savefig(handle, format=fmt, dpi=120)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(path) as handle:
+            fig.savefig(handle, format=fmt, dpi=120)
     finally:
         plt.close(fig)
     return path

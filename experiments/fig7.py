@@ -1,0 +1,365 @@
+"""Primary vs secondary immune response (the paper's Figs. 6-7), measured over seeds.
+
+The paper's section 6 runs the joint team controller from the four cardinal starts: a
+*primary-response* episode with an empty memory (the idiotypic network learns, the memory
+stores the fulfilling behaviours), then a *secondary-response* episode with that memory.
+Fig. 7 shows one distance trace of each; Fig. 6 "some association rules" the primary response
+generated. This module repeats both over seeds and quantifies what the figures only show:
+
+* :func:`run_response_pair`: one primary episode from an empty memory, then one secondary
+  episode with the memory it built, both from the same start, one controller;
+* :func:`run_responses`: that for every start and seed, each pair with its own seed
+  (:func:`episode_seed`);
+* :func:`summarise_responses`: steps, distance increases (the oscillation), path length,
+  final distance and success of each response, with 95% confidence intervals over seeds,
+  and the paired difference secondary - primary;
+* :func:`rule_table`: the (antigen -> behaviour) associations the primary responses
+  memorised, with how often each was learned (Fig. 6);
+* :func:`plot_distance`: D against control step, one panel per start and one over all.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.stats import t as student_t
+
+from aimem_marl.behaviours import BEHAVIOUR_LABELS, BEHAVIOUR_NAMES
+from aimem_marl.encoding import (
+    DEFAULT_CODE,
+    TARGET_STATUS_MEANING,
+    TARGET_STATUS_NAMES,
+    TEAM_STATUS_NAMES,
+    Representation,
+)
+from controllers.teams import ImmuneConfig, JointTeamController
+from experiments.common import EpisodeResult, run_episode, save_figure
+from experiments.recognition import PatternPair, clopper_pearson
+
+STARTS: tuple[str, ...] = ("N", "E", "S", "W")
+RESPONSES: tuple[str, ...] = ("primary", "secondary")
+# Scalar episode metrics summarised with a t-interval; success is summarised as a proportion.
+METRICS: tuple[str, ...] = ("steps", "distance_increases", "path_length", "final_distance")
+SEEDS_PER_BASE = 1000
+
+
+def episode_seed(base_seed: int, seed_index: int, start_index: int) -> int:
+    """The seed of the ``seed_index``-th pair from start ``STARTS[start_index]``.
+
+    ``base_seed * 1000 + 4 * seed_index + start_index``: every pair has its own seed. The
+    geometry is rotation-symmetric, so one controller seed would give the same trajectory
+    from every start; distinct seeds make the four starts distinct samples.
+    """
+    if not 0 <= seed_index < SEEDS_PER_BASE // len(STARTS):
+        raise ValueError(
+            f"seed_index: expected 0..{SEEDS_PER_BASE // len(STARTS) - 1}, got {seed_index}"
+        )
+    return base_seed * SEEDS_PER_BASE + len(STARTS) * seed_index + start_index
+
+
+@dataclass
+class ResponsePair:
+    """A primary-response episode and the secondary-response episode that followed it."""
+
+    seed_index: int
+    start: str
+    seed: int
+    primary: EpisodeResult
+    secondary: EpisodeResult
+    rules: list[PatternPair] = field(default_factory=list)  # the memory after the primary
+
+
+def decode_antigen(antigen: np.ndarray, representation: Representation) -> tuple[int, int]:
+    """(team status, target status) of an antigen of :data:`DEFAULT_CODE`."""
+    table = DEFAULT_CODE.all_antigens(representation)
+    match = np.flatnonzero((table == np.asarray(antigen)).all(axis=1))
+    if match.size != 1:
+        raise ValueError(f"decode_antigen: {antigen!r} is not an antigen of the default code")
+    return divmod(int(match[0]), 4)
+
+
+def memory_rules(controller: JointTeamController) -> list[PatternPair]:
+    """The associations in a controller's memory, as (team, target, behaviour), stored order."""
+    representation = controller.memory.config.representation
+    rules = []
+    for antigen, behaviour in controller.memory.pairs:
+        team, target = decode_antigen(antigen, representation)
+        rules.append(PatternPair(team, target, int(behaviour)))
+    return rules
+
+
+def _episode(
+    env: Any, controller: JointTeamController, seed: int, start: str, record: bool
+) -> tuple[EpisodeResult, list[np.ndarray]]:
+    controller.reset()
+    sectors = [0] * len(TARGET_STATUS_NAMES)  # decisions taken with the target in each sector
+
+    def policy(observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> dict:
+        sectors[next(iter(infos.values()))["target_status"]] += 1
+        return controller(observations, infos)
+
+    result, frames = run_episode(
+        env, policy, seed=seed, options={"start": start}, record=record, on_step=controller.observe
+    )
+    counts = controller.counts()
+    result.extra.update(
+        memory_decisions=counts["memory"],
+        network_decisions=counts["network"],
+        memorized=counts["memorized"],
+        memory_size=controller.memory_size(),
+        **{f"decisions_{q}": n for q, n in zip(TARGET_STATUS_NAMES, sectors, strict=True)},
+    )
+    return result, frames
+
+
+def run_response_pair(
+    env: Any,
+    start: str,
+    seed: int,
+    seed_index: int = 0,
+    config: ImmuneConfig | None = None,
+    record: bool = False,
+) -> tuple[ResponsePair, list[np.ndarray], list[np.ndarray]]:
+    """A primary episode from an empty memory, then a secondary one with the memory it built.
+
+    One :class:`JointTeamController` (seeded with ``seed``) runs both; the env is reset with
+    ``seed`` and ``options={"start": start}`` each time. With ``record`` (the env must render
+    ``rgb_array``) the two episodes' frames are returned, otherwise empty lists.
+    """
+    controller = JointTeamController(env, config=config, seed=seed)
+    primary, primary_frames = _episode(env, controller, seed, start, record)
+    rules = memory_rules(controller)
+    secondary, secondary_frames = _episode(env, controller, seed, start, record)
+    pair = ResponsePair(seed_index, start, seed, primary, secondary, rules)
+    return pair, primary_frames, secondary_frames
+
+
+def run_responses(
+    env: Any,
+    seeds: int,
+    base_seed: int = 0,
+    config: ImmuneConfig | None = None,
+    record: tuple[int, str] | None = (0, "N"),
+    on_pair: Callable[[ResponsePair], None] | None = None,
+) -> tuple[list[ResponsePair], dict[str, list[np.ndarray]]]:
+    """Response pairs for ``seeds`` seeds x the four starts (seed index outer, start inner).
+
+    ``record = (seed_index, start)`` records that pair's two episodes; the frames come back
+    as ``{"primary": [...], "secondary": [...]}``. ``on_pair`` is called after each pair.
+    """
+    if seeds < 1:
+        raise ValueError(f"seeds: expected >= 1, got {seeds}")
+    pairs: list[ResponsePair] = []
+    frames: dict[str, list[np.ndarray]] = {"primary": [], "secondary": []}
+    for k in range(seeds):
+        for i, start in enumerate(STARTS):
+            recording = record == (k, start)
+            pair, primary_frames, secondary_frames = run_response_pair(
+                env, start, episode_seed(base_seed, k, i), k, config, recording
+            )
+            if recording:
+                frames = {"primary": primary_frames, "secondary": secondary_frames}
+            pairs.append(pair)
+            if on_pair is not None:
+                on_pair(pair)
+    return pairs, frames
+
+
+# --- statistics over seeds -----------------------------------------------------------------
+
+
+def t_interval(
+    values: Sequence[float], confidence: float = 0.95, lower: float | None = None
+) -> dict[str, Any]:
+    """Mean of ``values`` with its Student-t confidence interval (None when n < 2).
+
+    ``lower`` clips the interval at a bound the quantity cannot cross (0 for a count).
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or x.size == 0:
+        raise ValueError(f"t_interval: expected a non-empty 1-d sequence, got shape {x.shape}")
+    mean = float(x.mean())
+    if x.size < 2:
+        return {"mean": mean, "ci_low": None, "ci_high": None, "n": int(x.size)}
+    half = float(student_t.ppf(0.5 + confidence / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
+    low = mean - half if lower is None else max(lower, mean - half)
+    return {"mean": mean, "ci_low": low, "ci_high": mean + half, "n": int(x.size)}
+
+
+def proportion(successes: int, n: int) -> dict[str, Any]:
+    """A success ratio with its Clopper-Pearson 95% interval."""
+    lo, hi = clopper_pearson(successes, n)
+    return {"rate": successes / n, "successes": successes, "n": n, "ci_low": lo, "ci_high": hi}
+
+
+def _value(result: EpisodeResult, metric: str) -> float:
+    return float(getattr(result, metric))
+
+
+def _per_seed_means(pairs: Sequence[ResponsePair], fn: Callable[[ResponsePair], float]) -> list:
+    """The mean of ``fn`` over each seed's starts: one value per seed (the unit of the CIs)."""
+    by_seed: dict[int, list[float]] = {}
+    for pair in pairs:
+        by_seed.setdefault(pair.seed_index, []).append(fn(pair))
+    return [float(np.mean(v)) for _, v in sorted(by_seed.items())]
+
+
+def summarise_response(pairs: Sequence[ResponsePair], response: str) -> dict[str, Any]:
+    """One response's metrics over all pairs and by start.
+
+    Scalar metrics: the mean over episodes with a t-interval over seeds (each seed's value is
+    its mean over the starts it ran; by start, one episode per seed). Success and "D never
+    rose" (the paper's monotone secondary response): proportions of episodes with
+    Clopper-Pearson intervals.
+    """
+
+    def block(group: Sequence[ResponsePair]) -> dict[str, Any]:
+        results = [getattr(p, response) for p in group]
+        # Every metric is >= 0: the intervals are clipped there.
+        out: dict[str, Any] = {
+            m: t_interval(
+                _per_seed_means(group, lambda p, m=m: _value(getattr(p, response), m)), lower=0.0
+            )
+            for m in METRICS
+        }
+        out["memory_decisions"] = t_interval(
+            _per_seed_means(group, lambda p: getattr(p, response).extra["memory_decisions"]),
+            lower=0.0,
+        )
+        out["decisions_by_target_status"] = {
+            q: sum(r.extra[f"decisions_{q}"] for r in results) for q in TARGET_STATUS_NAMES
+        }
+        out["success"] = proportion(sum(r.success for r in results), len(results))
+        out["monotone"] = proportion(sum(r.distance_increases == 0 for r in results), len(results))
+        return out
+
+    summary = block(pairs)
+    summary["by_start"] = {
+        s: block([p for p in pairs if p.start == s])
+        for s in STARTS
+        if any(p.start == s for p in pairs)
+    }
+    return summary
+
+
+def summarise_difference(pairs: Sequence[ResponsePair]) -> dict[str, Any]:
+    """Paired difference secondary - primary of each scalar metric (t-interval over seeds)."""
+    return {
+        m: t_interval(
+            _per_seed_means(pairs, lambda p, m=m: _value(p.secondary, m) - _value(p.primary, m))
+        )
+        for m in METRICS
+    }
+
+
+def summarise_responses(pairs: Sequence[ResponsePair]) -> dict[str, Any]:
+    """``{"primary": ..., "secondary": ..., "difference": ..., "n_seeds", "n_episodes"}``."""
+    return {
+        "primary": summarise_response(pairs, "primary"),
+        "secondary": summarise_response(pairs, "secondary"),
+        "difference": summarise_difference(pairs),
+        "n_seeds": len({p.seed_index for p in pairs}),
+        "n_episodes_per_response": len(pairs),
+    }
+
+
+# --- the association rules (Fig. 6) ---------------------------------------------------------
+
+
+def rule_table(pairs: Sequence[ResponsePair]) -> list[dict[str, Any]]:
+    """Every association memorised by a primary response, with how often it was learned.
+
+    One row per (team status, target status, behaviour): ``count`` = primary episodes whose
+    memory held it at the end, ``fraction`` = count / episodes, ``starts`` = the starts it was
+    learned from. Sorted by count (descending), then team, target, behaviour.
+    """
+    counts: Counter[PatternPair] = Counter()
+    starts: dict[PatternPair, set[str]] = {}
+    for pair in pairs:
+        for rule in pair.rules:
+            counts[rule] += 1
+            starts.setdefault(rule, set()).add(pair.start)
+    rows = []
+    for rule, count in sorted(counts.items(), key=lambda kv: (-kv[1], *kv[0])):
+        target = TARGET_STATUS_NAMES[rule.target]
+        rows.append(
+            {
+                "team_status": TEAM_STATUS_NAMES[rule.team],
+                "target_status": target,
+                "target_meaning": TARGET_STATUS_MEANING[target],
+                "behaviour": BEHAVIOUR_LABELS[rule.behaviour],
+                "behaviour_name": BEHAVIOUR_NAMES[rule.behaviour],
+                "count": count,
+                "episodes": len(pairs),
+                "fraction": count / len(pairs),
+                "starts": "".join(s for s in STARTS if s in starts[rule]),
+            }
+        )
+    return rows
+
+
+def most_learned_patterns(pairs: Sequence[ResponsePair], p: int = 4) -> list[PatternPair]:
+    """The ``p`` associations learned most often, one per antigen (eq. 10's ``p = 4``).
+
+    Each antigen keeps its most often learned behaviour; antigens are ranked by that count,
+    ties broken by (team, target, behaviour) order, so the set is deterministic.
+    """
+    counts: Counter[PatternPair] = Counter(rule for pair in pairs for rule in pair.rules)
+    best: dict[tuple[int, int], tuple[int, PatternPair]] = {}
+    for rule, count in sorted(counts.items(), key=lambda kv: (-kv[1], *kv[0])):
+        best.setdefault((rule.team, rule.target), (count, rule))
+    ranked = sorted(best.values(), key=lambda cr: (-cr[0], *cr[1]))
+    return [rule for _, rule in ranked[:p]]
+
+
+# --- Fig. 7 ----------------------------------------------------------------------------------
+
+
+def _padded(traces: Sequence[Sequence[float]]) -> np.ndarray:
+    """Traces of unequal length as rows, each held at its last value (the team stays put)."""
+    length = max(len(t) for t in traces)
+    return np.array([list(t) + [t[-1]] * (length - len(t)) for t in traces], dtype=np.float64)
+
+
+def plot_distance(
+    pairs: Sequence[ResponsePair], path: str | os.PathLike[str], target_radius: float
+) -> None:
+    """D against control step, primary vs secondary: one panel per start and one over all.
+
+    Each panel shows the mean over seeds (bold) and the min-max envelope (band); a finished
+    episode's trace is held at its final distance. Written atomically.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = [(f"start {s}", [p for p in pairs if p.start == s]) for s in STARTS]
+    groups.append(("all starts", list(pairs)))
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.2), sharey=True)
+    colours = {"primary": "tab:red", "secondary": "tab:blue"}
+    for ax, (title, group) in zip(axes, groups, strict=True):
+        for response in RESPONSES:
+            traces = _padded([getattr(p, response).distances for p in group])
+            steps = np.arange(traces.shape[1])
+            ax.fill_between(
+                steps, traces.min(axis=0), traces.max(axis=0), color=colours[response], alpha=0.2
+            )
+            ax.plot(steps, traces.mean(axis=0), color=colours[response], lw=2, label=response)
+        ax.axhline(target_radius, color="grey", ls="--", lw=1, label="target radius")
+        ax.set_title(f"{title} (n={len(group)})")
+        ax.set_xlabel("control step")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("distance to target D (m)")
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle(
+        "Robot-team distance during primary and secondary responses (cf. paper Fig. 7): "
+        "mean over seeds, band = min-max"
+    )
+    fig.tight_layout()
+    save_figure(fig, path)

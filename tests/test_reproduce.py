@@ -1,0 +1,182 @@
+"""``aimem reproduce``: the paper's section 6 regenerated into a run folder."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers.memory import MemoryConfig
+from experiments import fig7, reproduce
+from experiments.recognition import PAPER_PATTERNS, build_memory
+
+EXPECTED_FILES = (
+    "metrics.json",
+    "REPORT.md",
+    "fig7_distance.png",
+    "fig8_binary.png",
+    "fig9_bipolar.png",
+    "rules.csv",
+    "episodes.csv",
+    "traces.csv",
+    "episode_primary.gif",
+    "episode_secondary.gif",
+)
+
+
+def _run_quick(out: Path, seed: int = 0) -> dict:
+    parser = argparse.ArgumentParser()
+    reproduce.add_arguments(parser)
+    args = parser.parse_args(["--out", str(out), "--quick", "--seed", str(seed)])
+    assert reproduce.main(args) == 0
+    return json.loads((out / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("reproduce")
+    return out, _run_quick(out)
+
+
+def _all_rates(block: dict) -> list[float]:
+    return [r for protocol in ("paper_protocol", "exhaustive") for r in block[protocol].values()]
+
+
+def test_quick_run_writes_every_file_of_the_run_folder(quick_run: tuple[Path, dict]) -> None:
+    out, _ = quick_run
+    for name in EXPECTED_FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for png in ("fig7_distance.png", "fig8_binary.png", "fig9_bipolar.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for gif in ("episode_primary.gif", "episode_secondary.gif"):
+        assert (out / gif).read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    report = (out / "REPORT.md").read_text()
+    for figure in ("fig7_distance.png", "fig8_binary.png", "fig9_bipolar.png"):
+        assert f"]({figure})" in report
+    for topic in ("Eq. 7", "Sample size", "Undefined geometry", "Undefined rules and patterns"):
+        assert topic in report
+
+
+def test_metrics_follow_the_documented_schema(quick_run: tuple[Path, dict]) -> None:
+    _, metrics = quick_run
+    assert {"fig7", "recognition", "paper", "config"} <= set(metrics)
+    assert {"primary", "secondary"} <= set(metrics["fig7"])
+    for response in ("primary", "secondary"):
+        block = metrics["fig7"][response]
+        for metric in ("steps", "distance_increases", "path_length"):
+            assert {"mean", "ci_low", "ci_high", "n"} <= set(block[metric])
+            assert block[metric]["ci_low"] <= block[metric]["mean"] <= block[metric]["ci_high"]
+        assert 0.0 <= block["success"]["rate"] <= 1.0
+    for rep in ("binary", "bipolar"):
+        for protocol in ("paper_protocol", "exhaustive"):
+            assert set(metrics["recognition"][rep][protocol]) == {"0", "1", "2"}
+        for k in ("0", "1", "2"):
+            entry = metrics["paper"][rep][k]
+            assert isinstance(entry["paper_inside_exhaustive_ci"], bool)
+            assert entry["paper_count"] == round(16 * entry["paper_rate"])
+    assert metrics["paper"]["bipolar"]["2"]["paper_rate"] == pytest.approx(0.6875)
+    assert metrics["config"]["seeds"] == reproduce.QUICK_SEEDS
+    assert metrics["config"]["quick"] is True
+
+
+def test_every_rate_is_a_fraction_in_the_unit_interval(quick_run: tuple[Path, dict]) -> None:
+    _, metrics = quick_run
+    rec = metrics["recognition"]
+    blocks = [rec["binary"], rec["bipolar"], *rec["variants"].values(), *rec["learned"].values()]
+    rates = [r for block in blocks for r in _all_rates(block)]
+    rates += [
+        r for sweep in rec["theta_sweep"].values() for lv in sweep.values() for r in lv.values()
+    ]
+    assert rates and all(0.0 <= r <= 1.0 for r in rates)
+    for block in blocks:
+        for protocol in ("paper_protocol", "exhaustive"):
+            for d in block["detail"][protocol].values():
+                assert d["correct"] + d["wrong"] + d["undecodable"] == pytest.approx(d["n"])
+                assert 0.0 <= d["ci_low"] <= d["rate"] <= d["ci_high"] <= 1.0
+
+
+def test_clean_input_recognition_is_complete(quick_run: tuple[Path, dict]) -> None:
+    _, metrics = quick_run
+    for rep in ("binary", "bipolar"):
+        assert metrics["recognition"][rep]["paper_protocol"]["0"] == 1.0
+        assert metrics["recognition"][rep]["exhaustive"]["0"] == 1.0
+        assert metrics["paper"][rep]["0"]["paper_inside_exhaustive_ci"] is True
+
+
+def test_secondary_response_rises_less_often_than_the_primary(
+    quick_run: tuple[Path, dict],
+) -> None:
+    _, metrics = quick_run
+    primary = metrics["fig7"]["primary"]["distance_increases"]["mean"]
+    secondary = metrics["fig7"]["secondary"]["distance_increases"]["mean"]
+    assert secondary < primary
+    assert metrics["fig7"]["difference"]["distance_increases"]["mean"] < 0
+
+
+def test_csv_files_hold_one_row_per_episode_and_rule(quick_run: tuple[Path, dict]) -> None:
+    out, metrics = quick_run
+    with open(out / "episodes.csv", newline="") as handle:
+        episodes = list(csv.DictReader(handle))
+    assert len(episodes) == 2 * 4 * reproduce.QUICK_SEEDS
+    assert {row["response"] for row in episodes} == {"primary", "secondary"}
+    with open(out / "rules.csv", newline="") as handle:
+        rules = list(csv.DictReader(handle))
+    assert len(rules) == len(metrics["rules"]) > 0
+    assert {row["behaviour"] for row in rules} <= {"A1", "A2", "A3", "A4"}
+
+
+def test_same_seed_gives_byte_identical_metrics(
+    quick_run: tuple[Path, dict], tmp_path: Path
+) -> None:
+    out, _ = quick_run
+    _run_quick(tmp_path)
+    assert (tmp_path / "metrics.json").read_bytes() == (out / "metrics.json").read_bytes()
+
+
+# --- the pieces --------------------------------------------------------------------------
+
+
+def test_episode_seeds_are_distinct_across_starts_and_seeds() -> None:
+    seeds = {fig7.episode_seed(3, k, i) for k in range(250) for i in range(4)}
+    assert len(seeds) == 1000
+    assert fig7.episode_seed(0, 0, 0) == 0 and fig7.episode_seed(1, 2, 3) == 1011
+    with pytest.raises(ValueError, match="seed_index"):
+        fig7.episode_seed(0, 250, 0)
+
+
+def test_t_interval_covers_the_mean_and_clips_at_the_lower_bound() -> None:
+    block = fig7.t_interval([1.0, 2.0, 3.0])
+    assert block["mean"] == 2.0 and block["n"] == 3
+    assert block["ci_low"] == pytest.approx(2.0 - 4.302653 / math.sqrt(3), rel=1e-6)
+    assert fig7.t_interval([0.0, 0.0, 1.0], lower=0.0)["ci_low"] == 0.0
+    assert fig7.t_interval([5.0])["ci_low"] is None
+
+
+def test_count_distribution_is_a_probability_distribution_matching_the_exact_rate() -> None:
+    memory, X, behaviours = build_memory(MemoryConfig(), PAPER_PATTERNS)  # noqa: N806
+    distribution = reproduce.count_distribution(memory, X, behaviours, n_flips=1)
+    assert distribution.shape == (17,)
+    assert distribution.sum() == pytest.approx(1.0)
+    # Mean count = 16 x the exhaustive rate (bipolar, 1 bit: 24/32).
+    assert (np.arange(17) * distribution).sum() == pytest.approx(16 * 0.75)
+
+
+def test_most_learned_patterns_keep_one_behaviour_per_antigen() -> None:
+    from experiments.common import EpisodeResult
+    from experiments.recognition import PatternPair
+
+    dummy = EpisodeResult(True, False, False, 1, 0.0, 0.0, 0, 0.0, "N")
+    rules = [
+        [PatternPair(0, 1, 0), PatternPair(1, 0, 2)],
+        [PatternPair(0, 1, 0), PatternPair(1, 0, 1)],
+        [PatternPair(0, 1, 0), PatternPair(1, 0, 2), PatternPair(2, 2, 3)],
+    ]
+    pairs = [fig7.ResponsePair(k, "N", k, dummy, dummy, r) for k, r in enumerate(rules)]
+    learned = fig7.most_learned_patterns(pairs, p=4)
+    assert learned == [PatternPair(0, 1, 0), PatternPair(1, 0, 2), PatternPair(2, 2, 3)]
+    assert len({(p.team, p.target) for p in learned}) == len(learned)
