@@ -331,8 +331,9 @@ def plot_distance(
 ) -> None:
     """D against control step, primary vs secondary: one panel per start and one over all.
 
-    Each panel shows the mean over seeds (bold) and the min-max envelope (band); a finished
-    episode's trace is held at its final distance. Written atomically.
+    Each panel shows the mean over seeds (bold), the min-max envelope (band) and, per start,
+    the first seed's episode (dotted); a finished episode's trace is held at its final
+    distance. Written atomically.
     """
     import matplotlib
 
@@ -351,6 +352,18 @@ def plot_distance(
                 steps, traces.min(axis=0), traces.max(axis=0), color=colours[response], alpha=0.2
             )
             ax.plot(steps, traces.mean(axis=0), color=colours[response], lw=2, label=response)
+            if title != "all starts":
+                # One episode as it ran (seed index 0, the GIFs' for start N): the mean hides
+                # the primary response's oscillation, a single trace shows it.
+                example = getattr(group[0], response).distances
+                ax.plot(
+                    np.arange(len(example)),
+                    example,
+                    color=colours[response],
+                    lw=0.8,
+                    ls=":",
+                    label=f"{response}, one episode",
+                )
         ax.axhline(target_radius, color="grey", ls="--", lw=1, label="target radius")
         ax.set_title(f"{title} (n={len(group)})")
         ax.set_xlabel("control step")
@@ -359,7 +372,7 @@ def plot_distance(
     axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(
         "Robot-team distance during primary and secondary responses (cf. paper Fig. 7): "
-        "mean over seeds, band = min-max"
+        "mean over seeds, band = min-max, dotted = one episode"
     )
     fig.tight_layout()
     save_figure(fig, path)
