@@ -46,6 +46,7 @@ SOURCES: tuple[str, ...] = ("memory", "network")
 # by ~1e-4 m), not a step away from the target.
 DISTANCE_JITTER = 1e-3
 MEMORY_MODES: tuple[str, ...] = ("shared", "private")
+SEEDINGS: tuple[str, ...] = ("independent", "common")
 
 
 @dataclass(frozen=True)
@@ -358,6 +359,11 @@ class PerRobotController(_ImmuneController):
     robot's experience is recalled for the other; ``"private"`` gives each its own. With
     ``config.coupling > 0`` each robot's concentrations stimulate the same antibody and
     suppress the others in its partner (eq. 7's inter-B-cell terms, :func:`coupling_rate`).
+
+    ``seeding="independent"`` (default) gives each robot's network its own generator, so two
+    robots meeting an unknown antigen break the tie among behaviours independently and often
+    disagree, which the rod punishes. ``"common"`` gives both the same seed: identical
+    controllers with common randomness, which agree as long as their experience does.
     """
 
     def __init__(
@@ -366,15 +372,19 @@ class PerRobotController(_ImmuneController):
         config: ImmuneConfig | None = None,
         seed: int = 0,
         memory: str = "shared",
+        seeding: str = "independent",
     ) -> None:
         super().__init__(env, config, seed)
         if memory not in MEMORY_MODES:
             raise ValueError(f"memory: expected one of {MEMORY_MODES}, got {memory!r}")
+        if seeding not in SEEDINGS:
+            raise ValueError(f"seeding: expected one of {SEEDINGS}, got {seeding!r}")
         self.memory_mode = memory
+        self.seeding = seeding
         shared = HeteroAssociativeMemory(self.config.memory)
         self.cells = [
             self._cell(
-                self.seed * 2 + i,
+                self.seed * 2 + (i if seeding == "independent" else 0),
                 shared if memory == "shared" else HeteroAssociativeMemory(self.config.memory),
             )
             for i in range(len(self.agents))

@@ -181,3 +181,23 @@ def test_algorithm_loop_matches_the_episode_runner():
     result, _ = run_episode(env, b, seed=2, on_step=b.observe)
     assert [info["distance"] for info in trace] == result.distances
     assert trace[-1]["success"] and len(a.memory) == len(b.memory) > 0
+
+
+def test_common_seeding_makes_identical_robots_agree_and_independent_ones_diverge():
+    env = aimem_marl.parallel_env(start="N")
+    common = PerRobotController(env, seed=0, memory="private", seeding="common")
+    common.reset()
+    disagreements = []
+
+    def record(actions, rewards, infos):
+        disagreements.append(actions["robot_0"] != actions["robot_1"])
+        common.observe(actions, rewards, infos)
+
+    result, _ = run_episode(env, common, seed=0, on_step=record)
+    assert result.success and not any(disagreements)
+    independent = PerRobotController(env, seed=0, memory="private")
+    independent.reset()
+    result, _ = run_episode(env, independent, seed=0, on_step=independent.observe)
+    assert result.rod_dropped
+    with pytest.raises(ValueError, match="seeding"):
+        PerRobotController(env, seeding="shared")
