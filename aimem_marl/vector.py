@@ -17,7 +17,7 @@ observations        ``(N, A, 15)`` float32             each robot's observation 
 ``state()``         ``(N, 23)`` float32                the global state of each world
 actions             ``(N, A)`` int (discrete) or       one behaviour / wheel-speed pair per robot
                     ``(N, A, 2)`` float (continuous)
-rewards             ``(N, A)`` float32                 the team reward (the same for both robots)
+rewards             ``(N, A)`` float64                 the team reward (the same for both robots)
 terminations        ``(N,)`` bool                      success, rod dropped or hazard
 truncations         ``(N,)`` bool                      ``max_cycles`` reached, never with a
                                                        termination
@@ -142,7 +142,7 @@ class RodBearingVecEnv:
         actions = self._check_actions(actions)
         n, a = self.num_envs, self.n_agents
         observations = np.empty((n, a, self.obs_dim), dtype=np.float32)
-        rewards = np.empty((n, a), dtype=np.float32)
+        rewards = np.empty((n, a), dtype=np.float64)
         terminations = np.zeros(n, dtype=bool)
         truncations = np.zeros(n, dtype=bool)
         team_infos = []

@@ -1,4 +1,4 @@
-"""Reference policies: ``random`` (the floor) and ``oracle`` (a scripted team that knows the geometry).
+"""Reference policies: ``random`` (the floor) and ``oracle`` (a scripted team that knows geometry).
 
 Both take the parallel env's observations and infos and return an action dict, like every
 controller in this package (``reset()`` at each episode start, ``controller(observations,
@@ -161,7 +161,9 @@ class OracleController:
         return (FORWARD if j2 == 0 else BACKWARD), int(cost[best])
 
     # ----------------------------------------------------------- continuous
-    def _wheel_speeds(self, observations: dict[str, np.ndarray], bearing: float) -> dict[str, np.ndarray]:
+    def _wheel_speeds(
+        self, observations: dict[str, np.ndarray], bearing: float
+    ) -> dict[str, np.ndarray]:
         """The same wheel speeds for both robots: the team moves as one differential-drive body.
 
         Turn towards the target (or its reverse, whichever is nearer) as fast as the wheels

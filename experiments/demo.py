@@ -30,6 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="shared",
         help="per-robot controller: one memory for both robots, or one each",
     )
+    parser.add_argument(
+        "--seeding",
+        choices=("independent", "common"),
+        default="independent",
+        help="per-robot controller: each robot's network its own generator, or one seed for both",
+    )
     parser.add_argument("--start", default="N", help="N, E, S, W, cardinal or random")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-cycles", type=int, default=300)
@@ -60,7 +66,7 @@ def main(args: argparse.Namespace) -> int:
     if args.controller == "joint":
         policy: Any = JointTeamController(env, seed=args.seed)
     elif args.controller == "per-robot":
-        policy = PerRobotController(env, seed=args.seed, memory=args.memory)
+        policy = PerRobotController(env, seed=args.seed, memory=args.memory, seeding=args.seeding)
     elif args.controller == "oracle":
         policy = OracleController(env)
     else:
