@@ -7,6 +7,7 @@ like with like on whatever machine runs it.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import time
 from collections.abc import Callable
@@ -70,6 +71,28 @@ def raw_pymunk_rate(steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def vector_env_rate(steps: int, seed: int, num_envs: int) -> float:
+    """env-steps/s of the batched env (:mod:`aimem_marl.vector`), ``num_envs`` worlds, autoreset.
+
+    Both robots of a world run the same random behaviour, as in :func:`env_rate`; every world
+    step counts (``steps`` in all, rounded to whole batches).
+    """
+    from aimem_marl.vector import RodBearingVecEnv
+
+    vec = RodBearingVecEnv(num_envs, start="random", max_cycles=10**9)
+    vec.reset(seed=seed)
+    batches = max(1, steps // num_envs)
+    actions = np.random.default_rng(seed).integers(0, 4, (batches, num_envs, 1)).repeat(2, axis=2)
+    start = time.perf_counter()
+    for batch in actions:
+        vec.step(batch)
+    return batches * num_envs / (time.perf_counter() - start)
+
+
+for _n in (1, 16, 64):
+    EXTRA_BENCHMARKS[f"batched env, N={_n}"] = functools.partial(vector_env_rate, num_envs=_n)
+
+
 def mpe2_rate(steps: int, seed: int) -> float | None:
     """steps/s of mpe2's simple_spread_v3 (3 agents), or None where mpe2 is not installed."""
     if importlib.util.find_spec("mpe2") is None:
@@ -110,5 +133,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"mpe2 simple_spread_v3       : {mpe:10.0f} steps/s")
         print(f"RodBearing-v0 / simple_spread: {env / mpe:9.2f} x   (target >= 1.5)")
     for name, fn in EXTRA_BENCHMARKS.items():
-        print(f"{name:28s}: {fn(args.steps, args.seed):10.0f} env-steps/s")
+        rate = _best(lambda fn=fn: fn(args.steps, args.seed), args.repeats)
+        print(f"{name:28s}: {rate:10.0f} env-steps/s ({rate / env:4.2f} x the single env)")
     return 0

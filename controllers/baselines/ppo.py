@@ -1,0 +1,749 @@
+"""IPPO and MAPPO on the rod-bearing problem, in one file (the manner of CleanRL's ``ppo.py``).
+
+Read it top to bottom: the arguments (:class:`Args`, MAPPO's defaults), the networks
+(:class:`Actor`, :class:`Critic`), value normalisation (:class:`ValueNorm`), advantages
+(:func:`compute_gae`), then :func:`train`, whose loop is marked in phases: ROLLOUT, ADVANTAGE,
+UPDATE, LOGGING. :func:`load_policy` turns a checkpoint into a controller for evaluation.
+
+* **MAPPO** (Yu et al., NeurIPS 2022 D&B, arXiv 2103.01955): a centralised critic on the
+  env's global state (``state()``, 23 values) joined to a one-hot agent id.
+* **IPPO**: the same, with a local critic on the agent's own observation and id.
+
+Both share one actor (and one critic) between the two robots, told apart by the agent id;
+normalise values with running statistics; use GAE, the clipped surrogate, a clipped Huber
+value loss and gradient clipping, with the MAPPO paper's defaults (lr 5e-4, Adam eps 1e-5,
+15 epochs, one minibatch, clip 0.2, entropy 0.01, value coefficient 1, Huber delta 10, max
+grad norm 10, gamma 0.99, lambda 0.95, hidden 64, feature normalisation). Two departures:
+MLP networks instead of the paper's recurrent ones (the observation is a complete pose), and
+the value normaliser is updated once per rollout rather than once per minibatch.
+
+**The curriculum.** Trained in the default world from the first step, both algorithms settle
+within ~100k frames into a safe convention that never reaches the target: the robots
+dither (forward/backward in turn, or one forward while the other backs) so that the rod is
+never dropped, at a return of about -3 per episode against -10 for a drop, and the entropy
+collapses before the coordinated turn-then-drive sequence is found (0% success after 1M
+frames, measured). Exploring a sequence that needs both robots to pick the same behaviour step
+after step is what independent sampling makes hard. So the first ``curriculum_steps`` frames
+(default 100k) are trained with a rod that is never dropped (``grip_time = 1e9``): the robots
+learn to turn to the target and drive, then in the default world they learn to do it in
+step. Same networks, optimiser and hyperparameters throughout; the curve logs the phase.
+
+What CleanRL's PettingZoo PPO gets wrong and this file does not: a *truncated* episode
+(``max_cycles``) is bootstrapped with the critic's value of its final observation/state
+(handed back by the batched env's autoreset), a *terminated* one with zero; and finished
+episodes are logged (return, success, length).
+
+Actions: ``discrete`` (the paper's four behaviours, a categorical policy) or ``continuous``
+(wheel speeds, a Gaussian policy with a learned state-independent log std; samples are
+clipped to ``[-1, 1]`` and scaled by ``max_wheel_speed`` for the env, the log-probability is
+that of the unclipped sample).
+
+Frames: one env step moves both robots; "frames" below are env steps (``agent steps`` are
+twice that).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Categorical, Normal
+from tqdm import tqdm
+
+from aimem_marl.config import RodBearingConfig
+from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
+from aimem_marl.vector import RodBearingVecEnv
+
+ALGOS: tuple[str, ...] = ("mappo", "ippo")
+CHECKPOINT_FORMAT = "aimem-ppo-v1"
+CURVE_FIELDS: tuple[str, ...] = (
+    "iteration",
+    "phase",
+    "env_steps",
+    "wall_time_s",
+    "episodes",
+    "episode_return",
+    "success_rate",
+    "episode_length",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "frames_per_s",
+)
+
+
+# ================================================================ ARGUMENTS
+@dataclass(frozen=True)
+class Args:
+    """Everything one training run depends on (saved next to its results)."""
+
+    algo: str = "mappo"
+    """``mappo`` (centralised critic on the global state) or ``ippo`` (local critic)."""
+    seed: int = 0
+    total_steps: int = 1_000_000
+    """Env steps (frames) to train for, curriculum included; rounded up to whole iterations."""
+    num_envs: int = 16
+    """Worlds stepped together (:class:`aimem_marl.vector.RodBearingVecEnv`)."""
+    num_steps: int = 128
+    """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples."""
+    env: dict[str, Any] = field(default_factory=dict)
+    """Fields of :class:`RodBearingConfig` (``start``, ``action_type``, ``max_cycles``, ...)."""
+    curriculum_steps: int = 100_000
+    """Env steps trained first in a forgiving world (``env`` updated by ``curriculum_env``);
+    0 trains in ``env`` from the start (see the module docstring for why the default is not)."""
+    curriculum_env: dict[str, Any] = field(default_factory=lambda: {"grip_time": 1e9})
+    """What the forgiving world changes; by default a rod that is never dropped."""
+    lr: float = 5e-4
+    adam_eps: float = 1e-5
+    update_epochs: int = 15
+    num_minibatches: int = 1
+    clip_coef: float = 0.2
+    """Clip of the policy ratio and of the value change (MAPPO's value clipping)."""
+    ent_coef: float = 0.01
+    vf_coef: float = 1.0
+    huber_delta: float = 10.0
+    max_grad_norm: float = 10.0
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    hidden: int = 64
+    value_norm: bool = True
+    feature_norm: bool = True
+    """LayerNorm on the networks' inputs (MAPPO's ``use_feature_normalization``)."""
+    log_std_init: float = -0.5
+    """Initial log std of the Gaussian policy (continuous actions), in units of max speed."""
+    torch_threads: int = 1
+    checkpoint_every: int = 50
+    """Iterations between checkpoints (0: only the final one)."""
+
+    def __post_init__(self) -> None:
+        def require(ok: bool, name: str, expected: str) -> None:
+            if not ok:
+                raise ValueError(f"Args.{name}: expected {expected}, got {getattr(self, name)!r}")
+
+        def integer(name: str, low: int) -> None:
+            value = getattr(self, name)
+            ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
+            require(ok, name, f"an integer >= {low}")
+
+        def number(name: str, low: float, high: float = math.inf, open_low: bool = False) -> None:
+            value = getattr(self, name)
+            ok = (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+            )
+            ok = ok and (value > low if open_low else value >= low) and value <= high
+            bracket = "(" if open_low else "["
+            require(ok, name, f"a finite number in {bracket}{low}, {high}]")
+
+        require(self.algo in ALGOS, "algo", f"one of {ALGOS}")
+        integer("seed", 0)
+        for name in ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches"):
+            integer(name, 1)
+        integer("hidden", 1)
+        integer("torch_threads", 1)
+        integer("checkpoint_every", 0)
+        integer("curriculum_steps", 0)
+        for name in ("env", "curriculum_env"):
+            value = getattr(self, name)
+            ok = isinstance(value, dict) and all(isinstance(k, str) for k in value)
+            require(ok, name, "a dict of RodBearingConfig fields")
+        number("lr", 0.0, open_low=True)
+        number("adam_eps", 0.0, open_low=True)
+        number("clip_coef", 0.0, open_low=True)
+        number("ent_coef", 0.0)
+        number("vf_coef", 0.0)
+        number("huber_delta", 0.0, open_low=True)
+        number("max_grad_norm", 0.0, open_low=True)
+        number("gamma", 0.0, 1.0)
+        number("gae_lambda", 0.0, 1.0)
+        number("log_std_init", -10.0, 2.0)
+        require(isinstance(self.value_norm, bool), "value_norm", "a bool")
+        require(isinstance(self.feature_norm, bool), "feature_norm", "a bool")
+        samples = self.num_envs * self.num_steps * len(AGENTS)
+        require(
+            samples % self.num_minibatches == 0,
+            "num_minibatches",
+            f"a divisor of the batch size num_envs * num_steps * 2 = {samples}",
+        )
+        self.env_config()  # names a bad env field
+        curriculum = self.curriculum_config()
+        require(
+            curriculum.action_type == self.env_config().action_type,
+            "curriculum_env",
+            "the same action_type as env",
+        )
+
+    def env_config(self) -> RodBearingConfig:
+        """The world trained in (after any curriculum) and evaluated in."""
+        return RodBearingConfig.from_kwargs(**self.env)
+
+    def curriculum_config(self) -> RodBearingConfig:
+        """The forgiving world of the first ``curriculum_steps``."""
+        return RodBearingConfig.from_kwargs(**{**self.env, **self.curriculum_env})
+
+    @property
+    def iterations(self) -> int:
+        return math.ceil(self.total_steps / (self.num_envs * self.num_steps))
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Args:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+# ================================================================= NETWORKS
+def layer(n_in: int, n_out: int, gain: float) -> nn.Linear:
+    """A linear layer with orthogonal weights of ``gain`` and zero bias (MAPPO's init)."""
+    linear = nn.Linear(n_in, n_out)
+    nn.init.orthogonal_(linear.weight, gain)
+    nn.init.zeros_(linear.bias)
+    return linear
+
+
+def mlp(n_in: int, hidden: int, feature_norm: bool) -> nn.Sequential:
+    relu_gain = nn.init.calculate_gain("relu")
+    norm: nn.Module = nn.LayerNorm(n_in) if feature_norm else nn.Identity()
+    return nn.Sequential(
+        norm, layer(n_in, hidden, relu_gain), nn.ReLU(), layer(hidden, hidden, relu_gain), nn.ReLU()
+    )
+
+
+class Actor(nn.Module):
+    """The shared policy: observation + one-hot agent id -> action distribution."""
+
+    def __init__(
+        self,
+        n_in: int,
+        hidden: int,
+        feature_norm: bool,
+        discrete: bool,
+        n_out: int,
+        log_std_init: float,
+    ) -> None:
+        super().__init__()
+        self.discrete = discrete
+        self.body = mlp(n_in, hidden, feature_norm)
+        self.head = layer(hidden, n_out, 0.01)
+        if not discrete:
+            self.log_std = nn.Parameter(torch.full((n_out,), float(log_std_init)))
+
+    def distribution(self, x: torch.Tensor) -> Categorical | Normal:
+        out = self.head(self.body(x))
+        if self.discrete:
+            return Categorical(logits=out)
+        return Normal(out, self.log_std.exp().expand_as(out))
+
+    def log_prob_entropy(
+        self, x: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Log-probability of ``action`` and the policy's entropy, per sample."""
+        if self.discrete:
+            # The categorical by hand: torch.distributions costs more than the network here.
+            log_p = torch.log_softmax(self.head(self.body(x)), dim=-1)
+            taken = log_p.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
+            return taken, -(log_p.exp() * log_p).sum(-1)
+        dist = self.distribution(x)
+        return dist.log_prob(action).sum(-1), dist.entropy().sum(-1)
+
+    def act(
+        self, x: torch.Tensor, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(action, log-probability)``; deterministic: the mode (argmax or mean)."""
+        if self.discrete:
+            log_p = torch.log_softmax(self.head(self.body(x)), dim=-1)
+            if deterministic:
+                action = log_p.argmax(-1)
+            else:
+                flat = torch.multinomial(log_p.exp().reshape(-1, log_p.shape[-1]), 1)
+                action = flat.reshape(log_p.shape[:-1])
+            return action, log_p.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        dist = self.distribution(x)
+        action = dist.mean if deterministic else dist.sample()
+        return action, dist.log_prob(action).sum(-1)
+
+
+class Critic(nn.Module):
+    """The shared value function, in normalised units (see :class:`ValueNorm`)."""
+
+    def __init__(self, n_in: int, hidden: int, feature_norm: bool) -> None:
+        super().__init__()
+        self.body = mlp(n_in, hidden, feature_norm)
+        self.head = layer(hidden, 1, 1.0)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.body(x)).squeeze(-1)
+
+
+class ValueNorm(nn.Module):
+    """Running mean and variance of the value targets, debiased (MAPPO's ``ValueNorm``).
+
+    After each batch ``x``: ``m <- beta m + (1 - beta) mean(x)``, ``s <- beta s + (1 - beta)
+    mean(x^2)``, ``w <- beta w + (1 - beta)``; the statistics are ``mu = m / w`` and
+    ``var = max(s / w - mu^2, 1e-2)``. The critic learns ``(G - mu) / sqrt(var)``.
+    """
+
+    def __init__(self, beta: float = 0.99999, epsilon: float = 1e-5) -> None:
+        super().__init__()
+        self.beta = beta
+        self.epsilon = epsilon
+        self.register_buffer("running_mean", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("running_mean_sq", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("debiasing_term", torch.zeros((), dtype=torch.float64))
+
+    def stats(self) -> tuple[torch.Tensor, torch.Tensor]:
+        weight = self.debiasing_term.clamp(min=self.epsilon)
+        mean = self.running_mean / weight
+        mean_sq = self.running_mean_sq / weight
+        return mean, (mean_sq - mean**2).clamp(min=1e-2)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.detach().to(torch.float64)
+        self.running_mean.mul_(self.beta).add_((1 - self.beta) * x.mean())
+        self.running_mean_sq.mul_(self.beta).add_((1 - self.beta) * (x**2).mean())
+        self.debiasing_term.mul_(self.beta).add_(1 - self.beta)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        mean, var = self.stats()
+        return ((x.to(torch.float64) - mean) / var.sqrt()).to(x.dtype)
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        mean, var = self.stats()
+        return (x.to(torch.float64) * var.sqrt() + mean).to(x.dtype)
+
+
+# =============================================================== ADVANTAGES
+def compute_gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    next_values: torch.Tensor,
+    terminated: torch.Tensor,
+    dones: torch.Tensor,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimation over a rollout; returns ``(advantages, returns)``.
+
+    All arguments have the time axis first. ``values[t] = V(s_t)``; ``next_values[t]`` is the
+    value of the state that step ``t`` led to *in the same episode*: ``V(s_{t+1})`` normally,
+    the value of the final observation when the episode was truncated there (the env has
+    already reset). ``terminated[t]`` zeroes the bootstrap (a true end: no future reward);
+    ``dones[t]`` (terminated or truncated) stops the advantage from flowing back across an
+    episode boundary:
+
+    ``delta_t = r_t + gamma (1 - terminated_t) next_values_t - values_t``,
+    ``A_t = delta_t + gamma lambda (1 - dones_t) A_{t+1}``, ``returns = A + values``.
+    """
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    not_terminated = 1.0 - terminated.to(rewards.dtype)
+    not_done = 1.0 - dones.to(rewards.dtype)
+    for t in reversed(range(rewards.shape[0])):
+        delta = rewards[t] + gamma * not_terminated[t] * next_values[t] - values[t]
+        last = delta + gamma * gae_lambda * not_done[t] * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+def huber(error: torch.Tensor, delta: float) -> torch.Tensor:
+    """Elementwise Huber loss: quadratic within ``delta``, linear outside."""
+    absolute = error.abs()
+    return torch.where(absolute <= delta, 0.5 * error**2, delta * (absolute - 0.5 * delta))
+
+
+# ================================================================ THE AGENT
+@dataclass
+class Networks:
+    actor: Actor
+    critic: Critic
+    value_norm: ValueNorm
+
+
+def build_networks(args: Args) -> Networks:
+    cfg = args.env_config()
+    n_agents = len(AGENTS)
+    discrete = cfg.action_type == "discrete"
+    n_actions = 4 if discrete else 2
+    actor = Actor(
+        OBS_DIM + n_agents, args.hidden, args.feature_norm, discrete, n_actions, args.log_std_init
+    )
+    critic_in = (STATE_DIM if args.algo == "mappo" else OBS_DIM) + n_agents
+    critic = Critic(critic_in, args.hidden, args.feature_norm)
+    return Networks(actor, critic, ValueNorm())
+
+
+def with_agent_id(x: np.ndarray) -> np.ndarray:
+    """Join a one-hot agent id to per-agent inputs ``(..., A, D)`` -> ``(..., A, D + A)``."""
+    n_agents = x.shape[-2]
+    ids = np.broadcast_to(np.eye(n_agents, dtype=np.float32), (*x.shape[:-1], n_agents))
+    return np.concatenate([x.astype(np.float32, copy=False), ids], axis=-1)
+
+
+def critic_inputs(algo: str, observations: np.ndarray, states: np.ndarray | None) -> np.ndarray:
+    """MAPPO: the global state per agent, with its id; IPPO: the agent's own observation."""
+    if algo == "mappo":
+        assert states is not None, "MAPPO's critic needs the global state"
+        n_agents = observations.shape[-2]
+        per_agent = np.repeat(states[..., None, :], n_agents, axis=-2)
+        return with_agent_id(per_agent)
+    return with_agent_id(observations)
+
+
+def env_actions(actions: np.ndarray, discrete: bool, max_wheel_speed: float) -> np.ndarray:
+    """What the env is sent: behaviours as ints, or Gaussian samples clipped and scaled to m/s."""
+    if discrete:
+        return actions.astype(np.int64)
+    return (np.clip(actions, -1.0, 1.0) * max_wheel_speed).astype(np.float32)
+
+
+# ============================================================== CHECKPOINTS
+def save_checkpoint(
+    path: str | os.PathLike[str], args: Args, nets: Networks, env_steps: int
+) -> Path:
+    """``state_dict``s and plain values only (loadable with ``weights_only=True``), atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "args": args.to_dict(),
+        "env_config": args.env_config().to_dict(),
+        "env_steps": int(env_steps),
+        "actor": nets.actor.state_dict(),
+        "critic": nets.critic.state_dict(),
+        "value_norm": nets.value_norm.state_dict(),
+    }
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> tuple[Args, Networks, int]:
+    """``(args, networks, env_steps)`` of a checkpoint written by :func:`save_checkpoint`."""
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not an {CHECKPOINT_FORMAT} checkpoint")
+    args = Args.from_dict(payload["args"])
+    nets = build_networks(args)
+    nets.actor.load_state_dict(payload["actor"])
+    nets.critic.load_state_dict(payload["critic"])
+    nets.value_norm.load_state_dict(payload["value_norm"])
+    return args, nets, int(payload["env_steps"])
+
+
+class PPOController:
+    """A trained actor as a controller: ``reset()``, ``controller(observations, infos) -> actions``.
+
+    ``deterministic`` (default) takes the policy's mode: argmax behaviour / mean wheel speeds.
+    """
+
+    def __init__(self, args: Args, actor: Actor, deterministic: bool = True, seed: int = 0) -> None:
+        self.args = args
+        self.actor = actor.eval()
+        self.deterministic = deterministic
+        cfg = args.env_config()
+        self.discrete = cfg.action_type == "discrete"
+        self.max_wheel_speed = cfg.max_wheel_speed
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def reset(self) -> None:
+        """No episode state (the actor is a feed-forward network)."""
+
+    @torch.no_grad()
+    def __call__(
+        self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, Any]:
+        obs = np.stack([observations[agent] for agent in AGENTS])
+        x = torch.from_numpy(with_agent_id(obs))
+        if self.deterministic:
+            action, _ = self.actor.act(x, deterministic=True)
+        else:
+            dist = self.actor.distribution(x)
+            if self.discrete:
+                action = torch.multinomial(dist.probs, 1, generator=self.generator).squeeze(-1)
+            else:
+                noise = torch.randn(dist.mean.shape, generator=self.generator)
+                action = dist.mean + dist.stddev * noise
+        sent = env_actions(action.numpy(), self.discrete, self.max_wheel_speed)
+        if self.discrete:
+            return {agent: int(sent[i]) for i, agent in enumerate(AGENTS)}
+        return {agent: sent[i] for i, agent in enumerate(AGENTS)}
+
+
+def load_policy(
+    path: str | os.PathLike[str], deterministic: bool = True, seed: int = 0
+) -> PPOController:
+    """The controller of a checkpoint (see :class:`PPOController`)."""
+    args, nets, _ = load_checkpoint(path)
+    return PPOController(args, nets.actor, deterministic=deterministic, seed=seed)
+
+
+# ==================================================================== TRAIN
+@dataclass
+class TrainResult:
+    curve: list[dict[str, Any]]
+    env_steps: int
+    wall_time_s: float
+    frames_per_s: float
+    checkpoint: Path | None
+
+
+def write_curve(path: str | os.PathLike[str], rows: list[dict[str, Any]]) -> Path:
+    """The learning curve as CSV (atomically: a temporary file, then a rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=CURVE_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+    return path
+
+
+def train(
+    args: Args,
+    out_dir: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+    on_log: Callable[[dict[str, Any]], None] | None = None,
+) -> TrainResult:
+    """Train ``args.algo``; with ``out_dir``, write ``curve.csv`` and ``checkpoints/*.pt`` there.
+
+    ``on_log(row)`` is called after every iteration with that iteration's curve row
+    (:data:`CURVE_FIELDS`). Same ``args`` (seed included), same curve, wall time aside.
+    """
+    torch.set_num_threads(args.torch_threads)
+    torch.manual_seed(args.seed)
+    # Argument checks in every distribution call cost ~10% of the rollout; inputs are ours.
+    torch.distributions.Distribution.set_default_validate_args(False)
+    out = Path(out_dir) if out_dir is not None else None
+    cfg = args.env_config()
+    discrete = cfg.action_type == "discrete"
+    n_envs, n_steps, n_agents = args.num_envs, args.num_steps, len(AGENTS)
+    mappo = args.algo == "mappo"
+
+    nets = build_networks(args)
+    actor, critic, value_norm = nets.actor, nets.critic, nets.value_norm
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=args.lr, eps=args.adam_eps)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=args.lr, eps=args.adam_eps)
+
+    # Rollout storage, time first: (T, N, A, ...).
+    actor_in_dim = OBS_DIM + n_agents
+    critic_in_dim = (STATE_DIM if mappo else OBS_DIM) + n_agents
+    action_shape = () if discrete else (2,)
+    buf_actor_in = torch.zeros((n_steps, n_envs, n_agents, actor_in_dim))
+    buf_critic_in = torch.zeros((n_steps, n_envs, n_agents, critic_in_dim))
+    buf_actions = torch.zeros((n_steps, n_envs, n_agents, *action_shape))
+    buf_logprobs = torch.zeros((n_steps, n_envs, n_agents))
+    buf_values = torch.zeros((n_steps, n_envs, n_agents))  # normalised, as the critic outputs
+    buf_next_values = torch.zeros((n_steps, n_envs, n_agents))  # denormalised bootstrap
+    buf_rewards = torch.zeros((n_steps, n_envs, n_agents))
+    buf_terminated = torch.zeros((n_steps, n_envs, n_agents))
+    buf_dones = torch.zeros((n_steps, n_envs, n_agents))
+
+    def start_worlds(
+        config: RodBearingConfig, phase: int
+    ) -> tuple[RodBearingVecEnv, np.ndarray, np.ndarray | None]:
+        """Fresh worlds for a phase, seeded from the run's seed (phase 0: curriculum)."""
+        world = RodBearingVecEnv(n_envs, config=config)
+        seeds = np.random.SeedSequence([args.seed, phase]).generate_state(n_envs).tolist()
+        first, _ = world.reset(seed=seeds)
+        return world, first, (world.state() if mappo else None)
+
+    phase = 0 if args.curriculum_steps > 0 else 1
+    vec, observations, states = start_worlds(args.curriculum_config() if phase == 0 else cfg, phase)
+    actor_in = torch.from_numpy(with_agent_id(observations))
+    critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+    with torch.no_grad():
+        value = critic(critic_in)
+
+    curve: list[dict[str, Any]] = []
+    env_steps = 0
+    start = time.perf_counter()
+    checkpoint: Path | None = None
+    bar = tqdm(
+        total=args.iterations * n_envs * n_steps,
+        desc=args.algo,
+        unit="frame",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    for iteration in range(1, args.iterations + 1):
+        if phase == 0 and env_steps >= args.curriculum_steps:
+            # The curriculum is over: from here on, the world of ``args.env``.
+            vec.close()
+            phase = 1
+            vec, observations, states = start_worlds(cfg, phase)
+            actor_in = torch.from_numpy(with_agent_id(observations))
+            critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+            with torch.no_grad():
+                value = critic(critic_in)
+
+        # ---------------------------------------------------------------- ROLLOUT
+        episode_returns, successes, lengths = [], [], []
+        for t in range(n_steps):
+            buf_actor_in[t] = actor_in
+            buf_critic_in[t] = critic_in
+            buf_values[t] = value
+            with torch.no_grad():
+                action, logprob = actor.act(actor_in)
+            buf_actions[t] = action
+            buf_logprobs[t] = logprob
+            observations, rewards, terminated, truncated, infos = vec.step(
+                env_actions(action.numpy(), discrete, cfg.max_wheel_speed)
+            )
+            env_steps += n_envs
+            states = vec.state() if mappo else None
+            actor_in = torch.from_numpy(with_agent_id(observations))
+            critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+            with torch.no_grad():
+                value = critic(critic_in)
+                bootstrap = value.clone()
+                if truncated.any():
+                    # The episode went on past the cut: its value is that of the final obs.
+                    final_in = critic_inputs(
+                        args.algo, infos["final_observation"], infos["final_state"]
+                    )
+                    bootstrap[truncated] = critic(torch.from_numpy(final_in[truncated]))
+                buf_next_values[t] = (
+                    value_norm.denormalize(bootstrap) if args.value_norm else bootstrap
+                )
+            buf_rewards[t] = torch.from_numpy(rewards).float()
+            buf_terminated[t] = torch.from_numpy(terminated)[:, None].float()
+            buf_dones[t] = torch.from_numpy(terminated | truncated)[:, None].float()
+            for info in infos["final_info"]:
+                if info is not None:
+                    episode_returns.append(info["episode_return"])
+                    successes.append(float(info["success"]))
+                    lengths.append(info["step"])
+
+        # -------------------------------------------------------------- ADVANTAGE
+        with torch.no_grad():
+            values = value_norm.denormalize(buf_values) if args.value_norm else buf_values
+            advantages, returns = compute_gae(
+                buf_rewards,
+                values,
+                buf_next_values,
+                buf_terminated,
+                buf_dones,
+                args.gamma,
+                args.gae_lambda,
+            )
+            if args.value_norm:
+                value_norm.update(returns)
+
+        # ----------------------------------------------------------------- UPDATE
+        b_actor_in = buf_actor_in.reshape(-1, actor_in_dim)
+        b_critic_in = buf_critic_in.reshape(-1, critic_in_dim)
+        b_actions = buf_actions.reshape(-1, *action_shape)
+        b_logprobs = buf_logprobs.reshape(-1)
+        b_values = buf_values.reshape(-1)
+        b_advantages = advantages.reshape(-1)
+        b_advantages = (b_advantages - b_advantages.mean()) / (b_advantages.std() + 1e-8)
+        b_targets = returns.reshape(-1)
+        if args.value_norm:
+            b_targets = value_norm.normalize(b_targets)
+        batch = b_logprobs.shape[0]
+        minibatch = batch // args.num_minibatches
+        stats: dict[str, list[float]] = {k: [] for k in ("pg", "v", "ent", "kl", "clip")}
+        for _ in range(args.update_epochs):
+            order = torch.randperm(batch)
+            for begin in range(0, batch, minibatch):
+                idx = order[begin : begin + minibatch]
+                new_logprob, entropy = actor.log_prob_entropy(b_actor_in[idx], b_actions[idx])
+                log_ratio = new_logprob - b_logprobs[idx]
+                ratio = log_ratio.exp()
+                adv = b_advantages[idx]
+                pg_loss = -torch.min(
+                    ratio * adv, ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef) * adv
+                ).mean()
+                entropy_loss = entropy.mean()
+
+                new_value = critic(b_critic_in[idx])
+                old_value = b_values[idx]
+                clipped = old_value + (new_value - old_value).clamp(-args.clip_coef, args.clip_coef)
+                target = b_targets[idx]
+                v_loss = torch.max(
+                    huber(target - new_value, args.huber_delta),
+                    huber(target - clipped, args.huber_delta),
+                ).mean()
+
+                actor_opt.zero_grad()
+                critic_opt.zero_grad()
+                (pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss).backward()
+                nn.utils.clip_grad_norm_(actor.parameters(), args.max_grad_norm)
+                nn.utils.clip_grad_norm_(critic.parameters(), args.max_grad_norm)
+                actor_opt.step()
+                critic_opt.step()
+                with torch.no_grad():
+                    stats["pg"].append(pg_loss.item())
+                    stats["v"].append(v_loss.item())
+                    stats["ent"].append(entropy_loss.item())
+                    stats["kl"].append(((ratio - 1) - log_ratio).mean().item())
+                    stats["clip"].append(((ratio - 1).abs() > args.clip_coef).float().mean().item())
+
+        # ---------------------------------------------------------------- LOGGING
+        wall = time.perf_counter() - start
+        row = {
+            "iteration": iteration,
+            "phase": "curriculum" if phase == 0 else "main",
+            "env_steps": env_steps,
+            "wall_time_s": round(wall, 3),
+            "episodes": len(episode_returns),
+            "episode_return": float(np.mean(episode_returns)) if episode_returns else math.nan,
+            "success_rate": float(np.mean(successes)) if successes else math.nan,
+            "episode_length": float(np.mean(lengths)) if lengths else math.nan,
+            "policy_loss": float(np.mean(stats["pg"])),
+            "value_loss": float(np.mean(stats["v"])),
+            "entropy": float(np.mean(stats["ent"])),
+            "approx_kl": float(np.mean(stats["kl"])),
+            "clip_fraction": float(np.mean(stats["clip"])),
+            "frames_per_s": round(env_steps / wall, 1),
+        }
+        curve.append(row)
+        if on_log is not None:
+            on_log(row)
+        bar.update(n_envs * n_steps)
+        bar.set_postfix(
+            ret=f"{row['episode_return']:.2f}",
+            success=f"{row['success_rate']:.2f}",
+            len=f"{row['episode_length']:.0f}",
+            fps=f"{row['frames_per_s']:.0f}",
+        )
+        if out is not None:
+            if args.checkpoint_every and iteration % args.checkpoint_every == 0:
+                save_checkpoint(
+                    out / "checkpoints" / f"step_{env_steps:09d}.pt", args, nets, env_steps
+                )
+                write_curve(out / "curve.csv", curve)
+            if iteration == args.iterations:
+                checkpoint = save_checkpoint(
+                    out / "checkpoints" / "final.pt", args, nets, env_steps
+                )
+                write_curve(out / "curve.csv", curve)
+    bar.close()
+    vec.close()
+    wall = time.perf_counter() - start
+    return TrainResult(curve, env_steps, wall, env_steps / wall, checkpoint)

@@ -1,0 +1,423 @@
+"""``aimem evaluate``: one harness for every controller, on one seeded list of start states.
+
+Every controller is driven through the same loop (:func:`experiments.common.run_episode`):
+``reset()`` at each episode start, ``controller(observations, infos) -> actions`` each step and,
+where it has one, ``observe(actions, rewards, infos)`` after it. A controller is built once per
+evaluation and plays the episodes in order, so the immune controllers are evaluated as they
+are used: episode 0 is their *primary* response (they learn), episodes 1.. are *secondary*
+responses with the memory carried over. The others have no memory; the order does not matter
+to them.
+
+Episodes: ``--seed S`` and ``--episodes K`` fix K env reset seeds
+(:func:`episode_seeds`); with the default scenario (``start="cardinal"``) each reset seed
+draws one of the N/E/S/W starts. Every controller evaluated with the same S, K and scenario
+sees the same starts in the same order.
+
+Per episode: success, steps, steps to target (steps of a successful episode), path length of
+the rod's centre, path efficiency, rod drops, hazard entries, distance increases and return.
+**Path efficiency** is the oracle's steps on the same start over this controller's steps for a
+successful episode, 0 for a failed one (success-weighted, as SPL is): the oracle scores 1.0.
+
+Writes to ``--out``: ``config.json``, ``episodes.csv``, ``summary.json``, ``distances.png`` (D
+per step of every episode) and ``REPORT.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from aimem_marl.config import RodBearingConfig
+from aimem_marl.rod_bearing import RodBearingEnv
+from experiments.common import atomic_write_text, run_episode, save_figure, write_json
+
+HELP = "Evaluate a controller (random, oracle, immune, IPPO, MAPPO) on seeded start states."
+
+LEARNERS: tuple[str, ...] = ("ippo", "mappo")
+IMMUNE: dict[str, dict[str, Any]] = {
+    "joint-immune": {"class": "JointTeamController", "kwargs": {}},
+    "per-robot-shared": {"class": "PerRobotController", "kwargs": {"memory": "shared"}},
+    "per-robot-private": {"class": "PerRobotController", "kwargs": {"memory": "private"}},
+}
+CONTROLLERS: tuple[str, ...] = ("random", "oracle", *IMMUNE, *LEARNERS)
+EPISODE_FIELDS: tuple[str, ...] = (
+    "episode",
+    "phase",
+    "episode_seed",
+    "start",
+    "success",
+    "steps",
+    "steps_to_target",
+    "oracle_steps",
+    "path_efficiency",
+    "path_length",
+    "rod_dropped",
+    "hazard",
+    "distance_increases",
+    "final_distance",
+    "episode_return",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--controller", required=True, choices=CONTROLLERS)
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="IPPO/MAPPO: a checkpoint (.pt) or a training run folder (uses checkpoints/final.pt)",
+    )
+    parser.add_argument("--episodes", type=int, default=20, help="episodes (primary + secondary)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the start states and controller")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a RodBearingConfig field to change from the default scenario (repeatable)",
+    )
+    parser.add_argument(
+        "--stochastic", action="store_true", help="IPPO/MAPPO: sample actions, not the mode"
+    )
+    parser.add_argument(
+        "--label", help="the name `aimem compare` shows (default: the controller's name)"
+    )
+
+
+# ------------------------------------------------------------------- episodes
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """The env reset seeds of an evaluation: a function of ``seed`` alone, prefix-stable."""
+    if episodes < 1:
+        raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
+    return [int(s) for s in np.random.SeedSequence([seed, 2024]).generate_state(episodes)]
+
+
+def parse_env_overrides(items: list[str]) -> dict[str, Any]:
+    """``["max_cycles=200", "start=N"]`` -> ``{"max_cycles": 200, "start": "N"}`` (JSON values)."""
+    import json
+
+    overrides: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--env {item!r}: expected FIELD=VALUE")
+        key, raw = item.split("=", 1)
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        overrides[key.strip()] = value
+    return overrides
+
+
+# ---------------------------------------------------------------- controllers
+def resolve_checkpoint(path: Path) -> Path:
+    """A ``.pt`` file as given, or a training run folder's ``checkpoints/final.pt``."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoints" / "final.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    return path
+
+
+def learner_config(checkpoint: Path) -> RodBearingConfig:
+    """The world a checkpoint was trained for (after any curriculum)."""
+    from controllers.baselines.ppo import load_checkpoint
+
+    args, _, _ = load_checkpoint(checkpoint)
+    return args.env_config()
+
+
+def make_controller(
+    name: str,
+    env: RodBearingEnv,
+    seed: int,
+    checkpoint: Path | None = None,
+    stochastic: bool = False,
+) -> Any:
+    """Build controller ``name`` for ``env`` (see :data:`CONTROLLERS`)."""
+    if name == "random":
+        from controllers.reference import RandomPolicy
+
+        return RandomPolicy(env, seed=seed)
+    if name == "oracle":
+        from controllers.reference import OracleController
+
+        return OracleController(env)
+    if name in IMMUNE:
+        return _immune_controller(name, env, seed)
+    if name in LEARNERS:
+        if checkpoint is None:
+            raise ValueError(
+                f"--controller {name}: needs --checkpoint (a .pt file or a run folder)"
+            )
+        from controllers.baselines.ppo import PPOController, load_checkpoint
+
+        args, nets, _ = load_checkpoint(resolve_checkpoint(checkpoint))
+        if args.algo != name:
+            raise ValueError(f"--controller {name}: the checkpoint {checkpoint} is {args.algo}")
+        if args.env_config().action_type != env.config.action_type:
+            raise ValueError(
+                f"--controller {name}: the checkpoint acts {args.env_config().action_type}, "
+                f"the env {env.config.action_type}"
+            )
+        return PPOController(args, nets.actor, deterministic=not stochastic, seed=seed)
+    raise ValueError(f"controller: expected one of {CONTROLLERS}, got {name!r}")
+
+
+def _immune_controller(name: str, env: RodBearingEnv, seed: int) -> Any:
+    """The immune team controllers live in ``controllers.teams``, imported only when asked for."""
+    spec = IMMUNE[name]
+    try:
+        from controllers import teams
+    except ImportError as error:
+        raise RuntimeError(
+            f"--controller {name}: the immune team controllers (controllers/teams.py) are not "
+            f"importable yet: {error}"
+        ) from error
+    cls = getattr(teams, spec["class"], None)
+    if cls is None:
+        raise RuntimeError(f"--controller {name}: controllers.teams has no {spec['class']}")
+    return cls(env, seed=seed, **spec["kwargs"])
+
+
+# ------------------------------------------------------------------ the loop
+# The oracle's steps per (scenario, episode seed): deterministic, so computed once a process.
+_ORACLE_STEPS: dict[tuple[RodBearingConfig, int], int | None] = {}
+
+
+def oracle_steps(config: RodBearingConfig, seeds: list[int]) -> list[int | None]:
+    """The oracle's steps to the target from each start (None where it fails)."""
+    from controllers.reference import OracleController
+
+    env = RodBearingEnv(config=config)
+    oracle = OracleController(env)
+    for seed in seeds:
+        if (config, seed) not in _ORACLE_STEPS:
+            oracle.reset()
+            result, _ = run_episode(env, oracle, seed=seed)
+            _ORACLE_STEPS[config, seed] = result.steps if result.success else None
+    return [_ORACLE_STEPS[config, seed] for seed in seeds]
+
+
+def evaluate(
+    controller: Any,
+    config: RodBearingConfig,
+    seeds: list[int],
+    progress: bool = False,
+    desc: str = "evaluate",
+) -> tuple[list[dict[str, Any]], list[list[float]]]:
+    """Play ``controller`` on the episodes of ``seeds`` in order; ``(rows, distance traces)``."""
+    env = RodBearingEnv(config=config)
+    reference = oracle_steps(config, seeds)
+    on_step: Callable[..., None] | None = getattr(controller, "observe", None)
+    rows: list[dict[str, Any]] = []
+    traces: list[list[float]] = []
+    for index, seed in enumerate(tqdm(seeds, desc=desc, unit="episode", disable=not progress)):
+        if hasattr(controller, "reset"):
+            controller.reset()
+        result, _ = run_episode(env, controller, seed=seed, on_step=on_step)
+        best = reference[index]
+        efficiency = (
+            (best / result.steps if best is not None else math.nan) if result.success else 0.0
+        )
+        rows.append(
+            {
+                "episode": index,
+                "phase": "primary" if index == 0 else "secondary",
+                "episode_seed": seed,
+                "start": result.start,
+                "success": bool(result.success),
+                "steps": result.steps,
+                "steps_to_target": result.steps if result.success else None,
+                "oracle_steps": best,
+                "path_efficiency": efficiency,
+                "path_length": result.path_length,
+                "rod_dropped": bool(result.rod_dropped),
+                "hazard": bool(result.hazard),
+                "distance_increases": result.distance_increases,
+                "final_distance": result.final_distance,
+                "episode_return": result.episode_return,
+            }
+        )
+        traces.append(result.distances)
+    return rows, traces
+
+
+def _nanmean(values: list[Any]) -> float | None:
+    clean = [float(v) for v in values if v is not None and not math.isnan(float(v))]
+    return float(np.mean(clean)) if clean else None
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Aggregates of an evaluation; ``primary_steps`` = env steps of episode 0."""
+    successes = [r for r in rows if r["success"]]
+    return {
+        "episodes": len(rows),
+        "success_rate": float(np.mean([r["success"] for r in rows])),
+        "secondary_success_rate": _nanmean([float(r["success"]) for r in rows[1:]]),
+        "steps_to_target": _nanmean([r["steps_to_target"] for r in successes]),
+        "path_efficiency": _nanmean([r["path_efficiency"] for r in rows]),
+        "path_length": _nanmean([r["path_length"] for r in successes]),
+        "rod_drops": int(sum(r["rod_dropped"] for r in rows)),
+        "hazard_entries": int(sum(r["hazard"] for r in rows)),
+        "distance_increases": _nanmean([r["distance_increases"] for r in rows]),
+        "episode_return": _nanmean([r["episode_return"] for r in rows]),
+        "primary_steps": int(rows[0]["steps"]),
+    }
+
+
+def sample_cost(name: str, rows: list[dict[str, Any]], checkpoint: Path | None) -> tuple[int, str]:
+    """Env steps a controller spent learning, and what they are.
+
+    Immune controllers: the steps of their primary response (episode 0). IPPO/MAPPO: the
+    env steps their checkpoint was trained for. Random and oracle learn nothing.
+    """
+    if name in IMMUNE:
+        return int(rows[0]["steps"]), "primary-response env steps"
+    if name in LEARNERS and checkpoint is not None:
+        from controllers.baselines.ppo import load_checkpoint
+
+        return load_checkpoint(checkpoint)[2], "training env steps of the checkpoint"
+    return 0, "none (scripted or random)"
+
+
+# ------------------------------------------------------------------- outputs
+def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=EPISODE_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if row[k] is None else row[k]) for k in EPISODE_FIELDS})
+    return atomic_write_text(path, buffer.getvalue())
+
+
+def read_episodes_csv(path: Path) -> list[dict[str, Any]]:
+    """Rows of an ``episodes.csv`` with their types back (empty cells: None)."""
+    ints = {
+        "episode",
+        "episode_seed",
+        "steps",
+        "steps_to_target",
+        "oracle_steps",
+        "distance_increases",
+    }
+    bools = {"success", "rod_dropped", "hazard"}
+    floats = {"path_efficiency", "path_length", "final_distance", "episode_return"}
+    rows = []
+    with open(path, newline="") as handle:
+        for raw in csv.DictReader(handle):
+            row: dict[str, Any] = {}
+            for key, value in raw.items():
+                if value == "":
+                    row[key] = None
+                elif key in ints:
+                    row[key] = int(value)
+                elif key in bools:
+                    row[key] = value == "True"
+                elif key in floats:
+                    row[key] = float(value)
+                else:
+                    row[key] = value
+            rows.append(row)
+    return rows
+
+
+def plot_distances(
+    path: Path, traces: list[list[float]], rows: list[dict[str, Any]], title: str
+) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for trace, row in zip(traces, rows, strict=True):
+        colour = "tab:red" if row["phase"] == "primary" else "tab:blue"
+        ax.plot(trace, color=colour, alpha=0.9 if row["phase"] == "primary" else 0.35, lw=1)
+    ax.set_xlabel("control step")
+    ax.set_ylabel("D, rod centre to target (m)")
+    ax.set_title(title + "  (red: episode 0 / primary)")
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
+    def fmt(value: Any) -> str:
+        if value is None:
+            return "n/a"
+        return f"{value:.3f}" if isinstance(value, float) else str(value)
+
+    lines = [
+        f"# Evaluation: {name}",
+        "",
+        f"{summary['episodes']} episodes from seed {config['seed']} "
+        f"(start `{config['env']['start']}`, max_cycles {config['env']['max_cycles']}, "
+        f"{config['env']['action_type']} actions).",
+        "",
+        "| metric | value |",
+        "| --- | --- |",
+    ]
+    for key, value in summary.items():
+        lines.append(f"| {key} | {fmt(value)} |")
+    lines += [
+        "",
+        "Path efficiency: oracle steps / steps on the same start, 0 for a failed episode.",
+        "Episode 0 is the primary response (an immune controller learns there); "
+        "`sample_cost` is what the controller spent learning, in env steps "
+        f"({summary['sample_cost_kind']}).",
+        "",
+        "![distance per step](distances.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    overrides = parse_env_overrides(args.env)
+    checkpoint = resolve_checkpoint(args.checkpoint) if args.checkpoint is not None else None
+    if args.controller in LEARNERS and checkpoint is not None:
+        # Evaluate in the default scenario, with the checkpoint's action type.
+        overrides.setdefault("action_type", learner_config(checkpoint).action_type)
+    config = RodBearingConfig.from_kwargs(**overrides)
+    seeds = episode_seeds(args.seed, args.episodes)
+    env = RodBearingEnv(config=config)
+    controller = make_controller(args.controller, env, args.seed, checkpoint, args.stochastic)
+    rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
+    summary = summarise(rows)
+    summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
+        args.controller, rows, checkpoint
+    )
+    run_config = {
+        "kind": "evaluation",
+        "controller": args.controller,
+        "label": args.label or args.controller,
+        "checkpoint": str(checkpoint) if checkpoint is not None else None,
+        "stochastic": bool(args.stochastic),
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "episode_seeds": seeds,
+        "env": config.to_dict(),
+    }
+    out: Path = args.out
+    write_json(out / "config.json", run_config)
+    write_episodes_csv(out / "episodes.csv", rows)
+    write_json(out / "summary.json", {"controller": args.controller, "seed": args.seed, **summary})
+    plot_distances(out / "distances.png", traces, rows, args.controller)
+    atomic_write_text(out / "REPORT.md", report(args.controller, summary, run_config))
+    print(
+        f"{args.controller}: success {summary['success_rate']:.2%}, steps to target "
+        f"{summary['steps_to_target'] if summary['steps_to_target'] is not None else 'n/a'}, "
+        f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
+        f"sample cost {summary['sample_cost']} steps"
+    )
+    print(f"wrote {out}/")
+    return 0

@@ -1,0 +1,271 @@
+"""``aimem train``: IPPO or MAPPO on the rod-bearing problem, into a run folder.
+
+Every field of :class:`controllers.baselines.ppo.Args` is a flag (``--total-steps``,
+``--num-envs``, ``--ent-coef``, ...); env fields go through ``--env FIELD=VALUE``. The run
+folder gets ``config.json`` (the full arguments, the env config, the machine),
+``curve.csv`` (rewritten as training goes), ``checkpoints/*.pt`` (``state_dict`` only),
+``curve.png``, ``summary.json`` (throughput, wall time, final success) and ``REPORT.md``,
+which includes a greedy evaluation in the default scenario through the evaluation harness.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import math
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+from experiments.common import atomic_write_text, save_figure, write_json
+
+HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CSV, checkpoints."
+
+# The share of the last iterations whose training episodes give the "final" training numbers.
+FINAL_SHARE = 0.05
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from controllers.baselines.ppo import ALGOS, Args
+
+    parser.add_argument("--algo", required=True, choices=ALGOS)
+    parser.add_argument("--out", type=Path, required=True, help="the run folder")
+    parser.add_argument(
+        "--env", action="append", default=[], metavar="FIELD=VALUE", help="env field (repeatable)"
+    )
+    parser.add_argument(
+        "--curriculum-env",
+        action="append",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="what the curriculum's forgiving world changes (default: grip_time=1e9)",
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=100, help="greedy evaluation at the end"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    defaults = Args()
+    for f in dataclasses.fields(Args):
+        if f.name in ("algo", "env", "curriculum_env"):
+            continue
+        default = getattr(defaults, f.name)
+        if isinstance(default, bool):
+            parser.add_argument(
+                _flag(f.name), action=argparse.BooleanOptionalAction, default=default
+            )
+        else:
+            parser.add_argument(_flag(f.name), type=type(default), default=default)
+
+
+def build_args(ns: argparse.Namespace) -> Any:
+    from controllers.baselines.ppo import Args
+    from experiments.evaluate import parse_env_overrides
+
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(Args):
+        if f.name in ("env", "curriculum_env"):
+            continue
+        values[f.name] = getattr(ns, f.name)
+    values["env"] = parse_env_overrides(ns.env)
+    if ns.curriculum_env is not None:
+        values["curriculum_env"] = parse_env_overrides(ns.curriculum_env)
+    return Args(**values)
+
+
+def write_curve_csv(path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...]) -> Path:
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return atomic_write_text(path, buffer.getvalue())
+
+
+def read_curve_csv(path: Path) -> list[dict[str, Any]]:
+    """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string)."""
+    with open(path, newline="") as handle:
+        return [
+            {
+                k: (v if k == "phase" else float(v) if v not in ("", "nan") else math.nan)
+                for k, v in row.items()
+            }
+            for row in csv.DictReader(handle)
+        ]
+
+
+def final_training_stats(curve: list[dict[str, Any]]) -> dict[str, float]:
+    """Episode-weighted means over the last :data:`FINAL_SHARE` of iterations."""
+    count = max(1, math.ceil(len(curve) * FINAL_SHARE))
+    tail = [r for r in curve[-count:] if r["episodes"] > 0]
+    episodes = sum(r["episodes"] for r in tail)
+    if not episodes:
+        return {
+            "episodes": 0,
+            "success_rate": math.nan,
+            "episode_return": math.nan,
+            "episode_length": math.nan,
+        }
+
+    def weighted(key: str) -> float:
+        return sum(r[key] * r["episodes"] for r in tail) / episodes
+
+    return {
+        "episodes": episodes,
+        "success_rate": weighted("success_rate"),
+        "episode_return": weighted("episode_return"),
+        "episode_length": weighted("episode_length"),
+    }
+
+
+def smooth_curve(curve: list[dict[str, Any]], key: str, window: int) -> tuple[Any, Any]:
+    """``(env steps, episode-weighted moving average of key over window iterations)``."""
+    import numpy as np
+
+    steps = np.array([r["env_steps"] for r in curve], dtype=float)
+    counts = np.array([r["episodes"] for r in curve], dtype=float)
+    values = np.nan_to_num(np.array([r[key] for r in curve], dtype=float)) * counts
+    kernel = np.ones(window)
+    total = np.convolve(values, kernel)[: len(values)]
+    weight = np.convolve(counts, kernel)[: len(counts)]
+    return steps, np.divide(total, weight, out=np.full_like(total, np.nan), where=weight > 0)
+
+
+def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    window = max(1, len(curve) // 50)
+    for ax, key, label in zip(
+        axes,
+        ("success_rate", "episode_return", "episode_length"),
+        ("success rate (training episodes)", "episode return", "episode length (steps)"),
+        strict=True,
+    ):
+        steps = np.array([r["env_steps"] for r in curve], dtype=float)
+        ax.plot(steps, [r[key] for r in curve], lw=0.8, alpha=0.4, color="tab:blue")
+        ax.plot(*smooth_curve(curve, key, window), lw=1.6, color="tab:blue")
+        switch = [r["env_steps"] for r in curve if r.get("phase") == "main"]
+        if switch and any(r.get("phase") == "curriculum" for r in curve):
+            ax.axvline(switch[0], color="grey", ls="--", lw=1, label="curriculum ends")
+            ax.legend(loc="best", fontsize=8)
+        ax.set_xlabel("env steps (frames)")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def main(ns: argparse.Namespace) -> int:
+    import torch
+
+    from controllers.baselines.ppo import CURVE_FIELDS, load_policy, train
+    from experiments.evaluate import episode_seeds, evaluate, summarise
+
+    args = build_args(ns)
+    out: Path = ns.out
+    config = {
+        "kind": "training",
+        "algo": args.algo,
+        "args": args.to_dict(),
+        "env": args.env_config().to_dict(),
+        "curriculum": args.curriculum_config().to_dict() if args.curriculum_steps else None,
+        "machine": {
+            "cpus": os.cpu_count(),
+            "torch": torch.__version__,
+            "torch_threads": args.torch_threads,
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+        },
+    }
+    write_json(out / "config.json", config)
+    rows: list[dict[str, Any]] = []
+
+    def on_log(row: dict[str, Any]) -> None:
+        rows.append(row)
+        if len(rows) % 10 == 0:
+            write_curve_csv(out / "curve.csv", rows, CURVE_FIELDS)
+
+    result = train(args, out_dir=out, progress=not ns.no_progress, on_log=on_log)
+    write_curve_csv(out / "curve.csv", result.curve, CURVE_FIELDS)
+    plot_curve(out / "curve.png", result.curve, f"{args.algo.upper()} seed {args.seed}")
+    final = final_training_stats(result.curve)
+
+    greedy: dict[str, Any] | None = None
+    if ns.eval_episodes > 0 and result.checkpoint is not None:
+        controller = load_policy(result.checkpoint)
+        rows_eval, _ = evaluate(
+            controller, args.env_config(), episode_seeds(args.seed, ns.eval_episodes)
+        )
+        greedy = summarise(rows_eval)
+    summary = {
+        "algo": args.algo,
+        "seed": args.seed,
+        "env_steps": result.env_steps,
+        "wall_time_s": result.wall_time_s,
+        "frames_per_s": result.frames_per_s,
+        "agent_steps_per_s": result.frames_per_s * 2,
+        "torch_threads": args.torch_threads,
+        "final_training": final,
+        "greedy_evaluation": greedy,
+        "checkpoint": str(result.checkpoint) if result.checkpoint else None,
+    }
+    write_json(out / "summary.json", summary)
+    atomic_write_text(out / "REPORT.md", report(args, summary))
+    print(
+        f"throughput: {result.frames_per_s:.0f} env frames/s ({2 * result.frames_per_s:.0f} agent "
+        f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
+        f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores"
+    )
+    print(
+        f"final training episodes: success {final['success_rate']:.1%}, return "
+        f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
+    )
+    if greedy is not None:
+        print(
+            f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
+            f"{greedy['success_rate']:.1%}, path efficiency {greedy['path_efficiency']:.3f}"
+        )
+    print(f"wrote {out}/")
+    return 0
+
+
+def report(args: Any, summary: dict[str, Any]) -> str:
+    final = summary["final_training"]
+    greedy = summary["greedy_evaluation"]
+    lines = [
+        f"# {args.algo.upper()} training, seed {args.seed}",
+        "",
+        f"- budget: {summary['env_steps']} env steps (frames), "
+        f"{args.num_envs} worlds x {args.num_steps} steps per iteration",
+        f"- wall time: {summary['wall_time_s'] / 60:.1f} min; throughput "
+        f"{summary['frames_per_s']:.0f} frames/s on {summary['torch_threads']} torch thread(s)",
+    ]
+    if args.curriculum_steps:
+        lines.append(
+            f"- curriculum: the first {args.curriculum_steps} frames in a forgiving world "
+            f"({args.curriculum_env}), then the default one"
+        )
+    lines += [
+        f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic policy): "
+        f"success {final['success_rate']:.1%}, return {final['episode_return']:.2f}, "
+        f"length {final['episode_length']:.1f}",
+    ]
+    if greedy is not None:
+        lines.append(
+            f"- greedy evaluation, {greedy['episodes']} episodes of the default scenario: success "
+            f"{greedy['success_rate']:.1%}, steps to target {greedy['steps_to_target']}, "
+            f"path efficiency {greedy['path_efficiency']:.3f}, rod drops {greedy['rod_drops']}"
+        )
+    lines += ["", "![learning curve](curve.png)", ""]
+    return "\n".join(lines)

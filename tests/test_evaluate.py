@@ -1,0 +1,170 @@
+"""The evaluation harness: one loop and one seeded list of start states for every controller."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from aimem_marl.config import RodBearingConfig
+from aimem_marl.rod_bearing import RodBearingEnv
+from controllers.reference import OracleController, RandomPolicy
+from experiments import cli
+from experiments.evaluate import (
+    episode_seeds,
+    evaluate,
+    make_controller,
+    parse_env_overrides,
+    read_episodes_csv,
+    summarise,
+)
+
+DEFAULT = RodBearingConfig()
+
+
+def test_harness_scores_the_oracle_at_full_success_and_path_efficiency_one():
+    seeds = episode_seeds(0, 8)
+    rows, traces = evaluate(OracleController(RodBearingEnv(config=DEFAULT)), DEFAULT, seeds)
+    summary = summarise(rows)
+    assert summary["success_rate"] == 1.0
+    assert summary["path_efficiency"] == pytest.approx(1.0)
+    assert all(r["path_efficiency"] == pytest.approx(1.0) for r in rows)
+    assert summary["rod_drops"] == 0 and summary["hazard_entries"] == 0
+    assert {r["start"] for r in rows} <= {"N", "E", "S", "W"}
+    assert len(traces) == 8 and all(t[-1] <= DEFAULT.target_radius for t in traces)
+
+
+def test_the_oracle_is_as_fast_as_the_four_behaviours_allow_on_the_cardinal_starts():
+    # 5 turns of 20 deg (a 90 deg turn cannot be made exactly; one correction) + 19 drives.
+    rows, _ = evaluate(
+        OracleController(RodBearingEnv(config=DEFAULT)), DEFAULT, episode_seeds(1, 8)
+    )
+    assert {r["steps"] for r in rows} == {24}
+
+
+def test_continuous_oracle_succeeds_faster_than_the_discrete_one_without_straining_the_rod():
+    config = RodBearingConfig(action_type="continuous", start="random")
+    rows, _ = evaluate(OracleController(RodBearingEnv(config=config)), config, episode_seeds(2, 6))
+    assert all(r["success"] and not r["rod_dropped"] for r in rows)
+    assert all(r["path_efficiency"] == pytest.approx(1.0) for r in rows)
+    cardinal = RodBearingConfig(action_type="continuous")
+    rows, _ = evaluate(
+        OracleController(RodBearingEnv(config=cardinal)), cardinal, episode_seeds(2, 4)
+    )
+    assert max(r["steps"] for r in rows) < 24
+
+
+def test_every_controller_sees_the_same_start_states_in_the_same_order():
+    seeds = episode_seeds(5, 10)
+    env = RodBearingEnv(config=DEFAULT)
+    oracle_rows, _ = evaluate(OracleController(env), DEFAULT, seeds)
+    random_rows, _ = evaluate(RandomPolicy(env, seed=5), DEFAULT, seeds)
+    assert [r["start"] for r in oracle_rows] == [r["start"] for r in random_rows]
+    assert [r["episode_seed"] for r in random_rows] == seeds
+    # The random team drops the rod within a few steps and never arrives.
+    summary = summarise(random_rows)
+    assert summary["success_rate"] == 0.0 and summary["path_efficiency"] == 0.0
+    assert summary["rod_drops"] >= 8
+
+
+def test_episode_seeds_depend_only_on_the_seed_and_a_longer_list_extends_a_shorter_one():
+    assert episode_seeds(3, 5) == episode_seeds(3, 5)
+    assert episode_seeds(3, 8)[:5] == episode_seeds(3, 5)
+    assert episode_seeds(3, 5) != episode_seeds(4, 5)
+    with pytest.raises(ValueError, match="episodes"):
+        episode_seeds(0, 0)
+
+
+def test_immune_names_raise_a_clear_error_when_the_team_module_is_missing(monkeypatch):
+    monkeypatch.setitem(sys.modules, "controllers.teams", None)  # import now fails
+    env = RodBearingEnv(config=DEFAULT)
+    for name in ("joint-immune", "per-robot-shared", "per-robot-private"):
+        with pytest.raises(RuntimeError, match=r"controllers/teams\.py"):
+            make_controller(name, env, seed=0)
+    assert isinstance(make_controller("oracle", env, seed=0), OracleController)
+
+
+def test_learners_need_a_checkpoint():
+    with pytest.raises(ValueError, match="--checkpoint"):
+        make_controller("mappo", RodBearingEnv(config=DEFAULT), seed=0)
+
+
+def test_immune_controllers_carry_their_memory_from_the_primary_episode():
+    pytest.importorskip("controllers.teams")
+    env = RodBearingEnv(config=DEFAULT)
+    seeds = episode_seeds(0, 3)
+    for name in ("joint-immune", "per-robot-shared"):
+        controller = make_controller(name, env, seed=0)
+        rows, _ = evaluate(controller, DEFAULT, seeds)
+        assert [r["phase"] for r in rows] == ["primary", "secondary", "secondary"]
+        assert summarise(rows)["primary_steps"] == rows[0]["steps"] > 0
+
+
+def test_env_overrides_parse_json_values_and_keep_strings():
+    assert parse_env_overrides(["max_cycles=50", "start=N", "target=[0.5, 0]"]) == {
+        "max_cycles": 50,
+        "start": "N",
+        "target": [0.5, 0],
+    }
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        parse_env_overrides(["max_cycles"])
+
+
+def test_cli_writes_a_run_folder_that_reads_back(tmp_path):
+    out = tmp_path / "oracle"
+    code = cli.main(
+        ["evaluate", "--controller", "oracle", "--episodes", "4", "--seed", "1", "--out", str(out)]
+    )
+    assert code == 0
+    for name in ("config.json", "episodes.csv", "summary.json", "distances.png", "REPORT.md"):
+        assert (out / name).is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success_rate"] == 1.0 and summary["controller"] == "oracle"
+    rows = read_episodes_csv(out / "episodes.csv")
+    assert len(rows) == 4 and all(r["success"] is True for r in rows)
+    assert np.mean([r["path_efficiency"] for r in rows]) == pytest.approx(1.0)
+    config = json.loads((out / "config.json").read_text())
+    assert config["kind"] == "evaluation" and config["episode_seeds"] == episode_seeds(1, 4)
+
+
+def test_compare_reports_iqm_with_intervals_per_controller_and_learning_curves(tmp_path):
+    from experiments.compare import compare
+
+    runs = []
+    for name, seeds in (("oracle", (0, 1, 2)), ("random", (0, 1))):
+        for seed in seeds:
+            out = tmp_path / f"{name}_{seed}"
+            cli.main(
+                f"evaluate --controller {name} --episodes 12 --seed {seed} --out {out}".split()
+            )
+            runs.append(out)
+    train_dir = tmp_path / "ippo_train"
+    cli.main(
+        f"train --algo ippo --total-steps 128 --num-envs 2 --num-steps 32 --update-epochs 1 "
+        f"--out {train_dir} --eval-episodes 0 --no-progress".split()
+    )
+    evaluated = tmp_path / "ippo_eval"
+    cli.main(
+        f"evaluate --controller ippo --checkpoint {train_dir} --episodes 4 --label ippo-tiny "
+        f"--out {evaluated}".split()
+    )
+    runs += [train_dir, evaluated]
+    table = {row["controller"]: row for row in compare(runs, tmp_path / "cmp", reps=2000)}
+    oracle, rand, ippo = table["oracle"], table["random"], table["ippo-tiny"]
+    assert (oracle["success"].point, oracle["success"].low, oracle["success"].high) == (1, 1, 1)
+    assert oracle["path_efficiency"].point == pytest.approx(1.0)
+    assert oracle["steps_to_target"].point == pytest.approx(24.0)
+    assert oracle["seeds"] == [0, 1, 2] and oracle["success"].runs == 3
+    assert rand["success"].point == 0.0 and rand["steps_to_target"] is None
+    assert ippo["kind"] == "ippo" and ippo["sample_cost"] == 128  # the checkpoint's budget
+    report = (tmp_path / "cmp" / "REPORT.md").read_text()
+    assert "| oracle | 3 | 36 | 1.00 [1.00, 1.00]" in report
+    for name in ("comparison.json", "comparison.csv", "intervals.png", "learning_curves.png"):
+        assert (tmp_path / "cmp" / name).is_file()
+
+
+def test_compare_refuses_a_folder_that_is_not_a_run(tmp_path):
+    from experiments.compare import load_runs
+
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        load_runs([tmp_path])

@@ -1,0 +1,254 @@
+"""IPPO/MAPPO: GAE and value normalisation by hand, learning, determinism, checkpoints, CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from aimem_marl.rod_bearing import OBS_DIM, STATE_DIM, RodBearingEnv
+from controllers.baselines.ppo import (
+    CURVE_FIELDS,
+    Args,
+    ValueNorm,
+    compute_gae,
+    critic_inputs,
+    huber,
+    load_checkpoint,
+    load_policy,
+    train,
+)
+from controllers.reference import RandomPolicy
+from experiments import cli
+from experiments.common import run_episode
+from experiments.evaluate import episode_seeds, evaluate, summarise
+
+TINY = {
+    "num_envs": 2,
+    "num_steps": 32,
+    "update_epochs": 2,
+    "torch_threads": 1,
+    "curriculum_steps": 0,
+}
+
+
+def test_gae_matches_hand_computed_values_with_truncation_and_termination():
+    # t=0 ordinary; t=1 truncated (bootstrap from the final observation's value 0.9, but no
+    # advantage flows back across the cut); t=2 terminated (no bootstrap).
+    rewards = torch.tensor([1.0, 2.0, 3.0])
+    values = torch.tensor([0.5, 0.4, 0.3])
+    next_values = torch.tensor([0.4, 0.9, 0.7])
+    terminated = torch.tensor([0.0, 0.0, 1.0])
+    dones = torch.tensor([0.0, 1.0, 1.0])
+    advantages, returns = compute_gae(rewards, values, next_values, terminated, dones, 0.9, 0.8)
+    a2 = 3.0 - 0.3
+    a1 = 2.0 + 0.9 * 0.9 - 0.4
+    a0 = 1.0 + 0.9 * 0.4 - 0.5 + 0.9 * 0.8 * a1
+    assert advantages.tolist() == pytest.approx([a0, a1, a2])
+    assert returns.tolist() == pytest.approx([a0 + 0.5, a1 + 0.4, a2 + 0.3])
+
+
+def test_gae_without_episode_ends_is_the_discounted_lambda_sum():
+    rewards = torch.tensor([[1.0], [1.0]])
+    values = torch.zeros((2, 1))
+    next_values = torch.tensor([[0.0], [2.0]])
+    zeros = torch.zeros((2, 1))
+    advantages, _ = compute_gae(rewards, values, next_values, zeros, zeros, 0.5, 0.5)
+    # A1 = 1 + 0.5 * 2 = 2;  A0 = 1 + 0.25 * A1 = 1.5
+    assert advantages[:, 0].tolist() == pytest.approx([1.5, 2.0])
+
+
+def test_value_norm_tracks_debiased_running_mean_and_variance_by_hand():
+    norm = ValueNorm(beta=0.9)
+    norm.update(torch.tensor([1.0, 2.0, 3.0]))
+    mean, var = norm.stats()
+    # One batch: the debiased statistics are the batch's own.
+    assert mean.item() == pytest.approx(2.0)
+    assert var.item() == pytest.approx(14 / 3 - 4)
+    assert norm.normalize(torch.tensor([3.0])).item() == pytest.approx(1 / math.sqrt(2 / 3))
+    norm.update(torch.tensor([5.0]))
+    weight = 0.9 * 0.1 + 0.1
+    m = (0.9 * 0.1 * 2.0 + 0.1 * 5.0) / weight
+    s = (0.9 * 0.1 * 14 / 3 + 0.1 * 25.0) / weight
+    mean, var = norm.stats()
+    assert mean.item() == pytest.approx(m)
+    assert var.item() == pytest.approx(s - m**2)
+    x = torch.tensor([-3.0, 0.5, 7.0])
+    assert torch.allclose(norm.denormalize(norm.normalize(x)), x, atol=1e-5)
+
+
+def test_value_norm_floors_the_variance_of_constant_targets():
+    norm = ValueNorm(beta=0.9)
+    norm.update(torch.full((4,), 3.0))
+    assert norm.stats()[1].item() == pytest.approx(1e-2)
+
+
+def test_huber_is_quadratic_inside_delta_and_linear_outside():
+    error = torch.tensor([0.5, -2.0, 30.0])
+    assert huber(error, 10.0).tolist() == pytest.approx([0.125, 2.0, 10.0 * (30.0 - 5.0)])
+
+
+def test_mappo_critic_sees_the_global_state_ippo_the_local_observation():
+    obs = np.random.default_rng(0).random((3, 2, OBS_DIM)).astype(np.float32)
+    state = np.random.default_rng(1).random((3, STATE_DIM)).astype(np.float32)
+    mappo = critic_inputs("mappo", obs, state)
+    ippo = critic_inputs("ippo", obs, None)
+    assert mappo.shape == (3, 2, STATE_DIM + 2) and ippo.shape == (3, 2, OBS_DIM + 2)
+    assert np.array_equal(mappo[:, 0, :STATE_DIM], state) and np.array_equal(
+        mappo[:, 1, :STATE_DIM], state
+    )
+    assert np.array_equal(mappo[0, :, STATE_DIM:], np.eye(2))
+    assert np.array_equal(ippo[:, 1, :OBS_DIM], obs[:, 1])
+
+
+def _comparable(curve):
+    return [
+        {k: v for k, v in row.items() if k not in ("wall_time_s", "frames_per_s")} for row in curve
+    ]
+
+
+@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+def test_same_seed_gives_the_same_curve(algo):
+    args = Args(algo=algo, total_steps=128, seed=3, env={"max_cycles": 20}, **TINY)
+    first = train(args, progress=False).curve
+    second = train(args, progress=False).curve
+    assert _comparable(first) == _comparable(second)
+    other = train(
+        Args(algo=algo, total_steps=128, seed=4, env={"max_cycles": 20}, **TINY), progress=False
+    )
+    assert _comparable(other.curve) != _comparable(first)
+    assert list(first[0]) == list(CURVE_FIELDS)
+
+
+# An easy world: no rod drops, the target 1 m away.
+EASY = {"grip_time": 1e9, "start_distance": 1.0, "max_cycles": 60}
+
+
+def test_a_short_training_run_beats_random_on_an_easy_configuration(tmp_path):
+    args = Args(
+        algo="mappo",
+        total_steps=12_288,
+        seed=0,
+        env=EASY,
+        num_envs=8,
+        num_steps=64,
+        checkpoint_every=0,
+        curriculum_steps=0,
+    )
+    result = train(args, out_dir=tmp_path, progress=False)
+    env = RodBearingEnv(config=args.env_config())
+    seeds = episode_seeds(0, 12)
+    random = RandomPolicy(env, seed=0)
+    random_return = np.mean([run_episode(env, random, seed=s)[0].episode_return for s in seeds])
+    rows, _ = evaluate(load_policy(result.checkpoint), args.env_config(), seeds)
+    learned = summarise(rows)
+    assert learned["episode_return"] > random_return + 1.0
+    assert learned["success_rate"] >= 0.5
+    # The training curve itself improved too.
+    assert result.curve[-1]["episode_return"] > result.curve[0]["episode_return"]
+
+
+def test_checkpoint_round_trip_restores_every_weight_and_the_same_actions(tmp_path):
+    args = Args(algo="mappo", total_steps=64, seed=1, env={"max_cycles": 20}, **TINY)
+    result = train(args, out_dir=tmp_path, progress=False)
+    payload = torch.load(result.checkpoint, weights_only=True)  # state_dicts and plain values
+    assert payload["format"] == "aimem-ppo-v1" and payload["env_steps"] == result.env_steps
+    loaded_args, nets, steps = load_checkpoint(result.checkpoint)
+    assert loaded_args == args and steps == result.env_steps
+    for name in ("actor", "critic", "value_norm"):
+        restored = getattr(nets, name).state_dict()
+        assert restored.keys() == payload[name].keys()
+        assert all(torch.equal(restored[k], payload[name][k]) for k in restored)
+    env = RodBearingEnv(config=args.env_config())
+    obs, infos = env.reset(seed=0)
+    assert load_policy(result.checkpoint)(obs, infos) == load_policy(result.checkpoint)(obs, infos)
+
+
+def test_curriculum_trains_first_in_the_forgiving_world_then_in_the_default_one():
+    args = Args(algo="ippo", total_steps=256, seed=0, **{**TINY, "curriculum_steps": 128})
+    phases = [row["phase"] for row in train(args, progress=False).curve]
+    assert phases == ["curriculum", "curriculum", "main", "main"]
+    assert args.curriculum_config().grip_time == 1e9 and args.env_config().grip_time == 0.4
+
+
+def test_continuous_actions_train_and_act_within_the_wheel_limits(tmp_path):
+    args = Args(
+        algo="ippo",
+        total_steps=64,
+        seed=0,
+        env={"action_type": "continuous", "max_cycles": 20},
+        **TINY,
+    )
+    result = train(args, out_dir=tmp_path, progress=False)
+    env = RodBearingEnv(config=args.env_config())
+    policy = load_policy(result.checkpoint, deterministic=False, seed=0)
+    obs, infos = env.reset(seed=0)
+    for _ in range(10):
+        actions = policy(obs, infos)
+        assert all(
+            a.shape == (2,) and np.abs(a).max() <= env.config.max_wheel_speed
+            for a in actions.values()
+        )
+        obs, _, _, _, infos = env.step(actions)
+        if not env.agents:
+            break
+
+
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("algo", "qmix", "algo"),
+        ("gamma", 1.5, "gamma"),
+        ("num_envs", 0, "num_envs"),
+        ("num_minibatches", 3, "num_minibatches"),
+        ("env", {"max_cycles": 0}, "max_cycles"),
+    ],
+)
+def test_bad_arguments_raise_naming_the_field(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        Args(**{field: value})
+
+
+def test_cli_train_writes_config_curve_checkpoints_and_report(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = cli.main(
+        [
+            "train",
+            "--algo",
+            "ippo",
+            "--total-steps",
+            "128",
+            "--seed",
+            "2",
+            "--out",
+            str(out),
+            "--num-envs",
+            "2",
+            "--num-steps",
+            "32",
+            "--update-epochs",
+            "1",
+            "--env",
+            "max_cycles=20",
+            "--eval-episodes",
+            "2",
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    for name in (
+        "config.json",
+        "curve.csv",
+        "curve.png",
+        "summary.json",
+        "REPORT.md",
+        "checkpoints/final.pt",
+    ):
+        assert (out / name).is_file(), name
+    config = json.loads((out / "config.json").read_text())
+    assert config["kind"] == "training" and config["args"]["seed"] == 2
+    assert config["env"]["max_cycles"] == 20
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env_steps"] == 128 and summary["frames_per_s"] > 0
+    assert "frames/s" in capsys.readouterr().out

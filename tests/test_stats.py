@@ -1,0 +1,96 @@
+"""IQM and the stratified bootstrap, checked against scipy and against rliable's own definitions."""
+
+import numpy as np
+import pytest
+from scipy import stats as scipy_stats
+
+from experiments.stats import (
+    as_matrix,
+    interval_estimate,
+    iqm,
+    mean,
+    median,
+    stratified_bootstrap,
+    stratified_resample_indices,
+)
+
+# rliable's library_test fixture: 5 runs x 16 tasks.
+RLIABLE_X = np.arange(5 * 16).reshape(5, 16)
+
+
+def test_iqm_is_the_mean_of_the_middle_half_pooled_over_runs_and_tasks():
+    assert iqm(np.arange(1, 9)[:, None]) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert iqm(RLIABLE_X) == pytest.approx(39.5)  # the middle 40 of 0..79
+    rng = np.random.default_rng(0)
+    scores = rng.normal(size=(7, 3))
+    # rliable's aggregate_iqm is scipy's 25% trimmed mean over all scores.
+    assert iqm(scores) == pytest.approx(scipy_stats.trim_mean(scores, 0.25, axis=None))
+    assert mean(scores) == pytest.approx(scores.mean())
+    assert median(scores) == pytest.approx(np.median(scores))
+
+
+def test_iqm_ignores_outliers_that_move_the_mean():
+    scores = np.array([0.9, 0.9, 0.95, 1.0, 1.0, 1.0, 0.0, 0.0])[:, None]
+    scores[-1] = -100.0
+    assert iqm(scores) == pytest.approx(np.mean([0.9, 0.9, 0.95, 1.0]))
+    assert mean(scores) < 0
+
+
+def test_statistics_apply_to_a_stack_of_replicates():
+    rng = np.random.default_rng(1)
+    stack = rng.normal(size=(4, 6, 2))
+    assert np.allclose(iqm(stack), [iqm(m) for m in stack])
+
+
+def test_stratified_resampling_draws_runs_within_each_task():
+    rng = np.random.default_rng(2)
+    # Task j's scores all lie in [10 j, 10 j + 1): a draw across tasks would show.
+    scores = np.array([[10 * j + 0.1 * i for j in range(4)] for i in range(6)])
+    idx = stratified_resample_indices(6, 4, 200, rng)
+    resampled = scores[idx, np.arange(4)[None, None, :]]
+    assert resampled.shape == (200, 6, 4)
+    for j in range(4):
+        assert np.isin(resampled[:, :, j], scores[:, j]).all()
+    # Cells are independent: some replicate repeats a run within a task.
+    assert any(len(set(idx[b, :, 0])) < 6 for b in range(200))
+
+
+def test_interval_contains_the_point_estimate_as_in_rliable_library_test():
+    for statistic in (iqm, mean, median):
+        estimate = interval_estimate(RLIABLE_X, statistic, reps=100, seed=0)
+        assert estimate.low < estimate.point < estimate.high
+        assert (estimate.runs, estimate.tasks) == (5, 16)
+
+
+def test_one_task_percentile_interval_matches_scipy_bootstrap():
+    rng = np.random.default_rng(3)
+    scores = rng.normal(10.0, 2.0, size=30)
+    ours = interval_estimate(scores, mean, reps=20_000, seed=4)
+    theirs = scipy_stats.bootstrap(
+        (scores,), np.mean, n_resamples=20_000, method="percentile", confidence_level=0.95, rng=5
+    ).confidence_interval
+    # Monte Carlo error of a 2.5% percentile with 20k replicates is well under 0.05 here.
+    assert ours.low == pytest.approx(theirs.low, abs=0.05)
+    assert ours.high == pytest.approx(theirs.high, abs=0.05)
+
+
+def test_identical_runs_give_a_zero_width_interval():
+    estimate = interval_estimate(np.full((5, 4), 0.75), iqm, reps=500)
+    assert (estimate.point, estimate.low, estimate.high) == (0.75, 0.75, 0.75)
+
+
+def test_the_bootstrap_is_reproducible_from_its_seed():
+    scores = np.random.default_rng(6).random((5, 3))
+    a = stratified_bootstrap(scores, iqm, reps=1000, seed=7)
+    b = stratified_bootstrap(scores, iqm, reps=1000, seed=7)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, stratified_bootstrap(scores, iqm, reps=1000, seed=8))
+
+
+def test_bad_scores_are_refused_with_the_reason():
+    with pytest.raises(ValueError, match="finite"):
+        as_matrix([1.0, np.nan])
+    with pytest.raises(ValueError, match="matrix"):
+        as_matrix(np.zeros((2, 2, 2)))
+    with pytest.raises(ValueError, match="confidence"):
+        interval_estimate([1.0, 2.0], confidence=1.5)
