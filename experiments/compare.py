@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from experiments.common import atomic_write_text, save_figure, write_json
-from experiments.stats import IntervalEstimate, interval_estimate, iqm
+from experiments.stats import IntervalEstimate, interval_estimate, iqm, mean
 
 HELP = "Compare evaluated controllers (IQM + 95% stratified bootstrap CIs) and learning curves."
 
@@ -153,11 +153,13 @@ def score_matrices(runs: list[Evaluation]) -> dict[str, Any]:
     return {"tasks": tasks, "success": success, "steps": steps, "efficiency": efficiency}
 
 
-def _estimate(matrix: np.ndarray, reps: int, seed: int) -> IntervalEstimate | None:
+def _estimate(
+    matrix: np.ndarray, reps: int, seed: int, statistic: Any = iqm
+) -> IntervalEstimate | None:
     complete = matrix[np.isfinite(matrix).all(axis=1)] if matrix.size else matrix
     if complete.shape[0] == 0:
         return None
-    return interval_estimate(complete, iqm, reps=reps, seed=seed)
+    return interval_estimate(complete, statistic, reps=reps, seed=seed)
 
 
 def summarise_controller(
@@ -188,6 +190,9 @@ def summarise_controller(
         "episodes": n,
         "tasks": matrices["tasks"],
         "success": _estimate(matrices["success"], reps, seed),
+        # The IQM drops the worst quarter of cells: a start that one seed never solves can
+        # vanish from it. The mean, with the same bootstrap, keeps it.
+        "success_mean": _estimate(matrices["success"], reps, seed, statistic=mean),
         "steps_to_target": _estimate(matrices["steps"], reps, seed),
         "steps_seeds": int(np.isfinite(matrices["steps"]).all(axis=1).sum()),
         "path_efficiency": _estimate(matrices["efficiency"], reps, seed),
@@ -267,8 +272,17 @@ def plot_learning_curves(
             ax.plot(steps, values, color=f"C{i}", lw=0.8, alpha=0.35)
             grid = steps if grid is None or len(steps) < len(grid) else grid
             smoothed.append((steps, values))
-        mean = np.mean([np.interp(grid, s, np.nan_to_num(v)) for s, v in smoothed], axis=0)
-        ax.plot(grid, mean, color=f"C{i}", lw=2, label=f"{label} ({len(runs)} seeds)")
+        average = np.mean([np.interp(grid, s, np.nan_to_num(v)) for s, v in smoothed], axis=0)
+        ax.plot(grid, average, color=f"C{i}", lw=2, label=f"{label} ({len(runs)} seeds)")
+    # Where each curriculum ended: the last env step trained in the forgiving world.
+    ends = [
+        max(r["env_steps"] for r in t.curve if r.get("phase") == "curriculum")
+        for t in trainings
+        if any(r.get("phase") == "curriculum" for r in t.curve)
+    ]
+    if ends:
+        # Success there is in the forgiving world, not the default one.
+        ax.axvspan(1, max(ends), color="grey", alpha=0.12, label="curriculum: rod never dropped")
     for j, row in enumerate(r for r in table if r["kind"] in IMMUNE_NAMES):
         cost = row["sample_cost"]
         ax.axvline(cost, color=f"C{j + 3}", ls="--", lw=1.2)
@@ -303,6 +317,7 @@ def table_rows(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "seeds": len(row["seeds"]),
                 "episodes": row["episodes"],
                 "success_iqm_ci": _fmt(row["success"]),
+                "success_mean_ci": _fmt(row["success_mean"]),
                 "steps_to_target_iqm_ci": _fmt(row["steps_to_target"], 1),
                 "steps_seeds": row["steps_seeds"],
                 "path_efficiency_iqm_ci": _fmt(row["path_efficiency"]),
@@ -322,6 +337,7 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         "seeds",
         "episodes",
         "success IQM [95% CI]",
+        "success mean [CI]",
         "steps to target IQM [CI]",
         "path efficiency IQM [CI]",
         "drops/ep",
@@ -334,6 +350,7 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         "seeds",
         "episodes",
         "success_iqm_ci",
+        "success_mean_ci",
         "steps_to_target_iqm_ci",
         "path_efficiency_iqm_ci",
         "rod_drops_per_episode",
@@ -351,7 +368,9 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
     lines += [
         "",
-        "IQM: interquartile mean over (seed, start) cells; intervals: 95% percentile stratified "
+        "IQM: interquartile mean over (seed, start) cells (it drops the worst quarter of cells, "
+        "so a start one seed never solves can vanish from it: the mean column keeps it); "
+        "intervals: 95% percentile stratified "
         "bootstrap over seeds within each start (rliable's method, `experiments/stats.py`). "
         "Steps to target: successful episodes only. Path efficiency: oracle steps / steps on "
         "the same start, 0 for a failure. Sample cost: immune controllers, env steps of the "
@@ -392,7 +411,7 @@ def _jsonable_table(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for row in table:
         item = dict(row)
-        for key in ("success", "steps_to_target", "path_efficiency"):
+        for key in ("success", "success_mean", "steps_to_target", "path_efficiency"):
             est = row[key]
             item[key] = (
                 None
@@ -443,7 +462,8 @@ def main(args: argparse.Namespace) -> int:
     table = compare(args.runs, args.out, reps=args.reps, seed=args.seed)
     for row in table_rows(table):
         print(
-            f"{row['controller']:>20}: success {row['success_iqm_ci']}, steps "
+            f"{row['controller']:>20}: success IQM {row['success_iqm_ci']} "
+            f"mean {row['success_mean_ci']}, steps "
             f"{row['steps_to_target_iqm_ci']}, efficiency {row['path_efficiency_iqm_ci']}, "
             f"sample cost {row['sample_cost']}"
         )

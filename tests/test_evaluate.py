@@ -76,7 +76,11 @@ def test_episode_seeds_depend_only_on_the_seed_and_a_longer_list_extends_a_short
 
 
 def test_immune_names_raise_a_clear_error_when_the_team_module_is_missing(monkeypatch):
-    monkeypatch.setitem(sys.modules, "controllers.teams", None)  # import now fails
+    import controllers
+
+    # Import now fails, as if controllers/teams.py did not exist yet.
+    monkeypatch.setitem(sys.modules, "controllers.teams", None)
+    monkeypatch.delattr(controllers, "teams", raising=False)
     env = RodBearingEnv(config=DEFAULT)
     for name in ("joint-immune", "per-robot-shared", "per-robot-private"):
         with pytest.raises(RuntimeError, match=r"controllers/teams\.py"):

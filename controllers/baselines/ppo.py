@@ -40,6 +40,15 @@ that of the unclipped sample).
 
 Frames: one env step moves both robots; "frames" below are env steps (``agent steps`` are
 twice that).
+
+**Measured** (2-core VM, torch 2.13 CPU, 1 torch thread: 2 threads ran at half the rate;
+default arguments, 3 seeds; greedy success over 100 default-scenario episodes):
+MAPPO, 1M frames: 100% on every seed (last-5% training episodes 87-94%); IPPO, 1M frames:
+72% (seed 0 never solves the N start), 100%, 100%; 2M frames: 100% on every seed
+(training 92-98%). One training alone runs at ~2,300 frames/s (MAPPO) to ~2,650 (IPPO),
+two side by side at ~2,200 each (1M frames in 7.5 min). Under a busy host (up to 60% CPU
+steal) the same runs took 12-15 min (1M) and 27-28.5 min (2M, two side by side): under
+30 min on 2 cores either way. Without the curriculum: 0% after 1M frames for both.
 """
 
 from __future__ import annotations
@@ -93,7 +102,8 @@ class Args:
     """``mappo`` (centralised critic on the global state) or ``ippo`` (local critic)."""
     seed: int = 0
     total_steps: int = 1_000_000
-    """Env steps (frames) to train for, curriculum included; rounded up to whole iterations."""
+    """Env steps (frames) to train for, curriculum included; rounded up to whole iterations.
+    Enough for MAPPO; IPPO needed 2M on one seed of three (module docstring)."""
     num_envs: int = 16
     """Worlds stepped together (:class:`aimem_marl.vector.RodBearingVecEnv`)."""
     num_steps: int = 128
