@@ -51,7 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     sub = argparse.ArgumentParser(prog=f"aimem {name}", description=module.HELP)
     module.add_arguments(sub)
     args = sub.parse_args(argv[1:])
-    return int(module.main(args) or 0)
+    try:
+        return int(module.main(args) or 0)
+    except (FileNotFoundError, ValueError) as error:
+        # Bad input (a missing file, a malformed checkpoint or memory, a bad config field):
+        # one clear line, not a traceback.
+        print(f"aimem {name}: error: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -201,3 +201,23 @@ def test_common_seeding_makes_identical_robots_agree_and_independent_ones_diverg
     assert result.rod_dropped
     with pytest.raises(ValueError, match="seeding"):
         PerRobotController(env, seeding="shared")
+
+
+def test_cli_reports_bad_input_in_one_line(capsys, tmp_path):
+    from experiments.cli import main
+
+    code = main(
+        [
+            "evaluate",
+            "--controller",
+            "mappo",
+            "--checkpoint",
+            str(tmp_path / "none.pt"),
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
+    assert code == 2
+    assert "aimem evaluate: error:" in capsys.readouterr().err
