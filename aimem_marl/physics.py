@@ -30,6 +30,9 @@ import pymunk
 from aimem_marl import kinematics
 from aimem_marl.config import RodBearingConfig
 
+# A rise of the team's distance D below this (metres) is physics jitter, not a step away
+# from the target: a turn in place moves the rod's centre by ~1e-4 m.
+DISTANCE_JITTER = 1e-3
 # Robots and rod share a group: they never collide with each other, only with the world.
 _TEAM_GROUP = 1
 # Below this |omega| a wheel command is driven as a straight line (eq. 3's R -> infinity).

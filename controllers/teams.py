@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from aimem_marl.config import RodBearingConfig
+from aimem_marl.physics import DISTANCE_JITTER
 from controllers.idiotypic import (
     IdiotypicConfig,
     IdiotypicNetwork,
@@ -41,10 +42,6 @@ from controllers.idiotypic import (
 )
 from controllers.memory import HeteroAssociativeMemory, MemoryConfig
 
-SOURCES: tuple[str, ...] = ("memory", "network")
-# A rise of D below this (metres) is physics jitter (a turn in place moves the rod's centre
-# by ~1e-4 m), not a step away from the target.
-DISTANCE_JITTER = 1e-3
 MEMORY_MODES: tuple[str, ...] = ("shared", "private")
 SEEDINGS: tuple[str, ...] = ("independent", "common")
 

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from aimem_marl.io import atomic_write_bytes
+from aimem_marl.physics import DISTANCE_JITTER
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
@@ -88,10 +89,6 @@ class EpisodeResult:
         extra = data.pop("extra")
         data.update(extra)
         return data
-
-
-# A distance rise below this (metres) is physics jitter, not a step away from the target.
-DISTANCE_JITTER = 1e-3
 
 
 def count_increases(distances: list[float], tolerance: float = DISTANCE_JITTER) -> int:

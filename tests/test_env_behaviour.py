@@ -108,8 +108,8 @@ def test_opposite_wheel_speeds_turn_in_place_by_the_expected_angle():
     env = make()
     before = poses(env)
     env.step(dict.fromkeys(BOTH, TURN_LEFT))
-    # A zero command lets pymunk finish integrating the last substep's turn rate.
-    # A continuous env lets a zero command finish the last substep's turn rate.
+    # pymunk integrates a substep's turn rate at the next substep: a zero command in a
+    # continuous env finishes the turn exactly.
     cont = make(action_type="continuous")
     start = poses(cont)
     omega = env.config.turn_angle / env.config.control_dt
