@@ -9,13 +9,23 @@ from __future__ import annotations
 import pettingzoo
 
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.rod_bearing import AGENTS, RodBearingEnv, env, parallel_env, raw_env
+from aimem_marl.rod_bearing import (
+    AGENTS,
+    INFO_FIELDS,
+    START_NAMES,
+    RodBearingEnv,
+    env,
+    parallel_env,
+    raw_env,
+)
 
 ENV_ID = "aimem/RodBearing-v0"
 
 __all__ = [
     "AGENTS",
     "ENV_ID",
+    "INFO_FIELDS",
+    "START_NAMES",
     "RodBearingConfig",
     "RodBearingEnv",
     "env",

@@ -57,6 +57,32 @@ OBS_DIM = len(OBS_FIELDS)
 STATE_DIM = len(STATE_FIELDS)
 # Tension is observed as a fraction of the limit, capped here (the rod drops above 1).
 TENSION_OBS_CAP = 2.0
+# ``infos[agent]["start"]`` is an index into this table (infos hold numbers only).
+START_NAMES: tuple[str, ...] = ("N", "E", "S", "W", "random", "pose")
+# The keys of ``infos[agent]``, at reset and at every step, in order. Every value is a Python
+# number or bool, or (the antigens) a read-only int8 array of shape (8,).
+INFO_FIELDS: tuple[str, ...] = (
+    "distance",
+    "success",
+    "rod_dropped",
+    "hazard",
+    "rod_tension",
+    "path_length",
+    "step",
+    "start",
+    "heading",
+    "bearing",
+    "team_status",
+    "target_status",
+    "antigen_binary",
+    "antigen_bipolar",
+    "robot_heading",
+    "robot_bearing",
+    "robot_team_status",
+    "robot_target_status",
+    "robot_antigen_binary",
+    "robot_antigen_bipolar",
+)
 
 
 class RodBearingEnv(ParallelEnv):
@@ -120,15 +146,20 @@ class RodBearingEnv(ParallelEnv):
     the rod's centre, angle cos/sin and tension, the target, ``D``, the team heading cos/sin
     and the time fraction.
 
-    ``infos[agent]`` holds: ``distance`` (D), ``success``, ``rod_dropped``, ``hazard``,
-    ``rod_tension`` (N), ``path_length`` (rod centre, m), ``step``; the team's situation:
-    ``heading`` (circular mean of the robots'), ``bearing`` (target seen from the rod centre,
-    relative to the team heading), ``team_status``, ``target_status`` and ``antigen``
-    (``{"binary": int8[8], "bipolar": int8[8]}``, the paper's encoding,
-    :mod:`aimem_marl.encoding`); and the same for the robot itself: ``robot_heading`` (its
-    own), ``robot_bearing`` (the target seen from the midpoint of the two robots, relative to
-    the robot's own heading: what the robot can compute from its own observation, indices
-    0-3, 6-7), ``robot_team_status``, ``robot_target_status``, ``robot_antigen``.
+    ``infos[agent]`` is flat: every value is a number, a bool or a fixed-shape int8 array,
+    with the same keys (:data:`INFO_FIELDS`) at reset and at every step, so that TorchRL and
+    BenchMARL can store each leaf as a tensor. It holds ``distance`` (D), ``success``,
+    ``rod_dropped``, ``hazard``, ``rod_tension`` (N), ``path_length`` (rod centre, m),
+    ``step``, ``start`` (an index into :data:`START_NAMES`: 0-3 = N, E, S, W, 4 = random,
+    5 = a pose given in ``options``); the team's situation: ``heading`` (circular mean of the
+    robots'), ``bearing`` (target seen from the rod centre, relative to the team heading),
+    ``team_status``, ``target_status``, ``antigen_binary`` and ``antigen_bipolar`` (int8[8],
+    the paper's encoding, :mod:`aimem_marl.encoding`); and the same for the robot itself,
+    computed from the true poses: ``robot_heading`` (its own), ``robot_bearing`` (the target
+    seen from the midpoint of the two robots, relative to the robot's own heading),
+    ``robot_team_status``, ``robot_target_status``, ``robot_antigen_binary``,
+    ``robot_antigen_bipolar``. These are ground truth, free of ``obs_noise``: a decentralised
+    controller computes its own from its observation (:mod:`controllers.observation`).
     Antigen arrays are read-only and shared; copy them to modify.
 
     ## Rewards
@@ -144,7 +175,8 @@ class RodBearingEnv(ParallelEnv):
     the target on that side, the team heading a quarter turn counter-clockwise from that
     direction (N: heading W), robots side by side with the rod across the heading, at rest.
     ``"cardinal"`` (default) draws one of the four at each reset; ``"random"`` a uniform
-    position and heading (see :class:`RodBearingConfig`). ``infos[agent]["start"]`` names it.
+    position and heading (see :class:`RodBearingConfig`). ``infos[agent]["start"]`` is its
+    index in :data:`START_NAMES`.
 
     ## Episode End
 
@@ -515,6 +547,9 @@ class RodBearingEnv(ParallelEnv):
         return np.clip(state, self.state_space.low, self.state_space.high)
 
     def _infos(self) -> dict[str, dict[str, Any]]:
+        # Flat by design (see INFO_FIELDS): every value a number, a bool or a fixed-shape
+        # int8 array, the same keys at reset and at every step, so TorchRL/BenchMARL can
+        # store each leaf as a tensor.
         cfg = self.config
         code = self._code
         centre = self._rod_centre()
@@ -522,10 +557,6 @@ class RodBearingEnv(ParallelEnv):
         bearing = encoding.target_bearing(heading, centre, cfg.target)
         team = encoding.team_status(heading)
         target = encoding.target_status(bearing)
-        team_antigen = {
-            "binary": code.encode(team, target, "binary"),
-            "bipolar": code.encode(team, target, "bipolar"),
-        }
         assert self.world is not None
         common = {
             "distance": self._distance,
@@ -533,19 +564,20 @@ class RodBearingEnv(ParallelEnv):
             "rod_tension": self.world.tension,
             "path_length": self._path_length,
             "step": self._steps,
-            "start": self._start_name,
+            "start": START_NAMES.index(self._start_name),
             "heading": heading,
             "bearing": bearing,
             "team_status": team,
             "target_status": target,
-            "antigen": team_antigen,
+            "antigen_binary": code.encode(team, target, "binary"),
+            "antigen_bipolar": code.encode(team, target, "bipolar"),
         }
         infos = {}
         poses = self._poses()
-        # Each robot's own situation: its own heading, and the target seen from the midpoint
-        # of the two robots (what a robot computes from its own observation: its position
-        # plus half its partner's relative position), so that two robots facing the same
-        # way share an antigen.
+        # Each robot's own situation, from the true poses (a diagnostic: decentralised
+        # controllers compute theirs from their own observation, see
+        # controllers.observation): its own heading, and the target seen from the midpoint
+        # of the two robots, so that two robots facing the same way share an antigen.
         midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
         for i, agent in enumerate(self.agents):
             theta = poses[i][2]
@@ -558,10 +590,8 @@ class RodBearingEnv(ParallelEnv):
                 "robot_bearing": robot_bearing,
                 "robot_team_status": r_team,
                 "robot_target_status": r_target,
-                "robot_antigen": {
-                    "binary": code.encode(r_team, r_target, "binary"),
-                    "bipolar": code.encode(r_team, r_target, "bipolar"),
-                },
+                "robot_antigen_binary": code.encode(r_team, r_target, "binary"),
+                "robot_antigen_bipolar": code.encode(r_team, r_target, "bipolar"),
             }
         return infos
 

@@ -1,0 +1,186 @@
+"""The minds of the robot-team: one protocol, one registry of named controllers.
+
+Every controller, immune, scripted or learned, is driven the same way by every experiment
+(``aimem demo``, ``evaluate``, ``compare``, ``sweep``, ``study``):
+
+* ``reset()`` at the start of each episode (a learner keeps what it learned);
+* ``controller(observations, infos) -> actions``, the parallel env's dicts keyed by agent;
+* optionally ``observe(actions, rewards, infos)`` after each step, where it learns.
+
+:data:`REGISTRY` maps each name to a :class:`ControllerSpec`: how to build it, what it is,
+and the options it takes. :func:`make_controller` is the one door; experiments never keep
+lists of their own. Builders import their modules lazily, so a light command never pays for
+torch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What every controller offers (``observe`` is optional: see :func:`observer`)."""
+
+    def reset(self) -> None: ...
+
+    def __call__(
+        self, observations: dict[str, Any], infos: dict[str, dict[str, Any]]
+    ) -> dict[str, Any]: ...
+
+
+def observer(controller: Any) -> Callable[..., None] | None:
+    """The controller's ``observe(actions, rewards, infos)``, or None if it learns nothing."""
+    return getattr(controller, "observe", None)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A named controller.
+
+    Attributes:
+        name: the registry name (``--controller NAME``).
+        help: one line for ``--help`` and reports.
+        kind: ``"immune"``, ``"reference"`` (scripted or random) or ``"learner"`` (trained
+            offline from a checkpoint, or learning online).
+        build: ``build(env, seed, immune, **options) -> Controller``; ``immune`` is an
+            ``ImmuneConfig`` or None (the default), used by immune controllers only.
+        options: the options the builder takes, with their defaults.
+        learns_online: whether the controller learns while it is evaluated (its episodes
+            are a primary response followed by secondary ones).
+    """
+
+    name: str
+    help: str
+    kind: str
+    build: Callable[..., Any]
+    options: dict[str, Any] = field(default_factory=dict)
+    learns_online: bool = False
+
+
+REGISTRY: dict[str, ControllerSpec] = {}
+
+
+def register(spec: ControllerSpec) -> ControllerSpec:
+    """Add ``spec`` to :data:`REGISTRY` (a name may be registered once)."""
+    if spec.name in REGISTRY:
+        raise ValueError(f"controller {spec.name!r} is already registered")
+    REGISTRY[spec.name] = spec
+    return spec
+
+
+def controller_names(kind: str | None = None) -> tuple[str, ...]:
+    """Registered names, in registration order, optionally of one ``kind``."""
+    return tuple(n for n, s in REGISTRY.items() if kind is None or s.kind == kind)
+
+
+def make_controller(name: str, env: Any, seed: int = 0, immune: Any = None, **options: Any) -> Any:
+    """Build controller ``name`` for ``env``; unknown names and options raise ValueError."""
+    spec = REGISTRY.get(name)
+    if spec is None:
+        raise ValueError(f"controller: expected one of {controller_names()}, got {name!r}")
+    unknown = sorted(set(options) - set(spec.options))
+    if unknown:
+        raise ValueError(
+            f"controller {name}: unknown option(s) {unknown}; it takes {sorted(spec.options)}"
+        )
+    if immune is not None and spec.kind != "immune":
+        raise ValueError(f"controller {name}: takes no immune options (it is {spec.kind})")
+    return spec.build(env, seed, immune, **{**spec.options, **options})
+
+
+# --- the built-in controllers ------------------------------------------------------------
+
+
+def _random(env: Any, seed: int, immune: Any) -> Any:
+    from controllers.reference import RandomPolicy
+
+    return RandomPolicy(env, seed=seed)
+
+
+def _oracle(env: Any, seed: int, immune: Any) -> Any:
+    from controllers.reference import OracleController
+
+    return OracleController(env)
+
+
+def _joint(env: Any, seed: int, immune: Any) -> Any:
+    from controllers.teams import JointTeamController
+
+    return JointTeamController(env, config=immune, seed=seed)
+
+
+def _per_robot(env: Any, seed: int, immune: Any, memory: str, seeding: str) -> Any:
+    from controllers.teams import PerRobotController
+
+    return PerRobotController(env, config=immune, seed=seed, memory=memory, seeding=seeding)
+
+
+def _ppo(algo: str) -> Callable[..., Any]:
+    def build(
+        env: Any, seed: int, immune: Any, checkpoint: Any = None, stochastic: bool = False
+    ) -> Any:
+        from controllers.baselines.ppo import PPOController, load_checkpoint
+
+        if checkpoint is None:
+            raise ValueError(f"controller {algo}: needs a checkpoint (a .pt file or a run folder)")
+        args, nets, _ = load_checkpoint(checkpoint)
+        if args.algo != algo:
+            raise ValueError(f"controller {algo}: the checkpoint {checkpoint} is {args.algo}")
+        trained_for = args.env_config().action_type
+        if trained_for != env.config.action_type:
+            raise ValueError(
+                f"controller {algo}: the checkpoint acts {trained_for}, "
+                f"the env {env.config.action_type}"
+            )
+        return PPOController(args, nets.actor, deterministic=not stochastic, seed=seed)
+
+    return build
+
+
+register(ControllerSpec("random", "uniformly random behaviours per robot", "reference", _random))
+register(
+    ControllerSpec("oracle", "a planner over the four behaviours (reference)", "reference", _oracle)
+)
+register(
+    ControllerSpec(
+        "joint-immune",
+        "the paper's joint team controller: one idiotypic network and one memory",
+        "immune",
+        _joint,
+        learns_online=True,
+    )
+)
+for _memory in ("shared", "private"):
+    register(
+        ControllerSpec(
+            f"per-robot-{_memory}",
+            f"one idiotypic network per robot, {_memory} memory",
+            "immune",
+            _per_robot,
+            options={"memory": _memory, "seeding": "independent"},
+            learns_online=True,
+        )
+    )
+register(
+    ControllerSpec(
+        "per-robot-common",
+        "one idiotypic network per robot with common seeding, shared memory",
+        "immune",
+        _per_robot,
+        options={"memory": "shared", "seeding": "common"},
+        learns_online=True,
+    )
+)
+for _algo in ("ippo", "mappo"):
+    register(
+        ControllerSpec(
+            _algo,
+            f"{_algo.upper()} policy from a checkpoint (aimem train --algo {_algo})",
+            "learner",
+            _ppo(_algo),
+            options={"checkpoint": None, "stochastic": False},
+        )
+    )

@@ -9,11 +9,13 @@ is kept).
 
 * :class:`JointTeamController`, the paper's design: one B-cell (idiotypic network) and one
   hetero-associative memory for the robot-team, fed the team's antigen
-  (``infos[agent]["antigen"]``); both robots execute the team's behaviour.
+  (``infos[agent]["antigen_binary"]`` or ``"antigen_bipolar"``); both robots execute the
+  team's behaviour.
 * :class:`PerRobotController`, the study's extension: one B-cell per robot, fed that robot's
-  own antigen (``infos[agent]["robot_antigen"]``); the memory is ``"shared"`` (one object both
-  robots read and write) or ``"private"`` (one each). Optional coupling between the two
-  robots' networks: eq. (7)'s inter-B-cell terms, which the paper switched off.
+  own antigen (``infos[agent]["robot_antigen_<representation>"]``); the memory is
+  ``"shared"`` (one object both robots read and write) or ``"private"`` (one each).
+  Optional coupling between the two robots' networks: eq. (7)'s inter-B-cell terms, which
+  the paper switched off.
 
 The objective. The paper's affinity is the team's distance to target ``D``; its algorithm
 reinforces a behaviour when it "fulfils the objective". A turn in place leaves ``D``
@@ -26,6 +28,7 @@ the edge of the front sector (45 deg): ``kappa = drive_step cos(45 deg) / turn_a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -114,6 +117,45 @@ class ImmuneConfig:
             raise ValueError(
                 f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}"
             )
+
+
+def with_overrides(config: Any, overrides: dict[str, Any], _path: str = "") -> Any:
+    """A copy of a (nested) frozen config dataclass with dotted-key fields replaced.
+
+    ``with_overrides(ImmuneConfig(), {"network.k4": 2.0, "use_memory": False})``: a key names
+    a field of ``config`` or, through dots, of a nested config (``network.<field>``,
+    ``memory.<field>``). Lists become tuples (TOML and JSON give lists). An unknown field
+    raises ``ValueError`` naming it and the known ones; values are validated by the
+    dataclasses' own ``__post_init__``.
+    """
+    nested: dict[str, dict[str, Any]] = {}
+    direct: dict[str, Any] = {}
+    known = {f.name: f for f in dataclasses.fields(config)}
+    prefix = type(config).__name__
+    for key, value in overrides.items():
+        head, dot, rest = str(key).partition(".")
+        if head not in known:
+            raise ValueError(
+                f"{prefix}: unknown field {_path + str(key)!r}; known: {sorted(known)}"
+            )
+        current = getattr(config, head)
+        if dot:
+            if not dataclasses.is_dataclass(current):
+                raise ValueError(f"{prefix}.{head}: has no fields, so {key!r} is not one")
+            nested.setdefault(head, {})[rest] = value
+        else:
+            if dataclasses.is_dataclass(current):
+                raise ValueError(f"{prefix}.{head}: set its fields ({head}.<field>=...)")
+            direct[head] = _as_tuples(value)
+    for head, sub in nested.items():
+        direct[head] = with_overrides(getattr(config, head), sub, f"{_path}{head}.")
+    return dataclasses.replace(config, **direct)
+
+
+def _as_tuples(value: Any) -> Any:
+    if isinstance(value, list | tuple):
+        return tuple(_as_tuples(v) for v in value)
+    return value
 
 
 def default_bearing_weight(env_config: RodBearingConfig) -> float:
@@ -336,7 +378,7 @@ class JointTeamController(_ImmuneController):
     ) -> dict[str, int]:
         info = next(iter(infos.values()))
         decision = self.cells[0].respond(
-            info["antigen"][self.representation], info["distance"], info["bearing"]
+            info[f"antigen_{self.representation}"], info["distance"], info["bearing"]
         )
         return dict.fromkeys(observations, decision.behaviour)
 
@@ -350,8 +392,8 @@ class JointTeamController(_ImmuneController):
 class PerRobotController(_ImmuneController):
     """One B-cell per robot, each acting on its own antigen; memory shared or private.
 
-    Robot ``i``'s B-cell reads ``infos[robot_i]["robot_antigen"]`` and its own bearing
-    (``robot_bearing``), with the team's distance ``D`` as the shared affinity. With
+    Robot ``i``'s B-cell reads ``infos[robot_i]["robot_antigen_<representation>"]`` and its
+    own bearing (``robot_bearing``), with the team's distance ``D`` as the shared affinity. With
     ``memory="shared"`` both B-cells read and write one memory, so a rule memorised from one
     robot's experience is recalled for the other; ``"private"`` gives each its own. With
     ``config.coupling > 0`` each robot's concentrations stimulate the same antibody and
@@ -398,7 +440,9 @@ class PerRobotController(_ImmuneController):
                 continue
             info = infos[agent]
             decision = cell.respond(
-                info["robot_antigen"][self.representation], info["distance"], info["robot_bearing"]
+                info[f"robot_antigen_{self.representation}"],
+                info["distance"],
+                info["robot_bearing"],
             )
             actions[agent] = decision.behaviour
         return actions

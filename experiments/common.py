@@ -14,6 +14,7 @@ import numpy as np
 
 from aimem_marl.io import atomic_write_bytes
 from aimem_marl.physics import DISTANCE_JITTER
+from aimem_marl.rod_bearing import START_NAMES
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
@@ -138,7 +139,7 @@ def run_episode(
         path_length=float(last["path_length"]),
         distance_increases=count_increases(distances),
         episode_return=total,
-        start=str(first["start"]),
+        start=START_NAMES[int(first["start"])],
         distances=distances,
     )
     return result, frames

@@ -37,17 +37,17 @@ from tqdm import tqdm
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import RodBearingEnv
+from controllers import REGISTRY, controller_names
+from controllers import make_controller as registry_make
 from experiments.common import atomic_write_text, run_episode, save_figure, write_json
 
 HELP = "Evaluate a controller (random, oracle, immune, IPPO, MAPPO) on seeded start states."
 
-LEARNERS: tuple[str, ...] = ("ippo", "mappo")
-IMMUNE: dict[str, dict[str, Any]] = {
-    "joint-immune": {"class": "JointTeamController", "kwargs": {}},
-    "per-robot-shared": {"class": "PerRobotController", "kwargs": {"memory": "shared"}},
-    "per-robot-private": {"class": "PerRobotController", "kwargs": {"memory": "private"}},
-}
-CONTROLLERS: tuple[str, ...] = ("random", "oracle", *IMMUNE, *LEARNERS)
+CONTROLLERS: tuple[str, ...] = controller_names()
+IMMUNE: tuple[str, ...] = controller_names("immune")
+LEARNERS: tuple[str, ...] = tuple(
+    n for n in controller_names("learner") if "checkpoint" in REGISTRY[n].options
+)
 EPISODE_FIELDS: tuple[str, ...] = (
     "episode",
     "phase",
@@ -142,51 +142,19 @@ def make_controller(
     seed: int,
     checkpoint: Path | None = None,
     stochastic: bool = False,
+    immune: Any = None,
 ) -> Any:
-    """Build controller ``name`` for ``env`` (see :data:`CONTROLLERS`)."""
-    if name == "random":
-        from controllers.reference import RandomPolicy
-
-        return RandomPolicy(env, seed=seed)
-    if name == "oracle":
-        from controllers.reference import OracleController
-
-        return OracleController(env)
-    if name in IMMUNE:
-        return _immune_controller(name, env, seed)
+    """Build controller ``name`` for ``env`` through the registry (:mod:`controllers`)."""
+    if name not in REGISTRY:
+        raise ValueError(f"controller: expected one of {CONTROLLERS}, got {name!r}")
+    options: dict[str, Any] = {}
     if name in LEARNERS:
         if checkpoint is None:
             raise ValueError(
                 f"--controller {name}: needs --checkpoint (a .pt file or a run folder)"
             )
-        from controllers.baselines.ppo import PPOController, load_checkpoint
-
-        args, nets, _ = load_checkpoint(resolve_checkpoint(checkpoint))
-        if args.algo != name:
-            raise ValueError(f"--controller {name}: the checkpoint {checkpoint} is {args.algo}")
-        if args.env_config().action_type != env.config.action_type:
-            raise ValueError(
-                f"--controller {name}: the checkpoint acts {args.env_config().action_type}, "
-                f"the env {env.config.action_type}"
-            )
-        return PPOController(args, nets.actor, deterministic=not stochastic, seed=seed)
-    raise ValueError(f"controller: expected one of {CONTROLLERS}, got {name!r}")
-
-
-def _immune_controller(name: str, env: RodBearingEnv, seed: int) -> Any:
-    """The immune team controllers live in ``controllers.teams``, imported only when asked for."""
-    spec = IMMUNE[name]
-    try:
-        from controllers import teams
-    except ImportError as error:
-        raise RuntimeError(
-            f"--controller {name}: the immune team controllers (controllers/teams.py) are not "
-            f"importable yet: {error}"
-        ) from error
-    cls = getattr(teams, spec["class"], None)
-    if cls is None:
-        raise RuntimeError(f"--controller {name}: controllers.teams has no {spec['class']}")
-    return cls(env, seed=seed, **spec["kwargs"])
+        options = {"checkpoint": resolve_checkpoint(checkpoint), "stochastic": stochastic}
+    return registry_make(name, env, seed=seed, immune=immune, **options)
 
 
 # ------------------------------------------------------------------ the loop

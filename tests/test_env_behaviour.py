@@ -10,7 +10,7 @@ import pytest
 import aimem_marl
 from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.rod_bearing import OBS_DIM, STATE_DIM
+from aimem_marl.rod_bearing import INFO_FIELDS, OBS_DIM, START_NAMES, STATE_DIM
 
 BOTH = ("robot_0", "robot_1")
 
@@ -39,8 +39,8 @@ def rollout(seed, steps=500, instance=None, action_type="discrete"):
                     info["distance"],
                     info["rod_tension"],
                     info["path_length"],
-                    info["antigen"]["bipolar"].tolist(),
-                    info["robot_antigen"]["binary"].tolist(),
+                    info["antigen_bipolar"].tolist(),
+                    info["robot_antigen_binary"].tolist(),
                 )
             ).encode()
         )
@@ -258,7 +258,7 @@ def test_cardinal_starts_put_the_target_on_the_left():
         env = aimem_marl.parallel_env(start=start)
         _, infos = env.reset(seed=0)
         info = infos["robot_0"]
-        assert info["start"] == start
+        assert START_NAMES[info["start"]] == start
         assert info["distance"] == pytest.approx(env.config.start_distance)
         assert info["target_status"] == 1 and info["team_status"] == team
 
@@ -344,3 +344,37 @@ def test_observation_noise_is_seeded_and_leaves_state_and_infos_clean():
     np.testing.assert_array_equal(noisy.state(), clean.state())
     again, _ = noisy.reset(seed=4)
     np.testing.assert_array_equal(again["robot_0"], a["robot_0"])
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"action_type": "continuous"},
+        {"start": "random", "obs_noise": 0.05},
+        {"hazards": ((1.5, 1.5, 0.3),), "obstacles": ((-1.0, 1.0, 0.3, 0.3),)},
+    ],
+)
+def test_infos_are_flat_with_the_same_keys_at_reset_and_every_step(kwargs):
+    env = aimem_marl.parallel_env(**kwargs)
+    _, infos = env.reset(seed=3)
+    keys = {a: tuple(info) for a, info in infos.items()}
+    assert all(k == INFO_FIELDS for k in keys.values())
+    env.action_space(env.possible_agents[0]).seed(0)
+    env.action_space(env.possible_agents[1]).seed(1)
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        _, _, _, _, infos = env.step(actions)
+        assert {a: tuple(info) for a, info in infos.items()} == keys
+        for info in infos.values():
+            assert 0 <= info["start"] < len(START_NAMES)
+
+
+def test_torch_can_tensorise_every_info_leaf():
+    torch = pytest.importorskip("torch")
+    env = aimem_marl.parallel_env()
+    _, infos = env.reset(seed=0)
+    for info in infos.values():
+        for key, value in info.items():
+            tensor = torch.as_tensor(np.array(value), dtype=torch.float32)
+            assert tensor.numel() in (1, 8), key

@@ -1,7 +1,6 @@
 """The evaluation harness: one loop and one seeded list of start states for every controller."""
 
 import json
-import sys
 
 import numpy as np
 import pytest
@@ -73,19 +72,6 @@ def test_episode_seeds_depend_only_on_the_seed_and_a_longer_list_extends_a_short
     assert episode_seeds(3, 5) != episode_seeds(4, 5)
     with pytest.raises(ValueError, match="episodes"):
         episode_seeds(0, 0)
-
-
-def test_immune_names_raise_a_clear_error_when_the_team_module_is_missing(monkeypatch):
-    import controllers
-
-    # Import now fails, as if controllers/teams.py did not exist yet.
-    monkeypatch.setitem(sys.modules, "controllers.teams", None)
-    monkeypatch.delattr(controllers, "teams", raising=False)
-    env = RodBearingEnv(config=DEFAULT)
-    for name in ("joint-immune", "per-robot-shared", "per-robot-private"):
-        with pytest.raises(RuntimeError, match=r"controllers/teams\.py"):
-            make_controller(name, env, seed=0)
-    assert isinstance(make_controller("oracle", env, seed=0), OracleController)
 
 
 def test_learners_need_a_checkpoint():

@@ -221,3 +221,19 @@ def test_cli_reports_bad_input_in_one_line(capsys, tmp_path):
     )
     assert code == 2
     assert "aimem evaluate: error:" in capsys.readouterr().err
+
+
+def test_with_overrides_replaces_nested_fields_and_names_unknown_ones():
+    from controllers.teams import ImmuneConfig, with_overrides
+
+    config = with_overrides(
+        ImmuneConfig(), {"network.k4": 2.0, "memory.theta": 0.5, "use_memory": False}
+    )
+    assert config.network.k4 == 2.0 and config.memory.theta == 0.5 and not config.use_memory
+    assert ImmuneConfig().network.k4 == 1.0  # the original is untouched
+    with pytest.raises(ValueError, match="network.k9"):
+        with_overrides(ImmuneConfig(), {"network.k9": 1})
+    with pytest.raises(ValueError, match="bogus"):
+        with_overrides(ImmuneConfig(), {"bogus": 1})
+    with pytest.raises(ValueError, match="k4"):
+        with_overrides(ImmuneConfig(), {"network.k4": -1.0})
