@@ -174,7 +174,7 @@ register(
         learns_online=True,
     )
 )
-for _algo in ("ippo", "mappo"):
+for _algo in ("ippo", "mappo", "joint-ppo"):
     register(
         ControllerSpec(
             _algo,
@@ -184,3 +184,89 @@ for _algo in ("ippo", "mappo"):
             options={"checkpoint": None, "stochastic": False},
         )
     )
+
+
+# --- the ablations: what the memory, the abstraction and the shaping each give -------------
+
+
+def _immune_variant(per_robot: bool, overrides: dict[str, Any]) -> Callable[..., Any]:
+    """A builder of an immune controller with ``overrides`` applied to its ImmuneConfig."""
+
+    def build(env: Any, seed: int, immune: Any, **options: Any) -> Any:
+        from controllers.teams import ImmuneConfig, with_overrides
+
+        config = with_overrides(immune if immune is not None else ImmuneConfig(), overrides)
+        if per_robot:
+            return _per_robot(env, seed, config, **options)
+        return _joint(env, seed, config)
+
+    return build
+
+
+_NO_MEMORY = {"use_memory": False, "memorize": False, "keep_network": True}
+register(
+    ControllerSpec(
+        "joint-immune-nomemory",
+        "the joint controller with the memory off; its network keeps what it learned",
+        "immune",
+        _immune_variant(False, _NO_MEMORY),
+        learns_online=True,
+    )
+)
+register(
+    ControllerSpec(
+        "joint-immune-transient",
+        "the joint controller with the memory off and nothing kept: every episode a primary one",
+        "immune",
+        _immune_variant(False, {**_NO_MEMORY, "keep_network": False}),
+        learns_online=True,
+    )
+)
+register(
+    ControllerSpec(
+        "joint-immune-distance",
+        "the joint controller reinforcing the distance D alone (bearing_weight = 0, no shaping)",
+        "immune",
+        _immune_variant(False, {"bearing_weight": 0.0}),
+        learns_online=True,
+    )
+)
+register(
+    ControllerSpec(
+        "per-robot-nomemory",
+        "one idiotypic network per robot, memory off; the networks keep what they learned",
+        "immune",
+        _immune_variant(True, _NO_MEMORY),
+        options={"memory": "shared", "seeding": "independent"},
+        learns_online=True,
+    )
+)
+
+
+def _q_learning(bearing_weight: float | None) -> Callable[..., Any]:
+    def build(env: Any, seed: int, immune: Any) -> Any:
+        from controllers.baselines.qlearning import QLearningConfig, QLearningController
+
+        return QLearningController(env, QLearningConfig(bearing_weight=bearing_weight), seed)
+
+    return build
+
+
+register(
+    ControllerSpec(
+        "q-learning",
+        "tabular Q-learning over the antigen, joint behaviours, the objective J as reward",
+        "learner",
+        _q_learning(None),
+        learns_online=True,
+    )
+)
+register(
+    ControllerSpec(
+        "q-learning-distance",
+        "tabular Q-learning as q-learning, rewarded by the fall of D alone (no shaping)",
+        "learner",
+        _q_learning(0.0),
+        learns_online=True,
+    )
+)

@@ -122,3 +122,28 @@ def interval_estimate(
     low, high = np.percentile(replicates, [100 * alpha, 100 * (1 - alpha)])
     point = float(statistic(scores))
     return IntervalEstimate(point, float(low), float(high), scores.shape[0], scores.shape[1])
+
+
+# --- exact tests -----------------------------------------------------------------------------
+
+
+def binomial_test(successes: int, trials: int, rate: float) -> float:
+    """Two-sided exact binomial test of ``successes`` of ``trials`` against a known ``rate``.
+
+    The p-value sums the probabilities of every count no more likely than the one observed
+    (scipy's ``binomtest``, the usual two-sided exact test); a rate of 0 or 1 gives 1.0 for
+    the only possible count and 0.0 for any other. Use it to ask whether a sample (the
+    paper's 16 trials) is consistent with an exactly known rate (an exhaustive enumeration):
+    the enumeration has no interval, the sample's count is what varies.
+    """
+    from scipy.stats import binomtest
+
+    if not (isinstance(trials, int | np.integer) and trials >= 1):
+        raise ValueError(f"trials: expected an integer >= 1, got {trials!r}")
+    if not (isinstance(successes, int | np.integer) and 0 <= successes <= trials):
+        raise ValueError(f"successes: expected an integer in [0, {trials}], got {successes!r}")
+    if not (np.isfinite(rate) and 0.0 <= rate <= 1.0):
+        raise ValueError(f"rate: expected a probability in [0, 1], got {rate!r}")
+    if rate in (0.0, 1.0):
+        return 1.0 if successes == round(rate * trials) else 0.0
+    return float(binomtest(int(successes), int(trials), float(rate)).pvalue)

@@ -96,7 +96,8 @@ def test_exhaustive_recognition_counts_every_probe() -> None:
     assert result.n == 4 * math.comb(8, 2) == 112
     assert result.correct + result.wrong + result.undecodable == 112
     assert result.rate == result.correct / 112
-    assert result.ci_low <= result.rate <= result.ci_high
+    # An enumeration is the whole population: an exact rate, no interval.
+    assert result.exact and result.ci_low is None and result.ci_high is None
 
 
 def test_paper_protocol_is_deterministic_for_a_seed() -> None:
@@ -193,3 +194,90 @@ def test_plot_recognition_writes_a_png_atomically(tmp_path: Path) -> None:
     path = plot_recognition(results, tmp_path / "fig9.png", "bipolar", PAPER_RATES["bipolar"])
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [p.name for p in tmp_path.iterdir()] == ["fig9.png"]
+
+
+# --- the paper's table, noise readings and capacity -------------------------------------------
+
+
+def test_count_distribution_is_a_probability_distribution_matching_the_exact_rate() -> None:
+    from experiments.recognition import count_distribution
+
+    memory, X, behaviours = build_memory(MemoryConfig(), PAPER_PATTERNS)  # noqa: N806
+    distribution = count_distribution(memory, X, behaviours, n_flips=1)
+    assert distribution.shape == (17,)
+    assert distribution.sum() == pytest.approx(1.0)
+    # Mean count = 16 x the exhaustive rate (bipolar, 1 bit: 24/32).
+    assert (np.arange(17) * distribution).sum() == pytest.approx(16 * 0.75)
+
+
+def test_binomial_test_is_two_sided_exact_and_degenerate_at_certain_rates() -> None:
+    from scipy.stats import binom
+
+    from experiments.stats import binomial_test
+
+    # Two-sided: the probability of every count no more likely than 14 of 16 at p = 0.75.
+    pmf = binom.pmf(np.arange(17), 16, 0.75)
+    expected = pmf[pmf <= pmf[14] * (1 + 1e-7)].sum()
+    assert binomial_test(14, 16, 0.75) == pytest.approx(expected)
+    assert binomial_test(16, 16, 1.0) == 1.0 and binomial_test(15, 16, 1.0) == 0.0
+    assert binomial_test(8, 16, 0.0) == 0.0 and binomial_test(0, 16, 0.0) == 1.0
+    with pytest.raises(ValueError, match="successes"):
+        binomial_test(17, 16, 0.5)
+    with pytest.raises(ValueError, match="rate"):
+        binomial_test(3, 16, 1.5)
+
+
+def test_paper_counts_are_tested_against_our_exact_rate() -> None:
+    from experiments.recognition import MEMORIES, compare_with_paper, recognition_block
+
+    recognition = {name: recognition_block(c, PAPER_PATTERNS, 0) for name, c in MEMORIES.items()}
+    table = compare_with_paper(recognition)
+    bipolar_1 = table["bipolar"]["1"]
+    # 14/16 against the exact 24/32 = 75%: consistent; 8/16 against an exact 0%: impossible.
+    assert bipolar_1["exhaustive"]["rate"] == 0.75 and bipolar_1["consistent"]
+    assert table["binary"]["2"]["exhaustive"]["rate"] == 0.0
+    assert table["binary"]["2"]["binomial_p"] == 0.0 and not table["binary"]["2"]["consistent"]
+    assert table["bipolar"]["0"]["binomial_p"] == 1.0
+    for levels in table.values():
+        for entry in levels.values():
+            assert "fisher_p" not in entry and entry["exhaustive"]["ci_low"] is None
+
+
+def test_noise_readings_enumerate_the_right_flip_sets() -> None:
+    from experiments.recognition import flip_positions, noise_readings
+
+    halves = ((0, 1, 2, 3), (4, 5, 6, 7))
+    assert len(flip_positions("any", 2, halves)) == math.comb(8, 2)
+    inside = flip_positions("one_half", 2, halves)
+    assert len(inside) == 2 * math.comb(4, 2) and all((a < 4) == (b < 4) for a, b in inside)
+    each = flip_positions("each_half", 2, halves)
+    assert len(each) == 16 and all(a < 4 <= b for a, b in each)
+    # One flip of eight always lies inside one half: the 1-bit probes are the same set.
+    assert sorted(flip_positions("one_half", 1, halves)) == flip_positions("any", 1, halves)
+    readings = noise_readings()
+    any_2, half_2, each_2 = (
+        readings["rates"]["bipolar"][r]["2"] for r in readings["rates"]["bipolar"]
+    )
+    assert (any_2["n"], half_2["n"], each_2["n"]) == (112, 48, 64)
+    # 28 pairs = 12 inside a half + 16 across: the 8-bit rate is their weighted mean.
+    assert any_2["correct"] == half_2["correct"] + each_2["correct"]
+    assert readings["rates"]["bipolar"]["one_half"]["1"] == readings["rates"]["bipolar"]["any"]["1"]
+
+
+def test_capacity_places_the_orthogonal_patterns_among_random_memories() -> None:
+    from experiments.recognition import capacity
+
+    cap = capacity(seed=0, sizes=(4, 16), memories=12, reps=200)
+    assert cap["paper_patterns"]["bipolar"]["0"] == 1.0
+    for kind in ("code", "random"):
+        for p in ("4", "16"):
+            for name, block in cap[kind][p].items():
+                for k in ("0", "1", "2"):
+                    e = block[k]
+                    assert 0.0 <= e["ci_low"] <= e["mean"] <= e["ci_high"] <= 1.0, (kind, p, name)
+        # Crosstalk: more stored pairs, worse clean recall for the Hebbian memory.
+        assert cap[kind]["16"]["bipolar"]["0"]["mean"] < cap[kind]["4"]["bipolar"]["0"]["mean"]
+        assert cap[kind]["4"]["nearest_neighbour"]["0"]["mean"] == 1.0
+    assert capacity(seed=0, sizes=(4,), memories=5, reps=50) == capacity(
+        seed=0, sizes=(4,), memories=5, reps=50
+    )

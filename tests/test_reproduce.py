@@ -8,12 +8,9 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from controllers.memory import MemoryConfig
 from experiments import fig7, reproduce
-from experiments.recognition import PAPER_PATTERNS, build_memory
 
 EXPECTED_FILES = (
     "metrics.json",
@@ -77,8 +74,12 @@ def test_metrics_follow_the_documented_schema(quick_run: tuple[Path, dict]) -> N
             assert set(metrics["recognition"][rep][protocol]) == {"0", "1", "2"}
         for k in ("0", "1", "2"):
             entry = metrics["paper"][rep][k]
-            assert isinstance(entry["paper_inside_exhaustive_ci"], bool)
+            assert isinstance(entry["consistent"], bool)
+            assert 0.0 <= entry["binomial_p"] <= 1.0
+            assert entry["consistent"] == (entry["binomial_p"] >= 0.05)
             assert entry["paper_count"] == round(16 * entry["paper_rate"])
+            # An enumeration is an exact rate: no interval on it.
+            assert entry["exhaustive"]["ci_low"] is None and entry["exhaustive"]["exact"]
     assert metrics["paper"]["bipolar"]["2"]["paper_rate"] == pytest.approx(0.6875)
     assert metrics["config"]["seeds"] == reproduce.QUICK_SEEDS
     assert metrics["config"]["quick"] is True
@@ -97,7 +98,10 @@ def test_every_rate_is_a_fraction_in_the_unit_interval(quick_run: tuple[Path, di
         for protocol in ("paper_protocol", "exhaustive"):
             for d in block["detail"][protocol].values():
                 assert d["correct"] + d["wrong"] + d["undecodable"] == pytest.approx(d["n"])
-                assert 0.0 <= d["ci_low"] <= d["rate"] <= d["ci_high"] <= 1.0
+                if protocol == "exhaustive":
+                    assert d["exact"] and d["ci_low"] is None and d["ci_high"] is None
+                else:
+                    assert 0.0 <= d["ci_low"] <= d["rate"] <= d["ci_high"] <= 1.0
 
 
 def test_clean_input_recognition_is_complete(quick_run: tuple[Path, dict]) -> None:
@@ -105,7 +109,7 @@ def test_clean_input_recognition_is_complete(quick_run: tuple[Path, dict]) -> No
     for rep in ("binary", "bipolar"):
         assert metrics["recognition"][rep]["paper_protocol"]["0"] == 1.0
         assert metrics["recognition"][rep]["exhaustive"]["0"] == 1.0
-        assert metrics["paper"][rep]["0"]["paper_inside_exhaustive_ci"] is True
+        assert metrics["paper"][rep]["0"]["binomial_p"] == 1.0
 
 
 def test_secondary_response_rises_less_often_than_the_primary(
@@ -155,15 +159,6 @@ def test_t_interval_covers_the_mean_and_clips_at_the_lower_bound() -> None:
     assert block["ci_low"] == pytest.approx(2.0 - 4.302653 / math.sqrt(3), rel=1e-6)
     assert fig7.t_interval([0.0, 0.0, 1.0], lower=0.0)["ci_low"] == 0.0
     assert fig7.t_interval([5.0])["ci_low"] is None
-
-
-def test_count_distribution_is_a_probability_distribution_matching_the_exact_rate() -> None:
-    memory, X, behaviours = build_memory(MemoryConfig(), PAPER_PATTERNS)  # noqa: N806
-    distribution = reproduce.count_distribution(memory, X, behaviours, n_flips=1)
-    assert distribution.shape == (17,)
-    assert distribution.sum() == pytest.approx(1.0)
-    # Mean count = 16 x the exhaustive rate (bipolar, 1 bit: 24/32).
-    assert (np.arange(17) * distribution).sum() == pytest.approx(16 * 0.75)
 
 
 def test_most_learned_patterns_keep_one_behaviour_per_antigen() -> None:

@@ -8,6 +8,21 @@ UPDATE, LOGGING. :func:`load_policy` turns a checkpoint into a controller for ev
 * **MAPPO** (Yu et al., NeurIPS 2022 D&B, arXiv 2103.01955): a centralised critic on the
   env's global state (``state()``, 23 values) joined to a one-hot agent id.
 * **IPPO**: the same, with a local critic on the agent's own observation and id.
+* **joint PPO** (``algo="joint-ppo"``): single-agent PPO on the joint action, one policy
+  driving both robots from both robots' observations joined (30 values), with a critic on
+  the same input. ``joint_action="shared"`` (default) chooses one of the four behaviours and
+  both robots execute it: the joint immune controller's behaviour set, in which the rod cannot
+  be pulled apart by disagreement; ``"product"`` chooses a behaviour per robot (16 actions).
+  Discrete actions only.
+
+Two options put a learner on the immune controllers' footing (:mod:`controllers.teams`):
+``antigen=True`` appends the paper's 8-element antigen (bipolar) to each policy input, each
+robot's own antigen computed from its own observation (:func:`controllers.observation.
+robot_view`; joint PPO: the team's antigen from the infos, as the joint immune controller
+reads it); ``reward="objective"`` replaces the distance term of the env's reward with the
+immune controllers' objective ``J = D + kappa |bearing|``
+(:func:`controllers.teams.objective`): ``progress_reward * (J_prev - J)`` each step, success,
+drop and step terms unchanged.
 
 Both share one actor (and one critic) between the two robots, told apart by the agent id;
 normalise values with running statistics; use GAE, the clipped surrogate, a clipped Huber
@@ -69,11 +84,18 @@ from torch import nn
 from torch.distributions import Categorical, Normal
 from tqdm import tqdm
 
+from aimem_marl import encoding
+from aimem_marl.behaviours import N_BEHAVIOURS
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
 from aimem_marl.vector import RodBearingVecEnv
+from controllers.observation import robot_view
+from controllers.teams import default_bearing_weight, objective
 
-ALGOS: tuple[str, ...] = ("mappo", "ippo")
+ALGOS: tuple[str, ...] = ("mappo", "ippo", "joint-ppo")
+REWARDS: tuple[str, ...] = ("env", "objective")
+JOINT_ACTIONS: tuple[str, ...] = ("shared", "product")
+ANTIGEN_DIM = 8
 CHECKPOINT_FORMAT = "aimem-ppo-v1"
 CURVE_FIELDS: tuple[str, ...] = (
     "iteration",
@@ -136,6 +158,13 @@ class Args:
     torch_threads: int = 1
     checkpoint_every: int = 50
     """Iterations between checkpoints (0: only the final one)."""
+    antigen: bool = False
+    """Append the paper's antigen (bipolar, 8 values) to each policy input (module docstring)."""
+    reward: str = "env"
+    """``env`` (the env's distance-based reward) or ``objective`` (its distance term replaced
+    by the immune controllers' objective J = D + kappa |bearing|)."""
+    joint_action: str = "shared"
+    """joint PPO only: ``shared`` (one behaviour both robots execute) or ``product``."""
 
     def __post_init__(self) -> None:
         def require(ok: bool, name: str, expected: str) -> None:
@@ -159,6 +188,9 @@ class Args:
             require(ok, name, f"a finite number in {bracket}{low}, {high}]")
 
         require(self.algo in ALGOS, "algo", f"one of {ALGOS}")
+        require(self.reward in REWARDS, "reward", f"one of {REWARDS}")
+        require(self.joint_action in JOINT_ACTIONS, "joint_action", f"one of {JOINT_ACTIONS}")
+        require(isinstance(self.antigen, bool), "antigen", "a bool")
         integer("seed", 0)
         for name in ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches"):
             integer(name, 1)
@@ -189,6 +221,11 @@ class Args:
             f"a divisor of the batch size num_envs * num_steps * 2 = {samples}",
         )
         self.env_config()  # names a bad env field
+        require(
+            self.algo != "joint-ppo" or self.env_config().action_type == "discrete",
+            "algo",
+            "mappo or ippo with continuous actions (joint-ppo acts on the discrete behaviours)",
+        )
         curriculum = self.curriculum_config()
         require(
             curriculum.action_type == self.env_config().action_type,
@@ -385,17 +422,113 @@ class Networks:
     value_norm: ValueNorm
 
 
+def policy_agents(args: Args) -> int:
+    """How many policy inputs one world gives: 1 for joint PPO, one per robot otherwise."""
+    return 1 if args.algo == "joint-ppo" else len(AGENTS)
+
+
+def policy_input_dim(args: Args) -> int:
+    """Width of a policy input before the agent id (:func:`policy_inputs`)."""
+    width = OBS_DIM * len(AGENTS) if args.algo == "joint-ppo" else OBS_DIM
+    return width + (ANTIGEN_DIM if args.antigen else 0)
+
+
+def n_policy_actions(args: Args) -> int:
+    """Categorical size (discrete) or action width (continuous) of the policy's output."""
+    if args.env_config().action_type != "discrete":
+        return 2
+    if args.algo == "joint-ppo" and args.joint_action == "product":
+        return N_BEHAVIOURS ** len(AGENTS)
+    return N_BEHAVIOURS
+
+
 def build_networks(args: Args) -> Networks:
     cfg = args.env_config()
-    n_agents = len(AGENTS)
+    n_policy = policy_agents(args)
     discrete = cfg.action_type == "discrete"
-    n_actions = 4 if discrete else 2
     actor = Actor(
-        OBS_DIM + n_agents, args.hidden, args.feature_norm, discrete, n_actions, args.log_std_init
+        policy_input_dim(args) + n_policy,
+        args.hidden,
+        args.feature_norm,
+        discrete,
+        n_policy_actions(args),
+        args.log_std_init,
     )
-    critic_in = (STATE_DIM if args.algo == "mappo" else OBS_DIM) + n_agents
+    critic_in = (STATE_DIM if args.algo == "mappo" else policy_input_dim(args)) + n_policy
     critic = Critic(critic_in, args.hidden, args.feature_norm)
     return Networks(actor, critic, ValueNorm())
+
+
+def robot_antigens(observations: np.ndarray) -> np.ndarray:
+    """Each robot's bipolar antigen from its own observation: ``(..., A, 15) -> (..., A, 8)``."""
+    flat = np.asarray(observations).reshape(-1, OBS_DIM)
+    antigens = np.array([robot_view(o).antigen("bipolar") for o in flat], dtype=np.float32)
+    return antigens.reshape(*np.shape(observations)[:-1], ANTIGEN_DIM)
+
+
+def team_situation(observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The team's target bearing ``(...,)`` and bipolar antigen ``(..., 8)`` from the robots'
+    observations ``(..., A, 15)``: the team heading is the circular mean of the robots'
+    headings (as the env's ``heading`` info), the bearing robot 0's bearing from the robots'
+    midpoint turned into that heading's frame; equal to the env's ``bearing`` and
+    ``antigen_bipolar`` infos up to float32 rounding when ``obs_noise = 0``."""
+    obs = np.asarray(observations, dtype=np.float64)
+    flat = obs.reshape(-1, *obs.shape[-2:])
+    bearings = np.empty(len(flat))
+    antigens = np.empty((len(flat), ANTIGEN_DIM), dtype=np.float32)
+    for i, robots in enumerate(flat):
+        heading = math.atan2(robots[:, 3].sum(), robots[:, 2].sum())
+        first = robot_view(robots[0])
+        bearings[i] = encoding.wrap_angle(first.bearing + first.heading - heading)
+        antigens[i] = encoding.DEFAULT_CODE.encode(
+            encoding.team_status(heading), encoding.target_status(bearings[i]), "bipolar"
+        )
+    return bearings.reshape(obs.shape[:-2]), antigens.reshape(*obs.shape[:-2], ANTIGEN_DIM)
+
+
+def policy_inputs(args: Args, observations: np.ndarray) -> np.ndarray:
+    """The policy's inputs before the agent id, ``(..., A', D)``, from the robots' observations
+    ``(..., A, 15)``."""
+    x = np.asarray(observations, dtype=np.float32)
+    if args.algo == "joint-ppo":
+        joined = x.reshape(*x.shape[:-2], 1, x.shape[-2] * x.shape[-1])
+        if args.antigen:
+            team = team_situation(x)[1][..., None, :]
+            joined = np.concatenate([joined, team], axis=-1)
+        x = joined
+    elif args.antigen:
+        x = np.concatenate([x, robot_antigens(x)], axis=-1)
+    return x
+
+
+def robot_actions(args: Args, actions: np.ndarray) -> np.ndarray:
+    """Policy actions ``(..., A')`` -> one behaviour per robot ``(..., A)`` (joint PPO)."""
+    if args.algo != "joint-ppo":
+        return actions
+    joint = np.asarray(actions)[..., 0]
+    if args.joint_action == "shared":
+        per_robot = [joint] * len(AGENTS)
+    else:
+        per_robot = [
+            (joint // N_BEHAVIOURS ** (len(AGENTS) - 1 - i)) % N_BEHAVIOURS
+            for i in range(len(AGENTS))
+        ]
+    return np.stack(per_robot, axis=-1)
+
+
+def objective_shaping(
+    args: Args, bearing_before: np.ndarray, bearing_after: np.ndarray
+) -> np.ndarray:
+    """What ``reward="objective"`` adds to the env's reward: ``progress_reward`` times the
+    bearing term's fall, ``kappa (|b_prev| - |b|)``, which with the env's ``D_prev - D``
+    makes ``J_prev - J`` (:func:`controllers.teams.objective`); zero for ``reward="env"``."""
+    if args.reward != "objective":
+        return np.zeros(np.shape(bearing_after))
+    cfg = args.env_config()
+    kappa = default_bearing_weight(cfg)
+    before = objective(0.0, np.asarray(bearing_before), kappa)
+    after = objective(0.0, np.asarray(bearing_after), kappa)
+    return cfg.progress_reward * (before - after)
 
 
 def with_agent_id(x: np.ndarray) -> np.ndarray:
@@ -486,7 +619,7 @@ class PPOController:
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
     ) -> dict[str, Any]:
         obs = np.stack([observations[agent] for agent in AGENTS])
-        x = torch.from_numpy(with_agent_id(obs))
+        x = torch.from_numpy(with_agent_id(policy_inputs(self.args, obs)))
         if self.deterministic:
             action, _ = self.actor.act(x, deterministic=True)
         else:
@@ -497,6 +630,7 @@ class PPOController:
                 noise = torch.randn(dist.mean.shape, generator=self.generator)
                 action = dist.mean + dist.stddev * noise
         sent = env_actions(action.numpy(), self.discrete, self.max_wheel_speed)
+        sent = robot_actions(self.args, sent)
         if self.discrete:
             return {agent: int(sent[i]) for i, agent in enumerate(AGENTS)}
         return {agent: sent[i] for i, agent in enumerate(AGENTS)}
@@ -551,8 +685,13 @@ def train(
     out = Path(out_dir) if out_dir is not None else None
     cfg = args.env_config()
     discrete = cfg.action_type == "discrete"
-    n_envs, n_steps, n_agents = args.num_envs, args.num_steps, len(AGENTS)
+    n_envs, n_steps, n_agents = args.num_envs, args.num_steps, policy_agents(args)
     mappo = args.algo == "mappo"
+
+    def bearings_after(obs: np.ndarray, infos: dict[str, Any]) -> np.ndarray:
+        """The team's bearing after a step: at the final observation where a world finished."""
+        robots = np.where(infos["_final"][:, None, None], infos["final_observation"], obs)
+        return team_situation(robots)[0]
 
     nets = build_networks(args)
     actor, critic, value_norm = nets.actor, nets.critic, nets.value_norm
@@ -560,8 +699,8 @@ def train(
     critic_opt = torch.optim.Adam(critic.parameters(), lr=args.lr, eps=args.adam_eps)
 
     # Rollout storage, time first: (T, N, A, ...).
-    actor_in_dim = OBS_DIM + n_agents
-    critic_in_dim = (STATE_DIM if mappo else OBS_DIM) + n_agents
+    actor_in_dim = policy_input_dim(args) + n_agents
+    critic_in_dim = (STATE_DIM if mappo else policy_input_dim(args)) + n_agents
     action_shape = () if discrete else (2,)
     buf_actor_in = torch.zeros((n_steps, n_envs, n_agents, actor_in_dim))
     buf_critic_in = torch.zeros((n_steps, n_envs, n_agents, critic_in_dim))
@@ -584,8 +723,10 @@ def train(
 
     phase = 0 if args.curriculum_steps > 0 else 1
     vec, observations, states = start_worlds(args.curriculum_config() if phase == 0 else cfg, phase)
-    actor_in = torch.from_numpy(with_agent_id(observations))
-    critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+    bearings = team_situation(observations)[0] if args.reward == "objective" else None
+    policy_in = policy_inputs(args, observations)
+    actor_in = torch.from_numpy(with_agent_id(policy_in))
+    critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
     with torch.no_grad():
         value = critic(critic_in)
 
@@ -606,8 +747,10 @@ def train(
             vec.close()
             phase = 1
             vec, observations, states = start_worlds(cfg, phase)
-            actor_in = torch.from_numpy(with_agent_id(observations))
-            critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+            bearings = team_situation(observations)[0] if args.reward == "objective" else None
+            policy_in = policy_inputs(args, observations)
+            actor_in = torch.from_numpy(with_agent_id(policy_in))
+            critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
             with torch.no_grad():
                 value = critic(critic_in)
 
@@ -622,19 +765,27 @@ def train(
             buf_actions[t] = action
             buf_logprobs[t] = logprob
             observations, rewards, terminated, truncated, infos = vec.step(
-                env_actions(action.numpy(), discrete, cfg.max_wheel_speed)
+                robot_actions(args, env_actions(action.numpy(), discrete, cfg.max_wheel_speed))
             )
+            if args.reward == "objective":
+                after = bearings_after(observations, infos)
+                rewards = rewards + objective_shaping(args, bearings, after)[:, None]
+                bearings = team_situation(observations)[0]
+            rewards = rewards[:, :n_agents]
             env_steps += n_envs
             states = vec.state() if mappo else None
-            actor_in = torch.from_numpy(with_agent_id(observations))
-            critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+            policy_in = policy_inputs(args, observations)
+            actor_in = torch.from_numpy(with_agent_id(policy_in))
+            critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
             with torch.no_grad():
                 value = critic(critic_in)
                 bootstrap = value.clone()
                 if truncated.any():
                     # The episode went on past the cut: its value is that of the final obs.
                     final_in = critic_inputs(
-                        args.algo, infos["final_observation"], infos["final_state"]
+                        args.algo,
+                        policy_inputs(args, infos["final_observation"]),
+                        infos["final_state"],
                     )
                     bootstrap[truncated] = critic(torch.from_numpy(final_in[truncated]))
                 buf_next_values[t] = (
