@@ -10,15 +10,24 @@ mix. Evaluations are grouped by controller, one folder per seed. For each contro
   target count successful episodes only; a seed with a start never reached is left out of
   the steps estimate (the table says how many seeds remain);
 * path efficiency (IQM and interval the same way), rod drops, hazard entries and distance
-  increases per episode;
-* **sample cost**: env steps spent learning. For the immune controllers, the steps of their
-  primary responses (episode 0 of each evaluation); for IPPO/MAPPO, the training budget.
+  increases per episode.
 
-Training folders give the learning curves: success rate against env steps, per seed and their
-mean, with the immune controllers' sample cost marked on the same axis (log scale).
+**Sample cost**, one measure for every learner (:mod:`experiments.learning`): the env steps
+on which any learning happens, counted over all episodes, until success over a window of 20
+episodes from seeded held-out starts first reaches 90%, and the area under success against
+learning steps (AUC, linear and log axis, over one horizon for all). Online learners (the
+immune controllers and Q-learning, which learn on every step they play) are measured on
+their own evaluation episodes, all of which count; trained policies (IPPO, MAPPO, joint PPO)
+on a greedy evaluation of every saved checkpoint on 20 held-out starts (cached as
+``heldout.csv`` in the training folder, computed when absent). Both measures are IQMs over
+seeds with 95% bootstrap intervals; a seed that never reaches 90% counts with its whole
+budget, a lower bound (the table says how many seeds reached it).
 
-Writes ``comparison.json``, ``comparison.csv``, ``intervals.png``, ``learning_curves.png`` and
-``REPORT.md`` to ``--out``.
+The learning curves plot every learner on one axis: success against learning env steps (log),
+the mean over seeds, with the 90% line.
+
+Writes ``comparison.json``, ``comparison.csv``, ``sample_cost.csv``, ``intervals.png``,
+``learning_curves.png`` and ``REPORT.md`` to ``--out``.
 """
 
 from __future__ import annotations
@@ -34,12 +43,16 @@ from typing import Any
 
 import numpy as np
 
+from controllers import REGISTRY
+from experiments import learning
 from experiments.common import atomic_write_text, save_figure, write_json
 from experiments.stats import IntervalEstimate, interval_estimate, iqm, mean
 
-HELP = "Compare evaluated controllers (IQM + 95% stratified bootstrap CIs) and learning curves."
+HELP = (
+    "Compare controllers: IQM + 95% stratified bootstrap CIs, sample cost to 90% success "
+    "and AUC for every learner, learning curves on one axis."
+)
 
-IMMUNE_NAMES = ("joint-immune", "per-robot-shared", "per-robot-private")
 STARTS = ("N", "E", "S", "W")
 
 
@@ -48,6 +61,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--reps", type=int, default=50_000, help="bootstrap replicates")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    parser.add_argument(
+        "--heldout-episodes",
+        type=int,
+        default=learning.WINDOW,
+        help="held-out episodes per checkpoint of a training run (cached in heldout.csv)",
+    )
 
 
 # ------------------------------------------------------------------ loading
@@ -109,9 +128,7 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
             curve = read_curve_csv(path / "curve.csv")
             algo = config["algo"]
-            label = algo.upper() + (
-                "" if config["args"].get("curriculum_steps") else " (no curriculum)"
-            )
+            label = training_label(config["args"])
             trainings.append(
                 Training(algo, label, int(config["args"]["seed"]), curve, path, summary)
             )
@@ -120,6 +137,23 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                 f"{path}: config.json kind {kind!r} is neither 'evaluation' nor 'training'"
             )
     return evaluations, trainings
+
+
+def training_label(args: dict[str, Any]) -> str:
+    """``mappo``, ``joint-ppo-antigen-J``, ``ippo-nocurriculum``, ...: the algorithm and its
+    non-default options, as the evaluations of its checkpoints are labelled."""
+    label = args["algo"]
+    label += "-antigen" if args.get("antigen") else ""
+    label += "-J" if args.get("reward", "env") == "objective" else ""
+    label += "-product" if args.get("joint_action", "shared") == "product" else ""
+    label += "" if args.get("curriculum_steps", 1) else "-nocurriculum"
+    return label
+
+
+def learns_online(kind: str) -> bool:
+    """Whether controller ``kind`` learns on every step it plays (registry)."""
+    spec = REGISTRY.get(kind)
+    return bool(spec and spec.learns_online)
 
 
 # ------------------------------------------------------------------- scores
@@ -171,10 +205,11 @@ def summarise_controller(
     kind = runs[0].kind or name
     if len({run.kind for run in runs}) > 1:
         raise ValueError(f"{name}: evaluations of different controllers share one label")
-    if kind in IMMUNE_NAMES:
-        costs = [run.rows[0]["steps"] for run in runs]
-        cost, cost_kind = float(np.mean(costs)), "primary-response env steps (mean over seeds)"
-    elif kind in ("ippo", "mappo"):
+    if learns_online(kind):
+        budgets = [float(sum(r["steps"] for r in run.rows)) for run in runs]
+        cost = float(np.mean(budgets))
+        cost_kind = "env steps of every episode (it learns on each; mean over seeds)"
+    elif REGISTRY.get(kind) is not None and REGISTRY[kind].kind == "learner":
         # The checkpoint's own count (evaluate's summary), else the training run's curve.
         budgets = [
             float(run.summary["sample_cost"]) for run in runs if "sample_cost" in run.summary
@@ -220,6 +255,97 @@ def _training_budgets(runs: list[Evaluation], trainings: list[Training]) -> list
     return budgets
 
 
+# -------------------------------------------------------------- sample cost
+@dataclass
+class Learner:
+    """One learner's curves over seeds (:mod:`experiments.learning`)."""
+
+    name: str
+    source: str
+    """``online`` (its own evaluation episodes) or ``trained`` (held-out checkpoints)."""
+    curves: dict[int, learning.Curve]
+
+
+def learners(
+    groups: dict[str, list[Evaluation]],
+    trainings: list[Training],
+    heldout_episodes: int = learning.WINDOW,
+    progress: bool = False,
+) -> list[Learner]:
+    """Every learner's curves: online learners from their evaluations, trained policies from
+    their training runs' held-out checkpoints."""
+    out = []
+    for name, runs in groups.items():
+        if learns_online(runs[0].kind):
+            curves = {run.seed: learning.online_curve(run.rows) for run in runs}
+            out.append(Learner(name, "online", dict(sorted(curves.items()))))
+    by_label: dict[str, dict[int, learning.Curve]] = {}
+    for training in trainings:
+        points = learning.heldout_curve(training.path, heldout_episodes, progress=progress)
+        budget = training.curve[-1]["env_steps"] if training.curve else 0.0
+        by_label.setdefault(training.label, {})[training.seed] = learning.trained_curve(
+            points, budget
+        )
+    for label, curves in sorted(by_label.items()):
+        out.append(Learner(label, "trained", dict(sorted(curves.items()))))
+    return out
+
+
+def sample_cost_rows(
+    found: list[Learner], reps: int, seed: int, horizon: float | None = None
+) -> tuple[list[dict[str, Any]], float]:
+    """Per learner: sample cost to 90% and AUCs, IQM over seeds with 95% intervals."""
+    if not found:
+        return [], 0.0
+    if horizon is None:
+        horizon = max(c.budget for learner in found for c in learner.curves.values())
+    rows = []
+    for learner in found:
+        curves = list(learner.curves.values())
+        costs = [learning.sample_cost(c) for c in curves]
+        values = np.array([c for c, _ in costs])
+        reached = sum(ok for _, ok in costs)
+        auc = np.array([learning.auc(c, horizon) for c in curves])
+        auc_log = np.array([learning.auc(c, horizon, log=True) for c in curves])
+        rows.append(
+            {
+                "controller": learner.name,
+                "source": learner.source,
+                "seeds": len(curves),
+                "reached": reached,
+                "sample_cost": interval_estimate(values, iqm, reps=reps, seed=seed),
+                "sample_cost_median": float(np.median(values)),
+                "sample_cost_per_seed": {
+                    s: [c, ok] for s, (c, ok) in zip(learner.curves, costs, strict=True)
+                },
+                "auc": interval_estimate(auc, iqm, reps=reps, seed=seed),
+                "auc_log": interval_estimate(auc_log, iqm, reps=reps, seed=seed),
+                "budget": float(np.mean([c.budget for c in curves])),
+                "final_success": float(np.mean([c.success[-1] for c in curves])),
+            }
+        )
+    return rows, float(horizon)
+
+
+def _cost_cells(row: dict[str, Any]) -> dict[str, str]:
+    est = row["sample_cost"]
+    bound = "" if row["reached"] == row["seeds"] else ">= "
+    return {
+        "controller": row["controller"],
+        "measured_on": "its own episodes"
+        if row["source"] == "online"
+        else "greedy, held-out checkpoints",
+        "seeds": str(row["seeds"]),
+        "reached_90": f"{row['reached']}/{row['seeds']}",
+        "sample_cost_iqm_ci": f"{bound}{est.point:,.0f} [{est.low:,.0f}, {est.high:,.0f}]",
+        "sample_cost_median": f"{bound}{row['sample_cost_median']:,.0f}",
+        "auc_ci": row["auc"].format(3),
+        "auc_log_ci": row["auc_log"].format(3),
+        "budget": f"{row['budget']:,.0f}",
+        "final_success": f"{row['final_success']:.2f}",
+    }
+
+
 # ------------------------------------------------------------------ figures
 def plot_intervals(path: Path, table: list[dict[str, Any]]) -> Path:
     import matplotlib
@@ -251,55 +377,50 @@ def plot_intervals(path: Path, table: list[dict[str, Any]]) -> Path:
 
 
 def plot_learning_curves(
-    path: Path, trainings: list[Training], table: list[dict[str, Any]]
+    path: Path, found: list[Learner], cost_rows: list[dict[str, Any]], horizon: float
 ) -> Path:
+    """Success against learning env steps for every learner on one (log) axis: the mean over
+    seeds of each seed's step curve, per-seed curves faint, the 90% line, and each learner's
+    median sample cost marked where it reaches it."""
     import matplotlib
-
-    from experiments.train import smooth_curve
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    by_label: dict[str, list[Training]] = {}
-    for training in trainings:
-        by_label.setdefault(training.label, []).append(training)
-    for i, (label, runs) in enumerate(sorted(by_label.items())):
-        grid = None
-        smoothed = []
-        for run in runs:
-            steps, values = smooth_curve(run.curve, "success_rate", max(1, len(run.curve) // 40))
-            ax.plot(steps, values, color=f"C{i}", lw=0.8, alpha=0.35)
-            grid = steps if grid is None or len(steps) < len(grid) else grid
-            smoothed.append((steps, values))
-        average = np.mean([np.interp(grid, s, np.nan_to_num(v)) for s, v in smoothed], axis=0)
-        ax.plot(grid, average, color=f"C{i}", lw=2, label=f"{label} ({len(runs)} seeds)")
-    # Where each curriculum ended: the last env step trained in the forgiving world.
-    ends = [
-        max(r["env_steps"] for r in t.curve if r.get("phase") == "curriculum")
-        for t in trainings
-        if any(r.get("phase") == "curriculum" for r in t.curve)
-    ]
-    if ends:
-        # Success there is in the forgiving world, not the default one.
-        ax.axvspan(1, max(ends), color="grey", alpha=0.12, label="curriculum: rod never dropped")
-    for j, row in enumerate(r for r in table if r["kind"] in IMMUNE_NAMES):
-        cost = row["sample_cost"]
-        ax.axvline(cost, color=f"C{j + 3}", ls="--", lw=1.2)
+    fig, ax = plt.subplots(figsize=(10, 5.2))
+    grid = np.logspace(1, math.log10(max(horizon, 100.0)), 600)
+    costs = {row["controller"]: row for row in cost_rows}
+    for i, learner in enumerate(found):
+        colour = f"C{i % 10}"
+        style = "-" if learner.source == "online" else "--"
+        curves = [learning.step_function(c, grid) for c in learner.curves.values()]
+        for c in learner.curves.values():
+            ax.step(c.steps, c.success, where="post", color=colour, lw=0.5, alpha=0.15)
         ax.plot(
-            [cost],
-            [row["success"].point if row["success"] else 0],
-            "s",
-            color=f"C{j + 3}",
-            label=f"{row['controller']}: {cost:.0f} primary steps, success IQM",
+            grid,
+            np.mean(curves, axis=0),
+            style,
+            color=colour,
+            lw=1.8,
+            label=f"{learner.name} ({len(curves)} seeds)",
         )
+        row = costs.get(learner.name)
+        if row is not None and row["reached"] * 2 > row["seeds"]:
+            ax.plot([row["sample_cost_median"]], [learning.THRESHOLD], "o", color=colour, ms=6)
+    ax.axhline(learning.THRESHOLD, color="black", lw=0.8, ls=":")
     ax.set_xscale("log")
+    ax.set_xlim(10, grid[-1])
     ax.set_ylim(-0.02, 1.02)
-    ax.set_xlabel("env steps spent learning (log)")
-    ax.set_ylabel("success rate")
-    ax.set_title("IPPO/MAPPO learning curves (training episodes) and immune sample cost")
+    ax.set_xlabel("env steps on which the controller learned (log)")
+    ax.set_ylabel(f"success over {learning.WINDOW} held-out episodes")
+    ax.set_title(
+        "Learning curves of every learner (solid: online learners, their own episodes; "
+        "dashed: greedy checkpoints)\ndots: median sample cost to 90% (where most seeds reach it)",
+        fontsize=9,
+    )
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.tight_layout()
     return save_figure(fig, path)
 
 
@@ -324,13 +445,67 @@ def table_rows(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "rod_drops_per_episode": f"{row['rod_drops_per_episode']:.2f}",
                 "hazard_entries_per_episode": f"{row['hazard_entries_per_episode']:.2f}",
                 "distance_increases_per_episode": f"{row['distance_increases_per_episode']:.1f}",
-                "sample_cost": "n/a" if row["sample_cost"] is None else f"{row['sample_cost']:.0f}",
+                "learning_steps": "n/a"
+                if row["sample_cost"] is None
+                else f"{row['sample_cost']:.0f}",
             }
         )
     return out
 
 
-def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
+COST_HEADER = {
+    "controller": "learner",
+    "measured_on": "success measured on",
+    "seeds": "seeds",
+    "reached_90": "seeds reaching 90%",
+    "sample_cost_iqm_ci": "sample cost to 90%, IQM [95% CI] (env steps)",
+    "sample_cost_median": "median",
+    "auc_ci": "AUC, linear [CI]",
+    "auc_log_ci": "AUC, log [CI]",
+    "budget": "learning steps run (mean)",
+    "final_success": "last success",
+}
+
+
+def cost_report(cost_rows: list[dict[str, Any]], horizon: float) -> list[str]:
+    """The sample-cost section of REPORT.md."""
+    if not cost_rows:
+        return []
+    cells = [_cost_cells(row) for row in cost_rows]
+    lines = [
+        "## Sample cost: learning steps to 90% success, and AUC",
+        "",
+        "| " + " | ".join(COST_HEADER.values()) + " |",
+        "|" + " --- |" * len(COST_HEADER),
+    ]
+    lines += ["| " + " | ".join(c[k] for k in COST_HEADER) + " |" for c in cells]
+    lines += [
+        "",
+        f"Learning steps: env steps on which the controller learned anything, over all its "
+        f"episodes (online learners: every step they played; trained policies: every training "
+        f"frame, curriculum included). Sample cost: the learning steps at the first window of "
+        f"{learning.WINDOW} episodes from seeded held-out starts with at least "
+        f"{learning.THRESHOLD:.0%} success (online learners: their own last "
+        f"{learning.WINDOW} episodes, whose steps count; trained policies: a greedy "
+        f"evaluation of the checkpoint on {learning.WINDOW} held-out starts, which trains "
+        f"nothing). A seed that never got there counts with its whole budget (a lower bound, "
+        f"marked >=). AUC: area under success against learning steps over [0, "
+        f"{horizon:,.0f}] (linear) and over [{learning.LOG_FLOOR:g}, {horizon:,.0f}] in log10 "
+        f"steps, normalised to [0, 1]; success is 0 before a curve's first point and keeps its "
+        f"last value after its last one. Intervals: IQM over seeds, 95% percentile bootstrap.",
+        "",
+        "![learning curves](learning_curves.png)",
+        "",
+    ]
+    return lines
+
+
+def report(
+    table: list[dict[str, Any]],
+    trainings: list[Training],
+    cost_rows: list[dict[str, Any]] | None = None,
+    horizon: float = 0.0,
+) -> str:
     rows = table_rows(table)
     header = (
         "controller",
@@ -343,7 +518,7 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         "drops/ep",
         "hazards/ep",
         "D increases/ep",
-        "sample cost (env steps)",
+        "learning steps (env steps)",
     )
     keys = (
         "controller",
@@ -356,7 +531,7 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         "rod_drops_per_episode",
         "hazard_entries_per_episode",
         "distance_increases_per_episode",
-        "sample_cost",
+        "learning_steps",
     )
     lines = [
         "# Controller comparison",
@@ -373,20 +548,22 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         "intervals: 95% percentile stratified "
         "bootstrap over seeds within each start (rliable's method, `experiments/stats.py`). "
         "Steps to target: successful episodes only. Path efficiency: oracle steps / steps on "
-        "the same start, 0 for a failure. Sample cost: immune controllers, env steps of the "
-        "primary response (episode 0); IPPO/MAPPO, the training budget.",
+        "the same start, 0 for a failure. Learning steps: online learners, the env steps of "
+        "every episode of the evaluation (they learn on each); trained policies, the training "
+        "frames of the checkpoint. The sample cost to 90% is in the next section.",
         "",
     ]
     for row in table:
         kind = row["sample_cost_kind"]
         lines.append(
             f"- {row['controller']}: strata {', '.join(row['tasks'])}; "
-            f"steps estimate over {row['steps_seeds']} seed(s); sample cost = {kind}"
+            f"steps estimate over {row['steps_seeds']} seed(s); learning steps = {kind}"
         )
     lines += ["", "![intervals](intervals.png)", ""]
+    lines += cost_report(cost_rows or [], horizon)
     if trainings:
         lines += [
-            "## Learning curves",
+            "## Training runs",
             "",
             "| training | seed | env steps | wall time (min) | frames/s "
             "| final training success | greedy success |",
@@ -403,7 +580,7 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
                 f"{'n/a' if final is None else f'{final:.1%}'} | "
                 f"{'n/a' if greedy is None else f'{greedy:.1%}'} |"
             )
-        lines += ["", "![learning curves](learning_curves.png)", ""]
+        lines += [""]
     return "\n".join(lines)
 
 
@@ -428,10 +605,26 @@ def _jsonable_table(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _jsonable_costs(cost_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out = []
+    for row in cost_rows:
+        item = dict(row)
+        for key in ("sample_cost", "auc", "auc_log"):
+            est = row[key]
+            item[key] = {"iqm": est.point, "ci_low": est.low, "ci_high": est.high}
+        out.append(item)
+    return out
+
+
 def compare(
-    paths: list[Path], out: Path, reps: int = 50_000, seed: int = 0
-) -> list[dict[str, Any]]:
-    """Everything ``aimem compare`` writes; returns the table (one dict per controller)."""
+    paths: list[Path],
+    out: Path,
+    reps: int = 50_000,
+    seed: int = 0,
+    heldout_episodes: int = learning.WINDOW,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Everything ``aimem compare`` writes; returns the table (one dict per controller) and
+    the sample-cost rows (one per learner)."""
     evaluations, trainings = load_runs(paths)
     groups: dict[str, list[Evaluation]] = {}
     for evaluation in evaluations:
@@ -439,9 +632,16 @@ def compare(
     table = [
         summarise_controller(name, runs, reps, seed, trainings) for name, runs in groups.items()
     ]
+    found = learners(groups, trainings, heldout_episodes, progress=True)
+    cost_rows, horizon = sample_cost_rows(found, reps, seed)
     write_json(
         out / "comparison.json",
-        {"controllers": _jsonable_table(table), "runs": [str(p) for p in paths]},
+        {
+            "controllers": _jsonable_table(table),
+            "sample_cost": _jsonable_costs(cost_rows),
+            "horizon": horizon,
+            "runs": [str(p) for p in paths],
+        },
     )
     buffer = io.StringIO()
     rows = table_rows(table)
@@ -450,22 +650,41 @@ def compare(
         writer.writeheader()
         writer.writerows(rows)
     atomic_write_text(out / "comparison.csv", buffer.getvalue())
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(COST_HEADER), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(_cost_cells(row) for row in cost_rows)
+    atomic_write_text(out / "sample_cost.csv", buffer.getvalue())
     if table:
         plot_intervals(out / "intervals.png", table)
-    if trainings:
-        plot_learning_curves(out / "learning_curves.png", trainings, table)
-    atomic_write_text(out / "REPORT.md", report(table, trainings))
-    return table
+    if found:
+        plot_learning_curves(out / "learning_curves.png", found, cost_rows, horizon)
+    atomic_write_text(out / "REPORT.md", report(table, trainings, cost_rows, horizon))
+    return table, cost_rows
 
 
 def main(args: argparse.Namespace) -> int:
-    table = compare(args.runs, args.out, reps=args.reps, seed=args.seed)
+    if args.heldout_episodes < 1:
+        raise ValueError(
+            f"--heldout-episodes: expected an integer >= 1, got {args.heldout_episodes}"
+        )
+    table, cost_rows = compare(
+        args.runs, args.out, reps=args.reps, seed=args.seed, heldout_episodes=args.heldout_episodes
+    )
     for row in table_rows(table):
         print(
-            f"{row['controller']:>20}: success IQM {row['success_iqm_ci']} "
+            f"{row['controller']:>24}: success IQM {row['success_iqm_ci']} "
             f"mean {row['success_mean_ci']}, steps "
             f"{row['steps_to_target_iqm_ci']}, efficiency {row['path_efficiency_iqm_ci']}, "
-            f"sample cost {row['sample_cost']}"
+            f"learning steps {row['learning_steps']}"
+        )
+    print("sample cost to 90% success over 20 held-out episodes (IQM [95% CI]) and AUC:")
+    for row in cost_rows:
+        cells = _cost_cells(row)
+        print(
+            f"{cells['controller']:>24}: {cells['sample_cost_iqm_ci']} env steps "
+            f"({cells['reached_90']} seeds reached), AUC {cells['auc_ci']}, "
+            f"log AUC {cells['auc_log_ci']}"
         )
     print(f"wrote {args.out}/")
     return 0

@@ -98,7 +98,7 @@ def sample_cost(curve: Curve, threshold: float = THRESHOLD) -> tuple[float, bool
     return curve.budget, False
 
 
-def _step_function(curve: Curve, grid: np.ndarray) -> np.ndarray:
+def step_function(curve: Curve, grid: np.ndarray) -> np.ndarray:
     """Success at each grid point: 0 before the first point, the latest point's value after."""
     index = np.searchsorted(curve.steps, grid, side="right") - 1
     return np.where(index >= 0, curve.success[np.clip(index, 0, None)], 0.0)
@@ -115,7 +115,7 @@ def auc(curve: Curve, horizon: float, log: bool = False, points: int = 4001) -> 
     else:
         grid = np.linspace(0.0, horizon, points)
         x = grid
-    y = _step_function(curve, grid)
+    y = step_function(curve, grid)
     return float(np.trapezoid(y, x) / (x[-1] - x[0]))
 
 

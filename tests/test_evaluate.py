@@ -139,7 +139,8 @@ def test_compare_reports_iqm_with_intervals_per_controller_and_learning_curves(t
         f"--out {evaluated}".split()
     )
     runs += [train_dir, evaluated]
-    table = {row["controller"]: row for row in compare(runs, tmp_path / "cmp", reps=2000)}
+    rows, costs = compare(runs, tmp_path / "cmp", reps=2000)
+    table = {row["controller"]: row for row in rows}
     oracle, rand, ippo = table["oracle"], table["random"], table["ippo-tiny"]
     assert (oracle["success"].point, oracle["success"].low, oracle["success"].high) == (1, 1, 1)
     assert oracle["path_efficiency"].point == pytest.approx(1.0)
@@ -149,7 +150,20 @@ def test_compare_reports_iqm_with_intervals_per_controller_and_learning_curves(t
     assert ippo["kind"] == "ippo" and ippo["sample_cost"] == 128  # the checkpoint's budget
     report = (tmp_path / "cmp" / "REPORT.md").read_text()
     assert "| oracle | 3 | 36 | 1.00 [1.00, 1.00]" in report
-    for name in ("comparison.json", "comparison.csv", "intervals.png", "learning_curves.png"):
+    # The trained policy gets a sample cost from its held-out checkpoints: 128 frames never
+    # reach 90%, so its cost is censored at the budget.
+    (cost,) = costs
+    assert cost["controller"] == "ippo" and cost["source"] == "trained"
+    assert cost["reached"] == 0 and cost["sample_cost"].point == 128
+    assert (train_dir / "heldout.csv").is_file()
+    assert "Sample cost: learning steps to 90% success" in report
+    for name in (
+        "comparison.json",
+        "comparison.csv",
+        "sample_cost.csv",
+        "intervals.png",
+        "learning_curves.png",
+    ):
         assert (tmp_path / "cmp" / name).is_file()
 
 
