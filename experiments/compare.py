@@ -305,6 +305,7 @@ def sample_cost_rows(
         costs = [learning.sample_cost(c) for c in curves]
         values = np.array([c for c, _ in costs])
         reached = sum(ok for _, ok in costs)
+        before = np.array([learning.steps_before_window(c) for c in curves])
         auc = np.array([learning.auc(c, horizon) for c in curves])
         auc_log = np.array([learning.auc(c, horizon, log=True) for c in curves])
         rows.append(
@@ -315,6 +316,7 @@ def sample_cost_rows(
                 "reached": reached,
                 "sample_cost": interval_estimate(values, iqm, reps=reps, seed=seed),
                 "sample_cost_median": float(np.median(values)),
+                "before_window": interval_estimate(before, iqm, reps=reps, seed=seed),
                 "sample_cost_per_seed": {
                     s: [c, ok] for s, (c, ok) in zip(learner.curves, costs, strict=True)
                 },
@@ -339,6 +341,10 @@ def _cost_cells(row: dict[str, Any]) -> dict[str, str]:
         "reached_90": f"{row['reached']}/{row['seeds']}",
         "sample_cost_iqm_ci": f"{bound}{est.point:,.0f} [{est.low:,.0f}, {est.high:,.0f}]",
         "sample_cost_median": f"{bound}{row['sample_cost_median']:,.0f}",
+        "before_window_iqm_ci": (
+            f"{bound}{row['before_window'].point:,.0f} [{row['before_window'].low:,.0f}, "
+            f"{row['before_window'].high:,.0f}]"
+        ),
         "auc_ci": row["auc"].format(3),
         "auc_log_ci": row["auc_log"].format(3),
         "budget": f"{row['budget']:,.0f}",
@@ -460,6 +466,7 @@ COST_HEADER = {
     "reached_90": "seeds reaching 90%",
     "sample_cost_iqm_ci": "sample cost to 90%, IQM [95% CI] (env steps)",
     "sample_cost_median": "median",
+    "before_window_iqm_ci": "learning steps before that window, IQM [CI]",
     "auc_ci": "AUC, linear [CI]",
     "auc_log_ci": "AUC, log [CI]",
     "budget": "learning steps run (mean)",
@@ -488,7 +495,10 @@ def cost_report(cost_rows: list[dict[str, Any]], horizon: float) -> list[str]:
         f"{learning.THRESHOLD:.0%} success (online learners: their own last "
         f"{learning.WINDOW} episodes, whose steps count; trained policies: a greedy "
         f"evaluation of the checkpoint on {learning.WINDOW} held-out starts, which trains "
-        f"nothing). A seed that never got there counts with its whole budget (a lower bound, "
+        f"nothing). *Before that window*: the learning steps spent before the window began "
+        f"(for online learners the cost without the window's own 20 episodes, in which they "
+        f"also learn; for trained policies the same as the cost). "
+        f"A seed that never got there counts with its whole budget (a lower bound, "
         f"marked >=). AUC: area under success against learning steps over [0, "
         f"{horizon:,.0f}] (linear) and over [{learning.LOG_FLOOR:g}, {horizon:,.0f}] in log10 "
         f"steps, normalised to [0, 1]; success is 0 before a curve's first point and keeps its "
@@ -609,7 +619,7 @@ def _jsonable_costs(cost_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for row in cost_rows:
         item = dict(row)
-        for key in ("sample_cost", "auc", "auc_log"):
+        for key in ("sample_cost", "before_window", "auc", "auc_log"):
             est = row[key]
             item[key] = {"iqm": est.point, "ci_low": est.low, "ci_high": est.high}
         out.append(item)

@@ -19,7 +19,10 @@ stream no training or tuning run draws from.
 
 **Sample cost** (:func:`sample_cost`): the learning steps at the first point where success
 over a window of 20 episodes is at least 90% (18 of 20). A run that never gets there is
-censored: its cost is at least its whole budget, and is reported as that lower bound.
+censored: its cost is at least its whole budget, and is reported as that lower bound. For an
+online learner the window's own 20 episodes are part of that cost (it learns in them), so
+:func:`steps_before_window` also gives the steps spent before the window began, the
+measure that matches a trained policy's free evaluation.
 **AUC** (:func:`auc`): the area under success against learning steps, normalised by the
 horizon, on a linear axis over ``[0, H]`` and on a log axis over ``[LOG_FLOOR, H]``, success
 held at 0 before the first point and at its last value after the last one.
@@ -63,6 +66,8 @@ class Curve:
     """Whether the point's window holds :data:`WINDOW` episodes."""
     budget: float
     """All the learning steps the run spent."""
+    window_learns: bool = False
+    """Whether the window's own episodes are learning episodes (online learners)."""
 
 
 def online_curve(rows: list[dict[str, Any]], window: int = WINDOW) -> Curve:
@@ -75,7 +80,7 @@ def online_curve(rows: list[dict[str, Any]], window: int = WINDOW) -> Curve:
     index = np.arange(1, len(rows) + 1)
     start = np.maximum(0, index - window)
     success = (cumulative[index] - cumulative[start]) / (index - start)
-    return Curve(steps, success, index >= window, float(steps[-1]))
+    return Curve(steps, success, index >= window, float(steps[-1]), window_learns=True)
 
 
 def trained_curve(points: list[dict[str, Any]], budget: float) -> Curve:
@@ -96,6 +101,17 @@ def sample_cost(curve: Curve, threshold: float = THRESHOLD) -> tuple[float, bool
     if hit.size:
         return float(curve.steps[hit[0]]), True
     return curve.budget, False
+
+
+def steps_before_window(curve: Curve, window: int = WINDOW) -> float:
+    """Learning steps spent before the window that first reaches the threshold began: the
+    sample cost without the window's own episodes. The same as :func:`sample_cost` for a
+    trained policy, whose evaluation episodes learn nothing; the budget when never reached."""
+    cost, reached = sample_cost(curve)
+    if not (reached and curve.window_learns):
+        return cost
+    hit = int(np.searchsorted(curve.steps, cost))
+    return float(curve.steps[hit - window]) if hit >= window else 0.0
 
 
 def step_function(curve: Curve, grid: np.ndarray) -> np.ndarray:

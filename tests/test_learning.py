@@ -201,3 +201,15 @@ def test_joint_ppo_with_the_antigen_and_objective_trains_and_acts(tmp_path):
     observations, infos = env.reset(seed=0)
     actions = controller(observations, infos)
     assert set(actions) == set(AGENTS) and actions[AGENTS[0]] == actions[AGENTS[1]]
+
+
+def test_steps_before_the_window_leave_out_the_window_of_an_online_learner_only():
+    # 3 failures first: the first window at 90% covers episodes 2..21 (steps 20..210).
+    curve = learning.online_curve(_rows([False, False, False] + [True] * 30))
+    assert learning.sample_cost(curve) == (210.0, True)
+    assert learning.steps_before_window(curve) == 10.0
+    assert learning.steps_before_window(learning.online_curve(_rows([True] * 25))) == 0.0
+    trained = learning.trained_curve(
+        [{"env_steps": 2048, "episodes": 20, "success_rate": 1.0}], budget=4096
+    )
+    assert learning.steps_before_window(trained) == 2048.0
