@@ -396,8 +396,9 @@ def plot_learning_curves(
     fig, ax = plt.subplots(figsize=(10, 5.2))
     grid = np.logspace(1, math.log10(max(horizon, 100.0)), 600)
     costs = {row["controller"]: row for row in cost_rows}
+    palette = plt.get_cmap("tab20")
     for i, learner in enumerate(found):
-        colour = f"C{i % 10}"
+        colour = palette(i % 20)
         style = "-" if learner.source == "online" else "--"
         curves = [learning.step_function(c, grid) for c in learner.curves.values()]
         for c in learner.curves.values():
