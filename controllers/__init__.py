@@ -106,16 +106,21 @@ def _oracle(env: Any, seed: int, immune: Any) -> Any:
     return OracleController(env)
 
 
-def _joint(env: Any, seed: int, immune: Any) -> Any:
-    from controllers.teams import JointTeamController
+def _joint(env: Any, seed: int, immune: Any, primary: str = "network") -> Any:
+    from controllers.teams import ImmuneConfig, JointTeamController, with_overrides
 
-    return JointTeamController(env, config=immune, seed=seed)
+    config = with_overrides(immune if immune is not None else ImmuneConfig(), {"primary": primary})
+    return JointTeamController(env, config=config, seed=seed)
 
 
-def _per_robot(env: Any, seed: int, immune: Any, memory: str, seeding: str) -> Any:
+def _per_robot(
+    env: Any, seed: int, immune: Any, memory: str, seeding: str, channel_p: float = 0.5
+) -> Any:
     from controllers.teams import PerRobotController
 
-    return PerRobotController(env, config=immune, seed=seed, memory=memory, seeding=seeding)
+    return PerRobotController(
+        env, config=immune, seed=seed, memory=memory, seeding=seeding, channel_p=channel_p
+    )
 
 
 def _ppo(algo: str) -> Callable[..., Any]:
@@ -150,6 +155,17 @@ register(
         "the paper's joint team controller: one idiotypic network and one memory",
         "immune",
         _joint,
+        options={"primary": "network"},
+        learns_online=True,
+    )
+)
+register(
+    ControllerSpec(
+        "joint-table",
+        "the joint controller without the network: a greedy table of learned stimulations",
+        "immune",
+        _joint,
+        options={"primary": "table"},
         learns_online=True,
     )
 )
@@ -160,7 +176,7 @@ for _memory in ("shared", "private"):
             f"one idiotypic network per robot, {_memory} memory",
             "immune",
             _per_robot,
-            options={"memory": _memory, "seeding": "independent"},
+            options={"memory": _memory, "seeding": "independent", "channel_p": 0.5},
             learns_online=True,
         )
     )
@@ -170,7 +186,18 @@ register(
         "one idiotypic network per robot with common seeding, shared memory",
         "immune",
         _per_robot,
-        options={"memory": "shared", "seeding": "common"},
+        options={"memory": "shared", "seeding": "common", "channel_p": 0.5},
+        learns_online=True,
+    )
+)
+register(
+    ControllerSpec(
+        "per-robot-lossy",
+        "one idiotypic network per robot, own memories; each write reaches the partner "
+        "with probability channel_p (0.5)",
+        "immune",
+        _per_robot,
+        options={"memory": "lossy", "seeding": "independent", "channel_p": 0.5},
         learns_online=True,
     )
 )

@@ -17,9 +17,16 @@ towards the improvement (D fell: stimulated; D rose: suppressed). The network se
 behaviour of highest concentration; exact ties are broken by a seeded generator (the
 paper's algorithm, steps 8-10).
 
-In the simplified mode (eq. 8, the paper's choice) antibodies do not interact, and from
-equal stimuli the choice is always ``argmax m_i``: a lookup table. The idiotypic terms of
-eq. (7), the matrix ``m_ij``, are what can make the network choose otherwise.
+The dynamics are persistent: within an episode the stimuli carry over from one control step
+to the next and across antigens (``persistence="episode"``, default). At every step the
+current antigen's stimulation ``k4 m_i a_i``, the death term ``-k5 a_i`` and, in the full
+mode, the antibody-antibody terms of eq. (7) move the stimuli, so a behaviour that won
+under one antigen keeps part of its lead under the next, the constants ``k3, k4, k5, dt``
+and the initial stimulus shape which behaviour is selected, and the network is more than a
+table. ``persistence="antigen"`` restarts the stimuli at each new antigen; from equal
+stimuli eq. (8) then picks ``argmax m_i`` whatever the constants.
+:meth:`IdiotypicNetwork.greedy` is the plain table itself (no dynamics), the "no network"
+ablation.
 """
 
 from __future__ import annotations
@@ -32,8 +39,12 @@ import numpy as np
 
 Mode = Literal["full", "simplified"]
 Selection = Literal["max", "roulette"]
+Persistence = Literal["episode", "antigen"]
+IdiotypicInit = Literal["zero", "random"]
 MODES: tuple[str, ...] = ("full", "simplified")
 SELECTIONS: tuple[str, ...] = ("max", "roulette")
+PERSISTENCES: tuple[str, ...] = ("episode", "antigen")
+IDIOTYPIC_INITS: tuple[str, ...] = ("zero", "random")
 
 
 @dataclass(frozen=True)
@@ -69,10 +80,32 @@ class IdiotypicConfig:
         learn_idiotypic: whether :meth:`IdiotypicNetwork.reinforce` also learns ``m_ij``
             (see there). Default False, as in the paper.
         idiotypic_rate: step size in [0, 1] of that ``m_ij`` learning. Default 0.1.
-        idiotypic_matrix: the initial ``m_ij`` as an ``N x N`` tuple of tuples, or None for all
-            zeros (default). ``m_ij[j][i] > 0`` makes antibody ``j`` stimulate antibody ``i``
-            (eq. 7's first term) and antibody ``i`` suppress antibody ``j`` (its second term,
-            weighted by ``k3``).
+        idiotypic_matrix: the initial ``m_ij`` as an ``N x N`` tuple of tuples, or None
+            (default) for the one ``idiotypic_init`` draws. ``m_ij[j][i] > 0`` makes antibody
+            ``j`` stimulate antibody ``i`` (eq. 7's first term) and antibody ``i`` suppress
+            antibody ``j`` (its second term, weighted by ``k3``).
+        idiotypic_init: the initial ``m_ij`` when no matrix is given: ``"zero"`` (default)
+            or ``"random"``, off-diagonal entries uniform in ``[-idiotypic_scale,
+            idiotypic_scale]`` drawn from the network's seed (the diagonal stays 0). Only the
+            full mode reads ``m_ij``.
+        idiotypic_scale: the range of the random ``m_ij``, >= 0. Default 0.5.
+        persistence: ``"episode"`` (default): the stimuli carry over from step to step and
+            across antigens within an episode (reset only by :meth:`IdiotypicNetwork.
+            reset_stimulus`, at an episode's start). ``"antigen"``: the controller restarts
+            them at ``initial_stimulus`` on each new antigen.
+        normalise: after each Euler step, shift the stimuli by a common amount so that their
+            mean stays at ``initial_stimulus``. Default True. Eqs. (7)-(8) move every
+            stimulus at a rate proportional to its own concentration, and the death term
+            pulls all of them down; persistent over an episode, every antibody's
+            concentration then sinks towards 0, where it can no longer change, and the last
+            one above the others is selected whatever the antigen (``normalise=False``, the
+            literal equations: the primary response succeeds on about a third of the
+            cardinal starts). The shift changes no difference between stimuli, so it keeps
+            what selection reads; it replaces the antibody influx of Farmer et al.'s model
+            and is the total-concentration normalisation of idiotypic robot controllers.
+        stimulus_range: None (default), or a bound ``r > 0`` on ``|A_i - initial_stimulus|``
+            (stimuli clipped after each Euler step), so no antibody's lead or deficit grows
+            past ``r``.
     """
 
     n_antibodies: int = 4
@@ -89,6 +122,11 @@ class IdiotypicConfig:
     learn_idiotypic: bool = False
     idiotypic_rate: float = 0.1
     idiotypic_matrix: tuple[tuple[float, ...], ...] | None = None
+    idiotypic_init: IdiotypicInit = "zero"
+    idiotypic_scale: float = 0.5
+    persistence: Persistence = "episode"
+    normalise: bool = True
+    stimulus_range: float | None = None
 
     def __post_init__(self) -> None:
         def is_int(value: object) -> bool:
@@ -147,6 +185,26 @@ class IdiotypicConfig:
                 f"IdiotypicConfig.idiotypic_rate: expected a value in [0, 1], "
                 f"got {self.idiotypic_rate}"
             )
+        if self.idiotypic_init not in IDIOTYPIC_INITS:
+            raise ValueError(
+                f"IdiotypicConfig.idiotypic_init: expected one of {IDIOTYPIC_INITS}, "
+                f"got {self.idiotypic_init!r}"
+            )
+        if finite("idiotypic_scale") < 0:
+            raise ValueError(
+                f"IdiotypicConfig.idiotypic_scale: expected >= 0, got {self.idiotypic_scale}"
+            )
+        if self.persistence not in PERSISTENCES:
+            raise ValueError(
+                f"IdiotypicConfig.persistence: expected one of {PERSISTENCES}, "
+                f"got {self.persistence!r}"
+            )
+        if not isinstance(self.normalise, bool | np.bool_):
+            raise ValueError(f"IdiotypicConfig.normalise: expected a bool, got {self.normalise!r}")
+        if self.stimulus_range is not None and finite("stimulus_range") <= 0:
+            raise ValueError(
+                f"IdiotypicConfig.stimulus_range: expected None or > 0, got {self.stimulus_range}"
+            )
         if self.idiotypic_matrix is not None:
             n = self.n_antibodies
             try:
@@ -166,11 +224,22 @@ class IdiotypicConfig:
                 self, "idiotypic_matrix", tuple(tuple(float(v) for v in row) for row in matrix)
             )
 
-    def initial_idiotypic_matrix(self) -> np.ndarray:
-        """The initial ``m_ij`` as a fresh float64 array, shape ``(N, N)``."""
-        if self.idiotypic_matrix is None:
-            return np.zeros((self.n_antibodies, self.n_antibodies))
-        return np.array(self.idiotypic_matrix, dtype=np.float64)
+    def initial_idiotypic_matrix(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The initial ``m_ij`` as a fresh float64 array, shape ``(N, N)``.
+
+        ``idiotypic_init="random"`` (and no explicit matrix) draws it from ``rng``, which is
+        then required.
+        """
+        n = self.n_antibodies
+        if self.idiotypic_matrix is not None:
+            return np.array(self.idiotypic_matrix, dtype=np.float64)
+        if self.idiotypic_init == "zero":
+            return np.zeros((n, n))
+        if rng is None:
+            raise ValueError("IdiotypicConfig.idiotypic_init='random': needs a generator")
+        matrix = rng.uniform(-self.idiotypic_scale, self.idiotypic_scale, (n, n))
+        np.fill_diagonal(matrix, 0.0)
+        return matrix
 
 
 # --- The paper's equations, one function each -------------------------------------------
@@ -232,7 +301,9 @@ def integrate_stimulus(
     """Forward-Euler integration of eq. (7) or (8) over ``config.substeps`` steps of ``dt``.
 
     Each step evaluates the concentrations ``a = squash(A)`` (eq. 9) and moves the stimuli
-    by ``dt * dA/dt``. Returns the new stimuli; the input is not modified.
+    by ``dt * dA/dt``; then, with ``config.normalise``, shifts them so their mean is
+    ``initial_stimulus``, and with ``config.stimulus_range`` clips them. Returns the new
+    stimuli; the input is not modified.
     """
     A = np.array(stimulus, dtype=np.float64)  # noqa: N806 - the paper's symbol
     c = config
@@ -242,6 +313,11 @@ def integrate_stimulus(
             A += c.dt * simplified_rate(a, m, c.k4, c.k5)
         else:
             A += c.dt * idiotypic_rate(a, m, m_ij, c.k3, c.k4, c.k5)
+        if c.normalise:
+            A += c.initial_stimulus - A.mean()
+        if c.stimulus_range is not None:
+            low, high = c.initial_stimulus - c.stimulus_range, c.initial_stimulus + c.stimulus_range
+            np.clip(A, low, high, out=A)
     return A
 
 
@@ -279,7 +355,14 @@ class IdiotypicNetwork:
         self._rng = np.random.default_rng(seed)
         self._stimulation: dict[bytes, np.ndarray] = {}
         self._stimulus = np.full(self.config.n_antibodies, self.config.initial_stimulus)
-        self._m_ij = self.config.initial_idiotypic_matrix()
+        # A random initial m_ij takes one draw from the generator: a seed of its own, kept so
+        # that reset() returns to the same matrix.
+        self._initial_m_ij = self.config.initial_idiotypic_matrix(
+            np.random.default_rng(int(self._rng.integers(2**63)))
+            if self.config.idiotypic_matrix is None and self.config.idiotypic_init == "random"
+            else None
+        )
+        self._m_ij = self._initial_m_ij.copy()
 
     # --- state ---------------------------------------------------------------------------
 
@@ -314,7 +397,7 @@ class IdiotypicNetwork:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._stimulation.clear()
-        self._m_ij = self.config.initial_idiotypic_matrix()
+        self._m_ij = self._initial_m_ij.copy()
         self.reset_stimulus()
 
     def reset_stimulus(self) -> None:
@@ -404,6 +487,22 @@ class IdiotypicNetwork:
             p = np.exp(logits - logits.max())
             return int(self._rng.choice(a.size, p=p / p.sum()))
         values = a.tolist()  # plain floats: cheaper than numpy for N = 4
+        highest = max(values)
+        best = [i for i, value in enumerate(values) if value == highest]
+        if len(best) == 1:
+            return best[0]
+        return best[int(self._rng.integers(len(best)))]
+
+    def greedy(self, antigen: np.ndarray | tuple[int, ...]) -> int:
+        """The "no network" choice: ``argmax`` of the antigen's learned stimulation ``m``.
+
+        A plain lookup table with seeded uniform tie-breaks (an unknown antigen: every
+        behaviour ties). No stimulus, concentration or constant takes part.
+        """
+        m = self._stimulation.get(antigen_key(antigen))
+        if m is None:
+            return int(self._rng.integers(self.config.n_antibodies))
+        values = m.tolist()
         highest = max(values)
         best = [i for i, value in enumerate(values) if value == highest]
         if len(best) == 1:

@@ -11,11 +11,14 @@ is kept).
   hetero-associative memory for the robot-team, fed the team's antigen
   (``infos[agent]["antigen_binary"]`` or ``"antigen_bipolar"``); both robots execute the
   team's behaviour.
-* :class:`PerRobotController`, the study's extension: one B-cell per robot, fed that robot's
-  own antigen (``infos[agent]["robot_antigen_<representation>"]``); the memory is
-  ``"shared"`` (one object both robots read and write) or ``"private"`` (one each).
-  Optional coupling between the two robots' networks: eq. (7)'s inter-B-cell terms, which
-  the paper switched off.
+* :class:`PerRobotController`, the study's extension: one B-cell per robot, deciding and
+  learning from that robot's own observation only (:func:`controllers.observation.robot_view`:
+  its antigen, the team's distance ``D`` and the target's bearing, noised when
+  ``obs_noise > 0``; it never reads ``infos``). The memory is ``"shared"`` (one object both
+  robots read and write: an instant, noiseless channel between the robots), ``"private"``
+  (one each, no channel) or ``"lossy"`` (one each; each write reaches the partner's with
+  probability ``channel_p``, seeded: :class:`LossyChannel`). Optional coupling between the
+  two robots' networks: eq. (7)'s inter-B-cell terms, which the paper switched off.
 
 The objective. The paper's affinity is the team's distance to target ``D``; its algorithm
 reinforces a behaviour when it "fulfils the objective". A turn in place leaves ``D``
@@ -44,9 +47,12 @@ from controllers.idiotypic import (
     coupling_rate,
 )
 from controllers.memory import HeteroAssociativeMemory, MemoryConfig
+from controllers.observation import robot_view
 
-MEMORY_MODES: tuple[str, ...] = ("shared", "private")
+MEMORY_MODES: tuple[str, ...] = ("shared", "private", "lossy")
 SEEDINGS: tuple[str, ...] = ("independent", "common")
+PRIMARIES: tuple[str, ...] = ("network", "table")
+FAILURE_REINFORCEMENTS: tuple[str, ...] = ("minus_one", "proportional")
 
 
 @dataclass(frozen=True)
@@ -61,16 +67,34 @@ class ImmuneConfig:
             None (default) derives it from the env: ``drive_step cos(45 deg) / turn_angle``.
         use_memory: consult the memory before the network (the algorithm's step 2). False
             makes every episode a primary response.
+        primary: what selects a behaviour when the memory gives none. ``"network"``
+            (default): the idiotypic network's concentrations (eqs. 7-9, persistent within the
+            episode). ``"table"``: the "no network" ablation, ``argmax`` of the antigen's
+            learned stimulation with seeded tie-breaks (:meth:`IdiotypicNetwork.greedy`);
+            no constant of the network takes part.
         memorize: add fulfilling behaviours to the memory (the algorithm's step 15).
         fulfil_threshold: the objective is "fulfilled" when ``J`` fell by more than this
             fraction of a forward step and ``D`` did not rise (beyond physics jitter).
             Default 0.05.
         memorize_threshold: the least gain (in forward steps) that makes a fulfilling
-            behaviour worth memorising. Default 0.6: a turn towards the target gains
-            cos(45 deg) ~ 0.71 and a forward step towards a target in the front sector at
-            least ~0.65, while driving on with the target off to the side gains less.
+            behaviour worth memorising, >= 0. Default 0.0 (the paper: every fulfilling
+            behaviour); 0.6 would keep turns towards the target (gain cos(45 deg) ~ 0.71)
+            and forward steps towards a target in the front sector (at least ~0.65) and drop
+            driving on with the target off to the side.
+        memorize_only_best: memorise a fulfilling behaviour only if it is the network's best
+            for the antigen (highest learned stimulation). Default True; False is the
+            paper's step 15 (every fulfilling behaviour).
+        learn_from_memory: a behaviour recalled from the memory also trains the network
+            (its outcome reinforces the antigen's stimulation). Default True; False is the
+            paper's algorithm, where a memory response ends the step (steps 3-5).
+        failure_reinforcement: what a behaviour that did not fulfil the objective teaches.
+            ``"minus_one"`` (default): full suppression, ``m_b`` moves towards -1 (a small rise
+            of D must not leave a failing behaviour in charge). ``"proportional"``: towards
+            minus the loss in forward steps (the larger of the rise of ``J`` and of ``D``,
+            clipped to 1), as a success is rewarded in proportion to its gain.
         prime_from_memory: start the network's stimulation of an antigen it has not learned
-            with the memory's net input (a cross-reactive head start). Default True.
+            with the memory's net input (a cross-reactive head start). Default True; False
+            is the paper's (it has no priming).
         keep_network: keep the networks' learned antigen stimulation across episodes. False
             (default): the primary response is transient and the memory alone carries what
             was learned into the next episode.
@@ -83,8 +107,12 @@ class ImmuneConfig:
     bearing_weight: float | None = None
     use_memory: bool = True
     memorize: bool = True
+    primary: str = "network"
     fulfil_threshold: float = 0.05
     memorize_threshold: float = 0.0
+    memorize_only_best: bool = True
+    learn_from_memory: bool = True
+    failure_reinforcement: str = "minus_one"
     prime_from_memory: bool = True
     keep_network: bool = False
     coupling: float = 0.0
@@ -113,6 +141,27 @@ class ImmuneConfig:
                 f"ImmuneConfig.memorize_threshold: expected a finite value >= 0, "
                 f"got {self.memorize_threshold}"
             )
+        if self.primary not in PRIMARIES:
+            raise ValueError(
+                f"ImmuneConfig.primary: expected one of {PRIMARIES}, got {self.primary!r}"
+            )
+        if self.failure_reinforcement not in FAILURE_REINFORCEMENTS:
+            raise ValueError(
+                f"ImmuneConfig.failure_reinforcement: expected one of {FAILURE_REINFORCEMENTS}, "
+                f"got {self.failure_reinforcement!r}"
+            )
+        for name in (
+            "use_memory",
+            "memorize",
+            "memorize_only_best",
+            "learn_from_memory",
+            "prime_from_memory",
+            "keep_network",
+        ):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ValueError(
+                    f"ImmuneConfig.{name}: expected a bool, got {getattr(self, name)!r}"
+                )
         if not (math.isfinite(self.coupling) and self.coupling >= 0):
             raise ValueError(
                 f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}"
@@ -222,6 +271,23 @@ class BCell:
         """Choose a behaviour for ``antigen`` (the algorithm's steps 2-11)."""
         before = objective(distance, bearing, self.bearing_weight)
         key = antigen_key(antigen)
+        config = self.config
+        if key != self._last_key:
+            self._last_key = key
+            # An antigen the network has not met is primed with the memory's closest-match
+            # suggestion (its net input, eq. 12), when the memory holds anything.
+            if config.prime_from_memory and config.use_memory and len(self.memory):
+                y_net = self.memory.recall_net(antigen)
+                scale = float(np.abs(y_net).max())
+                if scale > 0:
+                    self.network.prime(antigen, 0.5 * y_net / scale)
+            # persistence="antigen": a new antigen is a new encounter, the stimuli restart.
+            if self.network.config.persistence == "antigen":
+                self.network.reset_stimulus()
+        # Step 7 (update the concentrations): the network runs at every control step under
+        # the current antigen, whoever decides; its stimuli carry over within the episode.
+        if config.primary == "network":
+            self.network.step(antigen)
         # Step 2: check the immune memory for a response.
         recalled = None
         if self.config.use_memory and len(self.memory) and key not in self._unsuitable:
@@ -232,22 +298,13 @@ class BCell:
                 self.counts["memory"] += 1
                 self.decision = Decision(antigen, recalled, "memory", before, distance)
                 return self.decision
-        # Step 6: else the primary response. A new antigen is a new encounter: the stimuli
-        # start level, so eq. (8) picks the antibody the antigen stimulates most. An antigen
-        # the network has not met is primed with the memory's closest-match suggestion (its
-        # net input, eq. 12), when the memory holds anything.
-        if key != self._last_key:
-            self.network.reset_stimulus()
-            self._last_key = key
-            if self.config.prime_from_memory and self.config.use_memory and len(self.memory):
-                y_net = self.memory.recall_net(antigen)
-                scale = float(np.abs(y_net).max())
-                if scale > 0:
-                    self.network.prime(antigen, 0.5 * y_net / scale)
-        # Steps 7-8: update and check the concentrations, select the highest;
+        # Step 6: else the primary response. Step 8: select the highest concentration;
         # steps 9-10: ties are broken by the seeded generator (IdiotypicNetwork.select).
-        self.network.step(antigen)
-        behaviour = self.network.select()
+        # primary="table": the learned stimulations alone, no dynamics.
+        if config.primary == "table":
+            behaviour = self.network.greedy(antigen)
+        else:
+            behaviour = self.network.select()
         self.counts["network"] += 1
         # Step 11: the caller executes the behaviour.
         self.decision = Decision(antigen, behaviour, "network", before, distance)
@@ -267,23 +324,31 @@ class BCell:
             and distance <= decision.distance_before + DISTANCE_JITTER
         )
         # Step 12: update the concentrations: the antigen stimulates the antibody whose
-        # behaviour fulfilled the objective, in proportion to the gain, and fully suppresses
-        # one that did not (a small rise of D must not leave a failing behaviour in charge).
-        self.network.reinforce(
-            decision.antigen, decision.behaviour, improvement if fulfilled else -1.0
-        )
+        # behaviour fulfilled the objective, in proportion to the gain, and suppresses one
+        # that did not (fully, or in proportion to the loss: failure_reinforcement).
+        config = self.config
+        if decision.source == "network" or config.learn_from_memory:
+            if fulfilled:
+                reinforcement = improvement
+            elif config.failure_reinforcement == "minus_one":
+                reinforcement = -1.0
+            else:
+                rise = (distance - decision.distance_before) / self.drive_step
+                reinforcement = -min(1.0, max(0.0, -improvement, rise))
+            self.network.reinforce(decision.antigen, decision.behaviour, reinforcement)
         memorised = False
         if fulfilled:
             self.counts["fulfilled"] += 1
         elif decision.source == "memory":
             self._unsuitable.add(antigen_key(decision.antigen))
-        # Step 15: add the behaviour to the memory, if it is the network's best for this
-        # antigen and its gain is at least memorize_threshold forward steps (one association
-        # per antigen: the latest best replaces the old one).
-        strong = improvement >= self.config.memorize_threshold
-        if fulfilled and strong and self.config.memorize and decision.source == "network":
+        # Step 15: add the behaviour to the memory, if its gain is at least
+        # memorize_threshold forward steps and (memorize_only_best) it is the network's best
+        # for this antigen (one association per antigen: the latest replaces the old one).
+        strong = improvement >= config.memorize_threshold
+        if fulfilled and strong and config.memorize and decision.source == "network":
             stimulation = self.network.stimulation(decision.antigen)
-            if stimulation[decision.behaviour] >= stimulation.max():
+            best = stimulation[decision.behaviour] >= stimulation.max()
+            if best or not config.memorize_only_best:
                 self.memory.memorize(decision.antigen, decision.behaviour)
                 memorised = True
                 self.counts["memorized"] += 1
@@ -389,15 +454,79 @@ class JointTeamController(_ImmuneController):
         self.cells[0].learn(info["distance"], info["bearing"])
 
 
-class PerRobotController(_ImmuneController):
-    """One B-cell per robot, each acting on its own antigen; memory shared or private.
+class LossyChannel:
+    """One robot's memory, with each of its writes copied to the partner's with probability p.
 
-    Robot ``i``'s B-cell reads ``infos[robot_i]["robot_antigen_<representation>"]`` and its
-    own bearing (``robot_bearing``), with the team's distance ``D`` as the shared affinity. With
-    ``memory="shared"`` both B-cells read and write one memory, so a rule memorised from one
-    robot's experience is recalled for the other; ``"private"`` gives each its own. With
-    ``config.coupling > 0`` each robot's concentrations stimulate the same antibody and
-    suppress the others in its partner (eq. 7's inter-B-cell terms, :func:`coupling_rate`).
+    The shared memory (``memory="shared"``) is an instant, noiseless channel between the
+    robots: a rule one robot memorises is the other's at once. This prices that channel: each
+    robot keeps its own memory, and each :meth:`memorize` also reaches the partner's memory
+    with probability ``p`` (a seeded draw per write). ``p = 1`` copies every rule (as
+    "shared", except that each copy is a separate store), ``p = 0`` is ``"private"``. Reads
+    go to the robot's own memory.
+    """
+
+    def __init__(
+        self,
+        own: HeteroAssociativeMemory,
+        partners: list[HeteroAssociativeMemory],
+        p: float,
+        rng: np.random.Generator,
+    ) -> None:
+        if not (isinstance(p, int | float) and math.isfinite(p) and 0.0 <= p <= 1.0):
+            raise ValueError(f"channel_p: expected a probability in [0, 1], got {p!r}")
+        self.own = own
+        self.partners = partners
+        self.p = float(p)
+        self._rng = rng
+        self.sent = 0
+        self.delivered = 0
+
+    @property
+    def config(self) -> MemoryConfig:
+        return self.own.config
+
+    @property
+    def pairs(self) -> list[tuple[np.ndarray, int]]:
+        return self.own.pairs
+
+    def __len__(self) -> int:
+        return len(self.own)
+
+    def recall(self, antigen: np.ndarray) -> int | None:
+        return self.own.recall(antigen)
+
+    def recall_net(self, antigen: np.ndarray) -> np.ndarray:
+        return self.own.recall_net(antigen)
+
+    def memorize(self, antigen: np.ndarray, behaviour: int) -> None:
+        """Store in the robot's own memory; each partner receives it with probability p."""
+        self.own.memorize(antigen, behaviour)
+        for partner in self.partners:
+            self.sent += 1
+            if self._rng.random() < self.p:
+                partner.memorize(antigen, behaviour)
+                self.delivered += 1
+
+
+class PerRobotController(_ImmuneController):
+    """One B-cell per robot, each deciding and learning from its own observation only.
+
+    Robot ``i``'s B-cell reads :func:`~controllers.observation.robot_view` of
+    ``observations[robot_i]``: its own antigen (its heading and the target's sector seen from
+    the robots' midpoint), the team's distance ``D`` and that bearing, all from its own
+    observation row, noised when ``obs_noise > 0``. It never reads ``infos`` (which the env
+    computes from the true poses): the controller works with every ``infos[agent]`` empty,
+    and a robot's decision does not depend on its partner's observation. Each robot learns
+    the effect of its last behaviour at its next decision, from the new observation; the
+    step that ends an episode is therefore not learned from.
+
+    With ``memory="shared"`` both B-cells read and write one memory, an instant noiseless
+    channel: a rule memorised from one robot's experience is recalled for the other at once.
+    ``"private"`` gives each its own (no channel); ``"lossy"`` gives each its own and copies
+    each write to the partner's with probability ``channel_p`` (:class:`LossyChannel`, seeded
+    from ``seed``). With ``config.coupling > 0`` each robot's concentrations stimulate the
+    same antibody and suppress the others in its partner (eq. 7's inter-B-cell terms,
+    :func:`coupling_rate`): a channel too.
 
     ``seeding="independent"`` (default) gives each robot's network its own generator, so two
     robots meeting an unknown antigen break the tie among behaviours independently and often
@@ -412,6 +541,7 @@ class PerRobotController(_ImmuneController):
         seed: int = 0,
         memory: str = "shared",
         seeding: str = "independent",
+        channel_p: float = 0.5,
     ) -> None:
         super().__init__(env, config, seed)
         if memory not in MEMORY_MODES:
@@ -420,30 +550,46 @@ class PerRobotController(_ImmuneController):
             raise ValueError(f"seeding: expected one of {SEEDINGS}, got {seeding!r}")
         self.memory_mode = memory
         self.seeding = seeding
-        shared = HeteroAssociativeMemory(self.config.memory)
+        n = len(self.agents)
+        if memory == "shared":
+            shared = HeteroAssociativeMemory(self.config.memory)
+            stores: list[Any] = [shared] * n
+        else:
+            own = [HeteroAssociativeMemory(self.config.memory) for _ in range(n)]
+            stores = list(own)
+            if memory == "lossy":
+                rng = np.random.default_rng([self.seed, 0x10557])
+                stores = [
+                    LossyChannel(own[i], [m for j, m in enumerate(own) if j != i], channel_p, rng)
+                    for i in range(n)
+                ]
         self.cells = [
-            self._cell(
-                self.seed * 2 + (i if seeding == "independent" else 0),
-                shared if memory == "shared" else HeteroAssociativeMemory(self.config.memory),
-            )
-            for i in range(len(self.agents))
+            self._cell(self.seed * 2 + (i if seeding == "independent" else 0), stores[i])
+            for i in range(n)
         ]
+
+    @property
+    def memories(self) -> list[HeteroAssociativeMemory]:
+        """The distinct stores (one when shared, one per robot otherwise)."""
+        stores = super().memories
+        return [getattr(m, "own", m) for m in stores]
 
     def __call__(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
     ) -> dict[str, int]:
+        views = {agent: robot_view(observations[agent]) for agent in observations}
+        # Each robot learns its last behaviour's effect from what it sees now (steps 12-16).
+        for agent, cell in zip(self.agents, self.cells, strict=True):
+            if agent in views:
+                cell.learn(views[agent].distance, views[agent].bearing)
         if self.config.coupling > 0:
             self._couple()
         actions = {}
         for agent, cell in zip(self.agents, self.cells, strict=True):
-            if agent not in observations:
+            if agent not in views:
                 continue
-            info = infos[agent]
-            decision = cell.respond(
-                info[f"robot_antigen_{self.representation}"],
-                info["distance"],
-                info["robot_bearing"],
-            )
+            view = views[agent]
+            decision = cell.respond(view.antigen(self.representation), view.distance, view.bearing)
             actions[agent] = decision.behaviour
         return actions
 
@@ -464,10 +610,7 @@ class PerRobotController(_ImmuneController):
     def observe(
         self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]
     ) -> None:
-        for agent, cell in zip(self.agents, self.cells, strict=True):
-            if agent in infos:
-                info = infos[agent]
-                cell.learn(info["distance"], info["robot_bearing"])
+        """Nothing: a robot learns from its own next observation (see :meth:`__call__`)."""
 
 
 def primary_immune_memory_response(

@@ -17,6 +17,42 @@ from aimem_marl.physics import DISTANCE_JITTER
 from aimem_marl.rod_bearing import START_NAMES
 
 
+def parse_overrides(items: list[str], flag: str = "--env") -> dict[str, Any]:
+    """``["max_cycles=200", "network.k4=2"]`` -> ``{"max_cycles": 200, "network.k4": 2}``.
+
+    Each item is ``FIELD=VALUE`` (a dotted field names a nested config's field); the value is
+    read as JSON (``2``, ``0.5``, ``true``, ``[1, 2]``, ``null``) and otherwise kept as a
+    string. A malformed item or a field given twice raises ``ValueError`` naming ``flag``.
+    The fields themselves are validated by the config they override
+    (:func:`controllers.teams.with_overrides`, ``RodBearingConfig.from_kwargs``).
+    """
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, eq, raw = str(item).partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ValueError(f"{flag} {item!r}: expected FIELD=VALUE")
+        if key in overrides:
+            raise ValueError(f"{flag} {item!r}: {key} is given twice")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        overrides[key] = value
+    return overrides
+
+
+def immune_config(items: list[str]) -> Any:
+    """The default ``ImmuneConfig`` with ``--immune FIELD=VALUE`` items applied (validated)."""
+    from controllers.teams import ImmuneConfig, with_overrides
+
+    overrides = parse_overrides(items, "--immune")
+    try:
+        return with_overrides(ImmuneConfig(), overrides)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"--immune: {error}") from error
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write text (UTF-8) atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import math
 from collections.abc import Callable
@@ -39,7 +40,14 @@ from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import RodBearingEnv
 from controllers import REGISTRY, controller_names
 from controllers import make_controller as registry_make
-from experiments.common import atomic_write_text, run_episode, save_figure, write_json
+from experiments.common import (
+    atomic_write_text,
+    immune_config,
+    parse_overrides,
+    run_episode,
+    save_figure,
+    write_json,
+)
 
 HELP = "Evaluate a controller (random, oracle, immune, IPPO, MAPPO) on seeded start states."
 
@@ -85,6 +93,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a RodBearingConfig field to change from the default scenario (repeatable)",
     )
     parser.add_argument(
+        "--immune",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="an ImmuneConfig field, dotted for nested ones (network.k4=2, memory.theta=0.5; "
+        "repeatable; immune controllers only)",
+    )
+    parser.add_argument(
         "--stochastic", action="store_true", help="IPPO/MAPPO: sample actions, not the mode"
     )
     parser.add_argument(
@@ -102,19 +118,7 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
 
 def parse_env_overrides(items: list[str]) -> dict[str, Any]:
     """``["max_cycles=200", "start=N"]`` -> ``{"max_cycles": 200, "start": "N"}`` (JSON values)."""
-    import json
-
-    overrides: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"--env {item!r}: expected FIELD=VALUE")
-        key, raw = item.split("=", 1)
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        overrides[key.strip()] = value
-    return overrides
+    return parse_overrides(items, "--env")
 
 
 # ---------------------------------------------------------------- controllers
@@ -358,7 +362,12 @@ def main(args: argparse.Namespace) -> int:
     config = RodBearingConfig.from_kwargs(**overrides)
     seeds = episode_seeds(args.seed, args.episodes)
     env = RodBearingEnv(config=config)
-    controller = make_controller(args.controller, env, args.seed, checkpoint, args.stochastic)
+    immune = immune_config(args.immune) if args.immune else None
+    if immune is not None and args.controller not in IMMUNE:
+        raise ValueError(f"--immune: --controller {args.controller} is not an immune controller")
+    controller = make_controller(
+        args.controller, env, args.seed, checkpoint, args.stochastic, immune=immune
+    )
     rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
     summary = summarise(rows)
     summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
@@ -374,6 +383,8 @@ def main(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "episode_seeds": seeds,
         "env": config.to_dict(),
+        "immune_overrides": parse_overrides(args.immune, "--immune"),
+        "immune": dataclasses.asdict(immune) if immune is not None else None,
     }
     out: Path = args.out
     write_json(out / "config.json", run_config)

@@ -15,7 +15,9 @@ generated. This module repeats both over seeds and quantifies what the figures o
   and the paired difference secondary - primary;
 * :func:`rule_table`: the (antigen -> behaviour) associations the primary responses
   memorised, with how often each was learned (Fig. 6);
-* :func:`plot_distance`: D against control step, one panel per start and one over all.
+* :func:`rise_summary`: the distance rises counted at 1 mm, 5 mm and 1 cm, with their sizes;
+* :func:`plot_distance`: D against control step, one panel per start and one over all, and
+  below them the per-step change of D with the three thresholds.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ RESPONSES: tuple[str, ...] = ("primary", "secondary")
 # Scalar episode metrics summarised with a t-interval; success is summarised as a proportion.
 METRICS: tuple[str, ...] = ("steps", "distance_increases", "path_length", "final_distance")
 SEEDS_PER_BASE = 1000
+RISE_THRESHOLDS: tuple[float, ...] = (0.001, 0.005, 0.01)
+"""Rises of D are counted above each of these (m): 1 mm (physics jitter), 5 mm, 1 cm."""
 
 
 def episode_seed(base_seed: int, seed_index: int, start_index: int) -> int:
@@ -94,7 +98,7 @@ def memory_rules(controller: JointTeamController) -> list[PatternPair]:
 
 
 def _episode(
-    env: Any, controller: JointTeamController, seed: int, start: str, record: bool
+    env: Any, controller: JointTeamController, seed: int, options: dict[str, Any], record: bool
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     controller.reset()
     sectors = [0] * len(TARGET_STATUS_NAMES)  # decisions taken with the target in each sector
@@ -104,7 +108,7 @@ def _episode(
         return controller(observations, infos)
 
     result, frames = run_episode(
-        env, policy, seed=seed, options={"start": start}, record=record, on_step=controller.observe
+        env, policy, seed=seed, options=options, record=record, on_step=controller.observe
     )
     counts = controller.counts()
     result.extra.update(
@@ -124,17 +128,20 @@ def run_response_pair(
     seed_index: int = 0,
     config: ImmuneConfig | None = None,
     record: bool = False,
+    pose: tuple[float, float, float] | None = None,
 ) -> tuple[ResponsePair, list[np.ndarray], list[np.ndarray]]:
     """A primary episode from an empty memory, then a secondary one with the memory it built.
 
     One :class:`JointTeamController` (seeded with ``seed``) runs both; the env is reset with
-    ``seed`` and ``options={"start": start}`` each time. With ``record`` (the env must render
-    ``rgb_array``) the two episodes' frames are returned, otherwise empty lists.
+    ``seed`` and ``options={"start": start}`` each time, or ``{"pose": pose}`` when a pose
+    ``(x, y, heading)`` is given (``start`` then only labels the pair). With ``record`` (the
+    env must render ``rgb_array``) the two episodes' frames are returned, otherwise empty lists.
     """
     controller = JointTeamController(env, config=config, seed=seed)
-    primary, primary_frames = _episode(env, controller, seed, start, record)
+    options: dict[str, Any] = {"start": start} if pose is None else {"pose": pose}
+    primary, primary_frames = _episode(env, controller, seed, options, record)
     rules = memory_rules(controller)
-    secondary, secondary_frames = _episode(env, controller, seed, start, record)
+    secondary, secondary_frames = _episode(env, controller, seed, options, record)
     pair = ResponsePair(seed_index, start, seed, primary, secondary, rules)
     return pair, primary_frames, secondary_frames
 
@@ -197,6 +204,37 @@ def proportion(successes: int, n: int) -> dict[str, Any]:
     return {"rate": successes / n, "successes": successes, "n": n, "ci_low": lo, "ci_high": hi}
 
 
+def rises(distances: Sequence[float], threshold: float) -> list[float]:
+    """The sizes (m) of the per-step increases of D larger than ``threshold``."""
+    d = np.diff(np.asarray(distances, dtype=np.float64))
+    return [float(x) for x in d[d > threshold]]
+
+
+def rise_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Rises of D at each of :data:`RISE_THRESHOLDS`, over episodes.
+
+    Per threshold (keyed in mm): ``per_episode`` (mean count with a t-interval over
+    episodes), ``total`` rises, ``episodes_with_rise``, and the sizes of the rises in mm
+    (``size_mean_mm``, ``size_median_mm``, ``size_max_mm``; None when there is none).
+    """
+    out: dict[str, Any] = {}
+    for threshold in RISE_THRESHOLDS:
+        sizes = [rises(r.distances, threshold) for r in results]
+        flat = np.array([x for row in sizes for x in row]) * 1000.0
+        counts = [len(row) for row in sizes]
+        out[f"{threshold * 1000:g}"] = {
+            "threshold_mm": threshold * 1000,
+            "per_episode": t_interval(counts, lower=0.0),
+            "total": int(sum(counts)),
+            "episodes_with_rise": int(sum(c > 0 for c in counts)),
+            "n_episodes": len(results),
+            "size_mean_mm": float(flat.mean()) if flat.size else None,
+            "size_median_mm": float(np.median(flat)) if flat.size else None,
+            "size_max_mm": float(flat.max()) if flat.size else None,
+        }
+    return out
+
+
 def _value(result: EpisodeResult, metric: str) -> float:
     return float(getattr(result, metric))
 
@@ -236,6 +274,7 @@ def summarise_response(pairs: Sequence[ResponsePair], response: str) -> dict[str
         }
         out["success"] = proportion(sum(r.success for r in results), len(results))
         out["monotone"] = proportion(sum(r.distance_increases == 0 for r in results), len(results))
+        out["rises"] = rise_summary(results)
         return out
 
     summary = block(pairs)
@@ -341,8 +380,17 @@ def plot_distance(
     import matplotlib.pyplot as plt
 
     groups = [(f"start {s}", [p for p in pairs if p.start == s]) for s in STARTS]
+    groups = [g for g in groups if g[1]]
     groups.append(("all starts", list(pairs)))
-    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.2), sharey=True)
+    fig, grid = plt.subplots(
+        2,
+        len(groups),
+        figsize=(3.2 * len(groups), 6.0),
+        sharey="row",
+        gridspec_kw={"height_ratios": [3, 2]},
+        squeeze=False,
+    )
+    axes, lower = grid[0], grid[1]
     colours = {"primary": "tab:red", "secondary": "tab:blue"}
     for ax, (title, group) in zip(axes, groups, strict=True):
         for response in RESPONSES:
@@ -370,9 +418,29 @@ def plot_distance(
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("distance to target D (m)")
     axes[0].legend(fontsize=8, loc="upper right")
+    # The per-step change of D: every step of every episode, in mm, with the thresholds at
+    # which the report counts rises. Negative = progress; the right tail is the oscillation.
+    bins = np.linspace(-110.0, 60.0, 69)
+    for ax, (_, group) in zip(lower, groups, strict=True):
+        for response in RESPONSES:
+            delta = np.concatenate([np.diff(getattr(p, response).distances) for p in group])
+            ax.hist(
+                np.clip(delta * 1000.0, bins[0], bins[-1]),
+                bins=bins,
+                color=colours[response],
+                alpha=0.5,
+                label=response,
+            )
+        for threshold, ls in zip(RISE_THRESHOLDS, (":", "--", "-"), strict=True):
+            ax.axvline(threshold * 1000, color="black", lw=0.8, ls=ls)
+        ax.set_yscale("log")
+        ax.set_xlabel("per-step change of D (mm)")
+        ax.grid(alpha=0.3)
+    lower[0].set_ylabel("control steps")
+    lower[0].legend(fontsize=8, loc="upper left", title="lines: 1 mm, 5 mm, 1 cm", title_fontsize=7)
     fig.suptitle(
         "Robot-team distance during primary and secondary responses (cf. paper Fig. 7): "
-        "mean over seeds, band = min-max, dotted = one episode"
+        "mean over seeds, band = min-max, dotted = one episode; below, the change of D per step"
     )
     fig.tight_layout()
     save_figure(fig, path)

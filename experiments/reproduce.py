@@ -37,6 +37,7 @@ import csv
 import io
 import json
 import math
+import os
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -52,11 +53,12 @@ import aimem_marl
 from aimem_marl.behaviours import BEHAVIOUR_LABELS
 from aimem_marl.encoding import TARGET_STATUS_NAMES, TEAM_STATUS_NAMES
 from controllers.memory import HeteroAssociativeMemory, MemoryConfig
-from controllers.teams import ImmuneConfig, default_bearing_weight
-from experiments import fig7
+from controllers.teams import default_bearing_weight
+from experiments import ablations, fig7, reproduce_report
 from experiments.common import (
-    DISTANCE_JITTER,
     atomic_write_text,
+    immune_config,
+    parse_overrides,
     save_figure,
     write_gif,
     write_json,
@@ -81,6 +83,8 @@ HELP = "Regenerate the paper's section 6 (Figs. 6-9) on our implementation, besi
 
 DEFAULT_SEEDS = 10
 QUICK_SEEDS = 2
+QUICK_STUDY_SEEDS = 2  # --quick: pairs per sensitivity / ablation row and held-out starts
+QUICK_STUDY_ROWS = 2  # --quick: rows per table
 RECORDED_PAIR = (0, "N")  # (seed index, start) of the episodes written as GIFs
 
 MEMORIES: dict[str, MemoryConfig] = {
@@ -514,90 +518,6 @@ def _count(d: Mapping[str, Any]) -> str:
     )
 
 
-def _fig7_section(metrics: Mapping[str, Any]) -> list[str]:
-    f7 = metrics["fig7"]
-    p, s, d = f7["primary"], f7["secondary"], f7["difference"]
-    n_seeds, n_eps = f7["n_seeds"], f7["n_episodes_per_response"]
-    lines = [
-        "## 1. Primary vs secondary response (paper Fig. 7)",
-        "",
-        "![distance to target](fig7_distance.png)",
-        "",
-        f"The joint team controller from each cardinal start: a primary episode with an empty "
-        f"memory, then a secondary episode with the memory it built; {n_seeds} seeds x 4 starts "
-        f"= {n_eps} pairs. Means over episodes; 95% intervals: Student t over seeds (a seed's "
-        f"value is its mean over the four starts), Clopper-Pearson for proportions. "
-        f"GIFs: [primary](episode_primary.gif), [secondary](episode_secondary.gif) "
-        f'(seed index {RECORDED_PAIR[0]}, start {RECORDED_PAIR[1]}). "D rose" counts control '
-        f"steps on which D grew by more than {DISTANCE_JITTER * 1000:g} mm (physics jitter "
-        f"below that). The primary response consults the memory as soon as it holds a rule "
-        f'(the algorithm\'s step 2), so "primary" means "started from an empty memory".',
-        "",
-        "| metric | primary | secondary | secondary - primary |",
-        "| --- | --- | --- | --- |",
-    ]
-    names = {
-        "steps": "steps to target (or to the limit)",
-        "distance_increases": "steps on which D rose",
-        "path_length": "path length of the rod centre (m)",
-        "final_distance": "final distance D (m)",
-    }
-    for metric, label in names.items():
-        lines.append(f"| {label} | {_ci(p[metric])} | {_ci(s[metric])} | {_ci(d[metric])} |")
-    lines.append(
-        f"| success rate | {_ci(p['success'], pct=True)} | {_ci(s['success'], pct=True)} | |"
-    )
-    lines.append(
-        f"| episodes on which D never rose | {_ci(p['monotone'], pct=True)} | "
-        f"{_ci(s['monotone'], pct=True)} | |"
-    )
-    lines.append(
-        f"| decisions taken from memory | {_ci(p['memory_decisions'], 1)} | "
-        f"{_ci(s['memory_decisions'], 1)} | |"
-    )
-    lines += [
-        "",
-        "By start (means over seeds):",
-        "",
-        "| start | steps (primary / secondary) | D rose (primary / secondary) | success (p / s) |",
-        "| --- | --- | --- | --- |",
-    ]
-    for start in fig7.STARTS:
-        if start not in p["by_start"]:
-            continue
-        bp, bs = p["by_start"][start], s["by_start"][start]
-        lines.append(
-            f"| {start} | {bp['steps']['mean']:.1f} / {bs['steps']['mean']:.1f} | "
-            f"{bp['distance_increases']['mean']:.2f} / {bs['distance_increases']['mean']:.2f} | "
-            f"{bp['success']['successes']}/{bp['success']['n']} / "
-            f"{bs['success']['successes']}/{bs['success']['n']} |"
-        )
-    return lines + [""]
-
-
-def _rules_section(metrics: Mapping[str, Any]) -> list[str]:
-    rules = metrics["rules"]
-    n = rules[0]["episodes"] if rules else 0
-    lines = [
-        "## 2. The association rules (paper Fig. 6)",
-        "",
-        f"Every (antigen -> behaviour) association held by the memory at the end of a primary "
-        f"episode, with the number of the {n} primary episodes that learned it "
-        f"([rules.csv](rules.csv)). Team status = the team's heading (N/E/S/W); target status = "
-        f"the sector of the target in the team's frame (Q1 front, Q2 left, Q3 rear, Q4 right).",
-        "",
-        "| team status | target status | behaviour | learned in | starts |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for r in rules:
-        lines.append(
-            f"| {r['team_status']} | {r['target_status']} ({r['target_meaning']}) | "
-            f"{r['behaviour']} {r['behaviour_name']} | {r['count']}/{r['episodes']} "
-            f"({_pct(r['fraction'])}) | {r['starts']} |"
-        )
-    return lines + [""]
-
-
 def _recognition_table(block: Mapping[str, Any]) -> list[str]:
     lines = [
         "| flipped bits | protocol | correct / n = rate [95% CI] | wrong | undecodable |",
@@ -902,11 +822,13 @@ def write_report(path: Path, metrics: Mapping[str, Any]) -> None:
         "[metrics.json](metrics.json) (deterministic for a given `--seed`); raw data in "
         "[episodes.csv](episodes.csv) and [traces.csv](traces.csv).",
         "",
-        *_fig7_section(metrics),
-        *_rules_section(metrics),
+        *reproduce_report.fig7_section(metrics),
+        *reproduce_report.rules_section(metrics),
         *_recognition_section(metrics),
         *_paper_section(metrics),
         *_differences_section(metrics),
+        *reproduce_report.sensitivity_section(metrics),
+        *reproduce_report.ablations_section(metrics),
     ]
     atomic_write_text(path, "\n".join(lines))
 
@@ -924,20 +846,59 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="base seed of every random choice")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds: a smoke run")
+    parser.add_argument(
+        "--immune",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="an ImmuneConfig field for Fig. 7 and the rules, dotted for nested ones "
+        "(network.k4=2, memory.theta=0.5; repeatable); the sensitivity and ablation rows "
+        "keep their own settings",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="processes for the sensitivity and ablation rows (results do not depend on it)",
+    )
 
 
-def run(out: Path, seeds: int, seed: int, quick: bool = False) -> dict[str, Any]:
+def run(
+    out: Path,
+    seeds: int,
+    seed: int,
+    quick: bool = False,
+    immune: list[str] | None = None,
+    workers: int = 1,
+) -> dict[str, Any]:
     """Run everything into ``out``; returns the metrics (as written to metrics.json)."""
     if not 1 <= seeds <= fig7.SEEDS_PER_BASE // len(fig7.STARTS):
         raise ValueError(f"--seeds: expected 1..{fig7.SEEDS_PER_BASE // 4}, got {seeds}")
     if seed < 0:
         raise ValueError(f"--seed: expected >= 0, got {seed}")
+    if workers < 1:
+        raise ValueError(f"--workers: expected >= 1, got {workers}")
+    immune = list(immune or [])
+    controller_config = immune_config(immune)
+    study_seeds = QUICK_STUDY_SEEDS if quick else ablations.DEFAULT_SEEDS
+    n_heldout = QUICK_STUDY_SEEDS if quick else ablations.N_HELDOUT
+    # --quick: the first QUICK_STUDY_ROWS rows of each table (default first), a smoke run.
+    rows = QUICK_STUDY_ROWS if quick else None
+    tasks = ablations.tasks_for(
+        "sensitivity", ablations.SENSITIVITY[:rows], ["cardinal"], study_seeds, seed, n_heldout
+    ) + ablations.tasks_for(
+        "ablations",
+        ablations.ABLATIONS[:rows],
+        list(ablations.SCENARIOS),
+        study_seeds,
+        seed,
+        n_heldout,
+    )
     out.mkdir(parents=True, exist_ok=True)
     n_pairs = seeds * len(fig7.STARTS)
-    bar = tqdm(total=n_pairs + 3, desc="reproduce", unit="task")
+    bar = tqdm(total=n_pairs + len(tasks) + 3, desc="reproduce", unit="task")
     try:
         env = aimem_marl.parallel_env(render_mode="rgb_array", start="N")
-        controller_config = ImmuneConfig()
         bar.set_postfix_str("Fig. 7: primary/secondary pairs")
         pairs, frames = fig7.run_responses(
             env, seeds, seed, controller_config, RECORDED_PAIR, on_pair=lambda _: bar.update()
@@ -954,12 +915,17 @@ def run(out: Path, seeds: int, seed: int, quick: bool = False) -> dict[str, Any]
         recognition = run_recognition(learned, [p.rules for p in pairs if p.rules], probe_seed)
         bar.update()
 
+        bar.set_postfix_str("sensitivity and ablations")
+        study = ablations.run_study(tasks, workers=workers, on_task=lambda _: bar.update())
+
         metrics: dict[str, Any] = {
             "fig7": fig7.summarise_responses(pairs),
             "rules": fig7.rule_table(pairs),
             "recognition": recognition,
             "paper": compare_with_paper(recognition),
             "paper_learned": compare_with_paper(recognition["learned"]),
+            "sensitivity": study["sensitivity"],
+            "ablations": study["ablations"],
             "config": {
                 "seed": seed,
                 "seeds": seeds,
@@ -969,6 +935,8 @@ def run(out: Path, seeds: int, seed: int, quick: bool = False) -> dict[str, Any]
                 "recorded_pair": {"seed_index": RECORDED_PAIR[0], "start": RECORDED_PAIR[1]},
                 "env": env_config,
                 "controller": asdict(controller_config),
+                "immune_overrides": parse_overrides(immune, "--immune"),
+                "study": ablations.study_config(study_seeds, seed, n_heldout),
                 "bearing_weight": bearing_weight,
                 "recognition": {
                     "memories": {name: asdict(c) for name, c in MEMORIES.items()},
@@ -980,6 +948,7 @@ def run(out: Path, seeds: int, seed: int, quick: bool = False) -> dict[str, Any]
         }
         bar.set_postfix_str("figures and files")
         write_json(out / "metrics.json", metrics)
+        write_json(out / "config.json", metrics["config"])
         write_csv(out / "episodes.csv", episode_rows(pairs), EPISODE_COLUMNS)
         write_csv(
             out / "traces.csv",
@@ -1039,7 +1008,7 @@ def print_summary(metrics: Mapping[str, Any], out: Path) -> None:
 def main(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     start = time.perf_counter()
-    metrics = run(args.out, seeds, args.seed, args.quick)
+    metrics = run(args.out, seeds, args.seed, args.quick, args.immune, args.workers)
     wall = time.perf_counter() - start
     # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
     atomic_write_text(

@@ -1,0 +1,361 @@
+"""What the idiotypic network and each heuristic are worth: a sensitivity study and ablations.
+
+Every row runs the joint team controller's primary response (an empty memory) and then its
+secondary response (the memory it built) on the pairs of one :class:`Scenario`, with one
+:class:`Setting` of :class:`~controllers.teams.ImmuneConfig` overrides:
+
+* :data:`SENSITIVITY`: one row per setting of the network's constants (``k3``, ``k4``,
+  ``k5``, ``dt``, the ``m_ij`` initialisation zero / random / learned, the initial stimulus,
+  the selection, the normalisation, the persistence), on the cardinal starts.
+* :data:`ABLATIONS`: the "no network" table and one row per heuristic switched to the
+  paper's literal choice, on the cardinal starts, on a held-out list of random starts
+  (:func:`heldout_poses`: a seeded list fixed here, never used to choose a default) and on
+  one obstacle layout (:data:`OBSTACLES`).
+
+Each row gives primary success, steps and distance rises, secondary success, steps and
+the fraction of monotone secondary episodes, with 95% intervals (Student t over pairs,
+each pair its own seed; Clopper-Pearson for proportions), and how many primary episodes
+ran exactly as under the default (the same distance trace, step for step). Rows are
+independent, so :func:`run_study` spreads them over worker processes; the numbers do not
+depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import aimem_marl
+from aimem_marl.config import RodBearingConfig
+from controllers.teams import ImmuneConfig, with_overrides
+from experiments import fig7
+
+DEFAULT_SEEDS = 20
+HELDOUT_SEED = 20_261_214
+"""The seed of the held-out start list. Its starts are reported, never used to tune."""
+N_HELDOUT = 20
+HELDOUT_PAIR_SEED = 500_000  # + index: the controller / env seed of held-out pair k
+OBSTACLES: tuple[tuple[float, float, float, float], ...] = (
+    (0.5, 1.2, 0.3, 0.3),
+    (-1.2, 0.5, 0.3, 0.3),
+    (-0.5, -1.2, 0.3, 0.3),
+    (1.2, -0.5, 0.3, 0.3),
+)
+"""One box (0.3 m square) beside each cardinal approach, 0.5 m off its straight line: a
+robot of a team that drives straight in from a cardinal start clips it."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One row: a name, what it changes, and its ImmuneConfig overrides (dotted keys)."""
+
+    name: str
+    description: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def config(self) -> ImmuneConfig:
+        return with_overrides(ImmuneConfig(), dict(self.overrides))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Where a row runs: env overrides and the kind of starts."""
+
+    name: str
+    description: str
+    env: Mapping[str, Any] = field(default_factory=dict)
+    starts: str = "cardinal"  # "cardinal" (4 per seed) or "heldout" (one pose per pair)
+
+    def env_config(self) -> RodBearingConfig:
+        return RodBearingConfig.from_kwargs(**dict(self.env))
+
+
+def heldout_poses(
+    n: int = N_HELDOUT, seed: int = HELDOUT_SEED, config: RodBearingConfig | None = None
+) -> list[tuple[float, float, float]]:
+    """``n`` random starts ``(x, y, heading)``: fixed by ``seed``, never used for tuning.
+
+    The env's own rule for a random start: the rod's centre uniform in the arena (a margin
+    of half a rod plus a robot radius plus 0.1 m from the walls) and at least
+    ``start_distance`` from the target, the heading uniform.
+    """
+    cfg = config if config is not None else RodBearingConfig()
+    rng = np.random.default_rng(seed)
+    half = cfg.arena_size / 2.0
+    margin = cfg.rod_length / 2.0 + cfg.robot_radius + 0.1
+    tx, ty = cfg.target
+    poses: list[tuple[float, float, float]] = []
+    while len(poses) < n:
+        x, y = (float(v) for v in rng.uniform(-half + margin, half - margin, 2))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        if math.hypot(x - tx, y - ty) >= cfg.start_distance:
+            poses.append((round(x, 4), round(y, 4), round(heading, 4)))
+    return poses
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "cardinal": Scenario("cardinal", "the four cardinal starts (the paper's)"),
+    "heldout": Scenario(
+        "heldout",
+        f"{N_HELDOUT} held-out random starts (seed {HELDOUT_SEED}, fixed in code)",
+        starts="heldout",
+    ),
+    "obstacles": Scenario(
+        "obstacles",
+        "the cardinal starts with four boxes beside the approaches",
+        env={"obstacles": [list(b) for b in OBSTACLES]},
+    ),
+}
+
+SENSITIVITY: tuple[Setting, ...] = (
+    Setting("default", "the defaults (eq. 8, k4 = 1, k5 = 0.1, dt = 0.5, A0 = 0.5)"),
+    Setting("k4=0.3", "antigen stimulation k4 = 0.3", {"network.k4": 0.3}),
+    Setting("k4=3", "antigen stimulation k4 = 3", {"network.k4": 3.0}),
+    Setting("k5=0", "no death term, k5 = 0", {"network.k5": 0.0}),
+    Setting("k5=0.5", "death rate k5 = 0.5", {"network.k5": 0.5}),
+    Setting("dt=0.1", "Euler step dt = 0.1 (0.2 time units per control step)", {"network.dt": 0.1}),
+    Setting("dt=1", "Euler step dt = 1 (2 time units per control step)", {"network.dt": 1.0}),
+    Setting("A0=-2", "initial stimulus -2", {"network.initial_stimulus": -2.0}),
+    Setting("A0=2", "initial stimulus 2", {"network.initial_stimulus": 2.0}),
+    Setting("full, m_ij=0", "eq. 7 with m_ij = 0 (equals eq. 8)", {"network.mode": "full"}),
+    Setting(
+        "full, m_ij random",
+        "eq. 7, m_ij uniform in [-0.5, 0.5] (seeded), k3 = 1",
+        {"network.mode": "full", "network.idiotypic_init": "random"},
+    ),
+    Setting(
+        "full, m_ij random, k3=0",
+        "eq. 7, random m_ij, no suppression term (k3 = 0)",
+        {"network.mode": "full", "network.idiotypic_init": "random", "network.k3": 0.0},
+    ),
+    Setting(
+        "full, m_ij random, k3=3",
+        "eq. 7, random m_ij, suppression weighted k3 = 3",
+        {"network.mode": "full", "network.idiotypic_init": "random", "network.k3": 3.0},
+    ),
+    Setting(
+        "full, m_ij learned",
+        "eq. 7, m_ij from 0, learned (a success makes b suppress the others), k3 = 1",
+        {"network.mode": "full", "network.learn_idiotypic": True},
+    ),
+    Setting(
+        "roulette",
+        "selection by softmax(a / 0.1) instead of the maximum",
+        {"network.selection": "roulette"},
+    ),
+    Setting(
+        "no normalisation",
+        "the literal eqs. 7-8: stimuli not re-centred (see IdiotypicConfig.normalise)",
+        {"network.normalise": False},
+    ),
+    Setting(
+        "reset per antigen",
+        "stimuli restart at each new antigen (persistence='antigen')",
+        {"network.persistence": "antigen"},
+    ),
+)
+
+PAPER_LITERAL: dict[str, Any] = {
+    "bearing_weight": 0.0,
+    "prime_from_memory": False,
+    "memorize_only_best": False,
+    "learn_from_memory": False,
+    "failure_reinforcement": "proportional",
+    "memorize_threshold": 0.0,
+}
+"""Every heuristic at the paper's literal choice (the objective D alone, no priming, every
+fulfilling behaviour memorised, a memory response ends the step, failures suppressed in
+proportion to the loss)."""
+
+ABLATIONS: tuple[Setting, ...] = (
+    Setting("default", "the defaults: persistent idiotypic network and every heuristic on"),
+    Setting("table (no network)", "greedy table of learned m_i, seeded ties", {"primary": "table"}),
+    Setting("bearing term off", "the paper's objective D alone", {"bearing_weight": 0.0}),
+    Setting("priming off", "unseen antigens start at m = 0", {"prime_from_memory": False}),
+    Setting(
+        "memorise any fulfilling",
+        "not only the network's best (the paper's step 15)",
+        {"memorize_only_best": False},
+    ),
+    Setting(
+        "memory does not train",
+        "a memory response ends the step (the paper's steps 3-5)",
+        {"learn_from_memory": False},
+    ),
+    Setting(
+        "failure proportional",
+        "a failure suppresses in proportion to its loss, not to -1",
+        {"failure_reinforcement": "proportional"},
+    ),
+    Setting(
+        "memorize_threshold=0.3",
+        "memorise gains of 0.3 forward steps or more",
+        {"memorize_threshold": 0.3},
+    ),
+    Setting(
+        "memorize_threshold=0.6",
+        "memorise gains of 0.6 forward steps or more",
+        {"memorize_threshold": 0.6},
+    ),
+    Setting("paper literal", "every heuristic at the paper's choice", PAPER_LITERAL),
+    Setting(
+        "table, paper literal",
+        "the table with every heuristic at the paper's choice",
+        {**PAPER_LITERAL, "primary": "table"},
+    ),
+)
+
+
+# --- running --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Task:
+    """One row of a table: a setting on a scenario, ``seeds`` seeds (held-out: poses)."""
+
+    table: str
+    setting: Setting
+    scenario: Scenario
+    seeds: int
+    base_seed: int
+    n_heldout: int
+
+
+def scenario_pairs(
+    scenario: Scenario, seeds: int, base_seed: int, n_heldout: int = N_HELDOUT
+) -> list[tuple[int, str, int, tuple[float, float, float] | None]]:
+    """``(seed_index, start label, seed, pose or None)`` of every pair of a scenario.
+
+    Cardinal starts: ``seeds`` pairs, pair ``k`` from start ``STARTS[k % 4]`` with seed
+    :func:`fig7.episode_seed` ``(base_seed, k // 4, k % 4)`` (``seeds / 4`` per start).
+    Held-out: one pair per pose of :func:`heldout_poses`, seeded ``HELDOUT_PAIR_SEED + k``.
+    """
+    if scenario.starts == "heldout":
+        poses = heldout_poses(n_heldout, config=scenario.env_config())
+        return [(k, "random", HELDOUT_PAIR_SEED + k, pose) for k, pose in enumerate(poses)]
+    n = len(fig7.STARTS)
+    return [
+        (k, fig7.STARTS[k % n], fig7.episode_seed(base_seed, k // n, k % n), None)
+        for k in range(seeds)
+    ]
+
+
+def _digest(distances: Sequence[float]) -> str:
+    return hashlib.sha256(np.asarray(distances, dtype=np.float64).tobytes()).hexdigest()[:16]
+
+
+def run_task(task: Task) -> tuple[dict[str, Any], list[str]]:
+    """One row's summary and its primary episodes' trace digests (in pair order)."""
+    env = aimem_marl.parallel_env(config=task.scenario.env_config())
+    config = task.setting.config()
+    pairs = []
+    for seed_index, start, seed, pose in scenario_pairs(
+        task.scenario, task.seeds, task.base_seed, task.n_heldout
+    ):
+        pair, _, _ = fig7.run_response_pair(env, start, seed, seed_index, config, pose=pose)
+        pairs.append(pair)
+    env.close()
+    return summarise_pairs(pairs), [_digest(p.primary.distances) for p in pairs]
+
+
+def summarise_pairs(pairs: Sequence[fig7.ResponsePair]) -> dict[str, Any]:
+    """A row: primary/secondary success, steps, rises; 95% intervals over pairs."""
+
+    def interval(values: Sequence[float]) -> dict[str, Any]:
+        return fig7.t_interval(values, lower=0.0)
+
+    n = len(pairs)
+    primary = [p.primary for p in pairs]
+    secondary = [p.secondary for p in pairs]
+    return {
+        "n_pairs": n,
+        "primary_success": fig7.proportion(sum(r.success for r in primary), n),
+        "primary_steps": interval([r.steps for r in primary]),
+        "primary_rises_1mm": interval([len(fig7.rises(r.distances, 0.001)) for r in primary]),
+        "primary_rises_5mm": interval([len(fig7.rises(r.distances, 0.005)) for r in primary]),
+        "primary_rod_dropped": sum(r.rod_dropped for r in primary),
+        "memory_size": interval([p.secondary.extra["memory_size"] for p in pairs]),
+        "secondary_success": fig7.proportion(sum(r.success for r in secondary), n),
+        "secondary_steps": interval([r.steps for r in secondary]),
+        "secondary_monotone": fig7.proportion(
+            sum(len(fig7.rises(r.distances, 0.001)) == 0 for r in secondary), n
+        ),
+    }
+
+
+def tasks_for(
+    table: str,
+    settings: Sequence[Setting],
+    scenarios: Sequence[str],
+    seeds: int,
+    base_seed: int,
+    n_heldout: int,
+) -> list[Task]:
+    return [
+        Task(table, setting, SCENARIOS[name], seeds, base_seed, n_heldout)
+        for setting in settings
+        for name in scenarios
+    ]
+
+
+def run_study(
+    tasks: Sequence[Task],
+    workers: int = 1,
+    on_task: Callable[[Task], None] | None = None,
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """Every task's row, as ``{table: {setting: {scenario: row}}}``.
+
+    Each row also gets ``same_primary_as_default``: how many of its primary episodes ran
+    exactly as the same table's ``"default"`` row on the same scenario (identical distance
+    traces). ``workers > 1`` runs tasks in that many processes; the rows are the same.
+    """
+    if workers < 1:
+        raise ValueError(f"workers: expected >= 1, got {workers}")
+    results: list[tuple[dict[str, Any], list[str]]] = []
+    if workers == 1:
+        for task in tasks:
+            results.append(run_task(task))
+            if on_task is not None:
+                on_task(task)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for task, result in zip(tasks, pool.map(run_task, tasks), strict=True):
+                results.append(result)
+                if on_task is not None:
+                    on_task(task)
+    study: dict[str, dict[str, dict[str, Any]]] = {}
+    digests: dict[tuple[str, str, str], list[str]] = {}
+    for task, (row, digest) in zip(tasks, results, strict=True):
+        row = {**row, "description": task.setting.description}
+        row["overrides"] = dict(task.setting.overrides)
+        study.setdefault(task.table, {}).setdefault(task.setting.name, {})[task.scenario.name] = row
+        digests[(task.table, task.setting.name, task.scenario.name)] = digest
+    for (table, name, scenario), digest in digests.items():
+        default = digests.get((table, "default", scenario))
+        row = study[table][name][scenario]
+        row["same_primary_as_default"] = (
+            None if default is None else sum(a == b for a, b in zip(digest, default, strict=True))
+        )
+    return study
+
+
+def study_config(seeds: int, base_seed: int, n_heldout: int) -> dict[str, Any]:
+    """What the study ran, for metrics.json."""
+    return {
+        "seeds": seeds,
+        "base_seed": base_seed,
+        "pairs_per_row": {"cardinal": seeds, "obstacles": seeds, "heldout": n_heldout},
+        "heldout": {
+            "seed": HELDOUT_SEED,
+            "pair_seed": f"{HELDOUT_PAIR_SEED} + index",
+            "poses": [list(p) for p in heldout_poses(n_heldout)],
+        },
+        "obstacles": [list(b) for b in OBSTACLES],
+        "cardinal_pair": "pair k: start STARTS[k % 4], seed base_seed * 1000 + k",
+    }

@@ -1,0 +1,260 @@
+"""REPORT.md text of ``aimem reproduce``'s primary-response sections.
+
+Fig. 7 (primary vs secondary, with distance rises at three thresholds), the association
+rules (Fig. 6), the sensitivity of the primary response to the network's constants, and
+the ablation of the "no network" table and of every heuristic, on the cardinal starts,
+held-out random starts and an obstacle layout (:mod:`experiments.ablations`). Every
+sentence with a number is generated from ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from experiments import ablations, fig7
+
+
+def pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f}%"
+
+
+def ci(block: Mapping[str, Any], digits: int = 2, percent: bool = False) -> str:
+    """``mean [lo, hi]`` of a t-interval or proportion block."""
+    if percent:
+        return f"{pct(block['rate'])} [{pct(block['ci_low'])}, {pct(block['ci_high'])}]"
+    mean = block["mean"]
+    if block["ci_low"] is None:
+        return f"{mean:.{digits}f} (one value: no interval)"
+    return f"{mean:.{digits}f} [{block['ci_low']:.{digits}f}, {block['ci_high']:.{digits}f}]"
+
+
+def _size(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.1f}"
+
+
+def fig7_section(metrics: Mapping[str, Any]) -> list[str]:
+    f7 = metrics["fig7"]
+    p, s, d = f7["primary"], f7["secondary"], f7["difference"]
+    n_seeds, n_eps = f7["n_seeds"], f7["n_episodes_per_response"]
+    recorded = metrics["config"]["recorded_pair"]
+    lines = [
+        "## 1. Primary vs secondary response (paper Fig. 7)",
+        "",
+        "![distance to target](fig7_distance.png)",
+        "",
+        f"The joint team controller from each cardinal start: a primary episode with an empty "
+        f"memory, then a secondary episode with the memory it built; {n_seeds} seeds x 4 starts "
+        f"= {n_eps} pairs. Means over episodes; 95% intervals: Student t over seeds (a seed's "
+        f"value is its mean over the four starts), Clopper-Pearson for proportions. "
+        f"GIFs: [primary](episode_primary.gif), [secondary](episode_secondary.gif) "
+        f"(seed index {recorded['seed_index']}, start {recorded['start']}). The top row of "
+        f"the figure is D per control step (mean, min-max band, one episode dotted); the "
+        f"bottom row is the histogram of the per-step change of D over every step of every "
+        f"episode, with lines at the 1 mm, 5 mm and 1 cm thresholds below (log counts). The "
+        f"primary response consults "
+        f"the memory as soon as it holds a rule (the algorithm's step 2), so "
+        f'"primary" means "started from an empty memory".',
+        "",
+        "| metric | primary | secondary | secondary - primary |",
+        "| --- | --- | --- | --- |",
+    ]
+    names = {
+        "steps": "steps to target (or to the limit)",
+        "distance_increases": "steps on which D rose by > 1 mm",
+        "path_length": "path length of the rod centre (m)",
+        "final_distance": "final distance D (m)",
+    }
+    for metric, label in names.items():
+        lines.append(f"| {label} | {ci(p[metric])} | {ci(s[metric])} | {ci(d[metric])} |")
+    lines.append(
+        f"| success rate | {ci(p['success'], percent=True)} | {ci(s['success'], percent=True)} | |"
+    )
+    lines.append(
+        f"| episodes on which D never rose (> 1 mm) | {ci(p['monotone'], percent=True)} | "
+        f"{ci(s['monotone'], percent=True)} | |"
+    )
+    lines.append(
+        f"| decisions taken from memory | {ci(p['memory_decisions'], 1)} | "
+        f"{ci(s['memory_decisions'], 1)} | |"
+    )
+    lines += [
+        "",
+        "Distance rises at three thresholds (a rise = one control step on which D grew by "
+        "more than the threshold; sizes in mm over all such steps):",
+        "",
+        "| threshold | response | rises per episode | total | episodes with a rise | "
+        "size mean / median / max (mm) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for key in p["rises"]:
+        for response, block in (("primary", p), ("secondary", s)):
+            r = block["rises"][key]
+            lines.append(
+                f"| > {r['threshold_mm']:g} mm | {response} | {ci(r['per_episode'])} | "
+                f"{r['total']} | {r['episodes_with_rise']}/{r['n_episodes']} | "
+                f"{_size(r['size_mean_mm'])} / {_size(r['size_median_mm'])} / "
+                f"{_size(r['size_max_mm'])} |"
+            )
+    one, five, ten = (p["rises"][k] for k in ("1", "5", "10"))
+    small = one["total"] - five["total"]
+    lines += [
+        "",
+        f"Of the primary response's {one['total']} rises above 1 mm, {small} are 1-5 mm "
+        f"(the team coasting or slipping after a turn) and {ten['total']} exceed 1 cm (a "
+        f"step that drove the team away from the target); the secondary response has "
+        f"{s['rises']['1']['total']}, {s['rises']['5']['total']} and "
+        f"{s['rises']['10']['total']} at the three thresholds.",
+        "",
+        "By start (means over seeds):",
+        "",
+        "| start | steps (primary / secondary) | D rose (primary / secondary) | success (p / s) |",
+        "| --- | --- | --- | --- |",
+    ]
+    for start in fig7.STARTS:
+        if start not in p["by_start"]:
+            continue
+        bp, bs = p["by_start"][start], s["by_start"][start]
+        lines.append(
+            f"| {start} | {bp['steps']['mean']:.1f} / {bs['steps']['mean']:.1f} | "
+            f"{bp['distance_increases']['mean']:.2f} / {bs['distance_increases']['mean']:.2f} | "
+            f"{bp['success']['successes']}/{bp['success']['n']} / "
+            f"{bs['success']['successes']}/{bs['success']['n']} |"
+        )
+    return lines + [""]
+
+
+def rules_section(metrics: Mapping[str, Any]) -> list[str]:
+    rules = metrics["rules"]
+    n = rules[0]["episodes"] if rules else 0
+    lines = [
+        "## 2. The association rules (paper Fig. 6)",
+        "",
+        f"Every (antigen -> behaviour) association held by the memory at the end of a primary "
+        f"episode, with the number of the {n} primary episodes that learned it "
+        f"([rules.csv](rules.csv)). Team status = the team's heading (N/E/S/W); target status = "
+        f"the sector of the target in the team's frame (Q1 front, Q2 left, Q3 rear, Q4 right).",
+        "",
+        "| team status | target status | behaviour | learned in | starts |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in rules:
+        lines.append(
+            f"| {r['team_status']} | {r['target_status']} ({r['target_meaning']}) | "
+            f"{r['behaviour']} {r['behaviour_name']} | {r['count']}/{r['episodes']} "
+            f"({pct(r['fraction'])}) | {r['starts']} |"
+        )
+    return lines + [""]
+
+
+# --- the study -------------------------------------------------------------------------------
+
+
+_COLUMNS = (
+    "| setting | primary success | primary steps | primary rises > 1 mm | secondary success | "
+    "secondary steps | secondary monotone | primary as default |",
+    "| --- | --- | --- | --- | --- | --- | --- | --- |",
+)
+
+
+def _row(name: str, row: Mapping[str, Any]) -> str:
+    same = row["same_primary_as_default"]
+    same_text = "n/a" if same is None else f"{same}/{row['n_pairs']}"
+    return (
+        f"| {name} | {ci(row['primary_success'], percent=True)} | {ci(row['primary_steps'], 1)} "
+        f"| {ci(row['primary_rises_1mm'], 1)} | {ci(row['secondary_success'], percent=True)} | "
+        f"{ci(row['secondary_steps'], 1)} | {ci(row['secondary_monotone'], percent=True)} | "
+        f"{same_text} |"
+    )
+
+
+def _study_intro(study_config: Mapping[str, Any]) -> str:
+    pairs = study_config["pairs_per_row"]
+    return (
+        f"Each row: the joint controller's primary episode (empty memory) then its secondary "
+        f"episode, on {pairs['cardinal']} cardinal pairs (each its own seed, "
+        f"{pairs['cardinal'] // 4} per start), {pairs['heldout']} held-out random starts "
+        f"(`experiments.ablations.heldout_poses`, seed {study_config['heldout']['seed']}, fixed "
+        f"in code and never used to choose a default) or {pairs['obstacles']} cardinal pairs "
+        f"with the obstacle layout (`experiments.ablations.OBSTACLES`). 95% intervals: "
+        f"Student t over pairs, Clopper-Pearson for rates. *Primary as default*: primary "
+        f"episodes whose distance trace is identical, step for step, to the default's on the "
+        f"same seed."
+    )
+
+
+def sensitivity_section(metrics: Mapping[str, Any]) -> list[str]:
+    table = metrics["sensitivity"]
+    rows = {name: scenarios["cardinal"] for name, scenarios in table.items()}
+    lines = [
+        "## 3. Sensitivity of the primary response to the network's constants",
+        "",
+        _study_intro(metrics["config"]["study"]) + " Cardinal starts only.",
+        "",
+        *_COLUMNS,
+    ]
+    lines += [_row(name, row) for name, row in rows.items()]
+    n = rows["default"]["n_pairs"]
+    inert = [
+        name
+        for name, row in rows.items()
+        if name != "default" and row["same_primary_as_default"] == n
+    ]
+    active = [
+        name
+        for name, row in rows.items()
+        if name != "default" and row["same_primary_as_default"] != n
+    ]
+    lines += [
+        "",
+        f"Settings that changed the primary response on at least one pair: "
+        f"{', '.join(active) or 'none'}. Settings that changed nothing on any of the {n} "
+        f"pairs: {', '.join(inert) or 'none'}"
+        + (
+            " (eq. 7 with m_ij = 0 is eq. 8 term for term, so the full mode can differ only "
+            "through a non-zero m_ij: random or learned)."
+            if "full, m_ij=0" in inert
+            else "."
+        ),
+        "",
+    ]
+    return lines
+
+
+def _verdict(default: Mapping[str, Any], other: Mapping[str, Any]) -> str:
+    return (
+        f"success {pct(default['primary_success']['rate'])} vs "
+        f"{pct(other['primary_success']['rate'])}, {default['primary_steps']['mean']:.1f} vs "
+        f"{other['primary_steps']['mean']:.1f} steps, secondary monotone "
+        f"{pct(default['secondary_monotone']['rate'])} vs "
+        f"{pct(other['secondary_monotone']['rate'])}"
+    )
+
+
+def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
+    table = metrics["ablations"]
+    lines = [
+        "## 4. Ablations: the network against a table, and every heuristic",
+        "",
+        _study_intro(metrics["config"]["study"]),
+        "",
+    ]
+    for scenario in ablations.SCENARIOS.values():
+        lines += [f"### {scenario.description}", "", *_COLUMNS]
+        for name, scenarios in table.items():
+            if scenario.name in scenarios:
+                lines.append(_row(name, scenarios[scenario.name]))
+        lines.append("")
+    lines += ["Settings:", ""]
+    for name, scenarios in table.items():
+        row = next(iter(scenarios.values()))
+        overrides = ", ".join(f"`{k}={v}`" for k, v in row["overrides"].items()) or "none"
+        lines.append(f"- **{name}**: {row['description']} ({overrides}).")
+    lines += ["", "What the idiotypic network adds over the table (default vs table):", ""]
+    for scenario in ablations.SCENARIOS.values():
+        default = table["default"].get(scenario.name)
+        plain = table.get("table (no network)", {}).get(scenario.name)
+        if default is None or plain is None:
+            continue
+        lines.append(f"- {scenario.description}: network vs table, {_verdict(default, plain)}.")
+    return lines + [""]
