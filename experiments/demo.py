@@ -1,45 +1,77 @@
 """``aimem demo``: rod-bearing episodes with their GIFs and metrics.
 
-``--controller joint`` (the paper's) or ``per-robot`` (``--memory shared|private``) runs a
-primary-response episode with an empty memory, then a secondary-response episode with the
-memory it built; ``--controller oracle|random`` runs one episode of a reference policy.
+``--controller NAME`` is any controller of the registry (:mod:`controllers`) that needs no
+checkpoint. An immune controller (``joint-immune``, the paper's, ``joint-table``,
+``per-robot-shared``, ...) runs a primary-response episode with an empty memory, then a
+secondary-response episode with the memory it built; a reference policy (``oracle``,
+``random``) runs one episode. ``joint`` and ``per-robot`` (with ``--memory``) are kept as
+short names. ``--immune FIELD=VALUE`` changes the immune controller's
+:class:`~controllers.teams.ImmuneConfig` (dotted for nested fields: ``network.k4=2``); the
+run's ``config.json`` records it.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
 import aimem_marl
-from controllers.reference import OracleController, RandomPolicy
-from controllers.teams import JointTeamController, PerRobotController
-from experiments.common import EpisodeResult, run_episode, write_gif, write_json
+from controllers import REGISTRY, controller_names, make_controller
+from experiments.common import (
+    EpisodeResult,
+    immune_config,
+    parse_overrides,
+    run_episode,
+    write_gif,
+    write_json,
+)
 
 HELP = "Run a primary then a secondary immune episode (or a reference policy); write GIFs."
-CONTROLLERS = ("joint", "per-robot", "oracle", "random")
+ALIASES = ("joint", "per-robot")
+CONTROLLERS = ALIASES + tuple(n for n in controller_names() if REGISTRY[n].kind != "learner")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--controller", choices=CONTROLLERS, default="joint")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="joint-immune")
     parser.add_argument(
         "--memory",
-        choices=("shared", "private"),
+        choices=("shared", "private", "lossy"),
         default="shared",
-        help="per-robot controller: one memory for both robots, or one each",
+        help="--controller per-robot: one memory for both robots, one each, or one each "
+        "with each write copied to the partner with probability 0.5",
     )
     parser.add_argument(
         "--seeding",
         choices=("independent", "common"),
-        default="independent",
-        help="per-robot controller: each robot's network its own generator, or one seed for both",
+        default=None,
+        help="per-robot controllers: each robot's network its own generator, or one seed for "
+        "both (default: the controller's own)",
+    )
+    parser.add_argument(
+        "--immune",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="an ImmuneConfig field, dotted for nested ones (network.k4=2, memory.theta=0.5; "
+        "repeatable; immune controllers only)",
     )
     parser.add_argument("--start", default="N", help="N, E, S, W, cardinal or random")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-cycles", type=int, default=300)
     parser.add_argument("--out", type=Path, default=Path("runs/demo"))
+
+
+def resolve_name(controller: str, memory: str) -> str:
+    """The registry name of ``--controller`` (``joint`` / ``per-robot`` are short names)."""
+    if controller == "joint":
+        return "joint-immune"
+    if controller == "per-robot":
+        return f"per-robot-{memory}"
+    return controller
 
 
 def _episode(env: Any, policy: Any, seed: int, label: str) -> tuple[EpisodeResult, list]:
@@ -59,19 +91,21 @@ def _episode(env: Any, policy: Any, seed: int, label: str) -> tuple[EpisodeResul
 
 
 def main(args: argparse.Namespace) -> int:
+    name = resolve_name(args.controller, args.memory)
+    spec = REGISTRY[name]
+    immune = immune_config(args.immune) if args.immune else None
+    if immune is not None and spec.kind != "immune":
+        raise ValueError(f"--immune: --controller {name} is not an immune controller")
     env = aimem_marl.parallel_env(
         render_mode="rgb_array", start=args.start, max_cycles=args.max_cycles
     )
-    name = args.controller if args.controller != "per-robot" else f"per-robot-{args.memory}"
-    if args.controller == "joint":
-        policy: Any = JointTeamController(env, seed=args.seed)
-    elif args.controller == "per-robot":
-        policy = PerRobotController(env, seed=args.seed, memory=args.memory, seeding=args.seeding)
-    elif args.controller == "oracle":
-        policy = OracleController(env)
-    else:
-        policy = RandomPolicy(env, seed=args.seed)
-    phases = ("primary", "secondary") if args.controller in ("joint", "per-robot") else ("episode",)
+    options: dict[str, Any] = {}
+    if args.seeding is not None:
+        if "seeding" not in spec.options:
+            raise ValueError(f"--seeding: --controller {name} takes no seeding")
+        options["seeding"] = args.seeding
+    policy = make_controller(name, env, seed=args.seed, immune=immune, **options)
+    phases = ("primary", "secondary") if spec.learns_online else ("episode",)
     summary: dict[str, Any] = {"controller": name, "seed": args.seed, "start": args.start}
     for phase in phases:
         result, frames = _episode(env, policy, args.seed, f"{name} {phase}")
@@ -95,5 +129,18 @@ def main(args: argparse.Namespace) -> int:
     env.close()
     summary["config"] = env.config.to_dict()
     path = write_json(args.out / f"{name}_metrics.json", summary)
-    print(f"wrote {args.out}/{name}_*.gif and {path}")
+    write_json(
+        args.out / "config.json",
+        {
+            "kind": "demo",
+            "controller": name,
+            "options": {**spec.options, **options},
+            "seed": args.seed,
+            "start": args.start,
+            "env": env.config.to_dict(),
+            "immune_overrides": parse_overrides(args.immune, "--immune"),
+            "immune": dataclasses.asdict(policy.config) if spec.kind == "immune" else None,
+        },
+    )
+    print(f"wrote {args.out}/{name}_*.gif, config.json and {path}")
     return 0

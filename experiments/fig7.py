@@ -102,16 +102,20 @@ def _episode(
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     controller.reset()
     sectors = [0] * len(TARGET_STATUS_NAMES)  # decisions taken with the target in each sector
+    chosen: list[int] = []  # the team's behaviour at each step
 
     def policy(observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> dict:
         sectors[next(iter(infos.values()))["target_status"]] += 1
-        return controller(observations, infos)
+        actions = controller(observations, infos)
+        chosen.append(int(next(iter(actions.values()))))
+        return actions
 
     result, frames = run_episode(
         env, policy, seed=seed, options=options, record=record, on_step=controller.observe
     )
     counts = controller.counts()
     result.extra.update(
+        behaviours=chosen,
         memory_decisions=counts["memory"],
         network_decisions=counts["network"],
         memorized=counts["memorized"],
@@ -214,12 +218,22 @@ def rise_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     """Rises of D at each of :data:`RISE_THRESHOLDS`, over episodes.
 
     Per threshold (keyed in mm): ``per_episode`` (mean count with a t-interval over
-    episodes), ``total`` rises, ``episodes_with_rise``, and the sizes of the rises in mm
-    (``size_mean_mm``, ``size_median_mm``, ``size_max_mm``; None when there is none).
+    episodes), ``total`` rises, ``episodes_with_rise``, the sizes of the rises in mm
+    (``size_mean_mm``, ``size_median_mm``, ``size_max_mm``; None when there is none) and,
+    where the episodes recorded their behaviours (``extra["behaviours"]``), ``by_behaviour``:
+    how many rises followed each behaviour (the step's behaviour caused its change of D).
     """
     out: dict[str, Any] = {}
     for threshold in RISE_THRESHOLDS:
         sizes = [rises(r.distances, threshold) for r in results]
+        by_behaviour = dict.fromkeys(BEHAVIOUR_LABELS, 0)
+        for r in results:
+            chosen = r.extra.get("behaviours")
+            if chosen is None:
+                continue
+            d = np.diff(np.asarray(r.distances, dtype=np.float64))
+            for step in np.flatnonzero(d > threshold):
+                by_behaviour[BEHAVIOUR_LABELS[chosen[step]]] += 1
         flat = np.array([x for row in sizes for x in row]) * 1000.0
         counts = [len(row) for row in sizes]
         out[f"{threshold * 1000:g}"] = {
@@ -231,6 +245,7 @@ def rise_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
             "size_mean_mm": float(flat.mean()) if flat.size else None,
             "size_median_mm": float(np.median(flat)) if flat.size else None,
             "size_max_mm": float(flat.max()) if flat.size else None,
+            "by_behaviour": by_behaviour,
         }
     return out
 
@@ -420,7 +435,7 @@ def plot_distance(
     axes[0].legend(fontsize=8, loc="upper right")
     # The per-step change of D: every step of every episode, in mm, with the thresholds at
     # which the report counts rises. Negative = progress; the right tail is the oscillation.
-    bins = np.linspace(-110.0, 60.0, 69)
+    bins = np.linspace(-110.0, 110.0, 89)
     for ax, (_, group) in zip(lower, groups, strict=True):
         for response in RESPONSES:
             delta = np.concatenate([np.diff(getattr(p, response).distances) for p in group])

@@ -98,13 +98,19 @@ def fig7_section(metrics: Mapping[str, Any]) -> list[str]:
             )
     one, five, ten = (p["rises"][k] for k in ("1", "5", "10"))
     small = one["total"] - five["total"]
+
+    def after(block: Mapping[str, Any]) -> str:
+        counts = block["by_behaviour"]
+        return ", ".join(f"{n} after {b}" for b, n in counts.items() if n) or "none"
+
     lines += [
         "",
         f"Of the primary response's {one['total']} rises above 1 mm, {small} are 1-5 mm "
-        f"(the team coasting or slipping after a turn) and {ten['total']} exceed 1 cm (a "
-        f"step that drove the team away from the target); the secondary response has "
-        f"{s['rises']['1']['total']}, {s['rises']['5']['total']} and "
-        f"{s['rises']['10']['total']} at the three thresholds.",
+        f"and {ten['total']} exceed 1 cm. By the behaviour of the step on which D rose: "
+        f"above 1 mm {after(one)}; above 1 cm {after(ten)} (A1/A2 turn in place, A3 forward, "
+        f"A4 backward). The secondary response has {s['rises']['1']['total']}, "
+        f"{s['rises']['5']['total']} and {s['rises']['10']['total']} rises at the three "
+        f"thresholds (above 1 mm {after(s['rises']['1'])}).",
         "",
         "By start (means over seeds):",
         "",
@@ -187,7 +193,7 @@ def sensitivity_section(metrics: Mapping[str, Any]) -> list[str]:
     table = metrics["sensitivity"]
     rows = {name: scenarios["cardinal"] for name, scenarios in table.items()}
     lines = [
-        "## 3. Sensitivity of the primary response to the network's constants",
+        "## 6. Sensitivity of the primary response to the network's constants",
         "",
         _study_intro(metrics["config"]["study"]) + " Cardinal starts only.",
         "",
@@ -234,7 +240,7 @@ def _verdict(default: Mapping[str, Any], other: Mapping[str, Any]) -> str:
 def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
     table = metrics["ablations"]
     lines = [
-        "## 4. Ablations: the network against a table, and every heuristic",
+        "## 7. Ablations: the network against a table, and every heuristic",
         "",
         _study_intro(metrics["config"]["study"]),
         "",

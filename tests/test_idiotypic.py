@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -56,10 +58,16 @@ def test_squash_fed_back_on_itself_erases_the_state() -> None:
 def test_one_euler_step_of_eq_8_matches_hand_computation() -> None:
     # A = 0.5 everywhere, so a = 0.5; A' = A + dt (k4 m - k5) a
     #   = 0.5 + 0.1 * (1 * m - 0.1) * 0.5 for m = (1, 0, -1, 0.5).
-    config = IdiotypicConfig(mode="simplified", k4=1.0, k5=0.1, dt=0.1, substeps=1)
+    config = IdiotypicConfig(mode="simplified", k4=1.0, k5=0.1, dt=0.1, substeps=1, normalise=False)
     m = np.array([1.0, 0.0, -1.0, 0.5])
     new = integrate_stimulus(np.full(4, 0.5), m, np.zeros((4, 4)), config)
     np.testing.assert_allclose(new, [0.545, 0.495, 0.445, 0.52])
+    # normalise (the default) shifts all four by the same amount, back to mean A0 = 0.5.
+    shifted = integrate_stimulus(
+        np.full(4, 0.5), m, np.zeros((4, 4)), dataclasses.replace(config, normalise=True)
+    )
+    np.testing.assert_allclose(shifted, np.array([0.545, 0.495, 0.445, 0.52]) - 0.00125)
+    assert shifted.mean() == pytest.approx(0.5)
     np.testing.assert_allclose(
         simplified_rate(np.full(4, 0.5), m, 1.0, 0.1), [0.45, -0.05, -0.55, 0.2]
     )
@@ -88,6 +96,7 @@ def test_one_euler_step_of_eq_7_matches_hand_computation() -> None:
         initial_stimulus=0.5,
         learning_rate=1.0,
         idiotypic_matrix=m_ij,
+        normalise=False,
     )
     net = IdiotypicNetwork(config, seed=0)
     net.reinforce(ANTIGEN, 0, 0.2)

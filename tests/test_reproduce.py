@@ -180,3 +180,28 @@ def test_most_learned_patterns_keep_one_behaviour_per_antigen() -> None:
     learned = fig7.most_learned_patterns(pairs, p=4)
     assert learned == [PatternPair(0, 1, 0), PatternPair(1, 0, 2), PatternPair(2, 2, 3)]
     assert len({(p.team, p.target) for p in learned}) == len(learned)
+
+
+def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict]) -> None:
+    out, metrics = quick_run
+    for table, scenarios in (
+        ("sensitivity", {"cardinal"}),
+        ("ablations", {"cardinal", "heldout", "obstacles"}),
+    ):
+        rows = metrics[table]
+        assert list(rows)[:1] == ["default"] and len(rows) == reproduce.QUICK_STUDY_ROWS
+        for row in rows.values():
+            assert set(row) == scenarios
+            for cell in row.values():
+                assert cell["n_pairs"] == reproduce.QUICK_STUDY_SEEDS
+                assert 0.0 <= cell["primary_success"]["rate"] <= 1.0
+    assert metrics["ablations"]["default"]["cardinal"]["same_primary_as_default"] == 2
+    rises = metrics["fig7"]["primary"]["rises"]
+    assert set(rises) == {"1", "5", "10"}
+    assert rises["1"]["total"] >= rises["5"]["total"] >= rises["10"]["total"]
+    assert sum(rises["1"]["by_behaviour"].values()) == rises["1"]["total"]
+    config = json.loads((out / "config.json").read_text())
+    assert config == metrics["config"] and config["immune_overrides"] == {}
+    report = (out / "REPORT.md").read_text()
+    for heading in ("## 6. Sensitivity", "## 7. Ablations", "held-out random starts"):
+        assert heading in report

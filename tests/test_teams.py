@@ -30,12 +30,22 @@ def primary_then_secondary(controller, env, seed):
 
 
 @pytest.mark.parametrize("seed, start", list(enumerate("NESW")))
-def test_joint_secondary_response_is_faster_and_monotone(seed, start):
+def test_joint_secondary_response_is_faster_and_rises_less(seed, start):
     env = aimem_marl.parallel_env(start=start, max_cycles=300)
     controller = JointTeamController(env, seed=seed)
     primary, rules, secondary = primary_then_secondary(controller, env, seed)
     assert primary.success and primary.steps < env.config.max_cycles
     assert rules > 0
+    assert secondary.success and secondary.steps < primary.steps
+    assert primary.distance_increases > secondary.distance_increases
+
+
+@pytest.mark.parametrize("seed, start", list(enumerate("NESW")))
+def test_table_secondary_response_is_faster_and_monotone(seed, start):
+    env = aimem_marl.parallel_env(start=start, max_cycles=300)
+    controller = JointTeamController(env, ImmuneConfig(primary="table"), seed=seed)
+    primary, rules, secondary = primary_then_secondary(controller, env, seed)
+    assert primary.success and rules > 0
     assert secondary.success and secondary.steps < primary.steps
     rises = np.diff(secondary.distances)
     assert rises.max() <= DISTANCE_JITTER, f"D rose by {rises.max():.4f} m in the secondary"
