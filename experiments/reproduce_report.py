@@ -221,7 +221,13 @@ def sensitivity_section(metrics: Mapping[str, Any]) -> list[str]:
             "through a non-zero m_ij: random or learned)."
             if "full, m_ij=0" in inert
             else "."
-        ),
+        )
+        + " Constants not in the table act only where they can: k3 through a non-zero m_ij "
+        "(the rows with a random m_ij vary it), the roulette's temperature under roulette "
+        "selection, the m_ij learning rate when m_ij is learned; the number of antibodies is "
+        "Table I's four (`tests/test_primary_network.py` pins that each constant changes a "
+        "seeded primary episode where it acts). With the table (`primary=table`) no constant "
+        "of the network takes part.",
         "",
     ]
     return lines

@@ -330,3 +330,8 @@ def test_a_study_row_summarises_its_pairs_and_compares_with_the_default():
     assert study["table (no network)"]["heldout"]["n_pairs"] == 2
     assert 0 <= study["table (no network)"]["cardinal"]["same_primary_as_default"] <= 2
     assert 0.0 <= default["secondary_monotone"]["rate"] <= 1.0
+
+
+def test_study_rows_do_not_depend_on_the_number_of_workers():
+    tasks = ablations.tasks_for("ablations", ablations.ABLATIONS[:2], ["cardinal"], 1, 3, 1)
+    assert ablations.run_study(tasks, workers=2) == ablations.run_study(tasks, workers=1)

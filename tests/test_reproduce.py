@@ -32,7 +32,10 @@ EXPECTED_FILES = (
 def _run_quick(out: Path, seed: int = 0) -> dict:
     parser = argparse.ArgumentParser()
     reproduce.add_arguments(parser)
-    args = parser.parse_args(["--out", str(out), "--quick", "--seed", str(seed)])
+    # network.k5=0.1 is the default: recorded in config.json, the results unchanged.
+    args = parser.parse_args(
+        ["--out", str(out), "--quick", "--seed", str(seed), "--immune", "network.k5=0.1"]
+    )
     assert reproduce.main(args) == 0
     return json.loads((out / "metrics.json").read_text())
 
@@ -201,7 +204,7 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     assert rises["1"]["total"] >= rises["5"]["total"] >= rises["10"]["total"]
     assert sum(rises["1"]["by_behaviour"].values()) == rises["1"]["total"]
     config = json.loads((out / "config.json").read_text())
-    assert config == metrics["config"] and config["immune_overrides"] == {}
+    assert config == metrics["config"] and config["immune_overrides"] == {"network.k5": 0.1}
     report = (out / "REPORT.md").read_text()
     for heading in ("## 6. Sensitivity", "## 7. Ablations", "held-out random starts"):
         assert heading in report
