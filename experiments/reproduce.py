@@ -754,7 +754,7 @@ def _differences_section(metrics: Mapping[str, Any]) -> list[str]:
         "leaves D unchanged, so no turn could ever fulfil the objective and be memorised. We "
         "reinforce J = D + kappa |bearing| (`controllers/teams.py`), with kappa = "
         f"{metrics['config']['bearing_weight']:.4f} m/rad (a turn is worth a forward step at "
-        "45 degrees bearing).",
+        "45 degrees bearing); section 7's *bearing term off* row is the paper's D alone.",
         f"- **Undefined rules and patterns.** The text we have does not list the rules of "
         f"Fig. 6 nor the p = 4 pairs of the recognition experiment, so no rule-by-rule "
         f"comparison is possible. `PAPER_PATTERNS` is the most favourable one-hot set "
@@ -764,10 +764,13 @@ def _differences_section(metrics: Mapping[str, Any]) -> list[str]:
         f"covers {_pct(rec['pattern_sets']['learned']['majority_behaviour_fraction'])} of it) "
         f"and use only {', '.join(behaviours)}{rear}.",
         "- **Eq. 7's typo.** The paper's stimulation term `m_ji c_j c_j` is Farmer's "
-        "`m_ji c_i c_j`; our full mode uses Farmer's. The paper ran the simplified eq. 8, and "
-        'so does this run (`controllers.idiotypic`, mode "simplified"), so the typo does not '
-        "enter these numbers. Eq. 9 applied to c itself erases the network's state; we keep "
-        "the stimulus and the concentration apart, as Ishiguro's networks do.",
+        "`m_ji c_i c_j`; our full mode uses Farmer's. The paper ran the simplified eq. 8; "
+        f'Fig. 7 here runs mode "{metrics["config"]["controller"]["network"]["mode"]}" '
+        "(`controllers.idiotypic`), and the sensitivity rows with a random or learned m_ij "
+        "(section 6) run eq. 7 with Farmer's term. Eq. 9 applied to c itself erases the "
+        "network's state; we keep the stimulus and the concentration apart, as Ishiguro's "
+        "networks do, and re-centre the stimuli after each Euler step (section 6 shows the "
+        "literal, un-normalised equations beside them).",
         f"- **Sample size.** The paper's rates fit 16 trials per level (16/16, 14/16, 8/16, "
         f"11/16); their own 95% intervals are {100 * min(widths):.0f} to "
         f"{100 * max(widths):.0f} points wide. One 16-trial sample of our memory moves as "
