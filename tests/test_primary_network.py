@@ -335,3 +335,19 @@ def test_a_study_row_summarises_its_pairs_and_compares_with_the_default():
 def test_study_rows_do_not_depend_on_the_number_of_workers():
     tasks = ablations.tasks_for("ablations", ablations.ABLATIONS[:2], ["cardinal"], 1, 3, 1)
     assert ablations.run_study(tasks, workers=2) == ablations.run_study(tasks, workers=1)
+
+
+def test_a_lossy_channel_at_p_0_is_private_memory_and_at_p_1_shared_memory():
+    def outcomes(name, **options):
+        env = aimem_marl.parallel_env(start="E")
+        controller = make_controller(name, env, seed=1, **options)
+        out = []
+        for _ in range(2):
+            controller.reset()
+            result, _ = run_episode(env, controller, seed=1, on_step=controller.observe)
+            out.append(tuple(result.distances))
+        assert controller.memory_size() > 0  # rules were written, so the channel mattered
+        return out
+
+    assert outcomes("per-robot-lossy", channel_p=0.0) == outcomes("per-robot-private")
+    assert outcomes("per-robot-lossy", channel_p=1.0) == outcomes("per-robot-shared")
