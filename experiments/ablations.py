@@ -11,6 +11,9 @@ secondary response (the memory it built) on the pairs of one :class:`Scenario`, 
   paper's literal choice, on the cardinal starts, on a held-out list of random starts
   (:func:`heldout_poses`: a seeded list fixed here, never used to choose a default) and on
   one obstacle layout (:data:`OBSTACLES`).
+* :data:`CHANNEL`: per-robot controllers (each robot decides from its own observation) with
+  a shared, lossy or private memory, beside the joint controller, without and with
+  observation noise: what the robots' channel is worth.
 
 Each row gives primary success, steps and distance rises, secondary success, steps and
 the fraction of monotone secondary episodes, with 95% intervals (Student t over pairs,
@@ -53,11 +56,14 @@ robot of a team that drives straight in from a cardinal start clips it."""
 
 @dataclass(frozen=True)
 class Setting:
-    """One row: a name, what it changes, and its ImmuneConfig overrides (dotted keys)."""
+    """One row: a name, what it changes, its ImmuneConfig overrides (dotted keys) and the
+    registered immune controller that runs it (with its options)."""
 
     name: str
     description: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
+    controller: str = "joint-immune"
+    options: Mapping[str, Any] = field(default_factory=dict)
 
     def config(self) -> ImmuneConfig:
         return with_overrides(ImmuneConfig(), dict(self.overrides))
@@ -111,7 +117,14 @@ SCENARIOS: dict[str, Scenario] = {
         "the cardinal starts with four boxes beside the approaches",
         env={"obstacles": [list(b) for b in OBSTACLES]},
     ),
+    "noisy": Scenario(
+        "noisy",
+        "the cardinal starts with observation noise 0.01 (per-robot views noised)",
+        env={"obs_noise": 0.01},
+    ),
 }
+CHANNEL_SCENARIOS: tuple[str, ...] = ("cardinal", "noisy")
+ABLATION_SCENARIOS: tuple[str, ...] = ("cardinal", "heldout", "obstacles")
 
 SENSITIVITY: tuple[Setting, ...] = (
     Setting("default", "the defaults (eq. 8, k4 = 1, k5 = 0.1, dt = 0.5, A0 = 0.5)"),
@@ -212,6 +225,36 @@ ABLATIONS: tuple[Setting, ...] = (
 )
 
 
+CHANNEL: tuple[Setting, ...] = (
+    Setting("joint (reference)", "the paper's joint controller: one B-cell, one memory"),
+    Setting(
+        "shared memory",
+        "one B-cell per robot, one memory: an instant noiseless channel",
+        controller="per-robot-shared",
+    ),
+    Setting(
+        "lossy, p=0.9",
+        "own memories, each write reaches the partner with probability 0.9",
+        controller="per-robot-lossy",
+        options={"channel_p": 0.9},
+    ),
+    Setting(
+        "lossy, p=0.5",
+        "own memories, each write reaches the partner with probability 0.5",
+        controller="per-robot-lossy",
+        options={"channel_p": 0.5},
+    ),
+    Setting("private memory", "own memories, no channel", controller="per-robot-private"),
+    Setting(
+        "shared, common seeding",
+        "identical per-robot controllers with common randomness, one memory",
+        controller="per-robot-common",
+    ),
+)
+"""What the robots' channel is worth: per-robot controllers, each deciding from its own
+observation, with a shared, lossy or no memory channel."""
+
+
 # --- running --------------------------------------------------------------------------------
 
 
@@ -252,13 +295,21 @@ def _digest(distances: Sequence[float]) -> str:
 
 def run_task(task: Task) -> tuple[dict[str, Any], list[str]]:
     """One row's summary and its primary episodes' trace digests (in pair order)."""
+    from controllers import make_controller
+
     env = aimem_marl.parallel_env(config=task.scenario.env_config())
     config = task.setting.config()
+    setting = task.setting
     pairs = []
     for seed_index, start, seed, pose in scenario_pairs(
         task.scenario, task.seeds, task.base_seed, task.n_heldout
     ):
-        pair, _, _ = fig7.run_response_pair(env, start, seed, seed_index, config, pose=pose)
+        controller = make_controller(
+            setting.controller, env, seed=seed, immune=config, **dict(setting.options)
+        )
+        pair, _, _ = fig7.run_response_pair(
+            env, start, seed, seed_index, pose=pose, controller=controller
+        )
         pairs.append(pair)
     env.close()
     return summarise_pairs(pairs), [_digest(p.primary.distances) for p in pairs]
@@ -312,8 +363,9 @@ def run_study(
     """Every task's row, as ``{table: {setting: {scenario: row}}}``.
 
     Each row also gets ``same_primary_as_default``: how many of its primary episodes ran
-    exactly as the same table's ``"default"`` row on the same scenario (identical distance
-    traces). ``workers > 1`` runs tasks in that many processes; the rows are the same.
+    exactly as the same table's first row (its ``"default"`` or reference) on the same
+    scenario (identical distance traces). ``workers > 1`` runs tasks in that many
+    processes; the rows are the same.
     """
     if workers < 1:
         raise ValueError(f"workers: expected >= 1, got {workers}")
@@ -334,10 +386,15 @@ def run_study(
     for task, (row, digest) in zip(tasks, results, strict=True):
         row = {**row, "description": task.setting.description}
         row["overrides"] = dict(task.setting.overrides)
+        row["controller"] = task.setting.controller
+        row["options"] = dict(task.setting.options)
         study.setdefault(task.table, {}).setdefault(task.setting.name, {})[task.scenario.name] = row
         digests[(task.table, task.setting.name, task.scenario.name)] = digest
+    first: dict[str, str] = {}
+    for task in tasks:
+        first.setdefault(task.table, task.setting.name)
     for (table, name, scenario), digest in digests.items():
-        default = digests.get((table, "default", scenario))
+        default = digests.get((table, first[table], scenario))
         row = study[table][name][scenario]
         row["same_primary_as_default"] = (
             None if default is None else sum(a == b for a, b in zip(digest, default, strict=True))

@@ -133,6 +133,7 @@ def run_response_pair(
     config: ImmuneConfig | None = None,
     record: bool = False,
     pose: tuple[float, float, float] | None = None,
+    controller: Any = None,
 ) -> tuple[ResponsePair, list[np.ndarray], list[np.ndarray]]:
     """A primary episode from an empty memory, then a secondary one with the memory it built.
 
@@ -140,11 +141,14 @@ def run_response_pair(
     ``seed`` and ``options={"start": start}`` each time, or ``{"pose": pose}`` when a pose
     ``(x, y, heading)`` is given (``start`` then only labels the pair). With ``record`` (the
     env must render ``rgb_array``) the two episodes' frames are returned, otherwise empty lists.
+    ``controller``: an immune controller to run instead of a fresh joint one (``config`` is
+    then unused); the rules are read from a joint controller's memory only.
     """
-    controller = JointTeamController(env, config=config, seed=seed)
+    if controller is None:
+        controller = JointTeamController(env, config=config, seed=seed)
     options: dict[str, Any] = {"start": start} if pose is None else {"pose": pose}
     primary, primary_frames = _episode(env, controller, seed, options, record)
-    rules = memory_rules(controller)
+    rules = memory_rules(controller) if isinstance(controller, JointTeamController) else []
     secondary, secondary_frames = _episode(env, controller, seed, options, record)
     pair = ResponsePair(seed_index, start, seed, primary, secondary, rules)
     return pair, primary_frames, secondary_frames

@@ -832,6 +832,7 @@ def write_report(path: Path, metrics: Mapping[str, Any]) -> None:
         *_differences_section(metrics),
         *reproduce_report.sensitivity_section(metrics),
         *reproduce_report.ablations_section(metrics),
+        *reproduce_report.channel_section(metrics),
     ]
     atomic_write_text(path, "\n".join(lines))
 
@@ -889,13 +890,17 @@ def run(
     rows = QUICK_STUDY_ROWS if quick else None
     tasks = ablations.tasks_for(
         "sensitivity", ablations.SENSITIVITY[:rows], ["cardinal"], study_seeds, seed, n_heldout
-    ) + ablations.tasks_for(
+    )
+    tasks += ablations.tasks_for(
         "ablations",
         ablations.ABLATIONS[:rows],
-        list(ablations.SCENARIOS),
+        ablations.ABLATION_SCENARIOS,
         study_seeds,
         seed,
         n_heldout,
+    )
+    tasks += ablations.tasks_for(
+        "channel", ablations.CHANNEL[:rows], ablations.CHANNEL_SCENARIOS, study_seeds, seed, 0
     )
     out.mkdir(parents=True, exist_ok=True)
     n_pairs = seeds * len(fig7.STARTS)
@@ -929,6 +934,7 @@ def run(
             "paper_learned": compare_with_paper(recognition["learned"]),
             "sensitivity": study["sensitivity"],
             "ablations": study["ablations"],
+            "channel": study["channel"],
             "config": {
                 "seed": seed,
                 "seeds": seeds,

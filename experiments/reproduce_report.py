@@ -251,7 +251,8 @@ def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
         _study_intro(metrics["config"]["study"]),
         "",
     ]
-    for scenario in ablations.SCENARIOS.values():
+    scenarios_run = [ablations.SCENARIOS[name] for name in ablations.ABLATION_SCENARIOS]
+    for scenario in scenarios_run:
         lines += [f"### {scenario.description}", "", *_COLUMNS]
         for name, scenarios in table.items():
             if scenario.name in scenarios:
@@ -263,10 +264,39 @@ def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
         overrides = ", ".join(f"`{k}={v}`" for k, v in row["overrides"].items()) or "none"
         lines.append(f"- **{name}**: {row['description']} ({overrides}).")
     lines += ["", "What the idiotypic network adds over the table (default vs table):", ""]
-    for scenario in ablations.SCENARIOS.values():
+    for scenario in scenarios_run:
         default = table["default"].get(scenario.name)
         plain = table.get("table (no network)", {}).get(scenario.name)
         if default is None or plain is None:
             continue
         lines.append(f"- {scenario.description}: network vs table, {_verdict(default, plain)}.")
+    return lines + [""]
+
+
+def channel_section(metrics: Mapping[str, Any]) -> list[str]:
+    table = metrics["channel"]
+    pairs = metrics["config"]["study"]["pairs_per_row"]["cardinal"]
+    lines = [
+        "## 8. What the robots' channel is worth (per-robot controllers)",
+        "",
+        f"One B-cell per robot, each deciding and learning from its own observation only "
+        f"(`controllers.observation.robot_view`, noised when `obs_noise > 0`), on {pairs} "
+        f"cardinal pairs without and with observation noise 0.01. The memory is the channel: "
+        f"shared (one store: instant and noiseless), lossy (own stores; each write reaches "
+        f"the partner with probability p, seeded), or private (none). The joint controller "
+        f"is the reference; *primary as default* compares with it.",
+        "",
+    ]
+    for name in ablations.CHANNEL_SCENARIOS:
+        scenario = ablations.SCENARIOS[name]
+        lines += [f"### {scenario.description}", "", *_COLUMNS]
+        for setting, scenarios in table.items():
+            if name in scenarios:
+                lines.append(_row(setting, scenarios[name]))
+        lines.append("")
+    lines += ["Settings:", ""]
+    for setting, scenarios in table.items():
+        row = next(iter(scenarios.values()))
+        options = ", ".join(f"`{k}={v}`" for k, v in row["options"].items()) or "no options"
+        lines.append(f"- **{setting}**: {row['description']} (`{row['controller']}`, {options}).")
     return lines + [""]

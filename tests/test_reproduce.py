@@ -190,9 +190,11 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     for table, scenarios in (
         ("sensitivity", {"cardinal"}),
         ("ablations", {"cardinal", "heldout", "obstacles"}),
+        ("channel", {"cardinal", "noisy"}),
     ):
         rows = metrics[table]
-        assert list(rows)[:1] == ["default"] and len(rows) == reproduce.QUICK_STUDY_ROWS
+        first = "joint (reference)" if table == "channel" else "default"
+        assert list(rows)[:1] == [first] and len(rows) == reproduce.QUICK_STUDY_ROWS
         for row in rows.values():
             assert set(row) == scenarios
             for cell in row.values():
@@ -206,5 +208,5 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     config = json.loads((out / "config.json").read_text())
     assert config == metrics["config"] and config["immune_overrides"] == {"network.k5": 0.1}
     report = (out / "REPORT.md").read_text()
-    for heading in ("## 6. Sensitivity", "## 7. Ablations", "held-out random starts"):
+    for heading in ("## 6. Sensitivity", "## 7. Ablations", "## 8. What the robots'", "held-out"):
         assert heading in report
