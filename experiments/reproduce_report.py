@@ -284,7 +284,9 @@ def channel_section(metrics: Mapping[str, Any]) -> list[str]:
         f"cardinal pairs without and with observation noise 0.01. The memory is the channel: "
         f"shared (one store: instant and noiseless), lossy (own stores; each write reaches "
         f"the partner with probability p, seeded), or private (none). The joint controller "
-        f"is the reference; *primary as default* compares with it.",
+        f"is the reference; *primary as default* compares with it. It reads the env's infos, "
+        f"computed from the true poses, so observation noise does not reach it; the "
+        f"per-robot controllers see only their noised observations.",
         "",
     ]
     for name in ablations.CHANNEL_SCENARIOS:
