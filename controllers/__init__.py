@@ -106,10 +106,13 @@ def _oracle(env: Any, seed: int, immune: Any) -> Any:
     return OracleController(env)
 
 
-def _joint(env: Any, seed: int, immune: Any, primary: str = "network") -> Any:
+def _joint(env: Any, seed: int, immune: Any, primary: str | None = None) -> Any:
+    """``primary`` None keeps the immune config's own (``ImmuneConfig.primary``)."""
     from controllers.teams import ImmuneConfig, JointTeamController, with_overrides
 
-    config = with_overrides(immune if immune is not None else ImmuneConfig(), {"primary": primary})
+    config = immune if immune is not None else ImmuneConfig()
+    if primary is not None:
+        config = with_overrides(config, {"primary": primary})
     return JointTeamController(env, config=config, seed=seed)
 
 
@@ -155,7 +158,7 @@ register(
         "the paper's joint team controller: one idiotypic network and one memory",
         "immune",
         _joint,
-        options={"primary": "network"},
+        options={"primary": None},
         learns_online=True,
     )
 )

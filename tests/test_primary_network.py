@@ -255,6 +255,9 @@ def test_registry_offers_the_table_and_the_lossy_channel():
     table = make_controller("joint-table", env, seed=0)
     assert table.config.primary == "table"
     assert make_controller("joint-immune", env, seed=0).config.primary == "network"
+    # joint-immune keeps the immune config's primary (a study's table rows rely on it).
+    table_config = ImmuneConfig(primary="table")
+    assert make_controller("joint-immune", env, immune=table_config).config.primary == "table"
     lossy = make_controller("per-robot-lossy", env, seed=0, channel_p=0.25)
     assert lossy.memory_mode == "lossy" and lossy.cells[0].memory.p == 0.25
     assert REGISTRY["per-robot-lossy"].learns_online
@@ -328,7 +331,7 @@ def test_a_study_row_summarises_its_pairs_and_compares_with_the_default():
     default = study["default"]["cardinal"]
     assert default["n_pairs"] == 2 and default["same_primary_as_default"] == 2
     assert study["table (no network)"]["heldout"]["n_pairs"] == 2
-    assert 0 <= study["table (no network)"]["cardinal"]["same_primary_as_default"] <= 2
+    assert study["table (no network)"]["cardinal"]["same_primary_as_default"] == 0
     assert 0.0 <= default["secondary_monotone"]["rate"] <= 1.0
 
 
