@@ -109,7 +109,7 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
             curve = read_curve_csv(path / "curve.csv")
             algo = config["algo"]
-            label = algo.upper() + (
+            label = (config.get("label") or algo.upper()) + (
                 "" if config["args"].get("curriculum_steps") else " (no curriculum)"
             )
             trainings.append(

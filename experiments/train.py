@@ -37,6 +37,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", required=True, choices=ALGOS)
     parser.add_argument("--out", type=Path, required=True, help="the run folder")
     parser.add_argument(
+        "--trainer",
+        choices=("aimem", "benchmarl"),
+        default="aimem",
+        help="our PPO (controllers/baselines/ppo.py) or BenchMARL's (needs the benchmarl extra)",
+    )
+    parser.add_argument(
+        "--label", default=None, help="the name `aimem compare` shows (default: from the algo)"
+    )
+    parser.add_argument(
         "--env", action="append", default=[], metavar="FIELD=VALUE", help="env field (repeatable)"
     )
     parser.add_argument(
@@ -155,9 +164,13 @@ def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
         steps = np.array([r["env_steps"] for r in curve], dtype=float)
         ax.plot(steps, [r[key] for r in curve], lw=0.8, alpha=0.4, color="tab:blue")
         ax.plot(*smooth_curve(curve, key, window), lw=1.6, color="tab:blue")
-        switch = [r["env_steps"] for r in curve if r.get("phase") == "main"]
-        if switch and any(r.get("phase") == "curriculum" for r in curve):
-            ax.axvline(switch[0], color="grey", ls="--", lw=1, label="curriculum ends")
+        inside = [r["env_steps"] for r in curve if r.get("phase") == "curriculum"]
+        if inside:
+            switch = [r["env_steps"] for r in curve if r.get("phase") == "main"]
+            end = switch[0] if switch else max(inside)
+            ax.axvspan(0, end, color="grey", alpha=0.12, label="curriculum (forgiving world)")
+            if switch:
+                ax.axvline(end, color="grey", ls="--", lw=1, label="curriculum ends")
             ax.legend(loc="best", fontsize=8)
         ax.set_xlabel("env steps (frames)")
         ax.set_title(label, fontsize=10)
@@ -166,7 +179,22 @@ def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
     return save_figure(fig, path)
 
 
+def curriculum_note(args: Any, curve: list[dict[str, Any]]) -> str | None:
+    """A line saying that a run ended inside its curriculum, else ``None``."""
+    if not args.curriculum_steps or not curve or curve[-1].get("phase") != "curriculum":
+        return None
+    return (
+        f"every training step ({curve[-1]['env_steps']:.0f} frames) was inside the curriculum's "
+        f"forgiving world ({args.curriculum_env}; --curriculum-steps {args.curriculum_steps}): "
+        "the training numbers are not the default world's, the greedy evaluation is"
+    )
+
+
 def main(ns: argparse.Namespace) -> int:
+    if ns.trainer == "benchmarl":
+        from experiments.benchmarl_train import main as benchmarl_main
+
+        return benchmarl_main(ns)
     import torch
 
     from controllers.baselines.ppo import CURVE_FIELDS, load_policy, train
@@ -176,6 +204,8 @@ def main(ns: argparse.Namespace) -> int:
     out: Path = ns.out
     config = {
         "kind": "training",
+        "trainer": "aimem",
+        "label": ns.label or args.algo.upper(),
         "algo": args.algo,
         "args": args.to_dict(),
         "env": args.env_config().to_dict(),
@@ -221,12 +251,15 @@ def main(ns: argparse.Namespace) -> int:
         "checkpoint": str(result.checkpoint) if result.checkpoint else None,
     }
     write_json(out / "summary.json", summary)
-    atomic_write_text(out / "REPORT.md", report(args, summary))
+    atomic_write_text(out / "REPORT.md", report(args, summary, result.curve))
     print(
         f"throughput: {result.frames_per_s:.0f} env frames/s ({2 * result.frames_per_s:.0f} agent "
         f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
         f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores"
     )
+    note = curriculum_note(args, result.curve)
+    if note:
+        print(note)
     print(
         f"final training episodes: success {final['success_rate']:.1%}, return "
         f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
@@ -240,11 +273,16 @@ def main(ns: argparse.Namespace) -> int:
     return 0
 
 
-def report(args: Any, summary: dict[str, Any]) -> str:
+def report(
+    args: Any,
+    summary: dict[str, Any],
+    curve: list[dict[str, Any]] | None = None,
+    title: str | None = None,
+) -> str:
     final = summary["final_training"]
     greedy = summary["greedy_evaluation"]
     lines = [
-        f"# {args.algo.upper()} training, seed {args.seed}",
+        f"# {title or args.algo.upper()} training, seed {args.seed}",
         "",
         f"- budget: {summary['env_steps']} env steps (frames), "
         f"{args.num_envs} worlds x {args.num_steps} steps per iteration",
@@ -256,6 +294,9 @@ def report(args: Any, summary: dict[str, Any]) -> str:
             f"- curriculum: the first {args.curriculum_steps} frames in a forgiving world "
             f"({args.curriculum_env}), then the default one"
         )
+    note = curriculum_note(args, curve or [])
+    if note:
+        lines.append(f"- **{note[0].upper() + note[1:]}** (shaded on the curve)")
     lines += [
         f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic policy): "
         f"success {final['success_rate']:.1%}, return {final['episode_return']:.2f}, "
