@@ -2,13 +2,16 @@
 
 Each subcommand module in :data:`SUBCOMMANDS` defines ``HELP`` (one line),
 ``add_arguments(parser)`` and ``main(args) -> int``. Only the chosen subcommand's module is
-imported, so a light command (``demo``) never pays for torch.
+imported, so a light command (``demo``) never pays for torch; the top-level help reads each
+module's ``HELP`` from its source without importing it.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
+import importlib.util
 import os
 import sys
 
@@ -22,6 +25,28 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's defaults-in-help formatter, minus the ``(default: None)`` of required flags
+    and of flags whose help already says what their default is."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.required or "(default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def show_defaults(parser: argparse.ArgumentParser) -> None:
+    """Give every optional flag without a help text one that shows its default."""
+    for action in parser._actions:
+        if (
+            action.help is None
+            and action.option_strings
+            and not action.required
+            and action.default is not argparse.SUPPRESS
+        ):
+            action.help = "(default: %(default)s)"
+
+
 def _available() -> dict[str, str]:
     return {
         name: module
@@ -30,26 +55,68 @@ def _available() -> dict[str, str]:
     }
 
 
+def help_line(module: str) -> str:
+    """A subcommand module's ``HELP``, read from its source (no import), else imported."""
+    spec = importlib.util.find_spec(module)
+    origin = getattr(spec, "origin", None)
+    if origin and origin.endswith(".py"):
+        with open(origin, encoding="utf-8") as handle:
+            tree = ast.parse(handle.read())
+        for node in tree.body:
+            if (
+                isinstance(node, ast.Assign)
+                and any(isinstance(t, ast.Name) and t.id == "HELP" for t in node.targets)
+                and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str)
+            ):
+                return node.value.value
+    return str(getattr(importlib.import_module(module), "HELP", ""))
+
+
+def version() -> str:
+    """The package version (single-sourced in ``aimem_marl.__version__``)."""
+    from aimem_marl import __version__
+
+    return __version__
+
+
+def top_parser(available: dict[str, str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="aimem",
+        description="Artificial immune system memory on the multi-agent rod-bearing problem.",
+        epilog="Run 'aimem COMMAND --help' for a command's flags and their defaults.",
+    )
+    parser.add_argument("--version", action="version", version=f"aimem {version()}")
+    commands = parser.add_subparsers(dest="command", title="commands", metavar="COMMAND")
+    for name in sorted(available):
+        line = help_line(available[name]).replace("%", "%%")
+        commands.add_parser(name, help=line, add_help=False)
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``aimem SUBCOMMAND ...``; returns the process exit code."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     argv = list(sys.argv[1:] if argv is None else argv)
     available = _available()
-    parser = argparse.ArgumentParser(
-        prog="aimem",
-        description="Artificial immune system memory on the multi-agent rod-bearing problem.",
-    )
-    parser.add_argument("command", choices=sorted(available), help="what to run")
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in available:
-        parser.print_help() if not argv or argv[0] in ("-h", "--help") else parser.parse_args(
-            argv[:1]
-        )
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    if not argv or argv[0] not in available:
+        parser = top_parser(available)
+        if not argv:
+            parser.print_help()
+            return 2
+        try:
+            parser.parse_args(argv[:1])  # --help, --version or an unknown command: exits
+        except SystemExit as stop:
+            return int(stop.code or 0)
+        return 2
     name = argv[0]
     module = importlib.import_module(available[name])
-    sub = argparse.ArgumentParser(prog=f"aimem {name}", description=module.HELP)
+    sub = argparse.ArgumentParser(
+        prog=f"aimem {name}", description=module.HELP, formatter_class=HelpFormatter
+    )
     module.add_arguments(sub)
+    show_defaults(sub)
     args = sub.parse_args(argv[1:])
     try:
         return int(module.main(args) or 0)

@@ -359,7 +359,8 @@ def main(args: argparse.Namespace) -> int:
     seeds = episode_seeds(args.seed, args.episodes)
     env = RodBearingEnv(config=config)
     controller = make_controller(args.controller, env, args.seed, checkpoint, args.stochastic)
-    rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
+    label = args.label or args.controller
+    rows, traces = evaluate(controller, config, seeds, progress=True, desc=label)
     summary = summarise(rows)
     summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
         args.controller, rows, checkpoint
@@ -367,7 +368,7 @@ def main(args: argparse.Namespace) -> int:
     run_config = {
         "kind": "evaluation",
         "controller": args.controller,
-        "label": args.label or args.controller,
+        "label": label,
         "checkpoint": str(checkpoint) if checkpoint is not None else None,
         "stochastic": bool(args.stochastic),
         "episodes": args.episodes,
@@ -379,10 +380,10 @@ def main(args: argparse.Namespace) -> int:
     write_json(out / "config.json", run_config)
     write_episodes_csv(out / "episodes.csv", rows)
     write_json(out / "summary.json", {"controller": args.controller, "seed": args.seed, **summary})
-    plot_distances(out / "distances.png", traces, rows, args.controller)
-    atomic_write_text(out / "REPORT.md", report(args.controller, summary, run_config))
+    plot_distances(out / "distances.png", traces, rows, label)
+    atomic_write_text(out / "REPORT.md", report(label, summary, run_config))
     print(
-        f"{args.controller}: success {summary['success_rate']:.2%}, steps to target "
+        f"{label}: success {summary['success_rate']:.2%}, steps to target "
         f"{summary['steps_to_target'] if summary['steps_to_target'] is not None else 'n/a'}, "
         f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"

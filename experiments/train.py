@@ -228,7 +228,8 @@ def main(ns: argparse.Namespace) -> int:
 
     result = train(args, out_dir=out, progress=not ns.no_progress, on_log=on_log)
     write_curve_csv(out / "curve.csv", result.curve, CURVE_FIELDS)
-    plot_curve(out / "curve.png", result.curve, f"{args.algo.upper()} seed {args.seed}")
+    label = ns.label or args.algo.upper()
+    plot_curve(out / "curve.png", result.curve, f"{label} seed {args.seed}")
     final = final_training_stats(result.curve)
 
     greedy: dict[str, Any] | None = None
@@ -251,7 +252,7 @@ def main(ns: argparse.Namespace) -> int:
         "checkpoint": str(result.checkpoint) if result.checkpoint else None,
     }
     write_json(out / "summary.json", summary)
-    atomic_write_text(out / "REPORT.md", report(args, summary, result.curve))
+    atomic_write_text(out / "REPORT.md", report(args, summary, result.curve, title=label))
     print(
         f"throughput: {result.frames_per_s:.0f} env frames/s ({2 * result.frames_per_s:.0f} agent "
         f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
