@@ -1,13 +1,16 @@
 """Drawing the rod-bearing world with pygame: arena, target, hazards, obstacles, robots, rod,
-trail."""
+trail; and captions on recorded frames (:func:`annotate`, :func:`frame_caption`)."""
 
 from __future__ import annotations
 
+import functools
 import math
 import os
+from typing import Any
 
 import numpy as np
 
+from aimem_marl.behaviours import BEHAVIOUR_LABELS, BEHAVIOUR_NAMES
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.physics import RodBearingWorld
 
@@ -99,3 +102,65 @@ class Renderer:
     def close(self) -> None:
         if self.mode == "human":
             self._pygame.display.quit()
+
+
+_CAPTION_BAND = (255, 255, 255, 200)
+_CAPTION_TEXT = (20, 20, 20)
+_CAPTION_SIZE = 18
+
+
+def behaviour_text(action: Any) -> str:
+    """One robot's action as text: ``"A3 forward"`` (Table I) or wheel speeds ``(V_l, V_r)``."""
+    if np.ndim(action) == 0:
+        index = int(action)
+        return f"{BEHAVIOUR_LABELS[index]} {BEHAVIOUR_NAMES[index].replace('_', ' ')}"
+    left, right = (float(v) for v in np.asarray(action).reshape(-1)[:2])
+    return f"wheels ({left:+.2f}, {right:+.2f}) m/s"
+
+
+def frame_caption(
+    title: str,
+    step: int,
+    distance: float,
+    actions: dict[str, Any] | None,
+    outcome: str | None = None,
+) -> list[str]:
+    """The caption lines of one recorded frame: the title (controller and response), the
+    step counter and ``D``, and the behaviour each robot executed to reach this frame
+    (``actions`` is ``None`` on the first frame)."""
+    lines = [title, f"step {step}   D = {distance:.3f} m" + (f"   {outcome}" if outcome else "")]
+    if actions is None:
+        lines.append("start")
+    else:
+        texts = {agent: behaviour_text(action) for agent, action in actions.items()}
+        if len(set(texts.values())) == 1:
+            lines.append(f"both robots: {next(iter(texts.values()))}")
+        else:
+            lines.append(", ".join(f"{agent}: {text}" for agent, text in texts.items()))
+    return lines
+
+
+@functools.cache
+def _caption_font() -> Any:
+    import pygame
+
+    if not pygame.font.get_init():
+        pygame.font.init()
+    return pygame.font.Font(None, _CAPTION_SIZE)
+
+
+def annotate(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """``frame`` (H x W x 3 uint8) with ``lines`` of text on a light band along its top."""
+    import pygame
+
+    font = _caption_font()
+    surface = pygame.surfarray.make_surface(np.ascontiguousarray(np.transpose(frame, (1, 0, 2))))
+    line_height = font.get_linesize()
+    band = pygame.Surface((surface.get_width(), line_height * len(lines) + 6), pygame.SRCALPHA)
+    band.fill(_CAPTION_BAND)
+    surface.blit(band, (0, 0))
+    for index, line in enumerate(lines):
+        surface.blit(font.render(line, True, _CAPTION_TEXT), (6, 3 + index * line_height))
+    return np.ascontiguousarray(
+        np.transpose(pygame.surfarray.array3d(surface), (1, 0, 2)), dtype=np.uint8
+    )

@@ -97,6 +97,9 @@ def count_increases(distances: list[float], tolerance: float = DISTANCE_JITTER) 
     return int(sum(1 for a, b in zip(distances, distances[1:], strict=False) if b > a + tolerance))
 
 
+# Episode outcomes a caption names on the frame where they happen (info key, text).
+_OUTCOMES = (("success", "target reached"), ("rod_dropped", "rod dropped"), ("hazard", "hazard"))
+
 Policy = Callable[[dict[str, np.ndarray], dict[str, dict[str, Any]]], dict[str, Any]]
 
 
@@ -108,16 +111,30 @@ def run_episode(
     record: bool = False,
     on_step: Callable[[dict[str, Any], dict[str, float], dict[str, dict[str, Any]]], None]
     | None = None,
+    title: str | None = None,
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     """Roll one episode of a parallel env with ``policy(observations, infos) -> actions``.
 
     ``on_step(actions, rewards, infos)`` is called after every step (controllers learn there).
-    With ``record`` the env must have ``render_mode="rgb_array"``; the frames are returned.
+    With ``record`` the env must have ``render_mode="rgb_array"``; the frames are returned,
+    captioned with ``title``, the step, ``D`` and the behaviours executed when ``title`` is
+    given (:func:`aimem_marl.render.frame_caption`).
     """
     observations, infos = env.reset(seed=seed, options=options)
     first = infos[env.possible_agents[0]]
     distances = [float(first["distance"])]
-    frames = [env.render()] if record else []
+
+    def frame(info: dict[str, Any], actions: dict[str, Any] | None) -> np.ndarray:
+        image = env.render()
+        if title is None:
+            return image
+        from aimem_marl.render import annotate, frame_caption
+
+        outcome = next((text for key, text in _OUTCOMES if info.get(key)), None)
+        caption = frame_caption(title, int(info["step"]), float(info["distance"]), actions, outcome)
+        return annotate(image, caption)
+
+    frames = [frame(first, None)] if record else []
     total = 0.0
     last = first
     while env.agents:
@@ -129,7 +146,7 @@ def run_episode(
         last = infos[env.possible_agents[0]]
         distances.append(float(last["distance"]))
         if record:
-            frames.append(env.render())
+            frames.append(frame(last, actions))
     result = EpisodeResult(
         success=bool(last["success"]),
         rod_dropped=bool(last["rod_dropped"]),

@@ -11,6 +11,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 import aimem_marl
@@ -45,17 +46,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _episode(env: Any, policy: Any, seed: int, label: str) -> tuple[EpisodeResult, list]:
     bar = tqdm(total=env.config.max_cycles, desc=label, unit="step", leave=False)
     observe = getattr(policy, "observe", None)
+    disagreements: list[int] = []
 
     def on_step(actions: Any, rewards: Any, infos: Any) -> None:
         if observe is not None:
             observe(actions, rewards, infos)
+        values = [np.asarray(a) for a in actions.values()]
+        if any(not np.array_equal(values[0], v) for v in values[1:]):
+            disagreements.append(int(next(iter(infos.values()))["step"]))
         bar.update()
 
     if hasattr(policy, "reset"):
         policy.reset()
-    result, frames = run_episode(env, policy, seed=seed, record=True, on_step=on_step)
+    result, frames = run_episode(env, policy, seed=seed, record=True, on_step=on_step, title=label)
+    result.extra["disagreement_steps"] = disagreements
     bar.close()
     return result, frames
+
+
+def failure_reason(
+    result: EpisodeResult, disagreements: list[int], args: argparse.Namespace, grip_time: float
+) -> str:
+    """Why an episode failed, in one line, with what to try (empty for a success).
+
+    ``disagreements``: the steps on which the robots executed different actions."""
+    if result.success:
+        return ""
+    if result.rod_dropped:
+        recent = [k for k in disagreements if k > result.steps - 5]
+        why = (
+            f"the robots disagreed (different behaviours on step(s) "
+            f"{', '.join(map(str, recent))}), and the rod's joints carried the conflict for "
+            f"longer than grip_time ({grip_time} s)"
+            if recent
+            else f"the rod's joints were over tension_limit for longer than grip_time "
+            f"({grip_time} s)"
+        )
+        line = f"rod dropped at step {result.steps}: {why}"
+        if args.controller == "per-robot" and args.seeding == "independent":
+            line += (
+                "; try --seeding common (both robots' networks from one seed, so they break "
+                "ties alike)"
+            )
+        return line
+    if result.hazard:
+        return f"a robot or the rod's centre entered a hazard at step {result.steps}"
+    return (
+        f"max_cycles ({result.steps} steps) reached {result.final_distance:.3f} m from the "
+        "target; try --max-cycles"
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -74,7 +113,9 @@ def main(args: argparse.Namespace) -> int:
     phases = ("primary", "secondary") if args.controller in ("joint", "per-robot") else ("episode",)
     summary: dict[str, Any] = {"controller": name, "seed": args.seed, "start": args.start}
     for phase in phases:
-        result, frames = _episode(env, policy, args.seed, f"{name} {phase}")
+        title = f"{name} controller" + (f", {phase} response" if phase != "episode" else "")
+        result, frames = _episode(env, policy, args.seed, title)
+        disagreements = result.extra.pop("disagreement_steps")
         gif = write_gif(args.out / f"{name}_{phase}.gif", frames, fps=env.metadata["render_fps"])
         metrics = result.summary()
         line = (
@@ -90,8 +131,17 @@ def main(args: argparse.Namespace) -> int:
                 f" memory_size={policy.memory_size()} "
                 f"decisions(memory/network)={counts['memory']}/{counts['network']}"
             )
-        summary[phase] = {**metrics, "distances": result.distances, "gif": gif.name}
+        reason = failure_reason(result, disagreements, args, env.config.grip_time)
+        summary[phase] = {
+            **metrics,
+            "distances": result.distances,
+            "gif": gif.name,
+            "disagreement_steps": disagreements,
+            "failure": reason or None,
+        }
         print(line)
+        if reason:
+            print(f"  {name} {phase} failed: {reason}")
     env.close()
     summary["config"] = env.config.to_dict()
     path = write_json(args.out / f"{name}_metrics.json", summary)

@@ -94,7 +94,12 @@ def memory_rules(controller: JointTeamController) -> list[PatternPair]:
 
 
 def _episode(
-    env: Any, controller: JointTeamController, seed: int, start: str, record: bool
+    env: Any,
+    controller: JointTeamController,
+    seed: int,
+    start: str,
+    record: bool,
+    title: str | None = None,
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     controller.reset()
     sectors = [0] * len(TARGET_STATUS_NAMES)  # decisions taken with the target in each sector
@@ -104,7 +109,13 @@ def _episode(
         return controller(observations, infos)
 
     result, frames = run_episode(
-        env, policy, seed=seed, options={"start": start}, record=record, on_step=controller.observe
+        env,
+        policy,
+        seed=seed,
+        options={"start": start},
+        record=record,
+        on_step=controller.observe,
+        title=title,
     )
     counts = controller.counts()
     result.extra.update(
@@ -132,9 +143,13 @@ def run_response_pair(
     ``rgb_array``) the two episodes' frames are returned, otherwise empty lists.
     """
     controller = JointTeamController(env, config=config, seed=seed)
-    primary, primary_frames = _episode(env, controller, seed, start, record)
+    primary, primary_frames = _episode(
+        env, controller, seed, start, record, "joint immune controller, primary response"
+    )
     rules = memory_rules(controller)
-    secondary, secondary_frames = _episode(env, controller, seed, start, record)
+    secondary, secondary_frames = _episode(
+        env, controller, seed, start, record, "joint immune controller, secondary response"
+    )
     pair = ResponsePair(seed_index, start, seed, primary, secondary, rules)
     return pair, primary_frames, secondary_frames
 
