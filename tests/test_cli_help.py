@@ -1,0 +1,69 @@
+"""The command line a researcher expects: --version, one-line help, every default shown."""
+
+import argparse
+import importlib
+import re
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+import aimem_marl
+from experiments import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_version_is_single_sourced(capsys):
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"aimem {aimem_marl.__version__}"
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert "version" not in project and "version" in project["dynamic"]
+    citation = (ROOT / "CITATION.cff").read_text()
+    assert re.search(rf"^version: {re.escape(aimem_marl.__version__)}$", citation, re.M)
+    assert "MIT License" in (ROOT / "LICENSE").read_text()
+    assert project["license"]["text"] == "MIT"
+
+
+def test_top_level_help_lists_each_command_with_its_help(capsys):
+    assert cli.main(["--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for name, module in cli.SUBCOMMANDS.items():
+        assert name in text
+        help_text = importlib.import_module(module).HELP
+        assert cli.help_line(module) == help_text
+        assert " ".join(help_text.split()) in text, name
+
+
+def test_unknown_command_exits_2(capsys):
+    assert cli.main(["no-such-command"]) == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", sorted(cli.SUBCOMMANDS))
+def test_every_flag_shows_its_default(name):
+    module = importlib.import_module(cli.SUBCOMMANDS[name])
+    parser = argparse.ArgumentParser(prog=f"aimem {name}", formatter_class=cli.HelpFormatter)
+    module.add_arguments(parser)
+    cli.show_defaults(parser)
+    formatter = parser._get_formatter()
+    for action in parser._actions:
+        if isinstance(action, argparse._HelpAction) or not action.option_strings:
+            continue
+        if action.required:
+            continue
+        text = formatter._expand_help(action) if action.help else ""
+        assert "(default" in text, (name, action.option_strings, text)
+
+
+def test_train_help_shows_the_step_budget():
+    out = subprocess.run(
+        [sys.executable, "-m", "experiments.cli", "train", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    ).stdout
+    assert "(default: 1000000)" in " ".join(out.split())
