@@ -1,16 +1,67 @@
-"""The README's Python examples run as written."""
+"""The README runs as written: each Python block alone in a fresh interpreter, and every shell
+command as it runs after the two set-up commands."""
 
+import importlib.util
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parent.parent / "README.md"
+TEXT = README.read_text()
+PYTHON_BLOCKS = re.findall(r"```python\n(.*?)```", TEXT, flags=re.S)
+BASH_BLOCKS = re.findall(r"```bash\n(.*?)```", TEXT, flags=re.S)
+# Blocks that need an optional extra run only where it is installed.
+EXTRAS = {"benchmarl": "benchmarl", "torchrl": "benchmarl"}
 
 
-def test_readme_python_blocks_run(capsys):
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
-    assert len(blocks) >= 2
-    namespace: dict = {}
-    for block in blocks:
-        exec(compile(block, str(README), "exec"), namespace)
-    printed = capsys.readouterr().out.splitlines()
-    assert printed[0].startswith("primary") and printed[1].startswith("secondary")
+def _needs(block: str) -> list[str]:
+    return [
+        module
+        for module in EXTRAS
+        if re.search(rf"^\s*(from|import) {module}\b", block, flags=re.M)
+    ]
+
+
+@pytest.mark.parametrize("index", range(len(PYTHON_BLOCKS)))
+def test_readme_python_block_runs_alone(index, tmp_path):
+    block = PYTHON_BLOCKS[index]
+    for module in _needs(block):
+        if importlib.util.find_spec(module) is None:
+            pytest.skip(f"README block {index} needs {module}: the '{EXTRAS[module]}' extra")
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
+    run = subprocess.run(
+        [sys.executable, "-c", block],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, f"README block {index} failed:\n{block}\n{run.stderr[-3000:]}"
+    if "JointTeamController" in block:
+        printed = run.stdout.splitlines()
+        assert printed[0].startswith("primary") and printed[1].startswith("secondary")
+
+
+def test_readme_has_the_blocks_the_issue_asks_for():
+    assert len(PYTHON_BLOCKS) >= 4
+    assert any('pettingzoo.make("parallel", "aimem/RodBearing-v0"' in b for b in PYTHON_BLOCKS)
+    assert "pip install -c constraints.txt -e '.[torch,dev]'" in TEXT
+    assert "pip install -c constraints.txt '.[torch]'" in TEXT
+    assert "| 0 | A1, turn left |" in TEXT and "| 3 | A4, backward |" in TEXT
+
+
+def test_readme_shell_commands_run_from_a_fresh_shell():
+    """After ``python3 -m venv .venv`` and the pip install, nothing is on PATH: commands name
+    the venv's executables (or ``make``)."""
+    for block in BASH_BLOCKS:
+        for line in block.replace("\\\n", " ").splitlines():
+            command = line.split("#")[0].strip()
+            if not command:
+                continue
+            first = command.split()[0]
+            assert first in {"make", "python3"} or first.startswith(".venv/bin/"), line
