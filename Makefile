@@ -7,12 +7,12 @@ STAMP := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export PYGAME_HIDE_SUPPORT_PROMPT ?= 1
 
-.PHONY: setup run demo test lint bench
+.PHONY: setup run demo test lint bench wheel-check
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -c constraints.txt -e ".[torch,dev]"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[torch,dev,benchmarl]"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -34,3 +34,21 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/aimem bench env
+
+## The wheel is a real install: build it, install it (not editable) into a fresh venv through
+## the constraints, and run the CLI from outside the source tree.
+WHEEL_DIR := build/wheel-check
+wheel-check: $(STAMP)
+	rm -rf $(WHEEL_DIR) && mkdir -p $(WHEEL_DIR)/dist $(WHEEL_DIR)/run
+	$(BIN)/pip wheel --quiet --no-deps -w $(WHEEL_DIR)/dist .
+	$(PYTHON) -m venv $(WHEEL_DIR)/venv
+	$(WHEEL_DIR)/venv/bin/pip install --quiet -c constraints.txt "$$(ls $(WHEEL_DIR)/dist/aimem_marl-*.whl)[torch]"
+	cd $(WHEEL_DIR)/run && ../venv/bin/python -c "import aimem_marl, controllers, experiments, sys; \
+		assert 'site-packages' in aimem_marl.__file__ and 'site-packages' in experiments.__file__, aimem_marl.__file__; \
+		print('installed', aimem_marl.__version__, 'at', aimem_marl.__file__)"
+	cd $(WHEEL_DIR)/run && ../venv/bin/aimem --version
+	cd $(WHEEL_DIR)/run && ../venv/bin/aimem --help > /dev/null
+	cd $(WHEEL_DIR)/run && ../venv/bin/aimem train --help > /dev/null
+	cd $(WHEEL_DIR)/run && ../venv/bin/aimem demo --controller oracle --max-cycles 60 --out demo
+	test -s $(WHEEL_DIR)/run/demo/oracle_episode.gif
+	cd $(WHEEL_DIR)/run && ../venv/bin/aimem evaluate --controller joint-immune --episodes 2 --out eval --label wheel
