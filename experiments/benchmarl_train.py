@@ -10,8 +10,10 @@ and map onto BenchMARL's (:func:`benchmarl_settings`); the curriculum is
 :class:`aimem_marl.integrations.benchmarl.CurriculumRodBearingEnv`'s: every env copy switches to
 the default world at its first reset after its share of ``--curriculum-steps``.
 
-BenchMARL's own evaluation and loggers are off (the harness evaluates); its experiment folder
-is ``OUT/benchmarl/``.
+Flags with no BenchMARL counterpart (``--value-norm``, ``--feature-norm``, ``--huber-delta``,
+``--log-std-init``, ``--checkpoint-every``) are not used: ``config.json``'s ``benchmarl`` entry
+is what ran. BenchMARL's own evaluation and loggers are off (the harness evaluates); its
+experiment folder is ``OUT/benchmarl/``.
 """
 
 from __future__ import annotations

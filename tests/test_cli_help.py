@@ -67,3 +67,20 @@ def test_train_help_shows_the_step_budget():
         check=True,
     ).stdout
     assert "(default: 1000000)" in " ".join(out.split())
+
+
+def test_benchmarl_trainer_without_the_extra_is_one_clear_line(tmp_path, monkeypatch, capsys):
+    import importlib.util as util
+
+    find_spec = util.find_spec
+    monkeypatch.setattr(
+        util, "find_spec", lambda name, *a: None if name == "benchmarl" else find_spec(name, *a)
+    )
+    argv = ["train", "--trainer", "benchmarl", "--algo", "mappo", "--out", str(tmp_path / "r")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "aimem train: error: --trainer benchmarl: BenchMARL is not installed; "
+        "pip install -c constraints.txt '.[benchmarl]'"
+    )
+    assert not (tmp_path / "r").exists()
