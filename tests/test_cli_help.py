@@ -84,3 +84,14 @@ def test_benchmarl_trainer_without_the_extra_is_one_clear_line(tmp_path, monkeyp
         "pip install -c constraints.txt '.[benchmarl]'"
     )
     assert not (tmp_path / "r").exists()
+
+
+def test_base_package_and_cli_never_import_the_extras():
+    code = (
+        "import sys, aimem_marl, aimem_marl.integrations, experiments.cli;"
+        "from experiments.cli import main;"
+        "main(['--help']);"
+        "bad = [m for m in ('torch', 'torchrl', 'benchmarl') if m in sys.modules];"
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, capture_output=True)

@@ -4,15 +4,13 @@ Needs the ``benchmarl`` extra (``pip install -c constraints.txt '.[benchmarl]'``
 this module without it raises an ``ImportError`` that says so. The base package never imports
 it.
 
->>> from benchmarl.algorithms import MappoConfig
->>> from benchmarl.experiment import Experiment, ExperimentConfig
->>> from benchmarl.models.mlp import MlpConfig
->>> from aimem_marl.integrations.benchmarl import RodBearingTask
->>> task = RodBearingTask.RODBEARING.get_task({"max_cycles": 100})  # RodBearingConfig fields
->>> experiment = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
-...     model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(),
-...     seed=0, config=ExperimentConfig.get_from_yaml())  # doctest: +SKIP
->>> experiment.run()  # doctest: +SKIP
+Use it as any BenchMARL task (the README has a runnable example)::
+
+    from aimem_marl.integrations.benchmarl import RodBearingTask
+
+    task = RodBearingTask.RODBEARING.get_task({"max_cycles": 100})  # RodBearingConfig fields
+    experiment = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), ...)
+    experiment.run()
 
 The task:
 
@@ -42,8 +40,15 @@ to BenchMARL's logs.
 from __future__ import annotations
 
 import copy
+import csv
+import io
+import math
+import os
+import time
 from collections.abc import Callable
 from typing import Any
+
+import numpy as np
 
 try:
     import torch
@@ -57,14 +62,6 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
         "aimem_marl.integrations.benchmarl needs BenchMARL: "
         "pip install -c constraints.txt '.[benchmarl]'"
     ) from error
-
-import csv
-import io
-import math
-import os
-import time
-
-import numpy as np
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.io import atomic_write_bytes
