@@ -24,7 +24,7 @@ def test_version_is_single_sourced(capsys):
     citation = (ROOT / "CITATION.cff").read_text()
     assert re.search(rf"^version: {re.escape(aimem_marl.__version__)}$", citation, re.M)
     assert "MIT License" in (ROOT / "LICENSE").read_text()
-    assert project["license"]["text"] == "MIT"
+    assert project["license"] == "MIT" and project["license-files"] == ["LICENSE"]
 
 
 def test_top_level_help_lists_each_command_with_its_help(capsys):
