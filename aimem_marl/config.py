@@ -14,6 +14,15 @@ from typing import Any
 
 START_CHOICES: tuple[str, ...] = ("N", "E", "S", "W", "cardinal", "random")
 ACTION_TYPES: tuple[str, ...] = ("discrete", "continuous")
+# Half-thickness (segment radius) of the arena walls and of the rod, metres (physics.py).
+WALL_RADIUS = 0.05
+ROD_RADIUS = 0.02
+# pymunk detects contacts at the end of each substep only: a body that moves further in one
+# substep than this share of (its own radius + the half-thickness of what it hits) could come
+# out on the far side (tunnelling). Half leaves room for the solver's push-out.
+TUNNEL_SAFETY = 0.5
+# More physics substeps per control step than this only cost time (10 is the default).
+MAX_SUBSTEPS = 1000
 
 
 def _require(condition: bool, name: str, expected: str, value: Any) -> None:
@@ -152,6 +161,9 @@ class RodBearingConfig:
                 "an integer >= 1",
                 value,
             )
+        _require(
+            self.substeps <= MAX_SUBSTEPS, "substeps", f"an integer <= {MAX_SUBSTEPS}", self.substeps
+        )
         _require(self.start in START_CHOICES, "start", f"one of {START_CHOICES}", self.start)
         _require(
             self.action_type in ACTION_TYPES,
@@ -190,10 +202,11 @@ class RodBearingConfig:
         )
         reach = self.start_distance + self.rod_length / 2 + self.robot_radius
         _require(
-            max(abs(self.target[0]), abs(self.target[1])) + reach < half,
+            max(abs(self.target[0]), abs(self.target[1])) + reach < half - WALL_RADIUS,
             "start_distance",
-            f"a value that keeps the cardinal starts inside the arena "
-            f"(max |target| + start_distance + rod_length/2 + robot_radius < {half})",
+            f"a value that keeps the cardinal starts inside the arena's walls "
+            f"(max |target| + start_distance + rod_length/2 + robot_radius < "
+            f"arena_size/2 - {WALL_RADIUS})",
             self.start_distance,
         )
         _require(
@@ -205,6 +218,45 @@ class RodBearingConfig:
             "a tuple of (x, y, width>0, height>0) tuples",
             self.obstacles,
         )
+        self._check_tunnelling()
+
+    def _check_tunnelling(self) -> None:
+        """Rule out a physics step long enough for a body to pass through a wall or obstacle.
+
+        A robot's centre moves at most ``max_wheel_speed`` (eq. 2's ``v``), so at most
+        ``max_wheel_speed * control_dt / substeps`` per substep. That must stay within
+        :data:`TUNNEL_SAFETY` of the robot's radius plus the wall's half-thickness, and of
+        the rod's radius plus half the thinnest obstacle's side (the rod sweeps between the
+        robots, which hold its ends, so the walls stop it whenever they stop the robots).
+        """
+        step = self.max_wheel_speed * self.substep_dt
+        limits = [
+            (
+                self.robot_radius + WALL_RADIUS,
+                f"(robot_radius + wall thickness) = ({self.robot_radius} + {WALL_RADIUS})",
+            )
+        ]
+        if self.obstacles:
+            thinnest = min(min(w, h) for _, _, w, h in self.obstacles) / 2.0
+            limits.append(
+                (
+                    ROD_RADIUS + thinnest,
+                    f"(rod radius + half the thinnest obstacle) = ({ROD_RADIUS} + {thinnest:g})",
+                )
+            )
+        for size, what in limits:
+            allowed = TUNNEL_SAFETY * size
+            if step > allowed:
+                needed = math.ceil(self.max_wheel_speed * self.control_dt / allowed)
+                _require(
+                    False,
+                    "substeps",
+                    f"a physics step that cannot tunnel: a robot moves up to max_wheel_speed * "
+                    f"control_dt / substeps = {step:.4g} m per substep, more than "
+                    f"{TUNNEL_SAFETY} x {what} = {allowed:.4g} m; use substeps >= {needed} "
+                    f"(or a shorter control_dt, a lower max_wheel_speed)",
+                    self.substeps,
+                )
 
     @property
     def substep_dt(self) -> float:
@@ -217,11 +269,11 @@ class RodBearingConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> RodBearingConfig:
-        """Build from keyword arguments, naming any unknown one; lists become tuples."""
+        """Build from keyword arguments, naming any unknown one (ValueError); lists become tuples."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:
-            raise TypeError(
+            raise ValueError(
                 f"RodBearingConfig: unknown argument(s) {unknown}; known: {sorted(known)}"
             )
         converted: dict[str, Any] = {}

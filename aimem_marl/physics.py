@@ -28,7 +28,7 @@ import math
 import pymunk
 
 from aimem_marl import kinematics
-from aimem_marl.config import RodBearingConfig
+from aimem_marl.config import ROD_RADIUS, WALL_RADIUS, RodBearingConfig
 
 # A rise of the team's distance D below this (metres) is physics jitter, not a step away
 # from the target: a turn in place moves the rod's centre by ~1e-4 m.
@@ -37,6 +37,21 @@ DISTANCE_JITTER = 1e-3
 _TEAM_GROUP = 1
 # Below this |omega| a wheel command is driven as a straight line (eq. 3's R -> infinity).
 _STRAIGHT_OMEGA = 1e-9
+
+
+def rod_ends(
+    x: float, y: float, heading: float, rod_length: float
+) -> list[tuple[float, float]]:
+    """Where the robots stand for a team placed at ``(x, y)`` facing ``heading``.
+
+    ``robot_0`` holds the rod's end on the team's left, ``robot_1`` on its right.
+    """
+    half = rod_length / 2.0
+    left = heading + math.pi / 2.0
+    return [
+        (x + half * math.cos(left), y + half * math.sin(left)),
+        (x - half * math.cos(left), y - half * math.sin(left)),
+    ]
 
 
 class RodBearingWorld:
@@ -72,7 +87,7 @@ class RodBearingWorld:
         corners = [(-half, -half), (half, -half), (half, half), (-half, half)]
         static = self.space.static_body
         for i in range(4):
-            wall = pymunk.Segment(static, corners[i], corners[(i + 1) % 4], 0.05)
+            wall = pymunk.Segment(static, corners[i], corners[(i + 1) % 4], WALL_RADIUS)
             wall.friction = 0.5
             wall.elasticity = 0.0
             self.space.add(wall)
@@ -110,9 +125,9 @@ class RodBearingWorld:
     def _build_rod(self) -> pymunk.Body:
         cfg = self.config
         half = cfg.rod_length / 2.0
-        moment = pymunk.moment_for_segment(cfg.rod_mass, (-half, 0.0), (half, 0.0), 0.02)
+        moment = pymunk.moment_for_segment(cfg.rod_mass, (-half, 0.0), (half, 0.0), ROD_RADIUS)
         rod = pymunk.Body(cfg.rod_mass, moment)
-        shape = pymunk.Segment(rod, (-half, 0.0), (half, 0.0), 0.02)
+        shape = pymunk.Segment(rod, (-half, 0.0), (half, 0.0), ROD_RADIUS)
         shape.friction = 0.3
         shape.filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
         self.space.add(rod, shape)
@@ -127,10 +142,7 @@ class RodBearingWorld:
         """
         half = self.config.rod_length / 2.0
         left = heading + math.pi / 2.0
-        ends = [
-            (x + half * math.cos(left), y + half * math.sin(left)),
-            (x - half * math.cos(left), y - half * math.sin(left)),
-        ]
+        ends = rod_ends(x, y, heading, self.config.rod_length)
         for body, control, end in zip(self.robots, self.controls, ends, strict=True):
             body.position = end
             body.angle = heading

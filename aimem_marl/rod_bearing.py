@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import gymnasium
@@ -13,8 +14,8 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from aimem_marl import encoding
 from aimem_marl.behaviours import N_BEHAVIOURS, behaviour_wheel_speeds
-from aimem_marl.config import RodBearingConfig
-from aimem_marl.physics import RodBearingWorld
+from aimem_marl.config import WALL_RADIUS, RodBearingConfig
+from aimem_marl.physics import RodBearingWorld, rod_ends
 
 AGENTS: tuple[str, ...] = ("robot_0", "robot_1")
 
@@ -59,6 +60,22 @@ STATE_DIM = len(STATE_FIELDS)
 TENSION_OBS_CAP = 2.0
 # ``infos[agent]["start"]`` is an index into this table (infos hold numbers only).
 START_NAMES: tuple[str, ...] = ("N", "E", "S", "W", "random", "pose")
+# ``start="random"`` draws at most this many positions before it names what blocks them.
+MAX_START_TRIES = 1000
+# With this environment variable set to 1 (the test suite sets it), every step checks the
+# physics' invariants (:meth:`RodBearingEnv._check_invariants`).
+DEBUG_ENV_VAR = "AIMEM_DEBUG"
+
+
+class PhysicsInvariantError(RuntimeError):
+    """The physics broke an invariant (a body outside the arena, a position not finite)."""
+
+
+def debug_checks() -> bool:
+    """Whether :data:`DEBUG_ENV_VAR` asks for the per-step invariant checks."""
+    return os.environ.get(DEBUG_ENV_VAR, "").strip().lower() in ("1", "true", "yes", "on")
+
+
 # The keys of ``infos[agent]``, at reset and at every step, in order. Every value is a Python
 # number or bool, or (the antigens) a read-only int8 array of shape (8,).
 INFO_FIELDS: tuple[str, ...] = (
@@ -287,6 +304,8 @@ class RodBearingEnv(ParallelEnv):
         self._start_name = ""
         self._trail: list[tuple[float, float]] = []
         self._last_outcome = {"success": False, "rod_dropped": False, "hazard": False}
+        self._debug = debug_checks()
+        self._check_fixed_starts()
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -306,8 +325,10 @@ class RodBearingEnv(ParallelEnv):
         """
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
-        self.world = RodBearingWorld(self.config)
+        # The start is chosen (and checked) before the old world is replaced: a refused
+        # start leaves the env as it was.
         x, y, heading, name = self._start_pose(options or {})
+        self.world = RodBearingWorld(self.config)
         self.world.place_team(x, y, heading)
         self.agents = list(self.possible_agents)
         self._steps = 0
@@ -323,42 +344,122 @@ class RodBearingEnv(ParallelEnv):
         return observations, infos
 
     def _start_pose(self, options: dict[str, Any]) -> tuple[float, float, float, str]:
+        """``(x, y, heading, start name)`` of the episode's start; a blocked one raises.
+
+        A start is blocked when a robot would stand outside the arena (or in its walls), or
+        the team would begin inside a hazard or overlapping an obstacle
+        (:meth:`_start_blocker`): the episode would end, or tunnel, at its first step.
+        """
         cfg = self.config
         if "pose" in options:
-            pose = tuple(float(v) for v in options["pose"])
+            try:
+                pose = tuple(float(v) for v in options["pose"])
+            except (TypeError, ValueError):
+                pose = ()
             if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
                 raise ValueError(
                     f"options['pose']: expected (x, y, heading), got {options['pose']!r}"
                 )
+            blocker = self._start_blocker(*pose)
+            if blocker is not None:
+                raise ValueError(f"options['pose'] {options['pose']!r}: {blocker}")
             return pose[0], pose[1], pose[2], "pose"
         start = options.get("start", cfg.start)
         if start not in ("N", "E", "S", "W", "cardinal", "random"):
             raise ValueError(
                 f"options['start']: expected one of N, E, S, W, cardinal, random; got {start!r}"
             )
-        tx, ty = cfg.target
         if start == "cardinal":
             start = ("N", "E", "S", "W")[int(self.np_random.integers(4))]
         if start == "random":
-            half = cfg.arena_size / 2.0
-            margin = cfg.rod_length / 2.0 + cfg.robot_radius + 0.1
-            while True:
-                x = float(self.np_random.uniform(-half + margin, half - margin))
-                y = float(self.np_random.uniform(-half + margin, half - margin))
-                if math.hypot(x - tx, y - ty) >= cfg.start_distance and self._clear_of_hazards(
-                    x, y
-                ):
-                    break
-            heading = float(self.np_random.uniform(-math.pi, math.pi))
-            return x, y, heading, "random"
-        direction = encoding.CARDINAL_HEADINGS[start]
-        x = tx + cfg.start_distance * math.cos(direction)
-        y = ty + cfg.start_distance * math.sin(direction)
-        return x, y, encoding.wrap_angle(direction + math.pi / 2.0), start
+            return self._random_pose()
+        x, y, heading = self._cardinal_pose(start)
+        blocker = self._start_blocker(x, y, heading)
+        if blocker is not None:
+            raise ValueError(f"start {start!r}: {blocker}")
+        return x, y, heading, start
 
-    def _clear_of_hazards(self, x: float, y: float) -> bool:
+    def _cardinal_pose(self, start: str) -> tuple[float, float, float]:
+        cfg = self.config
+        direction = encoding.CARDINAL_HEADINGS[start]
+        x = cfg.target[0] + cfg.start_distance * math.cos(direction)
+        y = cfg.target[1] + cfg.start_distance * math.sin(direction)
+        return x, y, encoding.wrap_angle(direction + math.pi / 2.0)
+
+    def _random_pose(self) -> tuple[float, float, float, str]:
+        """A uniform clear position and heading; gives up after :data:`MAX_START_TRIES`."""
+        cfg = self.config
+        tx, ty = cfg.target
+        half = cfg.arena_size / 2.0
+        margin = cfg.rod_length / 2.0 + cfg.robot_radius + 0.1
+        rejected: dict[str, int] = {}
+        for _ in range(MAX_START_TRIES):
+            x = float(self.np_random.uniform(-half + margin, half - margin))
+            y = float(self.np_random.uniform(-half + margin, half - margin))
+            if math.hypot(x - tx, y - ty) < cfg.start_distance:
+                reason = f"start_distance={cfg.start_distance} (from target {cfg.target})"
+            else:
+                hazard = self._hazard_near(x, y)
+                if hazard is None:
+                    heading = float(self.np_random.uniform(-math.pi, math.pi))
+                    blocker = self._start_blocker(x, y, heading) if cfg.obstacles else None
+                    if blocker is None:
+                        return x, y, heading, "random"
+                    reason = blocker.split(":")[0]
+                else:
+                    reason = f"hazards[{hazard}]={cfg.hazards[hazard]}"
+            rejected[reason] = rejected.get(reason, 0) + 1
+        worst = sorted(rejected.items(), key=lambda item: -item[1])
+        detail = ", ".join(f"{reason} in {count}" for reason, count in worst[:3])
+        raise ValueError(
+            f"start='random': no clear start in {MAX_START_TRIES} tries in an arena of size "
+            f"{cfg.arena_size}; blocked by {detail}"
+        )
+
+    def _hazard_near(self, x: float, y: float) -> int | None:
+        """The first hazard within reach of a team centred at ``(x, y)``, whatever its heading."""
         reach = self.config.rod_length / 2.0 + self.config.robot_radius
-        return all(math.hypot(x - hx, y - hy) > r + reach for hx, hy, r in self.config.hazards)
+        for index, (hx, hy, r) in enumerate(self.config.hazards):
+            if math.hypot(x - hx, y - hy) <= r + reach:
+                return index
+        return None
+
+    def _start_blocker(self, x: float, y: float, heading: float) -> str | None:
+        """Why the team cannot start at ``(x, y, heading)``, naming the config; None if it can."""
+        cfg = self.config
+        radius = cfg.robot_radius
+        inner = cfg.arena_size / 2.0 - WALL_RADIUS - radius
+        ends = rod_ends(x, y, heading, cfg.rod_length)
+        for i, (ex, ey) in enumerate(ends):
+            if abs(ex) > inner or abs(ey) > inner:
+                return (
+                    f"{AGENTS[i]} at ({ex:.3f}, {ey:.3f}) would be outside the arena "
+                    f"(|x|, |y| <= {inner:.3f} for arena_size {cfg.arena_size}, robot_radius "
+                    f"{radius})"
+                )
+        for k, (hx, hy, r) in enumerate(cfg.hazards):
+            inside = math.hypot(x - hx, y - hy) < r or any(
+                math.hypot(ex - hx, ey - hy) < r + radius for ex, ey in ends
+            )
+            if inside:
+                return f"hazards[{k}]={cfg.hazards[k]}: the team would start inside it"
+        for k, (ox, oy, w, h) in enumerate(cfg.obstacles):
+            box = (ox - w / 2.0, oy - h / 2.0, ox + w / 2.0, oy + h / 2.0)
+            touches = any(_point_box_distance(ex, ey, box) < radius for ex, ey in ends)
+            if touches or _segment_crosses_box(ends[0], ends[1], box):
+                return f"obstacles[{k}]={cfg.obstacles[k]}: the team would start overlapping it"
+        return None
+
+    def _check_fixed_starts(self) -> None:
+        """Refuse, at construction, a config whose own N/E/S/W start is blocked."""
+        start = self.config.start
+        names = ("N", "E", "S", "W") if start == "cardinal" else (start,)
+        for name in names:
+            if name == "random":
+                continue
+            blocker = self._start_blocker(*self._cardinal_pose(name))
+            if blocker is not None:
+                raise ValueError(f"RodBearingConfig.start={start!r}: the {name} start: {blocker}")
 
     # -------------------------------------------------------------------- step
     def step(
@@ -379,6 +480,8 @@ class RodBearingEnv(ParallelEnv):
         px, py = self._trail[-1]
         dropped = world.drive(wheel_speeds)
         self._steps += 1
+        if self._debug:
+            self._check_invariants()
 
         cfg = self.config
         cx, cy = self._rod_centre()
@@ -405,6 +508,22 @@ class RodBearingEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def _check_invariants(self) -> None:
+        """Debug mode (:data:`DEBUG_ENV_VAR`): a body outside the arena or a position that is
+        not finite is an error, never an observation clipped to the bounds."""
+        assert self.world is not None
+        half = self.config.arena_size / 2.0
+        names = (*AGENTS, "rod")
+        for name, body in zip(names, (*self.world.robots, self.world.rod), strict=True):
+            x, y = body.position
+            if not (math.isfinite(x) and math.isfinite(y) and abs(x) <= half and abs(y) <= half):
+                cfg = self.config
+                raise PhysicsInvariantError(
+                    f"step {self._steps}: {name} at ({x:.3f}, {y:.3f}) is outside the arena "
+                    f"(|x|, |y| <= {half}); the physics step (control_dt={cfg.control_dt}, "
+                    f"substeps={cfg.substeps}) let it through a wall"
+                )
 
     def _wheel_speeds(self, actions: dict[str, Any]) -> list[tuple[float, float]]:
         if not isinstance(actions, dict):
@@ -612,6 +731,34 @@ class RodBearingEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _point_box_distance(x: float, y: float, box: tuple[float, float, float, float]) -> float:
+    """Distance from a point to an axis-aligned box ``(x0, y0, x1, y1)`` (0 inside it)."""
+    x0, y0, x1, y1 = box
+    return math.hypot(max(x0 - x, 0.0, x - x1), max(y0 - y, 0.0, y - y1))
+
+
+def _segment_crosses_box(
+    a: tuple[float, float], b: tuple[float, float], box: tuple[float, float, float, float]
+) -> bool:
+    """Whether segment ``a``-``b`` meets the axis-aligned box (Liang-Barsky clipping)."""
+    x0, y0, x1, y1 = box
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    low, high = 0.0, 1.0
+    for p, q in ((-dx, a[0] - x0), (dx, x1 - a[0]), (-dy, a[1] - y0), (dy, y1 - a[1])):
+        if p == 0.0:
+            if q < 0.0:
+                return False
+            continue
+        t = q / p
+        if p < 0.0:
+            low = max(low, t)
+        else:
+            high = min(high, t)
+        if low > high:
+            return False
+    return True
 
 
 def _as_discrete(agent: str, action: Any) -> int:

@@ -45,6 +45,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from aimem_marl.behaviours import N_BEHAVIOURS
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM, RodBearingEnv
 
@@ -58,6 +59,30 @@ INFO_FIELDS: tuple[str, ...] = (
     "step",
 )
 _BOOL_FIELDS = frozenset({"success", "rod_dropped", "hazard"})
+
+
+def validate_actions(actions: np.ndarray, discrete: bool, max_wheel_speed: float) -> None:
+    """Check every world's actions before any world steps: a bad one raises naming it.
+
+    ``actions`` has the batch's shape, ``(N, A)`` behaviours or ``(N, A, 2)`` wheel speeds;
+    the rules are the single env's (behaviours 0..3; finite speeds within
+    ``max_wheel_speed``), so a batch that passes here steps without an error in any world.
+    """
+    if discrete:
+        bad = (actions < 0) | (actions >= N_BEHAVIOURS)
+        expected = f"a behaviour in 0..{N_BEHAVIOURS - 1}"
+    else:
+        values = actions.astype(np.float64, copy=False)
+        limit = max_wheel_speed * (1 + 1e-6)
+        with np.errstate(invalid="ignore"):
+            bad = (~np.isfinite(values) | (np.abs(values) > limit)).any(axis=-1)
+        expected = f"finite wheel speeds in [-{max_wheel_speed}, {max_wheel_speed}]"
+    if bad.any():
+        world, agent = (int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"RodBearingVecEnv.step: actions[{world}, {agent}] ({AGENTS[agent]} of world "
+            f"{world}): expected {expected}, got {actions[world, agent]!r}; no world was stepped"
+        )
 
 
 class RodBearingVecEnv:
@@ -140,6 +165,8 @@ class RodBearingVecEnv:
         if not self._started:
             raise RuntimeError("RodBearingVecEnv.step() called before reset()")
         actions = self._check_actions(actions)
+        # Every world's action is checked before any world steps (nothing half-done).
+        validate_actions(actions, self.discrete, self.config.max_wheel_speed)
         n, a = self.num_envs, self.n_agents
         observations = np.empty((n, a, self.obs_dim), dtype=np.float32)
         rewards = np.empty((n, a), dtype=np.float64)

@@ -319,7 +319,7 @@ def test_bad_config_fields_raise_naming_the_field(field, value):
 
 
 def test_unknown_keyword_is_named():
-    with pytest.raises(TypeError, match="max_cycle"):
+    with pytest.raises(ValueError, match="max_cycle"):
         aimem_marl.parallel_env(max_cycle=3)
 
 
