@@ -38,7 +38,7 @@ import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import BinaryIO, Literal
 
 import numpy as np
 
@@ -55,6 +55,9 @@ TIE_POLICIES: tuple[str, ...] = ("high", "low")
 
 FILE_FORMAT = "aimem_marl.hetero_associative_memory"
 FILE_VERSION = 1
+# The most bytes any one array of a memory file may declare: far above a real memory (W is
+# n_inputs x n_behaviours, X at most one row per antigen), far below a memory bomb.
+MAX_FILE_ARRAY_BYTES = 16 * 2**20
 
 
 @dataclass(frozen=True)
@@ -411,15 +414,64 @@ class HeteroAssociativeMemory:
             self.memorize(x, behaviour)
 
 
+def _read_npz_arrays(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
+    """The arrays ``names`` of an ``.npz`` file (those present), read without pickle.
+
+    Only these members are decompressed; each one's ``.npy`` header is read first and a
+    declared size above :data:`MAX_FILE_ARRAY_BYTES` is refused before anything is allocated.
+    """
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = {info.filename: info for info in archive.infolist()}
+            for name in names:
+                info = members.get(f"{name}.npy")
+                if info is None:
+                    continue
+                if info.file_size > MAX_FILE_ARRAY_BYTES + 4096:
+                    raise ValueError(
+                        f"array {name!r} declares {info.file_size} bytes, more than the "
+                        f"{MAX_FILE_ARRAY_BYTES} a memory file may hold"
+                    )
+                with archive.open(info) as handle:
+                    arrays[name] = _read_npy(handle, name)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile) as error:
+        raise ValueError(f"{path}: not a readable memory file ({error})") from error
+    return arrays
+
+
+def _read_npy(handle: BinaryIO, name: str) -> np.ndarray:
+    """One ``.npy`` stream: header checked (no objects, bounded size), then exactly its data."""
+    version = np.lib.format.read_magic(handle)
+    if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(handle)
+    elif version in ((2, 0), (3, 0)):
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(handle)
+    else:
+        raise ValueError(f"array {name!r}: unknown .npy version {version}")
+    if dtype.hasobject:
+        raise ValueError(f"array {name!r}: object arrays are refused")
+    count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+    size = count * dtype.itemsize
+    if size > MAX_FILE_ARRAY_BYTES:
+        raise ValueError(
+            f"array {name!r} declares shape {shape} of {dtype} ({size} bytes), more than the "
+            f"{MAX_FILE_ARRAY_BYTES} a memory file may hold"
+        )
+    data = handle.read(size)
+    if len(data) != size:
+        raise ValueError(f"array {name!r} is truncated ({len(data)} of {size} bytes)")
+    array = np.frombuffer(data, dtype=dtype, count=count).copy()
+    return array.reshape(shape, order="F" if fortran else "C")
+
+
 def _read_memory_file(path: Path) -> tuple[MemoryConfig, list[tuple[np.ndarray, int]]]:
     """Read and fully validate a memory file; raise ValueError naming it on any problem."""
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such memory file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
-        raise ValueError(f"{path}: not a readable memory file ({error})") from error
+    names = ["format", "version", "X", "Y", "W"]
+    names += [f"config.{field.name}" for field in dataclasses.fields(MemoryConfig)]
+    arrays = _read_npz_arrays(path, names)
 
     def need(name: str) -> np.ndarray:
         if name not in arrays:

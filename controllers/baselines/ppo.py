@@ -75,6 +75,9 @@ from aimem_marl.vector import RodBearingVecEnv
 
 ALGOS: tuple[str, ...] = ("mappo", "ippo")
 CHECKPOINT_FORMAT = "aimem-ppo-v1"
+TRAIN_STATE_FORMAT = "aimem-ppo-train-state-v1"
+# Where a run folder keeps its training state (``--resume``), beside the policy checkpoints.
+TRAIN_STATE_FILE = "checkpoints/train_state.pt"
 CURVE_FIELDS: tuple[str, ...] = (
     "iteration",
     "phase",
@@ -438,6 +441,11 @@ def save_checkpoint(
         "critic": nets.critic.state_dict(),
         "value_norm": nets.value_norm.state_dict(),
     }
+    return _atomic_torch_save(payload, path)
+
+
+def _atomic_torch_save(payload: dict[str, Any], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
@@ -450,17 +458,86 @@ def save_checkpoint(
     return path
 
 
+def _torch_load(path: Path, what: str) -> dict[str, Any]:
+    """A torch file as a dict, without pickle; a missing, empty or damaged file raises one line."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such {what}")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: not a {what}: the file is empty")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many kinds for a damaged zip or pickle
+        detail = str(error).strip().splitlines()[0] if str(error).strip() else ""
+        raise ValueError(
+            f"{path}: not a readable {what} ({type(error).__name__}: {detail[:200]})"
+        ) from error
+    if not isinstance(payload, dict):
+        raise ValueError(f"{path}: not a {what}: it holds a {type(payload).__name__}")
+    return payload
+
+
+def _require_keys(payload: dict[str, Any], keys: tuple[str, ...], path: Path, what: str) -> None:
+    missing = [key for key in keys if key not in payload]
+    if missing:
+        raise ValueError(f"{path}: {what} lacks {', '.join(repr(k) for k in missing)}")
+
+
+def _load_module_state(module: nn.Module, state: Any, path: Path, name: str) -> None:
+    """Load ``state`` into ``module`` after checking every key, shape and value (one line)."""
+    expected = module.state_dict()
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: {name} is a {type(state).__name__}, expected a state_dict")
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise ValueError(
+            f"{path}: {name} does not fit these networks (missing {missing}, unexpected "
+            f"{unexpected})"
+        )
+    for key, tensor in expected.items():
+        value = state[key]
+        if not isinstance(value, torch.Tensor):
+            raise ValueError(f"{path}: {name}.{key} is a {type(value).__name__}, not a tensor")
+        if value.shape != tensor.shape:
+            raise ValueError(
+                f"{path}: {name}.{key} has shape {tuple(value.shape)}, expected "
+                f"{tuple(tensor.shape)}"
+            )
+        if value.is_floating_point() and not torch.isfinite(value).all():
+            raise ValueError(f"{path}: {name}.{key} holds NaN or infinite values")
+    module.load_state_dict(state)
+
+
+def _args_from(payload: dict[str, Any], path: Path) -> Args:
+    if not isinstance(payload.get("args"), dict):
+        raise ValueError(f"{path}: 'args' is not a dict of training arguments")
+    try:
+        return Args.from_dict(payload["args"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{path}: invalid training arguments: {error}") from error
+
+
 def load_checkpoint(path: str | os.PathLike[str]) -> tuple[Args, Networks, int]:
-    """``(args, networks, env_steps)`` of a checkpoint written by :func:`save_checkpoint`."""
-    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+    """``(args, networks, env_steps)`` of a checkpoint written by :func:`save_checkpoint`.
+
+    Read with ``weights_only=True``; a file that is empty, truncated or not a checkpoint, that
+    lacks a key, holds a tensor of the wrong shape or a weight that is NaN raises a
+    ValueError of one line naming the file and the problem.
+    """
+    path = Path(path)
+    payload = _torch_load(path, "checkpoint")
+    if payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an {CHECKPOINT_FORMAT} checkpoint")
-    args = Args.from_dict(payload["args"])
+    _require_keys(payload, ("args", "env_steps", "actor", "critic", "value_norm"), path, "it")
+    args = _args_from(payload, path)
     nets = build_networks(args)
-    nets.actor.load_state_dict(payload["actor"])
-    nets.critic.load_state_dict(payload["critic"])
-    nets.value_norm.load_state_dict(payload["value_norm"])
-    return args, nets, int(payload["env_steps"])
+    _load_module_state(nets.actor, payload["actor"], path, "actor")
+    _load_module_state(nets.critic, payload["critic"], path, "critic")
+    _load_module_state(nets.value_norm, payload["value_norm"], path, "value_norm")
+    steps = payload["env_steps"]
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"{path}: env_steps is {steps!r}, expected an integer >= 0")
+    return args, nets, steps
 
 
 class PPOController:
@@ -518,6 +595,79 @@ class TrainResult:
     wall_time_s: float
     frames_per_s: float
     checkpoint: Path | None
+    interrupted: bool = False
+    """True when ``stop()`` ended the run early (its state is in ``state_path``)."""
+    state_path: Path | None = None
+
+
+# ============================================================ RESUMING A RUN
+@dataclass
+class TrainingState:
+    """Everything that continues a run from an iteration boundary as if it had never stopped.
+
+    Networks, optimisers, the value normaliser, torch's random state and the curve so far,
+    plus the worlds: pymunk spaces cannot be snapshotted exactly (NOTES.md §3), so the
+    worlds of the current phase are rebuilt from their seeds and ``actions`` (every action
+    sent to them in this phase, time first) is replayed through them; the replay is checked
+    against the saved inputs of the next rollout (``actor_in``, ``critic_in``).
+    """
+
+    args: Args
+    iteration: int
+    env_steps: int
+    phase: int
+    wall_time_s: float
+    curve: list[dict[str, Any]]
+    networks: dict[str, Any]
+    optimizers: dict[str, Any]
+    torch_rng: torch.Tensor
+    actions: torch.Tensor
+    actor_in: torch.Tensor
+    critic_in: torch.Tensor
+    value: torch.Tensor
+
+
+def save_training_state(path: str | os.PathLike[str], state: TrainingState) -> Path:
+    """Write a :class:`TrainingState` atomically (plain values and tensors: no pickle)."""
+    payload = {
+        "format": TRAIN_STATE_FORMAT,
+        **{f.name: getattr(state, f.name) for f in fields(TrainingState)},
+    }
+    payload["args"] = state.args.to_dict()
+    return _atomic_torch_save(payload, Path(path))
+
+
+def load_training_state(path: str | os.PathLike[str]) -> TrainingState:
+    """A :class:`TrainingState` from :func:`save_training_state`'s file; a bad one raises."""
+    path = Path(path)
+    payload = _torch_load(path, "training state")
+    if payload.get("format") != TRAIN_STATE_FORMAT:
+        raise ValueError(f"{path}: not an {TRAIN_STATE_FORMAT} file")
+    names = tuple(f.name for f in fields(TrainingState))
+    _require_keys(payload, names, path, "the training state")
+    args = _args_from(payload, path)
+    for name in ("iteration", "env_steps", "phase"):
+        value = payload[name]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{path}: {name} is {value!r}, expected an integer >= 0")
+    if payload["iteration"] > args.iterations:
+        raise ValueError(f"{path}: iteration {payload['iteration']} > {args.iterations}")
+    for name in ("torch_rng", "actions", "actor_in", "critic_in", "value"):
+        if not isinstance(payload[name], torch.Tensor):
+            raise ValueError(f"{path}: {name} is not a tensor")
+    n, a = args.num_envs, len(AGENTS)
+    if payload["actor_in"].shape != (n, a, OBS_DIM + a):
+        raise ValueError(f"{path}: actor_in has shape {tuple(payload['actor_in'].shape)}")
+    if payload["value"].shape != (n, a):
+        raise ValueError(f"{path}: value has shape {tuple(payload['value'].shape)}")
+    if payload["actions"].ndim < 3 or tuple(payload["actions"].shape[1:3]) != (n, a):
+        raise ValueError(f"{path}: actions has shape {tuple(payload['actions'].shape)}")
+    if not isinstance(payload["curve"], list) or len(payload["curve"]) != payload["iteration"]:
+        raise ValueError(f"{path}: the curve does not have one row per iteration done")
+    for name in ("networks", "optimizers"):
+        if not isinstance(payload[name], dict):
+            raise ValueError(f"{path}: {name} is not a dict")
+    return TrainingState(**{**{k: payload[k] for k in names}, "args": args})
 
 
 def write_curve(path: str | os.PathLike[str], rows: list[dict[str, Any]]) -> Path:
@@ -538,12 +688,23 @@ def train(
     out_dir: str | os.PathLike[str] | None = None,
     progress: bool = True,
     on_log: Callable[[dict[str, Any]], None] | None = None,
+    resume: TrainingState | None = None,
+    stop: Callable[[], bool] | None = None,
+    checkpoint_minutes: float = 5.0,
 ) -> TrainResult:
     """Train ``args.algo``; with ``out_dir``, write ``curve.csv`` and ``checkpoints/*.pt`` there.
 
     ``on_log(row)`` is called after every iteration with that iteration's curve row
     (:data:`CURVE_FIELDS`). Same ``args`` (seed included), same curve, wall time aside.
+
+    With ``out_dir``, the training state (:class:`TrainingState`) is written to
+    :data:`TRAIN_STATE_FILE` every ``checkpoint_minutes`` (0: every iteration), at the end,
+    and when ``stop()`` (asked after every iteration) returns True, which also ends the run
+    (``interrupted``). ``resume`` continues from such a state: the run then ends with the
+    same weights and curve as one that never stopped.
     """
+    if resume is not None and resume.args != args:
+        raise ValueError("train(resume=...): the state was saved by a run with other arguments")
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
     # Argument checks in every distribution call cost ~10% of the rollout; inputs are ours.
@@ -583,28 +744,88 @@ def train(
         return world, first, (world.state() if mappo else None)
 
     phase = 0 if args.curriculum_steps > 0 else 1
+    curve: list[dict[str, Any]] = []
+    env_steps = 0
+    done_iterations = 0
+    elapsed = 0.0
+    # Every action sent to the worlds of the current phase (what a resume replays).
+    sent: list[np.ndarray] = []
+    if resume is not None:
+        phase, env_steps, done_iterations = resume.phase, resume.env_steps, resume.iteration
+        curve, elapsed = list(resume.curve), resume.wall_time_s
+        actor.load_state_dict(resume.networks["actor"])
+        critic.load_state_dict(resume.networks["critic"])
+        value_norm.load_state_dict(resume.networks["value_norm"])
+        actor_opt.load_state_dict(resume.optimizers["actor"])
+        critic_opt.load_state_dict(resume.optimizers["critic"])
     vec, observations, states = start_worlds(args.curriculum_config() if phase == 0 else cfg, phase)
     actor_in = torch.from_numpy(with_agent_id(observations))
     critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
     with torch.no_grad():
         value = critic(critic_in)
+    if resume is not None and done_iterations < args.iterations:
+        sent = [a.numpy().astype(np.float32 if not discrete else np.int64) for a in resume.actions]
+        for batch in tqdm(sent, desc="replaying the worlds", unit="step", disable=not progress):
+            observations, *_ = vec.step(batch)
+        states = vec.state() if mappo else None
+        actor_in = torch.from_numpy(with_agent_id(observations))
+        critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
+        same = torch.equal(actor_in, resume.actor_in) and torch.equal(critic_in, resume.critic_in)
+        if not same:
+            raise ValueError(
+                "resume: replaying the saved actions did not rebuild the saved worlds "
+                "(the env or its config changed since the state was written)"
+            )
+        value = resume.value
+    if resume is not None:
+        torch.set_rng_state(resume.torch_rng)
 
-    curve: list[dict[str, Any]] = []
-    env_steps = 0
-    start = time.perf_counter()
+    start = time.perf_counter() - elapsed
+    last_save = time.perf_counter()
     checkpoint: Path | None = None
+    state_path = out / TRAIN_STATE_FILE if out is not None else None
+    interrupted = False
+
+    def save_state(iteration: int) -> None:
+        assert state_path is not None
+        log = np.stack(sent) if sent else np.zeros((0, n_envs, n_agents, *action_shape))
+        save_training_state(
+            state_path,
+            TrainingState(
+                args=args,
+                iteration=iteration,
+                env_steps=env_steps,
+                phase=phase,
+                wall_time_s=time.perf_counter() - start,
+                curve=curve,
+                networks={
+                    "actor": actor.state_dict(),
+                    "critic": critic.state_dict(),
+                    "value_norm": value_norm.state_dict(),
+                },
+                optimizers={"actor": actor_opt.state_dict(), "critic": critic_opt.state_dict()},
+                torch_rng=torch.get_rng_state(),
+                actions=torch.from_numpy(log.astype(np.uint8 if discrete else np.float32)),
+                actor_in=actor_in,
+                critic_in=critic_in,
+                value=value,
+            ),
+        )
+
     bar = tqdm(
         total=args.iterations * n_envs * n_steps,
+        initial=done_iterations * n_envs * n_steps,
         desc=args.algo,
         unit="frame",
         disable=not progress,
         dynamic_ncols=True,
     )
-    for iteration in range(1, args.iterations + 1):
+    for iteration in range(done_iterations + 1, args.iterations + 1):
         if phase == 0 and env_steps >= args.curriculum_steps:
             # The curriculum is over: from here on, the world of ``args.env``.
             vec.close()
             phase = 1
+            sent = []
             vec, observations, states = start_worlds(cfg, phase)
             actor_in = torch.from_numpy(with_agent_id(observations))
             critic_in = torch.from_numpy(critic_inputs(args.algo, observations, states))
@@ -621,9 +842,9 @@ def train(
                 action, logprob = actor.act(actor_in)
             buf_actions[t] = action
             buf_logprobs[t] = logprob
-            observations, rewards, terminated, truncated, infos = vec.step(
-                env_actions(action.numpy(), discrete, cfg.max_wheel_speed)
-            )
+            batch_actions = env_actions(action.numpy(), discrete, cfg.max_wheel_speed)
+            sent.append(batch_actions)
+            observations, rewards, terminated, truncated, infos = vec.step(batch_actions)
             env_steps += n_envs
             states = vec.state() if mappo else None
             actor_in = torch.from_numpy(with_agent_id(observations))
@@ -753,7 +974,20 @@ def train(
                     out / "checkpoints" / "final.pt", args, nets, env_steps
                 )
                 write_curve(out / "curve.csv", curve)
+        interrupted = stop is not None and stop()
+        if out is not None:
+            due = time.perf_counter() - last_save >= checkpoint_minutes * 60.0
+            if interrupted or due or iteration == args.iterations:
+                save_state(iteration)
+                write_curve(out / "curve.csv", curve)
+                last_save = time.perf_counter()
+        if interrupted:
+            break
     bar.close()
     vec.close()
+    if out is not None and not interrupted:
+        final = out / "checkpoints" / "final.pt"
+        checkpoint = final if final.is_file() else None
     wall = time.perf_counter() - start
-    return TrainResult(curve, env_steps, wall, env_steps / wall, checkpoint)
+    rate = env_steps / wall if wall > 0 else 0.0
+    return TrainResult(curve, env_steps, wall, rate, checkpoint, interrupted, state_path)
