@@ -25,7 +25,11 @@ EXTRA_BENCHMARKS: dict[str, Callable[[int, int], float]] = {}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("target", choices=("env",), help="what to benchmark")
+    parser.add_argument(
+        "target",
+        choices=("env", "soak"),
+        help="env: step rates; soak: a long random run counting broken physics invariants",
+    )
     parser.add_argument("--steps", type=int, default=20000, help="control steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
@@ -111,6 +115,14 @@ def mpe2_rate(steps: int, seed: int) -> float | None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.steps < 1:
+        raise ValueError(f"--steps: expected an integer >= 1, got {args.steps}")
+    if args.target == "soak":
+        from experiments import soak
+
+        return soak.main(args.steps, args.seed)
+    if args.repeats < 1:
+        raise ValueError(f"--repeats: expected an integer >= 1, got {args.repeats}")
     print(
         f"benchmark: {args.steps} control steps, 10 physics substeps each, no render, "
         f"best of {args.repeats}"

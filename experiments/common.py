@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
-from collections.abc import Callable
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from aimem_marl.io import atomic_write_bytes
+from aimem_marl.io import _umask, atomic_write_bytes
 from aimem_marl.physics import DISTANCE_JITTER
 from aimem_marl.rod_bearing import START_NAMES
 
@@ -43,6 +47,184 @@ def write_json(path: str | os.PathLike[str], data: Any) -> Path:
     """Write ``data`` as sorted, indented JSON atomically (numpy values converted, NaN -> null)."""
     text = json.dumps(_jsonable(data), indent=2, sort_keys=True, allow_nan=False)
     return atomic_write_text(path, text + "\n")
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    """A JSON file's contents; a missing file or bad JSON raises naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path}: not valid JSON ({error})") from error
+
+
+# ---------------------------------------------------------------- run folders
+# A run folder's ``config.json`` says what wrote it (``kind``) and with which configuration.
+# A command refuses a non-empty ``--out`` holding another kind of run or another
+# configuration unless ``--overwrite``; commands that finish in one go write into a
+# temporary sibling and rename it into place (:func:`staged_run_folder`), so a folder is
+# whole or absent; training writes in place and continues with ``--resume``
+# (:func:`claim_run_folder`).
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite``: replace a non-empty ``--out`` that holds another run."""
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a non-empty --out that holds another kind of run or configuration",
+    )
+
+
+def check_writable_folder(out: Path, flag: str = "--out", staged: bool = False) -> None:
+    """Refuse ``out`` when it is a file, lies under a file, or cannot be written, before any
+    work is done. ``staged``: the run is written beside ``out`` first, so its parent must
+    take new files."""
+    out = Path(out)
+
+    def nearest_existing(path: Path) -> Path:
+        while not path.exists() and path.parent != path:
+            path = path.parent
+        return path
+
+    found = nearest_existing(out)
+    if found.exists() and not found.is_dir():
+        where = "is a file" if found == out else f"lies under {found}, a file"
+        raise ValueError(f"{flag} {out}: {where}; expected a folder")
+    probe_in = nearest_existing(out.parent if staged else out)
+    try:
+        fd, probe = tempfile.mkstemp(dir=probe_in, prefix=".aimem-write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as error:
+        raise ValueError(
+            f"{flag} {out}: cannot write in {probe_in} ({error.strerror or error})"
+        ) from error
+
+
+def _normalised(config: Any, ignore: tuple[str, ...]) -> Any:
+    data = json.loads(json.dumps(_jsonable(config), sort_keys=True))
+    if isinstance(data, dict):
+        for key in ignore:
+            data.pop(key, None)
+    return data
+
+
+def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                out += _differences(a.get(key), b.get(key), f"{prefix}{key}.")
+        return out
+    return [prefix.rstrip(".") or "(the whole config)"] if a != b else []
+
+
+def run_folder_status(
+    out: Path, kind: str, config: dict[str, Any], ignore: tuple[str, ...] = ()
+) -> tuple[str, str]:
+    """``(status, detail)`` of ``out`` for a run of ``kind`` with ``config``.
+
+    ``status``: ``"empty"`` (absent or empty), ``"same"`` (a ``kind`` run with this config;
+    keys in ``ignore`` aside), ``"other"`` (anything else; ``detail`` says what).
+    """
+    out = Path(out)
+    if not out.exists() or not any(out.iterdir()):
+        return "empty", ""
+    path = out / "config.json"
+    if not path.is_file():
+        return "other", "it holds files but no config.json (not a run folder)"
+    try:
+        found = read_json(path)
+    except ValueError as error:
+        return "other", str(error)
+    if not isinstance(found, dict) or found.get("kind") != kind:
+        what = found.get("kind") if isinstance(found, dict) else None
+        return "other", f"it holds a {what!r} run, not a {kind!r} one"
+    differ = _differences(_normalised(found, ignore), _normalised(config, ignore))
+    if differ:
+        shown = ", ".join(differ[:5]) + (" ..." if len(differ) > 5 else "")
+        return "other", f"it holds a {kind} run of another configuration (differs in {shown})"
+    return "same", ""
+
+
+def _clear(folder: Path) -> None:
+    for child in folder.iterdir():
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child)
+        else:
+            child.unlink()
+
+
+@contextmanager
+def staged_run_folder(
+    out: Path, kind: str, config: dict[str, Any], overwrite: bool = False
+) -> Iterator[Path]:
+    """A temporary sibling of ``out`` to write a whole run into, renamed to ``out`` on success.
+
+    Refused first (ValueError naming ``--out``): an ``out`` that is a file, under a file or
+    not writable, or one that is non-empty and holds another kind of run or another
+    configuration (unless ``overwrite``). The same run with the same configuration is
+    replaced whole. On an error or an interrupt the temporary folder is removed and ``out``
+    is left as it was; a killed process leaves only a hidden ``.NAME.partial-*`` sibling.
+    """
+    out = Path(out)
+    check_writable_folder(out, staged=True)
+    status, detail = run_folder_status(out, kind, config)
+    if status == "other" and not overwrite:
+        raise ValueError(f"--out {out}: {detail}; pass --overwrite to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    try:
+        os.chmod(staging, 0o777 & ~_umask())
+        yield staging
+        if out.exists():
+            trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            os.replace(out, trash)
+            os.replace(staging, out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def claim_run_folder(
+    out: Path,
+    kind: str,
+    config: dict[str, Any],
+    overwrite: bool = False,
+    resume: bool = False,
+    ignore: tuple[str, ...] = (),
+) -> None:
+    """Make ``out`` ready for a run written in place (training): refuse, clear or continue.
+
+    Absent or empty: created. ``overwrite``: cleared first. ``resume``: must hold a ``kind``
+    run with this configuration. Otherwise a non-empty ``out`` is refused (ValueError), with
+    the flag that would go on.
+    """
+    out = Path(out)
+    check_writable_folder(out)
+    status, detail = run_folder_status(out, kind, config, ignore)
+    if resume:
+        if status != "same":
+            reason = detail or "it holds no run to resume"
+            raise ValueError(f"--resume {out}: {reason}")
+        return
+    if status != "empty":
+        if not overwrite:
+            hint = (
+                f"it holds this {kind} run already; pass --resume {out} to continue it or "
+                "--overwrite to start again"
+                if status == "same"
+                else f"{detail}; pass --overwrite to replace it"
+            )
+            raise ValueError(f"--out {out}: {hint}")
+        _clear(out)
+    out.mkdir(parents=True, exist_ok=True)
 
 
 def write_gif(path: str | os.PathLike[str], frames: list[np.ndarray], fps: int = 8) -> Path:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,14 @@ from typing import Any
 
 import numpy as np
 
-from experiments.common import atomic_write_text, save_figure, write_json
+from experiments.common import (
+    add_overwrite_argument,
+    atomic_write_text,
+    read_json,
+    save_figure,
+    staged_run_folder,
+    write_json,
+)
 from experiments.stats import IntervalEstimate, interval_estimate, iqm, mean
 
 HELP = "Compare evaluated controllers (IQM + 95% stratified bootstrap CIs) and learning curves."
@@ -48,6 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--reps", type=int, default=50_000, help="bootstrap replicates")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    add_overwrite_argument(parser)
 
 
 # ------------------------------------------------------------------ loading
@@ -74,8 +81,36 @@ class Training:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+def _config_value(config: dict[str, Any], path: Path, *keys: str) -> Any:
+    """``config[k0][k1]...``, or a ValueError naming the file and the missing key."""
+    value: Any = config
+    for depth, key in enumerate(keys):
+        if not isinstance(value, dict) or key not in value:
+            dotted = ".".join(keys[: depth + 1])
+            raise ValueError(f"{path}: lacks {dotted!r}")
+        value = value[key]
+    return value
+
+
+def _seed(config: dict[str, Any], path: Path, *keys: str) -> int:
+    value = _config_value(config, path, *keys)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{path}: {'.'.join(keys)} is {value!r}, expected an integer")
+    return value
+
+
+def _summary(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        return {}
+    summary = read_json(path)
+    if not isinstance(summary, dict):
+        raise ValueError(f"{path}: expected a JSON object, got a {type(summary).__name__}")
+    return summary
+
+
 def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
-    """Read every folder; a folder that is neither kind raises naming it."""
+    """Read every folder; a folder that is neither kind, or whose files are incomplete or
+    malformed, raises naming the file."""
     from experiments.evaluate import read_episodes_csv
     from experiments.train import read_curve_csv
 
@@ -85,40 +120,40 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
         config_path = path / "config.json"
         if not config_path.is_file():
             raise FileNotFoundError(f"{path}: no config.json (not an evaluate or train run folder)")
-        config = json.loads(config_path.read_text())
+        config = read_json(config_path)
+        if not isinstance(config, dict):
+            raise ValueError(
+                f"{config_path}: expected a JSON object, got a {type(config).__name__}"
+            )
         kind = config.get("kind")
         if kind == "evaluation":
-            name = config.get("label") or config["controller"]
+            controller = _config_value(config, config_path, "controller")
+            name = config.get("label") or controller
             name += " (stochastic)" if config.get("stochastic") else ""
-            rows = read_episodes_csv(path / "episodes.csv")
-            summary_path = path / "summary.json"
-            summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+            episodes = _seed(config, config_path, "episodes")
+            rows = read_episodes_csv(path / "episodes.csv", expected=episodes)
             evaluations.append(
                 Evaluation(
                     name,
-                    int(config["seed"]),
+                    _seed(config, config_path, "seed"),
                     rows,
                     path,
                     config.get("checkpoint"),
-                    summary,
-                    config["controller"],
+                    _summary(path / "summary.json"),
+                    controller,
                 )
             )
         elif kind == "training":
-            summary_path = path / "summary.json"
-            summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+            algo = _config_value(config, config_path, "algo")
+            seed = _seed(config, config_path, "args", "seed")
+            curriculum = _config_value(config, config_path, "args").get("curriculum_steps")
             curve = read_curve_csv(path / "curve.csv")
-            algo = config["algo"]
-            label = algo.upper() + (
-                "" if config["args"].get("curriculum_steps") else " (no curriculum)"
-            )
+            label = algo.upper() + ("" if curriculum else " (no curriculum)")
             trainings.append(
-                Training(algo, label, int(config["args"]["seed"]), curve, path, summary)
+                Training(algo, label, seed, curve, path, _summary(path / "summary.json"))
             )
         else:
-            raise ValueError(
-                f"{path}: config.json kind {kind!r} is neither 'evaluation' nor 'training'"
-            )
+            raise ValueError(f"{config_path}: kind {kind!r} is neither 'evaluation' nor 'training'")
     return evaluations, trainings
 
 
@@ -459,7 +494,15 @@ def compare(
 
 
 def main(args: argparse.Namespace) -> int:
-    table = compare(args.runs, args.out, reps=args.reps, seed=args.seed)
+    config = {
+        "kind": "comparison",
+        "runs": [str(p) for p in args.runs],
+        "reps": args.reps,
+        "seed": args.seed,
+    }
+    with staged_run_folder(args.out, "comparison", config, args.overwrite) as folder:
+        write_json(folder / "config.json", config)
+        table = compare(args.runs, folder, reps=args.reps, seed=args.seed)
     for row in table_rows(table):
         print(
             f"{row['controller']:>20}: success IQM {row['success_iqm_ci']} "

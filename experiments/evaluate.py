@@ -39,7 +39,14 @@ from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import RodBearingEnv
 from controllers import REGISTRY, controller_names
 from controllers import make_controller as registry_make
-from experiments.common import atomic_write_text, run_episode, save_figure, write_json
+from experiments.common import (
+    add_overwrite_argument,
+    atomic_write_text,
+    run_episode,
+    save_figure,
+    staged_run_folder,
+    write_json,
+)
 
 HELP = "Evaluate a controller (random, oracle, immune, IPPO, MAPPO) on seeded start states."
 
@@ -90,6 +97,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--label", help="the name `aimem compare` shows (default: the controller's name)"
     )
+    add_overwrite_argument(parser)
 
 
 # ------------------------------------------------------------------- episodes
@@ -268,8 +276,13 @@ def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     return atomic_write_text(path, buffer.getvalue())
 
 
-def read_episodes_csv(path: Path) -> list[dict[str, Any]]:
-    """Rows of an ``episodes.csv`` with their types back (empty cells: None)."""
+def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str, Any]]:
+    """Rows of an ``episodes.csv`` with their types back (empty cells: None).
+
+    The header must be :data:`EPISODE_FIELDS`, every row whole and every cell of its
+    column's type, and there must be ``expected`` rows (when given; at least one always):
+    anything else raises a ValueError naming the file, and the line.
+    """
     ints = {
         "episode",
         "episode_seed",
@@ -280,22 +293,49 @@ def read_episodes_csv(path: Path) -> list[dict[str, Any]]:
     }
     bools = {"success", "rod_dropped", "hazard"}
     floats = {"path_efficiency", "path_length", "final_distance", "episode_return"}
+    optional = {"steps_to_target", "oracle_steps", "path_efficiency"}
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
     rows = []
     with open(path, newline="") as handle:
-        for raw in csv.DictReader(handle):
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != EPISODE_FIELDS:
+            raise ValueError(
+                f"{path}: columns {reader.fieldnames}, expected {list(EPISODE_FIELDS)}"
+            )
+        for raw in reader:
+            line = reader.line_num
+            if None in raw or any(value is None for value in raw.values()):
+                raise ValueError(f"{path}: line {line} has the wrong number of cells (truncated?)")
             row: dict[str, Any] = {}
             for key, value in raw.items():
-                if value == "":
-                    row[key] = None
-                elif key in ints:
-                    row[key] = int(value)
-                elif key in bools:
-                    row[key] = value == "True"
-                elif key in floats:
-                    row[key] = float(value)
-                else:
-                    row[key] = value
+                try:
+                    if value == "":
+                        if key not in optional:
+                            raise ValueError("empty")
+                        row[key] = None
+                    elif key in ints:
+                        row[key] = int(value)
+                    elif key in bools:
+                        if value not in ("True", "False"):
+                            raise ValueError(value)
+                        row[key] = value == "True"
+                    elif key in floats:
+                        row[key] = float(value)
+                    else:
+                        row[key] = value
+                except ValueError:
+                    raise ValueError(
+                        f"{path}: line {line}, column {key}: {value!r} is not a valid value"
+                    ) from None
             rows.append(row)
+    if not rows:
+        raise ValueError(f"{path}: no episodes (a header only)")
+    if expected is not None and len(rows) != expected:
+        raise ValueError(
+            f"{path}: {len(rows)} episodes, but its config.json says {expected} (truncated?)"
+        )
     return rows
 
 
@@ -351,6 +391,13 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     overrides = parse_env_overrides(args.env)
+    if args.checkpoint is not None and args.controller not in LEARNERS:
+        raise ValueError(
+            f"--checkpoint: controller {args.controller!r} takes no checkpoint "
+            f"(only {', '.join(LEARNERS)} do)"
+        )
+    if args.stochastic and "stochastic" not in REGISTRY[args.controller].options:
+        raise ValueError(f"--stochastic: controller {args.controller!r} has no stochastic mode")
     checkpoint = resolve_checkpoint(args.checkpoint) if args.checkpoint is not None else None
     if args.controller in LEARNERS and checkpoint is not None:
         # Evaluate in the default scenario, with the checkpoint's action type.
@@ -359,11 +406,6 @@ def main(args: argparse.Namespace) -> int:
     seeds = episode_seeds(args.seed, args.episodes)
     env = RodBearingEnv(config=config)
     controller = make_controller(args.controller, env, args.seed, checkpoint, args.stochastic)
-    rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
-    summary = summarise(rows)
-    summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
-        args.controller, rows, checkpoint
-    )
     run_config = {
         "kind": "evaluation",
         "controller": args.controller,
@@ -376,11 +418,20 @@ def main(args: argparse.Namespace) -> int:
         "env": config.to_dict(),
     }
     out: Path = args.out
-    write_json(out / "config.json", run_config)
-    write_episodes_csv(out / "episodes.csv", rows)
-    write_json(out / "summary.json", {"controller": args.controller, "seed": args.seed, **summary})
-    plot_distances(out / "distances.png", traces, rows, args.controller)
-    atomic_write_text(out / "REPORT.md", report(args.controller, summary, run_config))
+    # The folder is checked (and refused) before any episode runs, and appears whole.
+    with staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder:
+        rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
+        summary = summarise(rows)
+        summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
+            args.controller, rows, checkpoint
+        )
+        write_json(folder / "config.json", run_config)
+        write_episodes_csv(folder / "episodes.csv", rows)
+        write_json(
+            folder / "summary.json", {"controller": args.controller, "seed": args.seed, **summary}
+        )
+        plot_distances(folder / "distances.png", traces, rows, args.controller)
+        atomic_write_text(folder / "REPORT.md", report(args.controller, summary, run_config))
     print(
         f"{args.controller}: success {summary['success_rate']:.2%}, steps to target "
         f"{summary['steps_to_target'] if summary['steps_to_target'] is not None else 'n/a'}, "

@@ -56,8 +56,10 @@ from controllers.teams import ImmuneConfig, default_bearing_weight
 from experiments import fig7
 from experiments.common import (
     DISTANCE_JITTER,
+    add_overwrite_argument,
     atomic_write_text,
     save_figure,
+    staged_run_folder,
     write_gif,
     write_json,
 )
@@ -924,6 +926,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="base seed of every random choice")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds: a smoke run")
+    add_overwrite_argument(parser)
 
 
 def run(out: Path, seeds: int, seed: int, quick: bool = False) -> dict[str, Any]:
@@ -1039,12 +1042,16 @@ def print_summary(metrics: Mapping[str, Any], out: Path) -> None:
 def main(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     start = time.perf_counter()
-    metrics = run(args.out, seeds, args.seed, args.quick)
-    wall = time.perf_counter() - start
-    # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
-    atomic_write_text(
-        args.out / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
-    )
+    run_config = {"kind": "reproduce", "seed": args.seed, "seeds": seeds, "quick": args.quick}
+    # Written beside --out and renamed into place: the folder is whole or absent.
+    with staged_run_folder(args.out, "reproduce", run_config, args.overwrite) as folder:
+        write_json(folder / "config.json", run_config)
+        metrics = run(folder, seeds, args.seed, args.quick)
+        wall = time.perf_counter() - start
+        # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
+        atomic_write_text(
+            folder / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
+        )
     print_summary(metrics, args.out)
     print(f"wall time {wall:.1f} s")
     return 0

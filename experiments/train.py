@@ -6,6 +6,13 @@ folder gets ``config.json`` (the full arguments, the env config, the machine),
 ``curve.csv`` (rewritten as training goes), ``checkpoints/*.pt`` (``state_dict`` only),
 ``curve.png``, ``summary.json`` (throughput, wall time, final success) and ``REPORT.md``,
 which includes a greedy evaluation in the default scenario through the evaluation harness.
+
+A non-empty ``--out`` is refused unless ``--overwrite`` (cleared first) or ``--resume DIR``.
+The training state (:class:`controllers.baselines.ppo.TrainingState`: networks, optimisers,
+value normaliser, random state, curve) is saved to ``checkpoints/train_state.pt`` every
+``--checkpoint-minutes`` and on SIGINT/SIGTERM, after which the command exits with 130/143
+and one line; ``aimem train --resume DIR`` continues the run and ends with the same weights
+as one that was never stopped.
 """
 
 from __future__ import annotations
@@ -16,10 +23,18 @@ import dataclasses
 import math
 import os
 import platform
+import signal
+import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.common import atomic_write_text, save_figure, write_json
+from experiments.common import (
+    add_overwrite_argument,
+    atomic_write_text,
+    claim_run_folder,
+    save_figure,
+    write_json,
+)
 
 HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CSV, checkpoints."
 
@@ -34,8 +49,21 @@ def _flag(name: str) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from controllers.baselines.ppo import ALGOS, Args
 
-    parser.add_argument("--algo", required=True, choices=ALGOS)
-    parser.add_argument("--out", type=Path, required=True, help="the run folder")
+    parser.add_argument("--algo", choices=ALGOS, help="required unless --resume")
+    parser.add_argument("--out", type=Path, help="the run folder (required unless --resume)")
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        metavar="DIR",
+        help="continue the interrupted run in DIR with its saved arguments",
+    )
+    add_overwrite_argument(parser)
+    parser.add_argument(
+        "--checkpoint-minutes",
+        type=float,
+        default=5.0,
+        help="minutes between saves of the training state (0: every iteration)",
+    )
     parser.add_argument(
         "--env", action="append", default=[], metavar="FIELD=VALUE", help="env field (repeatable)"
     )
@@ -88,16 +116,51 @@ def write_curve_csv(path: Path, rows: list[dict[str, Any]], fields: tuple[str, .
     return atomic_write_text(path, buffer.getvalue())
 
 
+# The columns of ``curve.csv`` that readers rely on.
+CURVE_COLUMNS: tuple[str, ...] = (
+    "iteration",
+    "phase",
+    "env_steps",
+    "episodes",
+    "episode_return",
+    "success_rate",
+    "episode_length",
+)
+
+
 def read_curve_csv(path: Path) -> list[dict[str, Any]]:
-    """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string)."""
+    """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string).
+
+    Missing columns, a row cut short, a cell that is not a number or no rows at all raise a
+    ValueError naming the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    rows = []
     with open(path, newline="") as handle:
-        return [
-            {
-                k: (v if k == "phase" else float(v) if v not in ("", "nan") else math.nan)
-                for k, v in row.items()
-            }
-            for row in csv.DictReader(handle)
-        ]
+        reader = csv.DictReader(handle)
+        missing = [c for c in CURVE_COLUMNS if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"{path}: lacks the column(s) {missing}")
+        for raw in reader:
+            if None in raw or any(v is None for v in raw.values()):
+                raise ValueError(f"{path}: line {reader.line_num} is cut short (truncated?)")
+            row: dict[str, Any] = {}
+            for key, value in raw.items():
+                if key == "phase":
+                    row[key] = value
+                    continue
+                try:
+                    row[key] = float(value) if value not in ("", "nan") else math.nan
+                except ValueError:
+                    raise ValueError(
+                        f"{path}: line {reader.line_num}, column {key}: {value!r} is not a number"
+                    ) from None
+            rows.append(row)
+    if not rows:
+        raise ValueError(f"{path}: no rows (a header only)")
+    return rows
 
 
 def final_training_stats(curve: list[dict[str, Any]]) -> dict[str, float]:
@@ -166,15 +229,29 @@ def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
     return save_figure(fig, path)
 
 
-def main(ns: argparse.Namespace) -> int:
-    import torch
+def _resumed_args(ns: argparse.Namespace, saved: Any) -> None:
+    """Refuse flags given with ``--resume`` that contradict the run's saved arguments."""
+    from controllers.baselines.ppo import Args
+    from experiments.evaluate import parse_env_overrides
 
-    from controllers.baselines.ppo import CURVE_FIELDS, load_policy, train
-    from experiments.evaluate import episode_seeds, evaluate, summarise
+    if ns.algo is not None and ns.algo != saved.algo:
+        raise ValueError(f"--algo {ns.algo}: the run in --resume trained {saved.algo}")
+    if ns.env and parse_env_overrides(ns.env) != saved.env:
+        raise ValueError(f"--env: the run in --resume was trained with env {saved.env}")
+    defaults = Args()
+    for f in dataclasses.fields(Args):
+        if f.name in ("algo", "env", "curriculum_env"):
+            continue
+        given, default = getattr(ns, f.name), getattr(defaults, f.name)
+        if given != default and given != getattr(saved, f.name):
+            raise ValueError(
+                f"{_flag(f.name)} {given}: the run in --resume has {getattr(saved, f.name)!r} "
+                "(a resumed run keeps its arguments)"
+            )
 
-    args = build_args(ns)
-    out: Path = ns.out
-    config = {
+
+def _run_config(args: Any, torch_version: str) -> dict[str, Any]:
+    return {
         "kind": "training",
         "algo": args.algo,
         "args": args.to_dict(),
@@ -182,21 +259,107 @@ def main(ns: argparse.Namespace) -> int:
         "curriculum": args.curriculum_config().to_dict() if args.curriculum_steps else None,
         "machine": {
             "cpus": os.cpu_count(),
-            "torch": torch.__version__,
+            "torch": torch_version,
             "torch_threads": args.torch_threads,
             "python": platform.python_version(),
             "platform": platform.platform(),
         },
     }
-    write_json(out / "config.json", config)
-    rows: list[dict[str, Any]] = []
+
+
+def main(ns: argparse.Namespace) -> int:
+    import torch
+
+    from controllers.baselines.ppo import (
+        CURVE_FIELDS,
+        TRAIN_STATE_FILE,
+        load_policy,
+        load_training_state,
+        train,
+    )
+    from experiments.evaluate import episode_seeds, evaluate, summarise
+
+    if not (math.isfinite(ns.checkpoint_minutes) and ns.checkpoint_minutes >= 0):
+        raise ValueError(
+            f"--checkpoint-minutes: expected a number >= 0, got {ns.checkpoint_minutes}"
+        )
+    state = None
+    if ns.resume is not None:
+        if ns.overwrite:
+            raise ValueError("--resume and --overwrite: pass one of them, not both")
+        if ns.out is not None and Path(ns.out).resolve() != Path(ns.resume).resolve():
+            raise ValueError(f"--out {ns.out}: with --resume the run folder is {ns.resume}")
+        out: Path = ns.resume
+        if not (out / "config.json").is_file():
+            raise FileNotFoundError(f"--resume {out}: no config.json (not a training run folder)")
+        state_path = out / TRAIN_STATE_FILE
+        if not state_path.is_file():
+            raise FileNotFoundError(
+                f"--resume {out}: no {TRAIN_STATE_FILE} (the run saved no training state)"
+            )
+        state = load_training_state(state_path)
+        args = state.args
+        _resumed_args(ns, args)
+    else:
+        if ns.algo is None or ns.out is None:
+            raise ValueError("--algo and --out are required (or --resume DIR)")
+        args = build_args(ns)
+        out = ns.out
+    config = _run_config(args, torch.__version__)
+    # With --resume, config.json must describe the saved state's run (the machine aside).
+    claim_run_folder(
+        out,
+        "training",
+        config,
+        overwrite=ns.overwrite,
+        resume=state is not None,
+        ignore=("machine",),
+    )
+    if state is None:
+        write_json(out / "config.json", config)
+    rows: list[dict[str, Any]] = list(state.curve) if state is not None else []
 
     def on_log(row: dict[str, Any]) -> None:
         rows.append(row)
         if len(rows) % 10 == 0:
             write_curve_csv(out / "curve.csv", rows, CURVE_FIELDS)
 
-    result = train(args, out_dir=out, progress=not ns.no_progress, on_log=on_log)
+    requested: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if requested:
+            raise KeyboardInterrupt  # a second signal: stop now, without saving
+        requested.append(signum)
+
+    handled = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, on_signal) for sig in handled}
+    try:
+        result = train(
+            args,
+            out_dir=out,
+            progress=not ns.no_progress,
+            on_log=on_log,
+            resume=state,
+            stop=lambda: bool(requested),
+            checkpoint_minutes=ns.checkpoint_minutes,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"aimem train: interrupted twice; the last saved state is in {out / TRAIN_STATE_FILE}",
+            file=sys.stderr,
+        )
+        return 128 + (requested[0] if requested else signal.SIGINT)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if result.interrupted:
+        name = signal.Signals(requested[0]).name
+        print(
+            f"aimem train: {name}: stopped after {result.env_steps} frames, state saved in "
+            f"{result.state_path}; continue with: aimem train --resume {out}",
+            file=sys.stderr,
+        )
+        return 128 + requested[0]
     write_curve_csv(out / "curve.csv", result.curve, CURVE_FIELDS)
     plot_curve(out / "curve.png", result.curve, f"{args.algo.upper()} seed {args.seed}")
     final = final_training_stats(result.curve)
