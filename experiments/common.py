@@ -142,7 +142,8 @@ def run_folder_status(
         return "other", str(error)
     if not isinstance(found, dict) or found.get("kind") != kind:
         what = found.get("kind") if isinstance(found, dict) else None
-        return "other", f"it holds a {what!r} run, not a {kind!r} one"
+        article = "an" if kind[:1] in "aeiou" else "a"
+        return "other", f"it holds a {what!r} run, not {article} {kind!r} one"
     differ = _differences(_normalised(found, ignore), _normalised(config, ignore))
     if differ:
         shown = ", ".join(differ[:5]) + (" ..." if len(differ) > 5 else "")

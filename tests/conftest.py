@@ -3,6 +3,8 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Every env steps with its physics invariants checked (a body outside the arena raises).
+os.environ.setdefault("AIMEM_DEBUG", "1")
 
 import numpy as np
 import pytest

@@ -1,0 +1,454 @@
+"""Each hostile-user reproduction ends in one clear error line (exit 2) or a correct result."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+import tracemalloc
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import aimem_marl
+from aimem_marl.config import MAX_SUBSTEPS, RodBearingConfig
+from aimem_marl.rod_bearing import PhysicsInvariantError
+from aimem_marl.vector import RodBearingVecEnv
+from controllers.baselines.ppo import Args, load_checkpoint, train
+from controllers.memory import MAX_FILE_ARRAY_BYTES, HeteroAssociativeMemory, MemoryConfig
+from experiments import cli
+
+FORWARD = 2
+BOTH = ("robot_0", "robot_1")
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], argv: str | list[str]) -> tuple[int, list[str]]:
+    """Exit code and the lines on stderr (progress bars aside) of ``aimem ...``."""
+    capsys.readouterr()
+    code = cli.main(argv.split() if isinstance(argv, str) else argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("aimem ")]
+    return code, lines
+
+
+def assert_one_line_error(capsys, argv, *needles: str) -> str:
+    code, lines = run_cli(capsys, argv)
+    assert code == 2, lines
+    assert len(lines) == 1, lines
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+# ------------------------------------------------------------ 1. tunnelling, clipping
+def test_a_physics_step_that_could_tunnel_is_refused_naming_the_bound():
+    with pytest.raises(ValueError, match=r"substeps.*robot_radius \+ wall thickness.*>= 3"):
+        aimem_marl.parallel_env(control_dt=0.5, substeps=1, start="N")
+    with pytest.raises(ValueError, match="thinnest obstacle"):
+        RodBearingConfig(substeps=2, obstacles=((0.0, 1.0, 0.01, 2.0),))
+
+
+def test_at_the_bound_driving_into_a_wall_stays_inside_the_arena():
+    # control_dt 0.5 with 3 substeps is the coarsest step the bound allows.
+    env = aimem_marl.parallel_env(control_dt=0.5, substeps=3, start="N", grip_time=1e9)
+    env.reset(seed=0)
+    for _ in range(60):  # debug mode (conftest) raises if a body leaves the arena
+        observations, _, _, _, infos = env.step(dict.fromkeys(BOTH, FORWARD))
+    half = env.config.arena_size / 2
+    assert all(abs(v) <= half for body in env.world.robots for v in body.position)
+    assert observations["robot_0"][13] == pytest.approx(infos["robot_0"]["distance"], abs=1e-5)
+
+
+def test_a_robot_outside_the_arena_is_an_error_not_a_clipped_observation():
+    env = aimem_marl.parallel_env(start="N")
+    env.reset(seed=0)
+    env.world.robots[0].position = (-11.9, 2.0)  # what a tunnelling step left behind
+    with pytest.raises(PhysicsInvariantError, match=r"step 1: robot_0 at \(-.*outside the arena"):
+        env.step(dict.fromkeys(BOTH, FORWARD))
+
+
+def test_a_pose_outside_the_arena_is_refused_and_the_env_is_unchanged():
+    env = aimem_marl.parallel_env(start="N")
+    env.reset(seed=0)
+    before = env.state().copy()
+    with pytest.raises(ValueError, match=r"options\['pose'\].*robot_0.*outside the arena"):
+        env.reset(options={"pose": (100, 100, 0)})
+    np.testing.assert_array_equal(env.state(), before)
+    with pytest.raises(ValueError, match=r"options\['pose'\]"):
+        env.reset(options={"pose": (0.0, 0.0)})
+
+
+# ------------------------------------------------------------------ 2. hangs, bad starts
+def test_a_random_start_that_cannot_be_found_gives_up_naming_the_blocker():
+    env = aimem_marl.parallel_env(start="random", hazards=((0, 0, 10),))
+    began = time.perf_counter()
+    with pytest.raises(ValueError, match=r"start='random'.*1000 tries.*hazards\[0\]"):
+        env.reset()
+    assert time.perf_counter() - began < 5
+
+
+def test_a_hopeless_random_start_through_evaluate_is_one_line(capsys):
+    assert_one_line_error(
+        capsys,
+        ["evaluate", "--controller", "random", "--episodes", "1", "--out", "/tmp/unused-i12"]
+        + ["--env", "start=random", "--env", "hazards=[[0, 0, 10]]"],
+        "hazards[0]",
+    )
+
+
+def test_substeps_are_capped():
+    with pytest.raises(ValueError, match=rf"substeps: expected an integer <= {MAX_SUBSTEPS}"):
+        aimem_marl.parallel_env(substeps=10**7)
+
+
+@pytest.mark.parametrize(
+    "kwargs, options, match",
+    [
+        ({"hazards": ((1.0, -1.0, 0.3),)}, {"pose": (1.0, -1.0, 0.0)}, r"hazards\[0\]"),
+        ({"obstacles": ((1.0, -1.4, 0.3, 0.3),)}, {"pose": (1.0, -1.0, 0.0)}, r"obstacles\[0\]"),
+        # the rod between the robots crosses a thin wall
+        ({"obstacles": ((1.0, 0.0, 0.1, 0.2),)}, {"pose": (1.0, 0.0, 0.0)}, r"obstacles\[0\]"),
+    ],
+)
+def test_a_start_inside_a_hazard_or_obstacle_is_refused(kwargs, options, match):
+    env = aimem_marl.parallel_env(**kwargs)
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_a_configured_start_inside_a_hazard_is_refused_at_construction():
+    with pytest.raises(ValueError, match=r"start='N'.*hazards\[0\]"):
+        aimem_marl.parallel_env(start="N", hazards=((0.0, 2.2, 0.2),))
+    with pytest.raises(ValueError, match=r"the E start.*obstacles\[0\]"):
+        aimem_marl.parallel_env(obstacles=((2.2, 0.0, 0.5, 0.5),))
+
+
+def test_random_starts_avoid_obstacles():
+    box = (0.0, 0.0, 4.0, 4.0)
+    env = aimem_marl.parallel_env(start="random", obstacles=(box,), max_cycles=5)
+    for seed in range(30):
+        env.reset(seed=seed)
+        for x, y in (tuple(b.position) for b in env.world.robots):
+            assert max(abs(x), abs(y)) > 2.0 + env.config.robot_radius - 1e-9
+
+
+# ------------------------------------------------------------------ 3. output folders
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """A tiny training run folder made through the CLI."""
+    out = tmp_path_factory.mktemp("train") / "run"
+    code = cli.main(
+        f"train --algo ippo --total-steps 128 --num-envs 2 --num-steps 32 --update-epochs 1 "
+        f"--checkpoint-every 1 --curriculum-steps 0 --out {out} --eval-episodes 0 "
+        f"--no-progress".split()
+    )
+    assert code == 0
+    return out
+
+
+def test_training_twice_into_one_folder_is_refused_unless_overwrite(capsys, trained, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(trained, out)
+    base = (
+        f"train --algo ippo --num-envs 2 --num-steps 32 --update-epochs 1 --curriculum-steps 0 "
+        f"--eval-episodes 0 --no-progress --out {out} --checkpoint-every 1"
+    )
+    assert_one_line_error(capsys, f"{base} --total-steps 128", "--resume", "--overwrite")
+    assert_one_line_error(capsys, f"{base} --total-steps 64", "another configuration")
+    assert sorted(p.name for p in (out / "checkpoints").glob("step_*.pt")) == [
+        "step_000000064.pt",
+        "step_000000128.pt",
+    ]
+    code, _ = run_cli(capsys, f"{base} --total-steps 64 --overwrite")
+    assert code == 0
+    # Cleared first: the first run's later checkpoint is gone.
+    assert sorted(p.name for p in (out / "checkpoints").glob("step_*.pt")) == ["step_000000064.pt"]
+
+
+def test_evaluate_into_a_training_folder_is_refused_and_leaves_it(capsys, trained):
+    before = (trained / "config.json").read_bytes()
+    assert_one_line_error(
+        capsys,
+        f"evaluate --controller random --episodes 1 --out {trained}",
+        "'training' run, not an 'evaluation' one",
+        "--overwrite",
+    )
+    assert (trained / "config.json").read_bytes() == before
+
+
+def test_evaluate_again_with_the_same_config_replaces_the_folder_whole(capsys, tmp_path):
+    out = tmp_path / "eval"
+    argv = f"evaluate --controller oracle --episodes 2 --out {out}"
+    assert run_cli(capsys, argv)[0] == 0
+    (out / "stray.txt").write_text("from before")
+    assert run_cli(capsys, argv)[0] == 0
+    assert not (out / "stray.txt").exists()
+    assert_one_line_error(capsys, argv.replace("2", "3"), "another configuration", "episodes")
+    assert run_cli(capsys, argv.replace("2", "3") + " --overwrite")[0] == 0
+    assert json.loads((out / "config.json").read_text())["episodes"] == 3
+
+
+def test_reproduce_interrupted_while_writing_leaves_the_old_folder_whole(tmp_path, monkeypatch):
+    from experiments import reproduce
+
+    out = tmp_path / "R"
+    out.mkdir()
+    (out / "config.json").write_text(
+        json.dumps({"kind": "reproduce", "seed": 0, "seeds": 2, "quick": True})
+    )
+    (out / "metrics.json").write_text('{"from": "the old run"}')
+
+    def killed(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    # metrics.json of the new run is written by then; REPORT.md would come next.
+    monkeypatch.setattr(reproduce, "write_report", killed)
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(["reproduce", "--quick", "--out", str(out)])
+    assert (out / "metrics.json").read_text() == '{"from": "the old run"}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]  # no partial folder left
+
+
+# -------------------------------------------------------- 5./6. one line, exit 2
+def test_an_unknown_env_field_is_one_line(capsys):
+    assert_one_line_error(
+        capsys,
+        "evaluate --controller random --episodes 1 --out /tmp/x --env max_cycle=3",
+        "max_cycle",
+    )
+
+
+def test_out_that_is_a_file_or_under_one_is_one_line(capsys, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for out in (afile, afile / "sub"):
+        assert_one_line_error(
+            capsys, f"evaluate --controller random --episodes 1 --out {out}", "--out", "a file"
+        )
+        assert_one_line_error(
+            capsys, f"train --algo ippo --total-steps 64 --out {out} --no-progress", "a file"
+        )
+
+
+def test_an_unwritable_out_is_found_before_any_episode(capsys, monkeypatch):
+    from experiments import evaluate
+
+    out = Path("/proc/aimem-unwritable/eval")
+    if out.parent.exists():
+        pytest.skip("/proc is not the kernel's here")
+
+    def must_not_run(*_args, **_kwargs):
+        raise AssertionError("episodes ran before the output folder was checked")
+
+    monkeypatch.setattr(evaluate, "evaluate", must_not_run)
+    assert_one_line_error(
+        capsys, f"evaluate --controller random --episodes 3 --out {out}", "cannot write"
+    )
+
+
+def test_bench_with_zero_steps_is_one_line(capsys):
+    assert_one_line_error(capsys, "bench env --steps 0", "--steps")
+    assert_one_line_error(capsys, "bench soak --steps 0", "--steps")
+
+
+def test_bench_soak_counts_no_violations_on_a_short_run(capsys):
+    from experiments.soak import soak
+
+    result = soak(900, seed=3, progress=False)
+    assert result.steps == 900 and result.violations == 0
+    assert 0 < result.max_rod_error < 0.01
+
+
+@pytest.fixture(scope="module")
+def evaluation(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("eval") / "oracle"
+    assert cli.main(f"evaluate --controller oracle --episodes 6 --out {out}".split()) == 0
+    return out
+
+
+def _copy(evaluation: Path, tmp_path: Path) -> Path:
+    run = tmp_path / "run"
+    shutil.copytree(evaluation, run)
+    return run
+
+
+@pytest.mark.parametrize(
+    "damage, needles",
+    [
+        (lambda run: (run / "config.json").write_text("[1, 2]"), ("config.json", "JSON object")),
+        (lambda run: (run / "config.json").write_text('{"kind": "evaluation"}'), ("'controller'",)),
+        (lambda run: (run / "config.json").write_text("{not json"), ("config.json", "not valid")),
+        (
+            lambda run: (run / "episodes.csv").write_text("a,b\n1,2\n"),
+            ("episodes.csv", "columns"),
+        ),
+        (
+            # truncated: 3 of the 6 episodes, the last one cut mid-row
+            lambda run: (run / "episodes.csv").write_text(
+                "".join((run / "episodes.csv").read_text().splitlines(True)[:4])
+            ),
+            ("episodes.csv", "3 episodes", "says 6"),
+        ),
+        (
+            lambda run: (run / "episodes.csv").write_text((run / "episodes.csv").read_text()[:-40]),
+            ("episodes.csv", "truncated"),
+        ),
+        (
+            lambda run: (run / "episodes.csv").write_text(
+                (run / "episodes.csv").read_text().splitlines(True)[0]
+            ),
+            ("episodes.csv", "header only"),
+        ),
+    ],
+)
+def test_compare_on_damaged_runs_is_one_line(capsys, evaluation, tmp_path, damage, needles):
+    run = _copy(evaluation, tmp_path)
+    damage(run)
+    assert_one_line_error(capsys, f"compare {run} --out {tmp_path / 'cmp'} --reps 100", *needles)
+    assert not (tmp_path / "cmp").exists()
+
+
+def test_compare_on_a_training_run_with_a_damaged_curve_is_one_line(capsys, trained, tmp_path):
+    run = tmp_path / "train"
+    shutil.copytree(trained, run)
+    (run / "curve.csv").write_text("iteration,env_steps\n1,64\n")
+    assert_one_line_error(capsys, f"compare {run} --out {tmp_path / 'c'}", "curve.csv", "phase")
+
+
+def _bad_checkpoints(trained: Path, folder: Path) -> dict[str, tuple[Path, str]]:
+    good = trained / "checkpoints" / "final.pt"
+    payload = torch.load(good, weights_only=True)
+    made = {}
+
+    def write(name: str, data: object, needle: str) -> None:
+        path = folder / f"{name}.pt"
+        torch.save(data, path)
+        made[name] = (path, needle)
+
+    empty = folder / "empty.pt"
+    empty.write_bytes(b"")
+    made["empty"] = (empty, "empty")
+    truncated = folder / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[:300])
+    made["truncated"] = (truncated, "not a readable checkpoint")
+    write("missing", {k: v for k, v in payload.items() if k != "critic"}, "'critic'")
+    shape = {**payload, "actor": {**payload["actor"], "head.bias": torch.zeros(7)}}
+    write("shape", shape, "actor.head.bias has shape (7,)")
+    nan = dict(payload["actor"])
+    nan["head.weight"] = torch.full_like(nan["head.weight"], math.nan)
+    write("nan", {**payload, "actor": nan}, "NaN")
+    write("list", [1, 2, 3], "holds a list")
+    return made
+
+
+def test_malformed_checkpoints_are_one_line(capsys, trained, tmp_path):
+    for name, (path, needle) in _bad_checkpoints(trained, tmp_path).items():
+        with pytest.raises(ValueError) as caught:
+            load_checkpoint(path)
+        assert needle in str(caught.value) and "\n" not in str(caught.value), name
+        assert_one_line_error(
+            capsys,
+            f"evaluate --controller ippo --checkpoint {path} --episodes 1 --out {tmp_path / 'e'}",
+            str(path),
+            needle,
+        )
+
+
+def test_a_checkpoint_for_a_controller_that_ignores_it_is_refused(capsys, trained, tmp_path):
+    assert_one_line_error(
+        capsys,
+        f"evaluate --controller random --checkpoint {trained} --episodes 1 --out {tmp_path}/e",
+        "--checkpoint",
+        "takes no checkpoint",
+    )
+
+
+# ------------------------------------------------------------ 7. partial batched steps
+@pytest.mark.parametrize(
+    "kwargs, bad, needle",
+    [
+        ({}, 7, r"actions\[2, 1\] \(robot_1 of world 2\).*0..3"),
+        ({}, -1, r"actions\[2, 1\]"),
+        ({"action_type": "continuous"}, math.nan, r"actions\[2, 1\].*finite"),
+        ({"action_type": "continuous"}, 0.9, r"actions\[2, 1\].*\[-0.5, 0.5\]"),
+    ],
+)
+def test_a_bad_action_for_one_world_steps_no_world(kwargs, bad, needle):
+    vec = RodBearingVecEnv(3, **kwargs)
+    vec.reset(seed=0)
+    continuous = bool(kwargs)
+    actions = np.full((3, 2, 2), 0.1) if continuous else np.full((3, 2), FORWARD)
+    vec.step(actions)
+    before = vec.state().copy()
+    steps = [env._steps for env in vec.envs]
+    actions[2, 1] = bad
+    with pytest.raises(ValueError, match=needle):
+        vec.step(actions)
+    np.testing.assert_array_equal(vec.state(), before)
+    assert [env._steps for env in vec.envs] == steps
+
+
+# ------------------------------------------------------------------ 8. memory loader
+def _memory_file(tmp_path: Path) -> Path:
+    memory = HeteroAssociativeMemory(MemoryConfig())
+    memory.memorize(np.array([1, -1, -1, -1, 1, -1, -1, -1], dtype=np.int8), 2)
+    path = tmp_path / "memory.npz"
+    memory.save(path)
+    return path
+
+
+def test_the_memory_loader_never_decompresses_arrays_it_does_not_need(tmp_path):
+    path = _memory_file(tmp_path)
+    padded = tmp_path / "padded.npz"
+    with zipfile.ZipFile(path) as source, zipfile.ZipFile(padded, "w") as target:
+        for info in source.infolist():
+            target.writestr(info, source.read(info))
+        buffer = __import__("io").BytesIO()
+        np.save(buffer, np.zeros(25_000_000))  # 200 MB of zeros, a few hundred KB compressed
+        target.writestr("junk.npy", buffer.getvalue(), compress_type=zipfile.ZIP_DEFLATED)
+    del buffer
+    assert padded.stat().st_size < 2_000_000
+    tracemalloc.start()
+    try:
+        loaded = HeteroAssociativeMemory.load(padded)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 5_000_000, peak
+    assert loaded.recall(np.array([1, -1, -1, -1, 1, -1, -1, -1], dtype=np.int8)) == 2
+
+
+def test_the_memory_loader_refuses_a_declared_size_above_the_bound_before_allocating(tmp_path):
+    path = _memory_file(tmp_path)
+    bomb = tmp_path / "bomb.npz"
+    header = np.lib.format.header_data_from_array_1_0(np.zeros((8, 4)))
+    header["shape"] = (10**6, 10**6)  # 8 TB declared
+    stream = __import__("io").BytesIO()
+    np.lib.format.write_array_header_1_0(stream, header)
+    with zipfile.ZipFile(path) as source, zipfile.ZipFile(bomb, "w") as target:
+        for info in source.infolist():
+            if info.filename != "W.npy":
+                target.writestr(info, source.read(info))
+        target.writestr("W.npy", stream.getvalue() + b"\0" * 64)
+    tracemalloc.start()
+    try:
+        with pytest.raises(
+            ValueError, match=rf"bomb.npz.*'W'.*more than the {MAX_FILE_ARRAY_BYTES}"
+        ):
+            HeteroAssociativeMemory.load(bomb)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 5_000_000
+
+
+# -------------------------------------------------------------- 4. training interrupts
+def test_a_stopped_training_run_saves_its_state_and_says_how_to_resume(tmp_path):
+    args = Args(algo="ippo", total_steps=256, num_envs=2, num_steps=32, update_epochs=1)
+    result = train(args, out_dir=tmp_path, progress=False, stop=lambda: True)
+    assert result.interrupted and len(result.curve) == 1 and result.checkpoint is None
+    assert result.state_path is not None and result.state_path.is_file()
