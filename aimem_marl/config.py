@@ -162,7 +162,10 @@ class RodBearingConfig:
                 value,
             )
         _require(
-            self.substeps <= MAX_SUBSTEPS, "substeps", f"an integer <= {MAX_SUBSTEPS}", self.substeps
+            self.substeps <= MAX_SUBSTEPS,
+            "substeps",
+            f"an integer <= {MAX_SUBSTEPS}",
+            self.substeps,
         )
         _require(self.start in START_CHOICES, "start", f"one of {START_CHOICES}", self.start)
         _require(
@@ -269,7 +272,8 @@ class RodBearingConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> RodBearingConfig:
-        """Build from keyword arguments, naming any unknown one (ValueError); lists become tuples."""
+        """Build from keyword arguments; an unknown one raises ValueError naming it; lists become
+        tuples."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:

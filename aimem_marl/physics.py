@@ -39,9 +39,7 @@ _TEAM_GROUP = 1
 _STRAIGHT_OMEGA = 1e-9
 
 
-def rod_ends(
-    x: float, y: float, heading: float, rod_length: float
-) -> list[tuple[float, float]]:
+def rod_ends(x: float, y: float, heading: float, rod_length: float) -> list[tuple[float, float]]:
     """Where the robots stand for a team placed at ``(x, y)`` facing ``heading``.
 
     ``robot_0`` holds the rod's end on the team's left, ``robot_1`` on its right.

@@ -546,7 +546,10 @@ class RodBearingEnv(ParallelEnv):
                 index = _as_discrete(agent, action)
                 speeds.append(self._behaviour_speeds[index])
             else:
-                value = np.asarray(action, dtype=np.float64)
+                try:
+                    value = np.asarray(action, dtype=np.float64)
+                except (TypeError, ValueError):
+                    value = np.empty(0)
                 if value.shape != (2,):
                     raise ValueError(
                         f"actions[{agent!r}]: expected wheel speeds of shape (2,), got {action!r}"

@@ -390,6 +390,10 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
     overrides = parse_env_overrides(args.env)
     if args.checkpoint is not None and args.controller not in LEARNERS:
         raise ValueError(
