@@ -75,8 +75,10 @@ class RodBearingConfig:
     Behaviours (discrete actions, the paper's Table I): A3/A4 drive at ``drive_speed``; A1/A2
     rotate in place by ``turn_angle`` over one control step.
 
-    Time: each control step lasts ``control_dt`` seconds, split into ``substeps`` physics steps;
-    episodes are truncated after ``max_cycles`` control steps.
+    Time: each control step lasts ``control_dt`` seconds, split into ``substeps`` physics steps
+    (at most :data:`MAX_SUBSTEPS`, and enough that no body can tunnel through a wall or an
+    obstacle in one: :meth:`_check_tunnelling`); episodes are truncated after ``max_cycles``
+    control steps.
 
     Start (``start``): ``"N"``, ``"E"``, ``"S"``, ``"W"`` place the rod's centre
     ``start_distance`` from the target on that side of it, the team heading a quarter turn

@@ -193,7 +193,10 @@ class RodBearingEnv(ParallelEnv):
     direction (N: heading W), robots side by side with the rod across the heading, at rest.
     ``"cardinal"`` (default) draws one of the four at each reset; ``"random"`` a uniform
     position and heading (see :class:`RodBearingConfig`). ``infos[agent]["start"]`` is its
-    index in :data:`START_NAMES`.
+    index in :data:`START_NAMES`. A start that would put a robot outside the arena or the
+    team inside a hazard or an obstacle raises ``ValueError`` naming it (a configured N/E/S/W
+    start already when the env is built); ``"random"`` gives up after
+    :data:`MAX_START_TRIES` draws, naming what blocked them.
 
     ## Episode End
 
