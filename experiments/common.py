@@ -60,6 +60,36 @@ def read_json(path: str | os.PathLike[str]) -> Any:
         raise ValueError(f"{path}: not valid JSON ({error})") from error
 
 
+def read_csv_rows(
+    path: str | os.PathLike[str], columns: tuple[str, ...], exact: bool = True
+) -> list[tuple[int, dict[str, str]]]:
+    """``(line, cells)`` of every row of a CSV file we wrote, checked whole.
+
+    The header must be ``columns`` (``exact``) or hold them all; every row must have every
+    cell (a row cut short is a truncated file) and there must be at least one row. Anything
+    else raises a ValueError naming the file (and the line).
+    """
+    import csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    rows = []
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        header = tuple(reader.fieldnames or ())
+        missing = [c for c in columns if c not in header]
+        if (exact and header != columns) or missing:
+            raise ValueError(f"{path}: columns {list(header)}, expected {list(columns)}")
+        for cells in reader:
+            if None in cells or any(value is None for value in cells.values()):
+                raise ValueError(f"{path}: line {reader.line_num} is cut short (truncated?)")
+            rows.append((reader.line_num, cells))
+    if not rows:
+        raise ValueError(f"{path}: no rows (a header only)")
+    return rows
+
+
 # ---------------------------------------------------------------- run folders
 # A run folder's ``config.json`` says what wrote it (``kind``) and with which configuration.
 # A command refuses a non-empty ``--out`` holding another kind of run or another

@@ -42,6 +42,7 @@ from controllers import make_controller as registry_make
 from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
+    read_csv_rows,
     run_episode,
     save_figure,
     staged_run_folder,
@@ -294,44 +295,26 @@ def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str,
     bools = {"success", "rod_dropped", "hazard"}
     floats = {"path_efficiency", "path_length", "final_distance", "episode_return"}
     optional = {"steps_to_target", "oracle_steps", "path_efficiency"}
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
     rows = []
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        if tuple(reader.fieldnames or ()) != EPISODE_FIELDS:
-            raise ValueError(
-                f"{path}: columns {reader.fieldnames}, expected {list(EPISODE_FIELDS)}"
-            )
-        for raw in reader:
-            line = reader.line_num
-            if None in raw or any(value is None for value in raw.values()):
-                raise ValueError(f"{path}: line {line} has the wrong number of cells (truncated?)")
-            row: dict[str, Any] = {}
-            for key, value in raw.items():
-                try:
-                    if value == "":
-                        if key not in optional:
-                            raise ValueError("empty")
-                        row[key] = None
-                    elif key in ints:
-                        row[key] = int(value)
-                    elif key in bools:
-                        if value not in ("True", "False"):
-                            raise ValueError(value)
-                        row[key] = value == "True"
-                    elif key in floats:
-                        row[key] = float(value)
-                    else:
-                        row[key] = value
-                except ValueError:
-                    raise ValueError(
-                        f"{path}: line {line}, column {key}: {value!r} is not a valid value"
-                    ) from None
-            rows.append(row)
-    if not rows:
-        raise ValueError(f"{path}: no episodes (a header only)")
+    for line, cells in read_csv_rows(path, EPISODE_FIELDS):
+        row: dict[str, Any] = {}
+        for key, value in cells.items():
+            try:
+                if value == "" and key in optional:
+                    row[key] = None
+                elif key in ints:
+                    row[key] = int(value)
+                elif key in bools:
+                    row[key] = {"True": True, "False": False}[value]
+                elif key in floats:
+                    row[key] = float(value)
+                else:
+                    row[key] = value
+            except (KeyError, ValueError):
+                raise ValueError(
+                    f"{path}: line {line}, column {key}: {value!r} is not a valid value"
+                ) from None
+        rows.append(row)
     if expected is not None and len(rows) != expected:
         raise ValueError(
             f"{path}: {len(rows)} episodes, but its config.json says {expected} (truncated?)"

@@ -32,6 +32,7 @@ from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
     claim_run_folder,
+    read_csv_rows,
     save_figure,
     write_json,
 )
@@ -134,32 +135,23 @@ def read_curve_csv(path: Path) -> list[dict[str, Any]]:
     Missing columns, a row cut short, a cell that is not a number or no rows at all raise a
     ValueError naming the file.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
     rows = []
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        missing = [c for c in CURVE_COLUMNS if c not in (reader.fieldnames or ())]
-        if missing:
-            raise ValueError(f"{path}: lacks the column(s) {missing}")
-        for raw in reader:
-            if None in raw or any(v is None for v in raw.values()):
-                raise ValueError(f"{path}: line {reader.line_num} is cut short (truncated?)")
-            row: dict[str, Any] = {}
-            for key, value in raw.items():
-                if key == "phase":
-                    row[key] = value
-                    continue
-                try:
-                    row[key] = float(value) if value not in ("", "nan") else math.nan
-                except ValueError:
-                    raise ValueError(
-                        f"{path}: line {reader.line_num}, column {key}: {value!r} is not a number"
-                    ) from None
-            rows.append(row)
-    if not rows:
-        raise ValueError(f"{path}: no rows (a header only)")
+    for line, cells in read_csv_rows(path, CURVE_COLUMNS, exact=False):
+        row: dict[str, Any] = {}
+        for key, value in cells.items():
+            try:
+                row[key] = (
+                    value
+                    if key == "phase"
+                    else float(value)
+                    if value not in ("", "nan")
+                    else math.nan
+                )
+            except ValueError:
+                raise ValueError(
+                    f"{path}: line {line}, column {key}: {value!r} is not a number"
+                ) from None
+        rows.append(row)
     return rows
 
 
