@@ -91,13 +91,14 @@ def test_a_random_start_that_cannot_be_found_gives_up_naming_the_blocker():
     assert time.perf_counter() - began < 5
 
 
-def test_a_hopeless_random_start_through_evaluate_is_one_line(capsys):
+def test_a_hopeless_random_start_through_evaluate_is_one_line(capsys, tmp_path):
     assert_one_line_error(
         capsys,
-        ["evaluate", "--controller", "random", "--episodes", "1", "--out", "/tmp/unused-i12"]
+        ["evaluate", "--controller", "random", "--episodes", "1", "--out", str(tmp_path / "e")]
         + ["--env", "start=random", "--env", "hazards=[[0, 0, 10]]"],
         "hazards[0]",
     )
+    assert sorted(tmp_path.iterdir()) == []  # nothing written, no partial folder left
 
 
 def test_substeps_are_capped():
@@ -214,10 +215,10 @@ def test_reproduce_interrupted_while_writing_leaves_the_old_folder_whole(tmp_pat
 
 
 # -------------------------------------------------------- 5./6. one line, exit 2
-def test_an_unknown_env_field_is_one_line(capsys):
+def test_an_unknown_env_field_is_one_line(capsys, tmp_path):
     assert_one_line_error(
         capsys,
-        "evaluate --controller random --episodes 1 --out /tmp/x --env max_cycle=3",
+        f"evaluate --controller random --episodes 1 --out {tmp_path / 'e'} --env max_cycle=3",
         "max_cycle",
     )
 
