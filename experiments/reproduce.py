@@ -56,10 +56,12 @@ from controllers.memory import HeteroAssociativeMemory, MemoryConfig
 from controllers.teams import default_bearing_weight
 from experiments import ablations, fig7, reproduce_report
 from experiments.common import (
+    add_overwrite_argument,
     atomic_write_text,
     immune_config,
     parse_overrides,
     save_figure,
+    staged_run_folder,
     write_gif,
     write_json,
 )
@@ -865,6 +867,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=min(2, os.cpu_count() or 1),
         help="processes for the sensitivity and ablation rows (results do not depend on it)",
     )
+    add_overwrite_argument(parser)
 
 
 def run(
@@ -957,7 +960,6 @@ def run(
         }
         bar.set_postfix_str("figures and files")
         write_json(out / "metrics.json", metrics)
-        write_json(out / "config.json", metrics["config"])
         write_csv(out / "episodes.csv", episode_rows(pairs), EPISODE_COLUMNS)
         write_csv(
             out / "traces.csv",
@@ -1017,12 +1019,22 @@ def print_summary(metrics: Mapping[str, Any], out: Path) -> None:
 def main(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     start = time.perf_counter()
-    metrics = run(args.out, seeds, args.seed, args.quick, args.immune, args.workers)
-    wall = time.perf_counter() - start
-    # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
-    atomic_write_text(
-        args.out / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
-    )
+    run_config = {
+        "kind": "reproduce",
+        "seed": args.seed,
+        "seeds": seeds,
+        "quick": args.quick,
+        "immune_overrides": parse_overrides(args.immune, "--immune"),
+    }
+    # Written beside --out and renamed into place: the folder is whole or absent.
+    with staged_run_folder(args.out, "reproduce", run_config, args.overwrite) as folder:
+        write_json(folder / "config.json", run_config)
+        metrics = run(folder, seeds, args.seed, args.quick, args.immune, args.workers)
+        wall = time.perf_counter() - start
+        # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
+        atomic_write_text(
+            folder / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
+        )
     print_summary(metrics, args.out)
     print(f"wall time {wall:.1f} s")
     return 0
