@@ -15,8 +15,18 @@ run folder (``--out``):
    responses learned; and the alternatives (literal tie policy, plain 0/1 Hebbian storage,
    argmax read-out, nearest neighbour, a threshold sweep).
 4. **The paper's table beside ours**, with whether each paper value lies in our interval.
+5. **What the primary response rests on** (:mod:`experiments.ablations`): the sensitivity
+   of the primary response to the network's constants (``metrics.json["sensitivity"]``),
+   the "no network" table and every heuristic at the paper's choice on the cardinal
+   starts, held-out random starts and an obstacle layout (``["ablations"]``), and the
+   per-robot controllers' memory channel (``["channel"]``), in ``--workers`` processes.
+
+``--immune FIELD=VALUE`` changes the Fig. 7 controller's ``ImmuneConfig`` (the study's
+rows keep their own settings); ``config.json`` records it with the rest of the run's
+configuration.
 
 Files: ``metrics.json`` (deterministic: the same ``--seed`` gives the same bytes),
+``config.json``,
 ``episodes.csv`` and ``traces.csv`` (raw data), ``rules.csv``, ``fig7_distance.png``,
 ``fig8_binary.png``, ``fig9_bipolar.png``, ``episode_primary.gif``,
 ``episode_secondary.gif``, ``REPORT.md``, and ``timing.json`` (wall time: the one
