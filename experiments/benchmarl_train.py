@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from experiments.common import atomic_write_text, write_json
+from experiments.common import atomic_write_text, claim_run_folder, write_json
 
 BENCHMARL_ALGOS = ("mappo", "ippo")
 
@@ -137,32 +137,35 @@ def main(ns: argparse.Namespace) -> int:
         write_curve_csv,
     )
 
+    if ns.resume is not None:
+        raise ValueError("--resume: a --trainer benchmarl run cannot be resumed")
+    if ns.algo is None or ns.out is None:
+        raise ValueError("--algo and --out are required")
     args = build_args(ns)
     settings = benchmarl_settings(args)
     out: Path = ns.out
     label = ns.label or f"BenchMARL {args.algo.upper()}"
-    write_json(
-        out / "config.json",
-        {
-            "kind": "training",
-            "trainer": "benchmarl",
-            "label": label,
-            "algo": args.algo,
-            "args": args.to_dict(),
-            "benchmarl": settings,
-            "env": args.env_config().to_dict(),
-            "curriculum": args.curriculum_config().to_dict() if args.curriculum_steps else None,
-            "machine": {
-                "cpus": os.cpu_count(),
-                "torch": torch.__version__,
-                "torchrl": torchrl.__version__,
-                "benchmarl": benchmarl.__version__,
-                "torch_threads": args.torch_threads,
-                "python": platform.python_version(),
-                "platform": platform.platform(),
-            },
+    config = {
+        "kind": "training",
+        "trainer": "benchmarl",
+        "label": label,
+        "algo": args.algo,
+        "args": args.to_dict(),
+        "benchmarl": settings,
+        "env": args.env_config().to_dict(),
+        "curriculum": args.curriculum_config().to_dict() if args.curriculum_steps else None,
+        "machine": {
+            "cpus": os.cpu_count(),
+            "torch": torch.__version__,
+            "torchrl": torchrl.__version__,
+            "benchmarl": benchmarl.__version__,
+            "torch_threads": args.torch_threads,
+            "python": platform.python_version(),
+            "platform": platform.platform(),
         },
-    )
+    }
+    claim_run_folder(out, "training", config, overwrite=ns.overwrite)
+    write_json(out / "config.json", config)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
     logger = CurveLogger(args.curriculum_steps, CURVE_FIELDS, out / "curve.csv")
