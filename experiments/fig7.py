@@ -98,7 +98,12 @@ def memory_rules(controller: JointTeamController) -> list[PatternPair]:
 
 
 def _episode(
-    env: Any, controller: JointTeamController, seed: int, options: dict[str, Any], record: bool
+    env: Any,
+    controller: JointTeamController,
+    seed: int,
+    options: dict[str, Any],
+    record: bool,
+    title: str | None = None,
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     controller.reset()
     sectors = [0] * len(TARGET_STATUS_NAMES)  # decisions taken with the target in each sector
@@ -111,7 +116,13 @@ def _episode(
         return actions
 
     result, frames = run_episode(
-        env, policy, seed=seed, options=options, record=record, on_step=controller.observe
+        env,
+        policy,
+        seed=seed,
+        options=options,
+        record=record,
+        on_step=controller.observe,
+        title=title,
     )
     counts = controller.counts()
     result.extra.update(
@@ -147,9 +158,18 @@ def run_response_pair(
     if controller is None:
         controller = JointTeamController(env, config=config, seed=seed)
     options: dict[str, Any] = {"start": start} if pose is None else {"pose": pose}
-    primary, primary_frames = _episode(env, controller, seed, options, record)
+    name = (
+        "joint immune controller"
+        if isinstance(controller, JointTeamController)
+        else type(controller).__name__
+    )
+    primary, primary_frames = _episode(
+        env, controller, seed, options, record, f"{name}, primary response"
+    )
     rules = memory_rules(controller) if isinstance(controller, JointTeamController) else []
-    secondary, secondary_frames = _episode(env, controller, seed, options, record)
+    secondary, secondary_frames = _episode(
+        env, controller, seed, options, record, f"{name}, secondary response"
+    )
     pair = ResponsePair(seed_index, start, seed, primary, secondary, rules)
     return pair, primary_frames, secondary_frames
 

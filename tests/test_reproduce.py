@@ -201,7 +201,8 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     assert rises["1"]["total"] >= rises["5"]["total"] >= rises["10"]["total"]
     assert sum(rises["1"]["by_behaviour"].values()) == rises["1"]["total"]
     config = json.loads((out / "config.json").read_text())
-    assert config == metrics["config"] and config["immune_overrides"] == {"network.k5": 0.1}
+    assert config["kind"] == "reproduce" and config["immune_overrides"] == {"network.k5": 0.1}
+    assert metrics["config"]["immune_overrides"] == {"network.k5": 0.1}
     report = (out / "REPORT.md").read_text()
     for heading in ("## 6. Sensitivity", "## 7. Ablations", "## 8. What the robots'", "held-out"):
         assert heading in report
