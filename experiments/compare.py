@@ -167,7 +167,11 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             seed = _seed(config, config_path, "args", "seed")
             args = _config_value(config, config_path, "args")
             curve = read_curve_csv(path / "curve.csv")
-            label = config.get("label") or training_label(args)
+            # A --label given to aimem train names the run; the default (the algorithm in
+            # capitals) gives way to the algorithm and its options, as evaluations are named.
+            label = config.get("label")
+            if not label or label == str(algo).upper():
+                label = training_label(args)
             trainings.append(
                 Training(algo, label, seed, curve, path, _summary(path / "summary.json"))
             )
