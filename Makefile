@@ -12,7 +12,7 @@ export PYGAME_HIDE_SUPPORT_PROMPT ?= 1
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -c constraints.txt -e ".[torch,dev]"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[torch,dev,ray]"
 	touch $(STAMP)
 
 setup: $(STAMP)

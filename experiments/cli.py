@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "experiments.train",
     "evaluate": "experiments.evaluate",
     "compare": "experiments.compare",
+    "sweep": "experiments.sweep",
+    "study": "experiments.study",
 }
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import os
@@ -43,6 +45,91 @@ def write_json(path: str | os.PathLike[str], data: Any) -> Path:
     """Write ``data`` as sorted, indented JSON atomically (numpy values converted, NaN -> null)."""
     text = json.dumps(_jsonable(data), indent=2, sort_keys=True, allow_nan=False)
     return atomic_write_text(path, text + "\n")
+
+
+# --------------------------------------------------------------- CSV and JSONL
+def write_csv(
+    path: str | os.PathLike[str], rows: list[dict[str, Any]], fields: tuple[str, ...] | list[str]
+) -> Path:
+    """Write ``rows`` as CSV with the columns ``fields``, atomically (None: an empty cell)."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(fields), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if row.get(k) is None else row[k]) for k in fields})
+    return atomic_write_text(path, buffer.getvalue())
+
+
+def _cell(key: str, value: str, types: dict[str, type]) -> Any:
+    kind = types.get(key, str)
+    if value == "":
+        return None
+    if kind is bool:
+        if value not in ("True", "False"):
+            raise ValueError(f"column {key!r}: expected True or False, got {value!r}")
+        return value == "True"
+    try:
+        return kind(value)
+    except ValueError as error:
+        raise ValueError(f"column {key!r}: expected {kind.__name__}, got {value!r}") from error
+
+
+def read_csv(path: str | os.PathLike[str], types: dict[str, type]) -> list[dict[str, Any]]:
+    """Rows of a CSV written by :func:`write_csv`, each column converted by ``types``.
+
+    ``types`` maps a column to ``int``, ``float``, ``bool`` or ``str`` (the default for columns
+    it does not name); an empty cell reads as None. A bad cell raises ValueError naming the
+    file, the line and the column.
+    """
+    rows = []
+    with open(path, newline="") as handle:
+        for line, raw in enumerate(csv.DictReader(handle), start=2):
+            try:
+                rows.append({k: _cell(k, v, types) for k, v in raw.items()})
+            except (ValueError, TypeError) as error:
+                raise ValueError(f"{path}: line {line}: {error}") from error
+    return rows
+
+
+def append_jsonl(path: str | os.PathLike[str], record: dict[str, Any]) -> None:
+    """Append ``record`` as one JSON line, in one write, flushed to disk before returning.
+
+    A crash can leave at most a torn last line, which :func:`read_jsonl` sets aside.
+    """
+    line = json.dumps(_jsonable(record), sort_keys=True, allow_nan=False) + "\n"
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line.encode("utf-8"))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_jsonl(path: str | os.PathLike[str], repair: bool = False) -> list[dict[str, Any]]:
+    """The records of a JSON-lines file; a torn last line (no newline) is set aside.
+
+    With ``repair`` the torn line is cut from the file, so that appends start on a fresh line.
+    A complete line that is not a JSON object raises ValueError naming the file and line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return []
+    data = path.read_bytes()
+    complete = data[: data.rfind(b"\n") + 1]
+    if repair and len(complete) != len(data):
+        with open(path, "r+b") as handle:
+            handle.truncate(len(complete))
+            os.fsync(handle.fileno())
+    records = []
+    for number, line in enumerate(complete.decode("utf-8").splitlines(), start=1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}: line {number}: not JSON ({error.msg})") from error
+        if not isinstance(record, dict):
+            raise ValueError(f"{path}: line {number}: expected a JSON object")
+        records.append(record)
+    return records
 
 
 def write_gif(path: str | os.PathLike[str], frames: list[np.ndarray], fps: int = 8) -> Path:

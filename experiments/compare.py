@@ -3,14 +3,11 @@
 Takes evaluation folders (``aimem evaluate``) and training folders (``aimem train``) in any
 mix. Evaluations are grouped by controller, one folder per seed. For each controller:
 
-* success rate and steps to target, as the **interquartile mean over seeds with a 95%
-  stratified bootstrap interval** (:mod:`experiments.stats`, rliable's method). The score
-  matrix is ``(seeds, starts)``: one cell per seed and start (N/E/S/W), the starts being the
-  strata, when every seed of the controller met every start; else one column. Steps to
-  target count successful episodes only; a seed with a start never reached is left out of
-  the steps estimate (the table says how many seeds remain);
-* path efficiency (IQM and interval the same way), rod drops, hazard entries and distance
-  increases per episode;
+* every figure of :mod:`experiments.aggregate` (the one definition ``evaluate``, ``sweep``
+  and ``study`` share): the **pooled mean** over episodes (what ``aimem evaluate`` prints for
+  a single folder) and the **interquartile mean over seeds with a 95% stratified bootstrap
+  interval** (:mod:`experiments.stats`, rliable's method), one seed being one run. With one
+  seed the intervals are degenerate and the report says so;
 * **sample cost**: env steps spent learning. For the immune controllers, the steps of their
   primary responses (episode 0 of each evaluation); for IPPO/MAPPO, the training budget.
 
@@ -24,8 +21,6 @@ Writes ``comparison.json``, ``comparison.csv``, ``intervals.png``, ``learning_cu
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -34,13 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from experiments.common import atomic_write_text, save_figure, write_json
-from experiments.stats import IntervalEstimate, interval_estimate, iqm, mean
+from experiments.aggregate import cell_figures
+from experiments.common import atomic_write_text, save_figure, write_csv, write_json
+from experiments.stats import IntervalEstimate
 
 HELP = "Compare evaluated controllers (IQM + 95% stratified bootstrap CIs) and learning curves."
 
 IMMUNE_NAMES = ("joint-immune", "per-robot-shared", "per-robot-private")
-STARTS = ("N", "E", "S", "W")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -123,51 +118,11 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
 
 
 # ------------------------------------------------------------------- scores
-def score_matrices(runs: list[Evaluation]) -> dict[str, Any]:
-    """Per-(seed, start) success and steps matrices of one controller's evaluations."""
-    per_run_starts = [{r["start"] for r in run.rows} for run in runs]
-    common = set.intersection(*per_run_starts)
-    stratified = all(s == common for s in per_run_starts) and len(common) > 1
-    tasks = (
-        sorted(common, key=lambda s: STARTS.index(s) if s in STARTS else 99)
-        if stratified
-        else ["all"]
-    )
-
-    def cells(run: Evaluation, key: str) -> list[float]:
-        out = []
-        for task in tasks:
-            rows = [r for r in run.rows if task == "all" or r["start"] == task]
-            if key == "steps_to_target":
-                values = [r["steps_to_target"] for r in rows if r["success"]]
-            elif key == "success":
-                values = [float(r["success"]) for r in rows]
-            else:
-                values = [r[key] for r in rows if r[key] is not None and not math.isnan(r[key])]
-            out.append(float(np.mean(values)) if values else math.nan)
-        return out
-
-    success = np.array([cells(run, "success") for run in runs])
-    steps = np.array([cells(run, "steps_to_target") for run in runs])
-    efficiency = np.array([cells(run, "path_efficiency") for run in runs])
-    return {"tasks": tasks, "success": success, "steps": steps, "efficiency": efficiency}
-
-
-def _estimate(
-    matrix: np.ndarray, reps: int, seed: int, statistic: Any = iqm
-) -> IntervalEstimate | None:
-    complete = matrix[np.isfinite(matrix).all(axis=1)] if matrix.size else matrix
-    if complete.shape[0] == 0:
-        return None
-    return interval_estimate(complete, statistic, reps=reps, seed=seed)
-
-
 def summarise_controller(
     name: str, runs: list[Evaluation], reps: int, seed: int, trainings: list[Training]
 ) -> dict[str, Any]:
-    matrices = score_matrices(runs)
-    episodes = [r for run in runs for r in run.rows]
-    n = len(episodes)
+    """One controller's figures over its evaluations (a run per seed, :mod:`.aggregate`)."""
+    figures = cell_figures([run.rows for run in runs], reps=reps, seed=seed)
     kind = runs[0].kind or name
     if len({run.kind for run in runs}) > 1:
         raise ValueError(f"{name}: evaluations of different controllers share one label")
@@ -183,25 +138,31 @@ def summarise_controller(
         cost_kind = "training env steps" if budgets else "training env steps (unknown)"
     else:
         cost, cost_kind = 0.0, "none (scripted or random)"
+
+    def pooled(measure: str) -> float | None:
+        est = figures[measure].pooled
+        return None if est is None else est.point
+
     return {
         "controller": name,
         "kind": kind,
         "seeds": sorted(run.seed for run in runs),
-        "episodes": n,
-        "tasks": matrices["tasks"],
-        "success": _estimate(matrices["success"], reps, seed),
-        # The IQM drops the worst quarter of cells: a start that one seed never solves can
-        # vanish from it. The mean, with the same bootstrap, keeps it.
-        "success_mean": _estimate(matrices["success"], reps, seed, statistic=mean),
-        "steps_to_target": _estimate(matrices["steps"], reps, seed),
-        "steps_seeds": int(np.isfinite(matrices["steps"]).all(axis=1).sum()),
-        "path_efficiency": _estimate(matrices["efficiency"], reps, seed),
-        "success_rate_pooled": float(np.mean([r["success"] for r in episodes])),
-        "rod_drops_per_episode": float(np.mean([r["rod_dropped"] for r in episodes])),
-        "hazard_entries_per_episode": float(np.mean([r["hazard"] for r in episodes])),
-        "distance_increases_per_episode": float(
-            np.mean([r["distance_increases"] for r in episodes])
-        ),
+        "episodes": sum(len(run.rows) for run in runs),
+        "figures": figures,
+        "success": figures["success"].iqm,
+        # The IQM over seeds drops the worst quarter of seeds; the pooled mean counts every
+        # episode once.
+        "success_mean": figures["success"].pooled,
+        "steps_to_target": figures["steps_to_target"].iqm,
+        "steps_seeds": figures["steps_to_target"].runs,
+        "path_efficiency": figures["path_efficiency"].iqm,
+        "success_rate_pooled": pooled("success"),
+        "steps_to_target_pooled": pooled("steps_to_target"),
+        "path_efficiency_pooled": pooled("path_efficiency"),
+        "rod_drops_per_episode": pooled("rod_drops"),
+        "hazard_entries_per_episode": pooled("hazard"),
+        "distance_increases_per_episode": pooled("distance_increases"),
+        "degenerate": len(runs) < 2,
         "sample_cost": cost,
         "sample_cost_kind": cost_kind,
     }
@@ -368,20 +329,26 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
         lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
     lines += [
         "",
-        "IQM: interquartile mean over (seed, start) cells (it drops the worst quarter of cells, "
-        "so a start one seed never solves can vanish from it: the mean column keeps it); "
-        "intervals: 95% percentile stratified "
-        "bootstrap over seeds within each start (rliable's method, `experiments/stats.py`). "
+        "Figures as `experiments/aggregate.py` defines them: a seed is one run; IQM: "
+        "interquartile mean of the seeds' scores (it drops the worst quarter of seeds: the "
+        "mean column keeps them); mean: pooled over episodes, every episode once; intervals: "
+        "95% percentile bootstrap over seeds (rliable's method, `experiments/stats.py`). "
         "Steps to target: successful episodes only. Path efficiency: oracle steps / steps on "
         "the same start, 0 for a failure. Sample cost: immune controllers, env steps of the "
         "primary response (episode 0); IPPO/MAPPO, the training budget.",
         "",
     ]
     for row in table:
+        if row["degenerate"]:
+            lines.append(
+                f"- **{row['controller']}: one seed, so its intervals are degenerate** "
+                "(they collapse to the point and say nothing about the spread over seeds)."
+            )
+    for row in table:
         kind = row["sample_cost_kind"]
         lines.append(
-            f"- {row['controller']}: strata {', '.join(row['tasks'])}; "
-            f"steps estimate over {row['steps_seeds']} seed(s); sample cost = {kind}"
+            f"- {row['controller']}: steps estimate over {row['steps_seeds']} seed(s); "
+            f"sample cost = {kind}"
         )
     lines += ["", "![intervals](intervals.png)", ""]
     if trainings:
@@ -410,20 +377,11 @@ def report(table: list[dict[str, Any]], trainings: list[Training]) -> str:
 def _jsonable_table(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for row in table:
-        item = dict(row)
+        item = {k: v for k, v in row.items() if k != "figures"}
         for key in ("success", "success_mean", "steps_to_target", "path_efficiency"):
             est = row[key]
-            item[key] = (
-                None
-                if est is None
-                else {
-                    "iqm": est.point,
-                    "ci_low": est.low,
-                    "ci_high": est.high,
-                    "runs": est.runs,
-                    "tasks": est.tasks,
-                }
-            )
+            item[key] = None if est is None else est.as_dict()
+        item["figures"] = {m: f.as_dict() for m, f in row["figures"].items()}
         out.append(item)
     return out
 
@@ -443,13 +401,8 @@ def compare(
         out / "comparison.json",
         {"controllers": _jsonable_table(table), "runs": [str(p) for p in paths]},
     )
-    buffer = io.StringIO()
     rows = table_rows(table)
-    if rows:
-        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-    atomic_write_text(out / "comparison.csv", buffer.getvalue())
+    write_csv(out / "comparison.csv", rows, list(rows[0]) if rows else ["controller"])
     if table:
         plot_intervals(out / "intervals.png", table)
     if trainings:

@@ -14,7 +14,10 @@ draws one of the N/E/S/W starts. Every controller evaluated with the same S, K a
 sees the same starts in the same order.
 
 Per episode: success, steps, steps to target (steps of a successful episode), path length of
-the rod's centre, path efficiency, rod drops, hazard entries, distance increases and return.
+the rod's centre, path efficiency, rod drops, hazard entries, distance increases, return and
+the memory's size after the episode (controllers with a memory). The summary's figures are
+the run's scores as :mod:`experiments.aggregate` defines them, so ``aimem compare`` on this
+folder gives the same numbers.
 **Path efficiency** is the oracle's steps on the same start over this controller's steps for a
 successful episode, 0 for a failed one (success-weighted, as SPL is): the oracle scores 1.0.
 
@@ -25,8 +28,6 @@ per step of every episode) and ``REPORT.md``.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -39,7 +40,15 @@ from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import RodBearingEnv
 from controllers import REGISTRY, controller_names
 from controllers import make_controller as registry_make
-from experiments.common import atomic_write_text, run_episode, save_figure, write_json
+from experiments.aggregate import run_scores
+from experiments.common import (
+    atomic_write_text,
+    read_csv,
+    run_episode,
+    save_figure,
+    write_csv,
+    write_json,
+)
 
 HELP = "Evaluate a controller (random, oracle, immune, IPPO, MAPPO) on seeded start states."
 
@@ -64,6 +73,7 @@ EPISODE_FIELDS: tuple[str, ...] = (
     "distance_increases",
     "final_distance",
     "episode_return",
+    "memory_size",
 )
 
 
@@ -176,6 +186,12 @@ def oracle_steps(config: RodBearingConfig, seeds: list[int]) -> list[int | None]
     return [_ORACLE_STEPS[config, seed] for seed in seeds]
 
 
+def memory_size(controller: Any) -> int | None:
+    """Associations the controller's memory holds now (None for a controller without one)."""
+    size = getattr(controller, "memory_size", None)
+    return int(size()) if callable(size) else None
+
+
 def evaluate(
     controller: Any,
     config: RodBearingConfig,
@@ -214,31 +230,35 @@ def evaluate(
                 "distance_increases": result.distance_increases,
                 "final_distance": result.final_distance,
                 "episode_return": result.episode_return,
+                "memory_size": memory_size(controller),
             }
         )
         traces.append(result.distances)
     return rows, traces
 
 
-def _nanmean(values: list[Any]) -> float | None:
-    clean = [float(v) for v in values if v is not None and not math.isnan(float(v))]
-    return float(np.mean(clean)) if clean else None
-
-
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Aggregates of an evaluation; ``primary_steps`` = env steps of episode 0."""
+    """Figures of one evaluation, as :mod:`experiments.aggregate` defines a run's scores.
+
+    ``rod_drops`` and ``hazard_entries`` are counts; ``primary_steps`` = env steps of episode 0.
+    """
+    scores = run_scores(rows)
     successes = [r for r in rows if r["success"]]
+    path_lengths = [r["path_length"] for r in successes]
     return {
         "episodes": len(rows),
-        "success_rate": float(np.mean([r["success"] for r in rows])),
-        "secondary_success_rate": _nanmean([float(r["success"]) for r in rows[1:]]),
-        "steps_to_target": _nanmean([r["steps_to_target"] for r in successes]),
-        "path_efficiency": _nanmean([r["path_efficiency"] for r in rows]),
-        "path_length": _nanmean([r["path_length"] for r in successes]),
+        "success_rate": scores["success"],
+        "secondary_success_rate": run_scores(rows[1:])["success"] if len(rows) > 1 else None,
+        "steps_to_target": scores["steps_to_target"],
+        "path_efficiency": scores["path_efficiency"],
+        "path_length": float(np.mean(path_lengths)) if path_lengths else None,
         "rod_drops": int(sum(r["rod_dropped"] for r in rows)),
+        "rod_drop_rate": scores["rod_drops"],
         "hazard_entries": int(sum(r["hazard"] for r in rows)),
-        "distance_increases": _nanmean([r["distance_increases"] for r in rows]),
-        "episode_return": _nanmean([r["episode_return"] for r in rows]),
+        "distance_increases": scores["distance_increases"],
+        "secondary_monotone": scores["secondary_monotone"],
+        "memory_episodes": scores["memory_episodes"],
+        "episode_return": float(np.mean([r["episode_return"] for r in rows])),
         "primary_steps": int(rows[0]["steps"]),
     }
 
@@ -259,44 +279,31 @@ def sample_cost(name: str, rows: list[dict[str, Any]], checkpoint: Path | None) 
 
 
 # ------------------------------------------------------------------- outputs
+EPISODE_TYPES: dict[str, type] = {
+    **dict.fromkeys(
+        (
+            "episode",
+            "episode_seed",
+            "steps",
+            "steps_to_target",
+            "oracle_steps",
+            "distance_increases",
+            "memory_size",
+        ),
+        int,
+    ),
+    **dict.fromkeys(("success", "rod_dropped", "hazard"), bool),
+    **dict.fromkeys(("path_efficiency", "path_length", "final_distance", "episode_return"), float),
+}
+
+
 def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=EPISODE_FIELDS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: ("" if row[k] is None else row[k]) for k in EPISODE_FIELDS})
-    return atomic_write_text(path, buffer.getvalue())
+    return write_csv(path, rows, EPISODE_FIELDS)
 
 
 def read_episodes_csv(path: Path) -> list[dict[str, Any]]:
     """Rows of an ``episodes.csv`` with their types back (empty cells: None)."""
-    ints = {
-        "episode",
-        "episode_seed",
-        "steps",
-        "steps_to_target",
-        "oracle_steps",
-        "distance_increases",
-    }
-    bools = {"success", "rod_dropped", "hazard"}
-    floats = {"path_efficiency", "path_length", "final_distance", "episode_return"}
-    rows = []
-    with open(path, newline="") as handle:
-        for raw in csv.DictReader(handle):
-            row: dict[str, Any] = {}
-            for key, value in raw.items():
-                if value == "":
-                    row[key] = None
-                elif key in ints:
-                    row[key] = int(value)
-                elif key in bools:
-                    row[key] = value == "True"
-                elif key in floats:
-                    row[key] = float(value)
-                else:
-                    row[key] = value
-            rows.append(row)
-    return rows
+    return read_csv(path, EPISODE_TYPES)
 
 
 def plot_distances(

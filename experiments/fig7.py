@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.stats import t as student_t
 
 from aimem_marl.behaviours import BEHAVIOUR_LABELS, BEHAVIOUR_NAMES
 from aimem_marl.encoding import (
@@ -39,7 +38,8 @@ from aimem_marl.encoding import (
 )
 from controllers.teams import ImmuneConfig, JointTeamController
 from experiments.common import EpisodeResult, run_episode, save_figure
-from experiments.recognition import PatternPair, clopper_pearson
+from experiments.recognition import PatternPair
+from experiments.stats import proportion, t_interval
 
 STARTS: tuple[str, ...] = ("N", "E", "S", "W")
 RESPONSES: tuple[str, ...] = ("primary", "secondary")
@@ -168,33 +168,6 @@ def run_responses(
             if on_pair is not None:
                 on_pair(pair)
     return pairs, frames
-
-
-# --- statistics over seeds -----------------------------------------------------------------
-
-
-def t_interval(
-    values: Sequence[float], confidence: float = 0.95, lower: float | None = None
-) -> dict[str, Any]:
-    """Mean of ``values`` with its Student-t confidence interval (None when n < 2).
-
-    ``lower`` clips the interval at a bound the quantity cannot cross (0 for a count).
-    """
-    x = np.asarray(values, dtype=np.float64)
-    if x.ndim != 1 or x.size == 0:
-        raise ValueError(f"t_interval: expected a non-empty 1-d sequence, got shape {x.shape}")
-    mean = float(x.mean())
-    if x.size < 2:
-        return {"mean": mean, "ci_low": None, "ci_high": None, "n": int(x.size)}
-    half = float(student_t.ppf(0.5 + confidence / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
-    low = mean - half if lower is None else max(lower, mean - half)
-    return {"mean": mean, "ci_low": low, "ci_high": mean + half, "n": int(x.size)}
-
-
-def proportion(successes: int, n: int) -> dict[str, Any]:
-    """A success ratio with its Clopper-Pearson 95% interval."""
-    lo, hi = clopper_pearson(successes, n)
-    return {"rate": successes / n, "successes": successes, "n": n, "ci_low": lo, "ci_high": hi}
 
 
 def _value(result: EpisodeResult, metric: str) -> float:

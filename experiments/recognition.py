@@ -25,11 +25,11 @@ from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
-from scipy.stats import beta
 
 from aimem_marl.encoding import DEFAULT_CODE, AntigenCode, Representation
 from aimem_marl.io import atomic_open
 from controllers.memory import HeteroAssociativeMemory, MemoryConfig
+from experiments.stats import clopper_pearson
 
 # The paper's success ratios (section 6, Figs. 8-9) by representation and flipped bits.
 PAPER_RATES: dict[str, dict[int, float]] = {
@@ -94,21 +94,6 @@ def build_memory(
     for x, behaviour in zip(X, behaviours, strict=True):
         memory.memorize(x, int(behaviour))
     return memory, X, behaviours
-
-
-# --- statistics --------------------------------------------------------------------------
-
-
-def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """The exact (Clopper-Pearson) confidence interval of a success ratio ``k / n``."""
-    if n < 1 or not 0 <= k <= n:
-        raise ValueError(f"clopper_pearson: expected 0 <= k <= n and n >= 1, got k={k}, n={n}")
-    if not 0 < confidence < 1:
-        raise ValueError(f"clopper_pearson: confidence must lie in (0, 1), got {confidence}")
-    tail = (1.0 - confidence) / 2.0
-    lo = 0.0 if k == 0 else float(beta.ppf(tail, k, n - k + 1))
-    hi = 1.0 if k == n else float(beta.ppf(1.0 - tail, k + 1, n - k))
-    return lo, hi
 
 
 @dataclass(frozen=True)
