@@ -79,7 +79,8 @@ from experiments.common import (
 HELP = "Run a TOML grid of seeded trials (resumable; local process pool or Ray)."
 
 BACKENDS = ("local", "ray")
-TOP_LEVEL = ("name", "description", "seeds", "fixed", "grid")
+# [report] is read by `aimem study` (experiments/study.py), not by the sweep.
+TOP_LEVEL = ("name", "description", "seeds", "fixed", "grid", "report")
 PREFIXES = ("env", "immune", "options", "train")
 LEARNERS = ("ippo", "mappo")
 

@@ -1,0 +1,453 @@
+"""``aimem study --out DIR``: the package's study, a sweep spec shipped with it, and its report.
+
+The spec is ``experiments/specs/study.toml`` (package data; ``--spec`` runs another with a
+``[report]`` table). Its ``cell`` axis says what controls the team (joint team, per-robot with
+independent or common seeding, shared or private memory, coupling on, random and oracle
+references); every other axis (``scenario``, ``env.obs_noise``) says where, and together they
+form the study's **scenarios**. Each trial is one seed of one cell in one scenario: a
+sequence of K episodes, the primary response then secondary ones with the memory carried
+(:mod:`experiments.sweep`).
+
+The report (``DIR/REPORT.md``, ``DIR/study.json``, ``DIR/pairs.csv`` and two figures) uses
+:mod:`experiments.aggregate` for every figure:
+
+* per cell and scenario, the pooled success with its 95% bootstrap interval over seeds;
+* per cell over all scenarios, the IQM of each measure with rliable's stratified bootstrap
+  (seeds resampled within each scenario, the scenarios being the strata);
+* for each named pair ``[A, B]`` of ``[report] pairs``: the probability that A improves on B
+  (rliable's, over the same strata) with its interval, the difference of mean per-seed scores
+  and the smallest difference that many seeds can detect (two-sided 5%, power 80%,
+  :func:`experiments.stats.minimum_detectable_difference`);
+* ``success_by_episode.png`` (success rate at each episode index per cell, one panel per
+  scenario) and ``intervals.png`` (the IQMs with their intervals).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.resources
+import math
+import time
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.aggregate import HIGHER_IS_BETTER, cell_figures, score_matrix
+from experiments.common import atomic_write_text, save_figure, write_csv, write_json
+from experiments.stats import (
+    IntervalEstimate,
+    interval_estimate,
+    minimum_detectable_difference,
+    probability_of_improvement,
+)
+from experiments.sweep import (
+    Spec,
+    Trial,
+    add_backend_arguments,
+    describe,
+    parse_spec,
+    run_sweep,
+    trial_rows,
+)
+
+HELP = "Run the study (joint vs per-robot, shared vs private memory, ...) and write its report."
+
+CELL_AXIS = "cell"
+# The measures the report tabulates over all scenarios, with their column titles.
+REPORTED: tuple[tuple[str, str, int], ...] = (
+    ("success", "success", 2),
+    ("steps_to_target", "steps to target", 1),
+    ("path_efficiency", "path efficiency", 2),
+    ("rod_drops", "rod drops / episode", 2),
+    ("memory_episodes", "episodes until memory stops growing", 1),
+    ("secondary_monotone", "secondary monotone fraction", 2),
+)
+PAIR_MEASURES: tuple[str, ...] = ("success", "path_efficiency")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, required=True, help="the run folder")
+    parser.add_argument(
+        "--seeds", type=int, default=None, help="seeds per cell (default: the spec's, 20)"
+    )
+    parser.add_argument(
+        "--spec", type=Path, default=None, help="another study spec (default: the shipped one)"
+    )
+    parser.add_argument("--reps", type=int, default=10_000, help="bootstrap replicates")
+    add_backend_arguments(parser)
+
+
+def shipped_spec_text() -> str:
+    """The text of the study spec shipped in the package."""
+    return importlib.resources.files("experiments").joinpath("specs/study.toml").read_text("utf-8")
+
+
+def load_study(text: str, source: str) -> tuple[Spec, list[list[str]]]:
+    """The sweep spec and the report's pairs of a study spec's text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"{source}: not valid TOML ({error})") from error
+    report = data.get("report", {})
+    spec = parse_spec(data, source)
+    if not any(axis.name == CELL_AXIS for axis in spec.axes):
+        raise ValueError(f"{source}: a study needs a [[grid.{CELL_AXIS}]] axis of named cells")
+    cells = next(a for a in spec.axes if a.name == CELL_AXIS)
+    names = [label for label, _ in cells.choices()]
+    pairs = report.get("pairs", [])
+    for pair in pairs:
+        if not (isinstance(pair, list) and len(pair) == 2 and all(p in names for p in pair)):
+            raise ValueError(f"{source}: [report] pairs: {pair!r} is not two cells of {names}")
+    return spec, pairs
+
+
+# ===================================================================== layout
+def scenario_of(trial: Trial, spec: Spec) -> str:
+    """A trial's scenario: its labels other than the cell's (``cardinal, obs_noise=0.1``)."""
+    bundles = {axis.name for axis in spec.axes if axis.bundles}
+    parts = [
+        v if k in bundles else f"{k.partition('.')[2] or k}={v}"
+        for k, v in trial.labels.items()
+        if k != CELL_AXIS
+    ]
+    return ", ".join(parts) or "all"
+
+
+def layout(
+    out: Path, spec: Spec, trials: Sequence[Trial]
+) -> tuple[list[str], list[str], dict[tuple[str, str], dict[int, list[dict[str, Any]]]]]:
+    """Cells, scenarios and ``(cell, scenario) -> {seed: episode rows}`` of a finished sweep."""
+    cells: list[str] = []
+    scenarios: list[str] = []
+    runs: dict[tuple[str, str], dict[int, list[dict[str, Any]]]] = {}
+    for trial in trials:
+        cell, scenario = trial.labels[CELL_AXIS], scenario_of(trial, spec)
+        if cell not in cells:
+            cells.append(cell)
+        if scenario not in scenarios:
+            scenarios.append(scenario)
+        runs.setdefault((cell, scenario), {})[int(trial.fields["seed"])] = trial_rows(out, trial)
+    return cells, scenarios, runs
+
+
+def _fmt(est: IntervalEstimate | None, digits: int) -> str:
+    return "n/a" if est is None else est.format(digits)
+
+
+def _seed_means(
+    runs: dict[tuple[str, str], dict[int, list[dict[str, Any]]]],
+    cell: str,
+    scenarios: list[str],
+    measure: str,
+) -> np.ndarray:
+    """Each seed's score averaged over the scenarios (seeds scored in every one)."""
+    matrix, _ = score_matrix([runs[cell, s] for s in scenarios], measure)
+    return matrix.mean(axis=1) if matrix.size else np.zeros(0)
+
+
+# ===================================================================== analysis
+def analyse(out: Path, spec: Spec, pairs: list[list[str]], reps: int) -> dict[str, Any]:
+    """Every figure of the report, as plain data (``study.json``)."""
+    trials = spec.trials()
+    cells, scenarios, runs = layout(out, spec, trials)
+    by_scenario = {}
+    for cell in cells:
+        for scenario in scenarios:
+            figures = cell_figures(list(runs[cell, scenario].values()), reps=reps)
+            by_scenario[cell, scenario] = {m: f.as_dict() for m, f in figures.items()}
+    overall: dict[str, dict[str, Any]] = {}
+    for cell in cells:
+        overall[cell] = {}
+        for measure, _, _ in REPORTED:
+            matrix, seeds = score_matrix([runs[cell, s] for s in scenarios], measure)
+            est = interval_estimate(matrix, reps=reps) if len(seeds) else None
+            overall[cell][measure] = {
+                "iqm": None if est is None else est.as_dict(),
+                "seeds": len(seeds),
+            }
+    compared = []
+    for a, b in pairs:
+        entry: dict[str, Any] = {"a": a, "b": b}
+        for measure in PAIR_MEASURES:
+            xa, _ = score_matrix([runs[a, s] for s in scenarios], measure)
+            xb, _ = score_matrix([runs[b, s] for s in scenarios], measure)
+            if not (xa.size and xb.size):
+                entry[measure] = None
+                continue
+            sign = 1.0 if HIGHER_IS_BETTER[measure] else -1.0
+            poi = probability_of_improvement(sign * xa, sign * xb, reps=min(reps, 5_000))
+            ma, mb = xa.mean(axis=1), xb.mean(axis=1)
+            entry[measure] = {
+                "probability_of_improvement": poi.as_dict(),
+                "difference": float(ma.mean() - mb.mean()),
+                "minimum_detectable_difference": minimum_detectable_difference(ma, mb),
+                "seeds": [int(ma.size), int(mb.size)],
+            }
+        compared.append(entry)
+    by_episode = {}
+    for (cell, scenario), seeds in runs.items():
+        length = max(len(rows) for rows in seeds.values())
+        by_episode[f"{cell} | {scenario}"] = [
+            float(np.mean([rows[k]["success"] for rows in seeds.values() if len(rows) > k]))
+            for k in range(length)
+        ]
+    return {
+        "cells": cells,
+        "scenarios": scenarios,
+        "seeds": len(spec.seeds),
+        "episodes": sorted({int(t.fields["episodes"]) for t in trials}),
+        "trials": len(trials),
+        "reps": reps,
+        "by_scenario": {f"{c} | {s}": v for (c, s), v in by_scenario.items()},
+        "overall": overall,
+        "pairs": compared,
+        "success_by_episode": by_episode,
+    }
+
+
+# ===================================================================== figures
+def plot_success_by_episode(path: Path, analysis: dict[str, Any]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = analysis["scenarios"]
+    columns = min(3, len(scenarios))
+    rows = math.ceil(len(scenarios) / columns)
+    fig, axes = plt.subplots(
+        rows, columns, figsize=(4.6 * columns, 3.4 * rows), squeeze=False, sharey=True
+    )
+    for index, scenario in enumerate(scenarios):
+        ax = axes[index // columns][index % columns]
+        for j, cell in enumerate(analysis["cells"]):
+            curve = analysis["success_by_episode"][f"{cell} | {scenario}"]
+            ax.plot(range(len(curve)), curve, marker="o", ms=3, lw=1.2, color=f"C{j}", label=cell)
+        ax.set_title(scenario, fontsize=9)
+        ax.set_xlabel("episode (0 = primary response)")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    for index in range(len(scenarios), rows * columns):
+        axes[index // columns][index % columns].axis("off")
+    for row in axes:
+        row[0].set_ylabel("success rate over seeds")
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"Success by episode ({analysis['seeds']} seeds per cell)")
+    return save_figure(fig, path)
+
+
+def plot_intervals(path: Path, analysis: dict[str, Any]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = REPORTED[:4]
+    cells = analysis["cells"]
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.6 * len(shown), 0.5 * len(cells) + 1.6))
+    for ax, (measure, title, _) in zip(axes, shown, strict=True):
+        for y, cell in enumerate(cells):
+            est = analysis["overall"][cell][measure]["iqm"]
+            if est is None:
+                ax.text(0.5, y, "n/a", transform=ax.get_yaxis_transform(), ha="center")
+                continue
+            ax.plot([est["ci_low"], est["ci_high"]], [y, y], lw=6, alpha=0.35, color=f"C{y}")
+            ax.plot([est["point"]], [y], "o", color=f"C{y}")
+        ax.set_yticks(range(len(cells)), cells if ax is axes[0] else [""] * len(cells))
+        ax.invert_yaxis()
+        ax.set_title(title + " (IQM)", fontsize=9)
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("IQM over seeds, all scenarios as strata, 95% stratified bootstrap intervals")
+    return save_figure(fig, path)
+
+
+# ===================================================================== report
+def report(analysis: dict[str, Any], spec: Spec, wall_s: float | None, workers: int) -> str:
+    cells, scenarios = analysis["cells"], analysis["scenarios"]
+    episodes = ", ".join(str(k) for k in analysis["episodes"])
+    lines = [
+        "# Study: joint vs per-robot control, shared vs private memory",
+        "",
+        f"{len(cells)} cells x {len(scenarios)} scenarios x {analysis['seeds']} seeds = "
+        f"{analysis['trials']} trials; each seed plays {episodes} episodes in order (episode 0 "
+        "the primary response, the rest secondary responses with the memory carried). "
+        "Regenerate with `aimem study --out DIR` (spec: `experiments/specs/study.toml`).",
+    ]
+    if wall_s is not None:
+        cpu = analysis.get("cpu_s")
+        lines.append(
+            f"Its trials took {wall_s / 60:.1f} min of wall time with {workers} worker(s)"
+            + (f" and {cpu / 60:.1f} min of CPU time over all processes" if cpu is not None else "")
+            + " (trials already in the folder are not rerun and not counted)."
+        )
+    lines += [
+        "",
+        "Every figure is defined once in `experiments/aggregate.py`: a seed is one run; "
+        "*pooled* means count every episode once; *IQM* is the interquartile mean of the "
+        f"seeds' scores; intervals are 95% percentile bootstrap intervals over seeds "
+        f"({analysis['reps']} replicates), stratified by scenario where scenarios are pooled "
+        "(rliable's method, `experiments/stats.py`).",
+        "",
+        "## Success per scenario (pooled over episodes, 95% CI over seeds)",
+        "",
+        "| cell | " + " | ".join(scenarios) + " |",
+        "| --- |" + " --- |" * len(scenarios),
+    ]
+    for cell in cells:
+        row = [cell]
+        for scenario in scenarios:
+            est = analysis["by_scenario"][f"{cell} | {scenario}"]["success"]["pooled"]
+            row.append(_fmt_dict(est, 2))
+        lines.append("| " + " | ".join(row) + " |")
+    lines += [
+        "",
+        "## Every measure over all scenarios (IQM over seeds, scenarios as strata)",
+        "",
+        "| cell | " + " | ".join(title for _, title, _ in REPORTED) + " |",
+        "| --- |" + " --- |" * len(REPORTED),
+    ]
+    for cell in cells:
+        row = [cell]
+        for measure, _, digits in REPORTED:
+            entry = analysis["overall"][cell][measure]
+            text = _fmt_dict(entry["iqm"], digits)
+            if entry["iqm"] is not None and entry["seeds"] < analysis["seeds"]:
+                text += f" ({entry['seeds']} seeds)"
+            row.append(text)
+        lines.append("| " + " | ".join(row) + " |")
+    lines += [
+        "",
+        "Steps to target: successful episodes only; a seed without a success in some "
+        "scenario is left out (the count says how many remain). Path efficiency: oracle "
+        "steps / steps on the same start, 0 for a failure, undefined where the oracle fails. "
+        "Episodes until the memory stops growing: one plus the last episode after which the "
+        f"memory held more associations (a lower bound when that is the last, "
+        f"{analysis['episodes'][-1]}); n/a for controllers without a memory. Secondary "
+        "monotone fraction: secondary episodes in which the distance to the target never rose.",
+        "",
+        "## Pairs",
+        "",
+        "| A vs B | P(A better on success) [CI] | success A - B | smallest detectable "
+        "| P(A better on path efficiency) [CI] | efficiency A - B | smallest detectable |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for pair in analysis["pairs"]:
+        row = [f"{pair['a']} vs {pair['b']}"]
+        for measure in PAIR_MEASURES:
+            entry = pair[measure]
+            if entry is None:
+                row += ["n/a"] * 3
+                continue
+            mdd = entry["minimum_detectable_difference"]
+            row += [
+                _fmt_dict(entry["probability_of_improvement"], 2),
+                f"{entry['difference']:+.2f}",
+                "n/a" if mdd is None else f"{mdd:.2f}",
+            ]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += [
+        "",
+        "P(A better): rliable's probability of improvement, the chance that a seed of A "
+        "scores above a seed of B in the same scenario (ties count one half), averaged over "
+        "scenarios, with a stratified-bootstrap 95% interval; 0.5 is no difference. "
+        "A - B: difference of the mean per-seed scores averaged over scenarios. Smallest "
+        "detectable: the difference a two-sided test at 5% would find with 80% power at "
+        "this many seeds, from the seeds' spread (normal approximation); a difference "
+        "smaller than it is not evidence either way. 0.00 means both cells' seeds scored "
+        "alike, not that any difference is certain.",
+        "",
+        "What this does not show: every scenario here is one arena, one target and two "
+        "robots; the scenarios and values of the spec were fixed before the study was run; "
+        "intervals are over seeds of these scenarios, not over worlds.",
+        "",
+        "![success by episode](success_by_episode.png)",
+        "",
+        "![intervals](intervals.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _fmt_dict(est: dict[str, Any] | None, digits: int) -> str:
+    if est is None:
+        return "n/a"
+    text = f"{est['point']:.{digits}f} [{est['ci_low']:.{digits}f}, {est['ci_high']:.{digits}f}]"
+    return text + (" (1 seed: degenerate)" if est.get("degenerate") else "")
+
+
+def write_report(out: Path, spec: Spec, pairs: list[list[str]], reps: int, **timing: Any) -> dict:
+    """Analyse a finished study folder and write its report files; returns the analysis."""
+    analysis = analyse(out, spec, pairs, reps)
+    analysis["wall_s"] = timing.get("wall_s")
+    analysis["cpu_s"] = timing.get("cpu_s")
+    analysis["workers"] = timing.get("workers")
+    write_json(out / "study.json", analysis)
+    rows = []
+    for pair in analysis["pairs"]:
+        for measure in PAIR_MEASURES:
+            entry = pair[measure]
+            if entry is None:
+                continue
+            poi = entry["probability_of_improvement"]
+            rows.append(
+                {
+                    "a": pair["a"],
+                    "b": pair["b"],
+                    "measure": measure,
+                    "probability_of_improvement": poi["point"],
+                    "ci_low": poi["ci_low"],
+                    "ci_high": poi["ci_high"],
+                    "difference": entry["difference"],
+                    "minimum_detectable_difference": entry["minimum_detectable_difference"],
+                    "seeds_a": entry["seeds"][0],
+                    "seeds_b": entry["seeds"][1],
+                }
+            )
+    write_csv(out / "pairs.csv", rows, list(rows[0]) if rows else ["a", "b"])
+    plot_success_by_episode(out / "success_by_episode.png", analysis)
+    plot_intervals(out / "intervals.png", analysis)
+    text = report(analysis, spec, timing.get("wall_s"), timing.get("workers") or 0)
+    atomic_write_text(out / "REPORT.md", text)
+    return analysis
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished children (the local pool's workers)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def main(args: argparse.Namespace) -> int:
+    import os
+
+    if args.spec is not None:
+        if not args.spec.is_file():
+            raise FileNotFoundError(f"--spec: not found: {args.spec}")
+        text, source = args.spec.read_text(encoding="utf-8"), str(args.spec)
+    else:
+        text, source = shipped_spec_text(), "experiments/specs/study.toml"
+    spec, pairs = load_study(text, source)
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise ValueError(f"--seeds: expected an integer >= 1, got {args.seeds}")
+        spec = spec.with_seeds(args.seeds)
+    if args.dry_run:
+        print(describe(spec, args.out))
+        return 0
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    begin, cpu_begin = time.perf_counter(), _cpu_seconds()
+    run_sweep(spec, args.out, args.backend, workers, text, progress=not args.no_progress)
+    wall, cpu = time.perf_counter() - begin, _cpu_seconds() - cpu_begin
+    write_report(args.out, spec, pairs, args.reps, wall_s=wall, cpu_s=cpu, workers=workers)
+    total = time.perf_counter() - begin
+    print(
+        f"study: {len(spec.trials())} trials in {wall / 60:.1f} min wall ({cpu / 60:.1f} min CPU), "
+        f"report {(total - wall) / 60:.1f} min; wrote {args.out}/REPORT.md"
+    )
+    return 0
