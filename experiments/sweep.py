@@ -478,6 +478,9 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
                     "trials": len(trials),
                 },
             )
+    if write and (out / "trials").is_dir():
+        for stale in (out / "trials").glob(".*"):  # staging folders of a killed run
+            shutil.rmtree(stale, ignore_errors=True)
     keys = {t.key for t in trials}
     done: dict[str, dict[str, Any]] = {}
     for line in read_jsonl(out / "results.jsonl", repair=write):

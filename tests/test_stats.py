@@ -94,3 +94,52 @@ def test_bad_scores_are_refused_with_the_reason():
         as_matrix(np.zeros((2, 2, 2)))
     with pytest.raises(ValueError, match="confidence"):
         interval_estimate([1.0, 2.0], confidence=1.5)
+
+
+def test_probability_of_improvement_is_the_mann_whitney_fraction_averaged_over_tasks():
+    from experiments.stats import probability_of_improvement
+
+    x = np.array([[1.0], [3.0]])
+    y = np.array([[0.0], [2.0]])
+    est = probability_of_improvement(x, y, reps=2000)
+    assert est.point == pytest.approx(0.75)  # 1>0, 3>0, 3>2 of four pairs
+    assert est.low <= est.point <= est.high
+    same = np.array([[0.5, 1.0], [0.5, 1.0]])
+    assert probability_of_improvement(same, same, reps=100).point == pytest.approx(0.5)
+    # Two tasks: one always better, one always worse: even.
+    a, b = np.array([[1.0, 0.0]] * 3), np.array([[0.0, 1.0]] * 3)
+    assert probability_of_improvement(a, b, reps=100).point == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="tasks"):
+        probability_of_improvement(a, b[:, :1])
+
+
+def test_minimum_detectable_difference_follows_the_normal_power_formula():
+    from experiments.stats import minimum_detectable_difference
+
+    x, y = [0.0, 1.0, 0.0, 1.0], [1.0, 1.0, 0.0, 0.0]
+    z = scipy_stats.norm.ppf(0.975) + scipy_stats.norm.ppf(0.8)
+    expected = z * np.sqrt(np.var(x, ddof=1) / 4 + np.var(y, ddof=1) / 4)
+    assert minimum_detectable_difference(x, y) == pytest.approx(expected)
+    # More seeds detect smaller differences.
+    assert minimum_detectable_difference(x * 4, y * 4) < expected
+    assert minimum_detectable_difference([1.0], y) is None
+
+
+def test_weighted_mean_counts_every_item_once_and_resamples_whole_runs():
+    from experiments.stats import weighted_mean_estimate
+
+    est = weighted_mean_estimate([2, 0], [2, 6], reps=2000)
+    assert est.point == pytest.approx(0.25) and 0.0 <= est.low <= est.high <= 1.0
+    assert est.runs == 2 and not est.degenerate
+    single = weighted_mean_estimate([3], [4], reps=100)
+    assert single.degenerate and single.low == single.high == pytest.approx(0.75)
+    with pytest.raises(ValueError, match="count"):
+        weighted_mean_estimate([1], [0])
+
+
+def test_every_interval_lives_in_stats_and_the_old_homes_reexport_it():
+    from experiments import fig7, recognition, stats
+
+    assert recognition.clopper_pearson is stats.clopper_pearson
+    assert fig7.t_interval is stats.t_interval and fig7.proportion is stats.proportion
+    np.testing.assert_allclose(stats.clopper_pearson(14, 16), (0.617, 0.984), atol=5e-4)

@@ -1,0 +1,82 @@
+"""``aimem study``: the shipped spec, and a small study's report end to end."""
+
+import json
+
+import pytest
+
+from experiments import cli
+from experiments.study import load_study, shipped_spec_text
+
+SMALL = """
+name = "small study"
+seeds = 3
+[fixed]
+episodes = 3
+[[grid.cell]]
+name = "joint"
+controller = "joint-immune"
+[[grid.cell]]
+name = "private"
+controller = "per-robot-private"
+[[grid.cell]]
+name = "oracle"
+controller = "oracle"
+[[grid.scenario]]
+name = "cardinal"
+env.start = "cardinal"
+[[grid.scenario]]
+name = "random"
+env.start = "random"
+[report]
+pairs = [["joint", "private"], ["oracle", "joint"]]
+"""
+
+
+def test_the_shipped_study_has_every_cell_scenario_and_at_least_20_seeds():
+    spec, pairs = load_study(shipped_spec_text(), "study.toml")
+    cells = {label for label, _ in next(a for a in spec.axes if a.name == "cell").choices()}
+    assert {"joint", "per-robot", "per-robot common-seed", "per-robot private"} <= cells
+    assert {"per-robot coupled", "random", "oracle"} <= cells
+    assert len(spec.seeds) >= 20
+    trials = spec.trials()
+    assert {t.fields.get("env.start") for t in trials} == {"cardinal", "random"}
+    assert {t.fields["env.obs_noise"] for t in trials} == {0.0, 0.1}
+    assert any("env.obstacles" in t.fields for t in trials)
+    assert all(a in cells and b in cells for a, b in pairs)
+
+
+def test_the_study_refuses_a_pair_of_unknown_cells():
+    with pytest.raises(ValueError, match="pairs"):
+        load_study(SMALL.replace('["oracle", "joint"]', '["oracle", "nobody"]'), "x.toml")
+
+
+def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
+    spec = tmp_path / "small.toml"
+    spec.write_text(SMALL)
+    out = tmp_path / "study"
+    argv = ["study", "--spec", str(spec), "--out", str(out), "--workers", "1", "--reps", "500"]
+    assert cli.main(argv) == 0
+    for name in (
+        "REPORT.md",
+        "study.json",
+        "pairs.csv",
+        "cells.csv",
+        "results.jsonl",
+        "success_by_episode.png",
+        "intervals.png",
+    ):
+        assert (out / name).is_file(), name
+    analysis = json.loads((out / "study.json").read_text())
+    assert analysis["cells"] == ["joint", "private", "oracle"]
+    assert analysis["scenarios"] == ["cardinal", "random"]
+    oracle = analysis["overall"]["oracle"]["success"]["iqm"]
+    assert oracle["point"] == 1.0 and oracle["tasks"] == 2 and oracle["runs"] == 3
+    joint_vs_private = analysis["pairs"][0]["success"]
+    assert 0.0 <= joint_vs_private["probability_of_improvement"]["point"] <= 1.0
+    report = (out / "REPORT.md").read_text()
+    assert "| oracle | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in report
+    assert "joint vs private" in report
+    # A second run finds every trial done and rewrites the same figures.
+    assert cli.main(argv) == 0
+    again = json.loads((out / "study.json").read_text())
+    assert again["overall"] == analysis["overall"] and again["pairs"] == analysis["pairs"]

@@ -1,0 +1,202 @@
+"""``aimem sweep``: specs refused before running, trials pure and keyed, resume after SIGKILL,
+the local pool and Ray giving the same lines."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from experiments import cli
+from experiments.common import read_jsonl
+from experiments.sweep import load_spec, parse_spec, run_sweep, run_trial, trial_key
+
+# A spec that lives only here, not in the package: two controllers, an immune override on
+# one of them, two scenarios, explicit seeds.
+HELD_OUT = """
+name = "held-out"
+seeds = [3, 11]
+[fixed]
+episodes = 3
+env.max_cycles = 120
+[grid]
+env.start = ["random", "E"]
+[[grid.team]]
+name = "joint, binary memory"
+controller = "joint-immune"
+immune.memory.representation = "binary"
+[[grid.team]]
+name = "common-seed per-robot"
+controller = "per-robot-common"
+[[grid.team]]
+name = "random"
+controller = "random"
+"""
+
+
+def write_spec(tmp_path: Path, text: str = HELD_OUT, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def lines(out: Path) -> list[str]:
+    return sorted((out / "results.jsonl").read_text().splitlines())
+
+
+def test_a_spec_is_the_product_of_its_axes_times_its_seeds(tmp_path):
+    spec = load_spec(write_spec(tmp_path))
+    trials = spec.trials()
+    assert len(trials) == 2 * 3 * 2
+    assert {t.fields["seed"] for t in trials} == {3, 11}
+    joint = [t for t in trials if t.labels["team"] == "joint, binary memory"]
+    assert all(t.fields["immune.memory.representation"] == "binary" for t in joint)
+    assert len({t.key for t in trials}) == len(trials)
+    assert trials[0].key == trial_key(trials[0].fields)
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\n[grid]\ncontroller = ["oracle"]\nenv.strat = ["N"]',
+            "strat",
+        ),
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "joint-immune"\nimmune.network.k9 = 1',
+            "k9",
+        ),
+        ('seeds = 2\n[fixed]\nepisodes = 2\n[grid]\ncontroler = ["oracle"]', "controler"),
+        ('seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "orcale"', "orcale"),
+        ('seeds = 2\n[fixed]\nepisodes = 0\ncontroller = "oracle"', "episodes"),
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "oracle"\nimmune.coupling = 1.0',
+            "immune",
+        ),
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "oracle"\nenv.max_cycles = -3',
+            "max_cycles",
+        ),
+        ('seeds = 2\nseed = 1\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "seed"),
+        ('seeds = 0\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "seeds"),
+        ('seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "mappo"\ntrain.lr = -1.0', "lr"),
+    ],
+)
+def test_a_bad_field_is_refused_before_anything_runs(tmp_path, capsys, text, named):
+    out = tmp_path / "out"
+    code = cli.main(["sweep", str(write_spec(tmp_path, text)), "--out", str(out)])
+    error = capsys.readouterr().err
+    assert code == 2 and named in error and error.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_field_set_twice_is_refused():
+    data = {
+        "seeds": 1,
+        "fixed": {"episodes": 1, "controller": "oracle"},
+        "grid": {"controller": ["random"]},
+    }
+    with pytest.raises(ValueError, match="controller"):
+        parse_spec(data)
+
+
+def test_a_trial_is_a_pure_function_of_its_fields():
+    fields = {"controller": "per-robot-shared", "episodes": 3, "seed": 4, "env.start": "random"}
+    first, second = run_trial(dict(fields)), run_trial(dict(fields))
+    assert first == second
+    assert first["line"]["key"] == trial_key(fields)
+    assert [r["episode"] for r in first["rows"]] == [0, 1, 2]
+    assert first["line"]["scores"]["success"] == first["line"]["summary"]["success_rate"]
+
+
+def test_dry_run_lists_every_trial_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(write_spec(tmp_path)), "--out", str(out), "--dry-run"]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert len(printed) == 13 and printed[-1].startswith("12 trials (6 cells x 2 seeds; 0 done")
+    assert not out.exists()
+
+
+def test_a_different_spec_in_a_non_empty_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    small = 'seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n'
+    assert cli.main(["sweep", str(write_spec(tmp_path, small)), "--out", str(out)]) == 0
+    before = (out / "results.jsonl").read_text()
+    other = write_spec(tmp_path, small.replace("seeds = 1", "seeds = 2"), "other.toml")
+    assert cli.main(["sweep", str(other), "--out", str(out)]) == 2
+    assert "different sweep" in capsys.readouterr().err
+    assert (out / "results.jsonl").read_text() == before
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "file").write_text("x")
+    assert cli.main(["sweep", str(other), "--out", str(tmp_path / "junk")]) == 2
+
+
+def test_rerunning_a_finished_sweep_runs_nothing_and_keeps_its_lines(tmp_path):
+    spec = load_spec(write_spec(tmp_path))
+    out = tmp_path / "out"
+    run_sweep(spec, out, workers=1, progress=False)
+    first = lines(out)
+    state = run_sweep(spec, out, workers=1, progress=False)
+    assert lines(out) == first and len(state.done) == 12
+    cells = json.loads((out / "cells.json").read_text())["cells"]
+    assert len(cells) == 6 and all(c["seeds"] == 2 for c in cells)
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_with_sigkill_and_rerun_has_every_trial_exactly_once(tmp_path):
+    spec_path = write_spec(
+        tmp_path,
+        'seeds = 10\n[fixed]\nepisodes = 3\n[grid]\ncontroller = ["oracle", "joint-immune"]\n',
+    )
+    out = tmp_path / "out"
+    command = [
+        sys.executable,
+        "-m",
+        "experiments.cli",
+        "sweep",
+        str(spec_path),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
+    process = subprocess.Popen(command, env={**os.environ, "SDL_VIDEODRIVER": "dummy"})
+    results = out / "results.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if results.is_file() and len(results.read_bytes().splitlines()) >= 3:
+            break
+        time.sleep(0.05)
+    assert process.poll() is None, "the sweep ended before it could be killed"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    done_before = len(read_jsonl(results))
+    assert 3 <= done_before < 20
+    # A torn last line, as a kill in the middle of a write would leave.
+    with open(results, "ab") as handle:
+        handle.write(b'{"key": "0123')
+    assert subprocess.run(command, env={**os.environ, "SDL_VIDEODRIVER": "dummy"}).returncode == 0
+    records = read_jsonl(results)
+    keys = [r["key"] for r in records]
+    expected = {t.key for t in load_spec(spec_path).trials()}
+    assert len(keys) == 20 and set(keys) == expected
+    assert {p.name for p in (out / "trials").iterdir()} == expected  # no staging folder left
+
+
+@pytest.mark.slow
+def test_the_local_pool_and_ray_write_the_same_lines(tmp_path):
+    spec = load_spec(write_spec(tmp_path))
+    run_sweep(spec, tmp_path / "one", workers=1, progress=False)
+    run_sweep(spec, tmp_path / "pool", workers=2, progress=False)
+    assert lines(tmp_path / "one") == lines(tmp_path / "pool")
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        pytest.skip("ray is not installed (pip install -c constraints.txt -e '.[ray]')")
+    run_sweep(spec, tmp_path / "ray", backend="ray", workers=2, progress=False)
+    assert lines(tmp_path / "one") == lines(tmp_path / "ray")
