@@ -11,7 +11,6 @@ which includes a greedy evaluation in the default scenario through the evaluatio
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import math
 import os
@@ -19,7 +18,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
-from experiments.common import atomic_write_text, save_figure, write_json
+from experiments.common import atomic_write_text, read_csv, save_figure, write_csv, write_json
 
 HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CSV, checkpoints."
 
@@ -79,25 +78,18 @@ def build_args(ns: argparse.Namespace) -> Any:
 
 
 def write_curve_csv(path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...]) -> Path:
-    import io
-
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return atomic_write_text(path, buffer.getvalue())
+    return write_csv(path, rows, fields)
 
 
 def read_curve_csv(path: Path) -> list[dict[str, Any]]:
     """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string)."""
     with open(path, newline="") as handle:
-        return [
-            {
-                k: (v if k == "phase" else float(v) if v not in ("", "nan") else math.nan)
-                for k, v in row.items()
-            }
-            for row in csv.DictReader(handle)
-        ]
+        columns = handle.readline().strip().split(",")
+    types = {k: (str if k == "phase" else float) for k in columns}
+    return [
+        {k: (math.nan if v is None and k != "phase" else v) for k, v in row.items()}
+        for row in read_csv(path, types)
+    ]
 
 
 def final_training_stats(curve: list[dict[str, Any]]) -> dict[str, float]:
