@@ -227,7 +227,8 @@ def plot_success_by_episode(path: Path, analysis: dict[str, Any]) -> Path:
             curve = analysis["success_by_episode"][f"{cell} | {scenario}"]
             ax.plot(range(len(curve)), curve, marker="o", ms=3, lw=1.2, color=f"C{j}", label=cell)
         ax.set_title(scenario, fontsize=9)
-        ax.set_xlabel("episode (0 = primary response)")
+        if index // columns == rows - 1 or index + columns >= len(scenarios):
+            ax.set_xlabel("episode (0 = primary response)")
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
     for index in range(len(scenarios), rows * columns):
@@ -236,6 +237,7 @@ def plot_success_by_episode(path: Path, analysis: dict[str, Any]) -> Path:
         row[0].set_ylabel("success rate over seeds")
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.suptitle(f"Success by episode ({analysis['seeds']} seeds per cell)")
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
     return save_figure(fig, path)
 
 

@@ -40,7 +40,8 @@ written whole and flushed to disk), ``trials/<key>/`` (an ``aimem evaluate`` fol
 **Resume**: rerunning the same command runs only the trials without a line; a sweep killed
 (SIGKILL included) and rerun ends with every trial exactly once. A trial folder is written
 (temp, then rename) before its line is appended, so a line always has its folder. A
-different spec in a non-empty ``DIR`` is refused.
+different spec in a non-empty ``DIR`` is refused, except the same spec with more seeds, which
+grows the sweep (``aimem study --seeds 40`` on a study of 20 runs only the new seeds).
 
 **Backends**: ``local`` (default) is a process pool of ``--workers`` (default: the machine's
 cores; 1 runs in this process). ``ray`` runs each trial as a Ray task: ``ray.init()`` joins
@@ -453,9 +454,11 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
     meta = out / "sweep.json"
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
+    grows = False
     if meta.is_file():
         held = json.loads(meta.read_text())
-        if held.get("digest") != spec.digest:
+        grows = held.get("digest") != spec.digest and _grows(held.get("spec", {}), spec)
+        if held.get("digest") != spec.digest and not grows:
             raise ValueError(
                 f"--out {out}: holds a different sweep (spec digest {held.get('digest', '?')[:12]}"
                 f", this spec {spec.digest[:12]}); use a new --out"
@@ -465,7 +468,7 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
     trials = spec.trials()
     if write:
         out.mkdir(parents=True, exist_ok=True)
-        if not meta.is_file():
+        if not meta.is_file() or grows:
             if spec_text is not None:
                 atomic_write_text(out / "spec.toml", spec_text)
             write_json(
@@ -491,6 +494,13 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
             raise ValueError(f"{out}/results.jsonl: trial {key} appears twice")
         done[key] = line
     return SweepState(out, done)
+
+
+def _grows(held: dict[str, Any], spec: Spec) -> bool:
+    """Whether ``spec`` is the held sweep with more seeds (its finished trials stay valid)."""
+    new = spec.canonical()
+    same = all(held.get(k) == new[k] for k in ("fixed", "grid"))
+    return same and set(held.get("seeds", [])) < set(new["seeds"])
 
 
 def write_trial(out: Path, trial: Trial, result: dict[str, Any]) -> dict[str, Any]:

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -126,7 +127,7 @@ def test_a_different_spec_in_a_non_empty_folder_is_refused(tmp_path, capsys):
     small = 'seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n'
     assert cli.main(["sweep", str(write_spec(tmp_path, small)), "--out", str(out)]) == 0
     before = (out / "results.jsonl").read_text()
-    other = write_spec(tmp_path, small.replace("seeds = 1", "seeds = 2"), "other.toml")
+    other = write_spec(tmp_path, small.replace("episodes = 1", "episodes = 2"), "other.toml")
     assert cli.main(["sweep", str(other), "--out", str(out)]) == 2
     assert "different sweep" in capsys.readouterr().err
     assert (out / "results.jsonl").read_text() == before
@@ -200,3 +201,16 @@ def test_the_local_pool_and_ray_write_the_same_lines(tmp_path):
         pytest.skip("ray is not installed (pip install -c constraints.txt -e '.[ray]')")
     run_sweep(spec, tmp_path / "ray", backend="ray", workers=2, progress=False)
     assert lines(tmp_path / "one") == lines(tmp_path / "ray")
+
+
+def test_more_seeds_grow_a_sweep_in_place_and_fewer_are_refused(tmp_path):
+    text = 'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "per-robot-shared"\n'
+    out = tmp_path / "out"
+    run_sweep(parse_spec(tomllib.loads(text)), out, workers=1, progress=False)
+    first = lines(out)
+    grown = parse_spec(tomllib.loads(text.replace("seeds = 2", "seeds = 4")))
+    run_sweep(grown, out, workers=1, progress=False)
+    after = lines(out)
+    assert len(after) == 4 and set(first) <= set(after)
+    with pytest.raises(ValueError, match="different sweep"):
+        run_sweep(parse_spec(tomllib.loads(text)), out, workers=1, progress=False)
