@@ -214,3 +214,20 @@ def test_more_seeds_grow_a_sweep_in_place_and_fewer_are_refused(tmp_path):
     assert len(after) == 4 and set(first) <= set(after)
     with pytest.raises(ValueError, match="different sweep"):
         run_sweep(parse_spec(tomllib.loads(text)), out, workers=1, progress=False)
+
+
+@pytest.mark.slow
+def test_a_learner_trial_trains_its_own_policy_from_its_train_fields():
+    fields = {
+        "controller": "ippo",
+        "episodes": 2,
+        "seed": 1,
+        "train.total_steps": 128,
+        "train.num_envs": 2,
+        "train.num_steps": 32,
+        "train.update_epochs": 1,
+        "train.curriculum_steps": 0,
+    }
+    first = run_trial(dict(fields))
+    assert first["line"]["summary"]["sample_cost"] == 128
+    assert run_trial(dict(fields)) == first
