@@ -38,7 +38,6 @@ import numpy as np
 from experiments.aggregate import HIGHER_IS_BETTER, cell_figures, score_matrix
 from experiments.common import atomic_write_text, save_figure, write_csv, write_json
 from experiments.stats import (
-    IntervalEstimate,
     interval_estimate,
     minimum_detectable_difference,
     probability_of_improvement,
@@ -131,21 +130,6 @@ def layout(
             scenarios.append(scenario)
         runs.setdefault((cell, scenario), {})[int(trial.fields["seed"])] = trial_rows(out, trial)
     return cells, scenarios, runs
-
-
-def _fmt(est: IntervalEstimate | None, digits: int) -> str:
-    return "n/a" if est is None else est.format(digits)
-
-
-def _seed_means(
-    runs: dict[tuple[str, str], dict[int, list[dict[str, Any]]]],
-    cell: str,
-    scenarios: list[str],
-    measure: str,
-) -> np.ndarray:
-    """Each seed's score averaged over the scenarios (seeds scored in every one)."""
-    matrix, _ = score_matrix([runs[cell, s] for s in scenarios], measure)
-    return matrix.mean(axis=1) if matrix.size else np.zeros(0)
 
 
 # ===================================================================== analysis

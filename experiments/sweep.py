@@ -94,7 +94,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
     """The options ``sweep`` and ``study`` share."""
-    parser.add_argument("--backend", choices=BACKENDS, default="local")
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a process pool here (default); ray: Ray tasks, on RAY_ADDRESS or a local Ray",
+    )
     parser.add_argument(
         "--workers",
         type=int,
