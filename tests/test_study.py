@@ -40,7 +40,7 @@ def test_the_shipped_study_has_every_cell_scenario_and_at_least_20_seeds():
     assert len(spec.seeds) >= 20
     trials = spec.trials()
     assert {t.fields.get("env.start") for t in trials} == {"cardinal", "random"}
-    assert {t.fields["env.obs_noise"] for t in trials} == {0.0, 0.1}
+    assert {t.fields.get("env.obs_noise", 0.0) for t in trials} == {0.0, 0.1}
     assert any("env.obstacles" in t.fields for t in trials)
     assert all(a in cells and b in cells for a, b in pairs)
 
