@@ -33,8 +33,6 @@ crosstalk (``shared/NOTES.md`` section 1). The alternatives are reported beside 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import os
@@ -60,6 +58,7 @@ from experiments.common import (
     immune_config,
     parse_overrides,
     save_figure,
+    write_csv,
     write_gif,
     write_json,
 )
@@ -415,16 +414,6 @@ def plot_recognition_protocols(
     ax.legend(loc="upper right", fontsize=7, ncol=2)
     fig.tight_layout()
     save_figure(fig, path)
-
-
-def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> None:
-    """Rows as CSV, written atomically."""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({c: row[c] for c in columns})
-    atomic_write_text(path, buffer.getvalue())
 
 
 EPISODE_COLUMNS = (
