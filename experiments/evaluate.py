@@ -43,12 +43,14 @@ from controllers import REGISTRY, controller_names
 from controllers import make_controller as registry_make
 from experiments.aggregate import run_scores
 from experiments.common import (
+    add_overwrite_argument,
     atomic_write_text,
     immune_config,
     parse_overrides,
-    read_csv,
+    read_csv_rows,
     run_episode,
     save_figure,
+    staged_run_folder,
     write_csv,
     write_json,
 )
@@ -111,6 +113,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--label", help="the name `aimem compare` shows (default: the controller's name)"
     )
+    add_overwrite_argument(parser)
 
 
 # ------------------------------------------------------------------- episodes
@@ -278,31 +281,57 @@ def sample_cost(name: str, rows: list[dict[str, Any]], checkpoint: Path | None) 
 
 
 # ------------------------------------------------------------------- outputs
-EPISODE_TYPES: dict[str, type] = {
-    **dict.fromkeys(
-        (
-            "episode",
-            "episode_seed",
-            "steps",
-            "steps_to_target",
-            "oracle_steps",
-            "distance_increases",
-            "memory_size",
-        ),
-        int,
-    ),
-    **dict.fromkeys(("success", "rod_dropped", "hazard"), bool),
-    **dict.fromkeys(("path_efficiency", "path_length", "final_distance", "episode_return"), float),
-}
-
-
 def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     return write_csv(path, rows, EPISODE_FIELDS)
 
 
-def read_episodes_csv(path: Path) -> list[dict[str, Any]]:
-    """Rows of an ``episodes.csv`` with their types back (empty cells: None)."""
-    return read_csv(path, EPISODE_TYPES)
+def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str, Any]]:
+    """Rows of an ``episodes.csv`` with their types back (empty cells: None).
+
+    The header must be :data:`EPISODE_FIELDS` (``memory_size`` may be missing), every row
+    whole and every cell of its column's type, and there must be ``expected`` rows (when
+    given; at least one always): anything else raises a ValueError naming the file, and the
+    line.
+    """
+    ints = {
+        "episode",
+        "episode_seed",
+        "steps",
+        "steps_to_target",
+        "oracle_steps",
+        "distance_increases",
+        "memory_size",
+    }
+    bools = {"success", "rod_dropped", "hazard"}
+    floats = {"path_efficiency", "path_length", "final_distance", "episode_return"}
+    optional = {"steps_to_target", "oracle_steps", "path_efficiency", "memory_size"}
+    rows = []
+    # ``memory_size`` may be absent (folders written before it existed).
+    required = tuple(f for f in EPISODE_FIELDS if f != "memory_size")
+    for line, cells in read_csv_rows(path, required, exact=False):
+        row: dict[str, Any] = {}
+        for key, value in cells.items():
+            try:
+                if value == "" and key in optional:
+                    row[key] = None
+                elif key in ints:
+                    row[key] = int(value)
+                elif key in bools:
+                    row[key] = {"True": True, "False": False}[value]
+                elif key in floats:
+                    row[key] = float(value)
+                else:
+                    row[key] = value
+            except (KeyError, ValueError):
+                raise ValueError(
+                    f"{path}: line {line}, column {key}: {value!r} is not a valid value"
+                ) from None
+        rows.append(row)
+    if expected is not None and len(rows) != expected:
+        raise ValueError(
+            f"{path}: {len(rows)} episodes, but its config.json says {expected} (truncated?)"
+        )
+    return rows
 
 
 def plot_distances(
@@ -356,7 +385,18 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise ValueError(f"--episodes: expected an integer >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
     overrides = parse_env_overrides(args.env)
+    if args.checkpoint is not None and args.controller not in LEARNERS:
+        raise ValueError(
+            f"--checkpoint: controller {args.controller!r} takes no checkpoint "
+            f"(only {', '.join(LEARNERS)} do)"
+        )
+    if args.stochastic and "stochastic" not in REGISTRY[args.controller].options:
+        raise ValueError(f"--stochastic: controller {args.controller!r} has no stochastic mode")
     checkpoint = resolve_checkpoint(args.checkpoint) if args.checkpoint is not None else None
     if args.controller in LEARNERS and checkpoint is not None:
         # Evaluate in the default scenario, with the checkpoint's action type.
@@ -364,21 +404,17 @@ def main(args: argparse.Namespace) -> int:
     config = RodBearingConfig.from_kwargs(**overrides)
     seeds = episode_seeds(args.seed, args.episodes)
     env = RodBearingEnv(config=config)
+    label = args.label or args.controller
     immune = immune_config(args.immune) if args.immune else None
     if immune is not None and args.controller not in IMMUNE:
         raise ValueError(f"--immune: --controller {args.controller} is not an immune controller")
     controller = make_controller(
         args.controller, env, args.seed, checkpoint, args.stochastic, immune=immune
     )
-    rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
-    summary = summarise(rows)
-    summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
-        args.controller, rows, checkpoint
-    )
     run_config = {
         "kind": "evaluation",
         "controller": args.controller,
-        "label": args.label or args.controller,
+        "label": label,
         "checkpoint": str(checkpoint) if checkpoint is not None else None,
         "stochastic": bool(args.stochastic),
         "episodes": args.episodes,
@@ -389,13 +425,22 @@ def main(args: argparse.Namespace) -> int:
         "immune": dataclasses.asdict(immune) if immune is not None else None,
     }
     out: Path = args.out
-    write_json(out / "config.json", run_config)
-    write_episodes_csv(out / "episodes.csv", rows)
-    write_json(out / "summary.json", {"controller": args.controller, "seed": args.seed, **summary})
-    plot_distances(out / "distances.png", traces, rows, args.controller)
-    atomic_write_text(out / "REPORT.md", report(args.controller, summary, run_config))
+    # The folder is checked (and refused) before any episode runs, and appears whole.
+    with staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder:
+        rows, traces = evaluate(controller, config, seeds, progress=True, desc=label)
+        summary = summarise(rows)
+        summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
+            args.controller, rows, checkpoint
+        )
+        write_json(folder / "config.json", run_config)
+        write_episodes_csv(folder / "episodes.csv", rows)
+        write_json(
+            folder / "summary.json", {"controller": args.controller, "seed": args.seed, **summary}
+        )
+        plot_distances(folder / "distances.png", traces, rows, label)
+        atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
     print(
-        f"{args.controller}: success {summary['success_rate']:.2%}, steps to target "
+        f"{label}: success {summary['success_rate']:.2%}, steps to target "
         f"{summary['steps_to_target'] if summary['steps_to_target'] is not None else 'n/a'}, "
         f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"

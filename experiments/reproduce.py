@@ -15,8 +15,18 @@ run folder (``--out``):
    responses learned; and the alternatives (literal tie policy, plain 0/1 Hebbian storage,
    argmax read-out, nearest neighbour, a threshold sweep).
 4. **The paper's table beside ours**, with whether each paper value lies in our interval.
+5. **What the primary response rests on** (:mod:`experiments.ablations`): the sensitivity
+   of the primary response to the network's constants (``metrics.json["sensitivity"]``),
+   the "no network" table and every heuristic at the paper's choice on the cardinal
+   starts, held-out random starts and an obstacle layout (``["ablations"]``), and the
+   per-robot controllers' memory channel (``["channel"]``), in ``--workers`` processes.
+
+``--immune FIELD=VALUE`` changes the Fig. 7 controller's ``ImmuneConfig`` (the study's
+rows keep their own settings); ``config.json`` records it with the rest of the run's
+configuration.
 
 Files: ``metrics.json`` (deterministic: the same ``--seed`` gives the same bytes),
+``config.json``,
 ``episodes.csv`` and ``traces.csv`` (raw data), ``rules.csv``, ``fig7_distance.png``,
 ``fig8_binary.png``, ``fig9_bipolar.png``, ``episode_primary.gif``,
 ``episode_secondary.gif``, ``REPORT.md``, and ``timing.json`` (wall time: the one
@@ -54,10 +64,12 @@ from controllers.memory import HeteroAssociativeMemory, MemoryConfig
 from controllers.teams import default_bearing_weight
 from experiments import ablations, fig7, reproduce_report
 from experiments.common import (
+    add_overwrite_argument,
     atomic_write_text,
     immune_config,
     parse_overrides,
     save_figure,
+    staged_run_folder,
     write_csv,
     write_gif,
     write_json,
@@ -854,6 +866,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=min(2, os.cpu_count() or 1),
         help="processes for the sensitivity and ablation rows (results do not depend on it)",
     )
+    add_overwrite_argument(parser)
 
 
 def run(
@@ -946,7 +959,6 @@ def run(
         }
         bar.set_postfix_str("figures and files")
         write_json(out / "metrics.json", metrics)
-        write_json(out / "config.json", metrics["config"])
         write_csv(out / "episodes.csv", episode_rows(pairs), EPISODE_COLUMNS)
         write_csv(
             out / "traces.csv",
@@ -1006,12 +1018,22 @@ def print_summary(metrics: Mapping[str, Any], out: Path) -> None:
 def main(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     start = time.perf_counter()
-    metrics = run(args.out, seeds, args.seed, args.quick, args.immune, args.workers)
-    wall = time.perf_counter() - start
-    # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
-    atomic_write_text(
-        args.out / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
-    )
+    run_config = {
+        "kind": "reproduce",
+        "seed": args.seed,
+        "seeds": seeds,
+        "quick": args.quick,
+        "immune_overrides": parse_overrides(args.immune, "--immune"),
+    }
+    # Written beside --out and renamed into place: the folder is whole or absent.
+    with staged_run_folder(args.out, "reproduce", run_config, args.overwrite) as folder:
+        write_json(folder / "config.json", run_config)
+        metrics = run(folder, seeds, args.seed, args.quick, args.immune, args.workers)
+        wall = time.perf_counter() - start
+        # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
+        atomic_write_text(
+            folder / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
+        )
     print_summary(metrics, args.out)
     print(f"wall time {wall:.1f} s")
     return 0

@@ -6,19 +6,37 @@ folder gets ``config.json`` (the full arguments, the env config, the machine),
 ``curve.csv`` (rewritten as training goes), ``checkpoints/*.pt`` (``state_dict`` only),
 ``curve.png``, ``summary.json`` (throughput, wall time, final success) and ``REPORT.md``,
 which includes a greedy evaluation in the default scenario through the evaluation harness.
+
+A non-empty ``--out`` is refused unless ``--overwrite`` (cleared first) or ``--resume DIR``.
+The training state (:class:`controllers.baselines.ppo.TrainingState`: networks, optimisers,
+value normaliser, random state, curve) is saved to ``checkpoints/train_state.pt`` every
+``--checkpoint-minutes`` and on SIGINT/SIGTERM, after which the command exits with 130/143
+and one line; ``aimem train --resume DIR`` continues the run and ends with the same weights
+as one that was never stopped.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import os
 import platform
+import signal
+import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.common import atomic_write_text, read_csv, save_figure, write_csv, write_json
+from experiments.common import (
+    add_overwrite_argument,
+    atomic_write_text,
+    claim_run_folder,
+    read_csv_rows,
+    save_figure,
+    write_csv,
+    write_json,
+)
 
 HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CSV, checkpoints."
 
@@ -33,8 +51,30 @@ def _flag(name: str) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from controllers.baselines.ppo import ALGOS, Args
 
-    parser.add_argument("--algo", required=True, choices=ALGOS)
-    parser.add_argument("--out", type=Path, required=True, help="the run folder")
+    parser.add_argument("--algo", choices=ALGOS, help="required unless --resume")
+    parser.add_argument("--out", type=Path, help="the run folder (required unless --resume)")
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        metavar="DIR",
+        help="continue the interrupted run in DIR with its saved arguments",
+    )
+    add_overwrite_argument(parser)
+    parser.add_argument(
+        "--trainer",
+        choices=("aimem", "benchmarl"),
+        default="aimem",
+        help="our PPO (controllers/baselines/ppo.py) or BenchMARL's (needs the benchmarl extra)",
+    )
+    parser.add_argument(
+        "--label", default=None, help="the name `aimem compare` shows (default: from the algo)"
+    )
+    parser.add_argument(
+        "--checkpoint-minutes",
+        type=float,
+        default=5.0,
+        help="minutes between saves of the training state (0: every iteration)",
+    )
     parser.add_argument(
         "--env", action="append", default=[], metavar="FIELD=VALUE", help="env field (repeatable)"
     )
@@ -81,15 +121,42 @@ def write_curve_csv(path: Path, rows: list[dict[str, Any]], fields: tuple[str, .
     return write_csv(path, rows, fields)
 
 
+# The columns of ``curve.csv`` that readers rely on.
+CURVE_COLUMNS: tuple[str, ...] = (
+    "iteration",
+    "phase",
+    "env_steps",
+    "episodes",
+    "episode_return",
+    "success_rate",
+    "episode_length",
+)
+
+
 def read_curve_csv(path: Path) -> list[dict[str, Any]]:
-    """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string)."""
-    with open(path, newline="") as handle:
-        columns = handle.readline().strip().split(",")
-    types = {k: (str if k == "phase" else float) for k in columns}
-    return [
-        {k: (math.nan if v is None and k != "phase" else v) for k, v in row.items()}
-        for row in read_csv(path, types)
-    ]
+    """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string).
+
+    Missing columns, a row cut short, a cell that is not a number or no rows at all raise a
+    ValueError naming the file.
+    """
+    rows = []
+    for line, cells in read_csv_rows(path, CURVE_COLUMNS, exact=False):
+        row: dict[str, Any] = {}
+        for key, value in cells.items():
+            try:
+                row[key] = (
+                    value
+                    if key == "phase"
+                    else float(value)
+                    if value not in ("", "nan")
+                    else math.nan
+                )
+            except ValueError:
+                raise ValueError(
+                    f"{path}: line {line}, column {key}: {value!r} is not a number"
+                ) from None
+        rows.append(row)
+    return rows
 
 
 def final_training_stats(curve: list[dict[str, Any]]) -> dict[str, float]:
@@ -147,9 +214,13 @@ def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
         steps = np.array([r["env_steps"] for r in curve], dtype=float)
         ax.plot(steps, [r[key] for r in curve], lw=0.8, alpha=0.4, color="tab:blue")
         ax.plot(*smooth_curve(curve, key, window), lw=1.6, color="tab:blue")
-        switch = [r["env_steps"] for r in curve if r.get("phase") == "main"]
-        if switch and any(r.get("phase") == "curriculum" for r in curve):
-            ax.axvline(switch[0], color="grey", ls="--", lw=1, label="curriculum ends")
+        inside = [r["env_steps"] for r in curve if r.get("phase") == "curriculum"]
+        if inside:
+            switch = [r["env_steps"] for r in curve if r.get("phase") == "main"]
+            end = switch[0] if switch else max(inside)
+            ax.axvspan(0, end, color="grey", alpha=0.12, label="curriculum (forgiving world)")
+            if switch:
+                ax.axvline(end, color="grey", ls="--", lw=1, label="curriculum ends")
             ax.legend(loc="best", fontsize=8)
         ax.set_xlabel("env steps (frames)")
         ax.set_title(label, fontsize=10)
@@ -158,39 +229,161 @@ def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
     return save_figure(fig, path)
 
 
-def main(ns: argparse.Namespace) -> int:
-    import torch
+def _resumed_args(ns: argparse.Namespace, saved: Any) -> None:
+    """Refuse flags given with ``--resume`` that contradict the run's saved arguments."""
+    from controllers.baselines.ppo import Args
+    from experiments.evaluate import parse_env_overrides
 
-    from controllers.baselines.ppo import CURVE_FIELDS, load_policy, train
-    from experiments.evaluate import episode_seeds, evaluate, summarise
+    if ns.algo is not None and ns.algo != saved.algo:
+        raise ValueError(f"--algo {ns.algo}: the run in --resume trained {saved.algo}")
+    if ns.env and parse_env_overrides(ns.env) != saved.env:
+        raise ValueError(f"--env: the run in --resume was trained with env {saved.env}")
+    defaults = Args()
+    for f in dataclasses.fields(Args):
+        if f.name in ("algo", "env", "curriculum_env"):
+            continue
+        given, default = getattr(ns, f.name), getattr(defaults, f.name)
+        if given != default and given != getattr(saved, f.name):
+            raise ValueError(
+                f"{_flag(f.name)} {given}: the run in --resume has {getattr(saved, f.name)!r} "
+                "(a resumed run keeps its arguments)"
+            )
 
-    args = build_args(ns)
-    out: Path = ns.out
-    config = {
+
+def curriculum_note(args: Any, curve: list[dict[str, Any]]) -> str | None:
+    """A line saying that a run ended inside its curriculum, else ``None``."""
+    if not args.curriculum_steps or not curve or curve[-1].get("phase") != "curriculum":
+        return None
+    return (
+        f"every training step ({curve[-1]['env_steps']:.0f} frames) was inside the curriculum's "
+        f"forgiving world ({args.curriculum_env}; --curriculum-steps {args.curriculum_steps}): "
+        "the training numbers are not the default world's, the greedy evaluation is"
+    )
+
+
+def _run_config(args: Any, torch_version: str, label: str) -> dict[str, Any]:
+    return {
         "kind": "training",
+        "trainer": "aimem",
+        "label": label,
         "algo": args.algo,
         "args": args.to_dict(),
         "env": args.env_config().to_dict(),
         "curriculum": args.curriculum_config().to_dict() if args.curriculum_steps else None,
         "machine": {
             "cpus": os.cpu_count(),
-            "torch": torch.__version__,
+            "torch": torch_version,
             "torch_threads": args.torch_threads,
             "python": platform.python_version(),
             "platform": platform.platform(),
         },
     }
-    write_json(out / "config.json", config)
-    rows: list[dict[str, Any]] = []
+
+
+def main(ns: argparse.Namespace) -> int:
+    if ns.trainer == "benchmarl":
+        from experiments.benchmarl_train import main as benchmarl_main
+
+        return benchmarl_main(ns)
+    import torch
+
+    from controllers.baselines.ppo import (
+        CURVE_FIELDS,
+        TRAIN_STATE_FILE,
+        load_policy,
+        load_training_state,
+        train,
+    )
+    from experiments.evaluate import episode_seeds, evaluate, summarise
+
+    if not (math.isfinite(ns.checkpoint_minutes) and ns.checkpoint_minutes >= 0):
+        raise ValueError(
+            f"--checkpoint-minutes: expected a number >= 0, got {ns.checkpoint_minutes}"
+        )
+    state = None
+    if ns.resume is not None:
+        if ns.overwrite:
+            raise ValueError("--resume and --overwrite: pass one of them, not both")
+        if ns.out is not None and Path(ns.out).resolve() != Path(ns.resume).resolve():
+            raise ValueError(f"--out {ns.out}: with --resume the run folder is {ns.resume}")
+        out: Path = ns.resume
+        if not (out / "config.json").is_file():
+            raise FileNotFoundError(f"--resume {out}: no config.json (not a training run folder)")
+        state_path = out / TRAIN_STATE_FILE
+        if not state_path.is_file():
+            raise FileNotFoundError(
+                f"--resume {out}: no {TRAIN_STATE_FILE} (the run saved no training state)"
+            )
+        state = load_training_state(state_path)
+        args = state.args
+        _resumed_args(ns, args)
+        saved_label = json.loads((out / "config.json").read_text()).get("label")
+        if ns.label is not None and saved_label is not None and ns.label != saved_label:
+            raise ValueError(f"--label {ns.label}: the run in --resume is labelled {saved_label}")
+        label = saved_label or ns.label or args.algo.upper()
+    else:
+        if ns.algo is None or ns.out is None:
+            raise ValueError("--algo and --out are required (or --resume DIR)")
+        args = build_args(ns)
+        out = ns.out
+        label = ns.label or args.algo.upper()
+    config = _run_config(args, torch.__version__, label)
+    # With --resume, config.json must describe the saved state's run (the machine aside).
+    claim_run_folder(
+        out,
+        "training",
+        config,
+        overwrite=ns.overwrite,
+        resume=state is not None,
+        ignore=("machine",),
+    )
+    if state is None:
+        write_json(out / "config.json", config)
+    rows: list[dict[str, Any]] = list(state.curve) if state is not None else []
 
     def on_log(row: dict[str, Any]) -> None:
         rows.append(row)
         if len(rows) % 10 == 0:
             write_curve_csv(out / "curve.csv", rows, CURVE_FIELDS)
 
-    result = train(args, out_dir=out, progress=not ns.no_progress, on_log=on_log)
+    requested: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if requested:
+            raise KeyboardInterrupt  # a second signal: stop now, without saving
+        requested.append(signum)
+
+    handled = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, on_signal) for sig in handled}
+    try:
+        result = train(
+            args,
+            out_dir=out,
+            progress=not ns.no_progress,
+            on_log=on_log,
+            resume=state,
+            stop=lambda: bool(requested),
+            checkpoint_minutes=ns.checkpoint_minutes,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"aimem train: interrupted twice; the last saved state is in {out / TRAIN_STATE_FILE}",
+            file=sys.stderr,
+        )
+        return 128 + (requested[0] if requested else signal.SIGINT)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if result.interrupted:
+        name = signal.Signals(requested[0]).name
+        print(
+            f"aimem train: {name}: stopped after {result.env_steps} frames, state saved in "
+            f"{result.state_path}; continue with: aimem train --resume {out}",
+            file=sys.stderr,
+        )
+        return 128 + requested[0]
     write_curve_csv(out / "curve.csv", result.curve, CURVE_FIELDS)
-    plot_curve(out / "curve.png", result.curve, f"{args.algo.upper()} seed {args.seed}")
+    plot_curve(out / "curve.png", result.curve, f"{label} seed {args.seed}")
     final = final_training_stats(result.curve)
 
     greedy: dict[str, Any] | None = None
@@ -213,12 +406,15 @@ def main(ns: argparse.Namespace) -> int:
         "checkpoint": str(result.checkpoint) if result.checkpoint else None,
     }
     write_json(out / "summary.json", summary)
-    atomic_write_text(out / "REPORT.md", report(args, summary))
+    atomic_write_text(out / "REPORT.md", report(args, summary, result.curve, title=label))
     print(
         f"throughput: {result.frames_per_s:.0f} env frames/s ({2 * result.frames_per_s:.0f} agent "
         f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
         f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores"
     )
+    note = curriculum_note(args, result.curve)
+    if note:
+        print(note)
     print(
         f"final training episodes: success {final['success_rate']:.1%}, return "
         f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
@@ -232,11 +428,16 @@ def main(ns: argparse.Namespace) -> int:
     return 0
 
 
-def report(args: Any, summary: dict[str, Any]) -> str:
+def report(
+    args: Any,
+    summary: dict[str, Any],
+    curve: list[dict[str, Any]] | None = None,
+    title: str | None = None,
+) -> str:
     final = summary["final_training"]
     greedy = summary["greedy_evaluation"]
     lines = [
-        f"# {args.algo.upper()} training, seed {args.seed}",
+        f"# {title or args.algo.upper()} training, seed {args.seed}",
         "",
         f"- budget: {summary['env_steps']} env steps (frames), "
         f"{args.num_envs} worlds x {args.num_steps} steps per iteration",
@@ -248,6 +449,9 @@ def report(args: Any, summary: dict[str, Any]) -> str:
             f"- curriculum: the first {args.curriculum_steps} frames in a forgiving world "
             f"({args.curriculum_env}), then the default one"
         )
+    note = curriculum_note(args, curve or [])
+    if note:
+        lines.append(f"- **{note[0].upper() + note[1:]}** (shaded on the curve)")
     lines += [
         f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic policy): "
         f"success {final['success_rate']:.1%}, return {final['episode_return']:.2f}, "
