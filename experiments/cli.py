@@ -22,6 +22,8 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "experiments.train",
     "evaluate": "experiments.evaluate",
     "compare": "experiments.compare",
+    "sweep": "experiments.sweep",
+    "study": "experiments.study",
 }
 
 

@@ -40,8 +40,6 @@ The memories the recognition tables call "binary" and "bipolar"
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import os
 import time
@@ -62,6 +60,7 @@ from experiments.common import (
     immune_config,
     parse_overrides,
     staged_run_folder,
+    write_csv,
     write_gif,
     write_json,
 )
@@ -87,16 +86,6 @@ QUICK_STUDY_ROWS = 2  # --quick: rows per table
 RECORDED_PAIR = (0, "N")  # (seed index, start) of the episodes written as GIFs
 
 # --- figures and files ----------------------------------------------------------------------
-
-
-def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> None:
-    """Rows as CSV, written atomically."""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({c: row[c] for c in columns})
-    atomic_write_text(path, buffer.getvalue())
 
 
 EPISODE_COLUMNS = (

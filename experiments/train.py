@@ -18,7 +18,6 @@ as one that was never stopped.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
@@ -35,6 +34,7 @@ from experiments.common import (
     claim_run_folder,
     read_csv_rows,
     save_figure,
+    write_csv,
     write_json,
 )
 
@@ -118,13 +118,7 @@ def build_args(ns: argparse.Namespace) -> Any:
 
 
 def write_curve_csv(path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...]) -> Path:
-    import io
-
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return atomic_write_text(path, buffer.getvalue())
+    return write_csv(path, rows, fields)
 
 
 # The columns of ``curve.csv`` that readers rely on.
