@@ -24,8 +24,13 @@ tension limit the rod is dropped.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
+import numpy as np
 import pymunk
+import pymunk.batch
+from pymunk._chipmunk_cffi import lib as _lib
 
 from aimem_marl import kinematics
 from aimem_marl.config import RodBearingConfig
@@ -44,19 +49,38 @@ class RodBearingWorld:
 
     Rebuilt from scratch for every episode: rebuilding in the same order is bit-identical,
     while ``Space.copy()`` is not an exact snapshot (NOTES.md §3).
+
+    ``space``, ``offset`` and ``category`` build the world inside a shared space instead
+    (:class:`WorldBatch`): every coordinate shifted by ``offset``, and with ``category``
+    (a one-bit mask) its shapes colliding only with shapes of the same category.
     """
 
-    def __init__(self, config: RodBearingConfig) -> None:
+    def __init__(
+        self,
+        config: RodBearingConfig,
+        space: pymunk.Space | None = None,
+        offset: tuple[float, float] = (0.0, 0.0),
+        category: int | None = None,
+    ) -> None:
         self.config = config
-        space = pymunk.Space(threaded=False)
-        space.gravity = (0.0, 0.0)
-        space.iterations = 20
+        if space is None:
+            space = new_space()
         self.space = space
+        self.offset = offset
+        if category is None:
+            self._static_filter = pymunk.ShapeFilter()
+            self._team_filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
+        else:
+            self._static_filter = pymunk.ShapeFilter(categories=category, mask=category)
+            self._team_filter = pymunk.ShapeFilter(
+                group=_TEAM_GROUP, categories=category, mask=category
+            )
         self._build_walls()
         self._build_obstacles()
         self.robots: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
         self.drive_pivots: list[pymunk.PivotJoint] = []
+        self.drive_gears: list[pymunk.GearJoint] = []
         for _ in range(2):
             self._build_robot()
         self.rod = self._build_rod()
@@ -69,32 +93,55 @@ class RodBearingWorld:
     # ----------------------------------------------------------------- building
     def _build_walls(self) -> None:
         half = self.config.arena_size / 2.0
-        corners = [(-half, -half), (half, -half), (half, half), (-half, half)]
+        ox, oy = self.offset
+        corners = [
+            (ox - half, oy - half),
+            (ox + half, oy - half),
+            (ox + half, oy + half),
+            (ox - half, oy + half),
+        ]
         static = self.space.static_body
         for i in range(4):
             wall = pymunk.Segment(static, corners[i], corners[(i + 1) % 4], 0.05)
             wall.friction = 0.5
             wall.elasticity = 0.0
+            wall.filter = self._static_filter
             self.space.add(wall)
 
     def _build_obstacles(self) -> None:
         static = self.space.static_body
+        ox, oy = self.offset
         for x, y, width, height in self.config.obstacles:
             w, h = width / 2.0, height / 2.0
+            x, y = ox + x, oy + y
             box = pymunk.Poly(
                 static, [(x - w, y - h), (x + w, y - h), (x + w, y + h), (x - w, y + h)]
             )
             box.friction = 0.5
+            box.filter = self._static_filter
             self.space.add(box)
 
     def _build_robot(self) -> None:
         cfg = self.config
         moment = pymunk.moment_for_circle(cfg.robot_mass, 0.0, cfg.robot_radius)
         body = pymunk.Body(cfg.robot_mass, moment)
+        body.position = self.offset
         shape = pymunk.Circle(body, cfg.robot_radius)
         shape.friction = 0.5
-        shape.filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
+        shape.filter = self._team_filter
         control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        control.position = self.offset
+        pivot, gear = self._drive_joints(control, body)
+        self.space.add(body, shape, control, pivot, gear)
+        self.robots.append(body)
+        self.controls.append(control)
+        self.drive_pivots.append(pivot)
+        self.drive_gears.append(gear)
+
+    def _drive_joints(
+        self, control: pymunk.Body, body: pymunk.Body
+    ) -> tuple[pymunk.PivotJoint, pymunk.GearJoint]:
+        cfg = self.config
         pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
         pivot.max_bias = 0.0
         pivot.max_force = cfg.traction_force
@@ -102,30 +149,39 @@ class RodBearingWorld:
         gear.error_bias = 0.0
         gear.max_bias = 0.0
         gear.max_force = cfg.turn_torque
-        self.space.add(body, shape, control, pivot, gear)
-        self.robots.append(body)
-        self.controls.append(control)
-        self.drive_pivots.append(pivot)
+        return pivot, gear
 
     def _build_rod(self) -> pymunk.Body:
         cfg = self.config
         half = cfg.rod_length / 2.0
         moment = pymunk.moment_for_segment(cfg.rod_mass, (-half, 0.0), (half, 0.0), 0.02)
         rod = pymunk.Body(cfg.rod_mass, moment)
+        rod.position = self.offset
         shape = pymunk.Segment(rod, (-half, 0.0), (half, 0.0), 0.02)
         shape.friction = 0.3
-        shape.filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
+        shape.filter = self._team_filter
         self.space.add(rod, shape)
         return rod
 
-    # ------------------------------------------------------------------ placing
-    def place_team(self, x: float, y: float, heading: float) -> None:
-        """Put the rod's centre at ``(x, y)``, both robots facing ``heading``, side by side.
-
-        ``robot_0`` holds the rod's end on the team's left, ``robot_1`` on its right; the rod
-        lies across the heading. Velocities are zero and the rod is attached.
-        """
+    def _new_rod_joints(self) -> list[pymunk.PivotJoint]:
         half = self.config.rod_length / 2.0
+        # The rod's local +x end is on robot_0, its -x end on robot_1.
+        return [
+            pymunk.PivotJoint(self.rod, self.robots[0], (half, 0.0), (0.0, 0.0)),
+            pymunk.PivotJoint(self.rod, self.robots[1], (-half, 0.0), (0.0, 0.0)),
+        ]
+
+    def constraints(self) -> list[pymunk.Constraint]:
+        """The world's joints in the space's solving order (the order a fresh world adds them)."""
+        drive = [j for pair in zip(self.drive_pivots, self.drive_gears, strict=True) for j in pair]
+        return drive + self.rod_joints
+
+    # ------------------------------------------------------------------ placing
+    def _set_pose(self, x: float, y: float, heading: float) -> None:
+        """Move the team to ``(x, y, heading)`` (local coordinates), at rest; joints untouched."""
+        half = self.config.rod_length / 2.0
+        ox, oy = self.offset
+        x, y = ox + x, oy + y
         left = heading + math.pi / 2.0
         ends = [
             (x + half * math.cos(left), y + half * math.sin(left)),
@@ -144,18 +200,22 @@ class RodBearingWorld:
         self.rod.angle = left
         self.rod.velocity = (0.0, 0.0)
         self.rod.angular_velocity = 0.0
-        if self.rod_joints:
-            self.space.remove(*self.rod_joints)
-        # The rod's local +x end is on robot_0, its -x end on robot_1.
-        self.rod_joints = [
-            pymunk.PivotJoint(self.rod, self.robots[0], (half, 0.0), (0.0, 0.0)),
-            pymunk.PivotJoint(self.rod, self.robots[1], (-half, 0.0), (0.0, 0.0)),
-        ]
-        self.space.add(*self.rod_joints)
         self.rod_attached = True
         self.wheel_speeds = [(0.0, 0.0), (0.0, 0.0)]
         self.tension = 0.0
         self.overload_time = 0.0
+
+    def place_team(self, x: float, y: float, heading: float) -> None:
+        """Put the rod's centre at ``(x, y)``, both robots facing ``heading``, side by side.
+
+        ``robot_0`` holds the rod's end on the team's left, ``robot_1`` on its right; the rod
+        lies across the heading. Velocities are zero and the rod is attached.
+        """
+        self._set_pose(x, y, heading)
+        if self.rod_joints:
+            self.space.remove(*self.rod_joints)
+        self.rod_joints = self._new_rod_joints()
+        self.space.add(*self.rod_joints)
 
     def drop_rod(self) -> None:
         """Detach the rod from both robots (it stays in the world, free)."""
@@ -209,7 +269,9 @@ class RodBearingWorld:
                 step(dt)
             self.tension = 0.0
             return False
-        joint_a, joint_b = self.rod_joints
+        # The joints' impulses read straight from chipmunk: the property costs 3x as much.
+        impulse = _lib.cpConstraintGetImpulse
+        joint_a, joint_b = (joint._constraint for joint in self.rod_joints)
         limit, grip_time = cfg.tension_limit, cfg.grip_time
         peak = 0.0
         overload = self.overload_time
@@ -218,7 +280,7 @@ class RodBearingWorld:
         while done < cfg.substeps:
             step(dt)
             done += 1
-            force = max(joint_a.impulse, joint_b.impulse) / dt
+            force = max(impulse(joint_a), impulse(joint_b)) / dt
             if force > peak:
                 peak = force
             if force > limit:
@@ -235,4 +297,278 @@ class RodBearingWorld:
             self.drop_rod()
             for _ in range(cfg.substeps - done):
                 step(dt)
+        return dropped
+
+
+def new_space() -> pymunk.Space:
+    """An empty space with the rod-bearing problem's settings (no gravity, 20 iterations)."""
+    space = pymunk.Space(threaded=False)
+    space.gravity = (0.0, 0.0)
+    space.iterations = 20
+    return space
+
+
+# Worlds in one space with the "overlap" layout each take one bit of the collision mask.
+MAX_OVERLAPPING = 32
+LAYOUTS: tuple[str, ...] = ("apart", "overlap")
+# Body records of one world in a space's bulk read-out, in the order a world adds them.
+_ROBOT_ROWS = (0, 2)
+_CONTROL_ROWS = (1, 3)
+_ROD_ROW = 4
+_BODIES_PER_WORLD = 5
+_FIELDS = (
+    pymunk.batch.BodyFields.ANGLE
+    | pymunk.batch.BodyFields.POSITION
+    | pymunk.batch.BodyFields.VELOCITY
+    | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+)
+# Columns of a body record (pymunk.batch's packing order for _FIELDS).
+_ANGLE, _X, _Y, _VX, _VY, _W = range(6)
+
+
+class WorldBatch:
+    """``num_worlds`` rod-bearing worlds in a few shared pymunk spaces, driven together.
+
+    Each world is a :class:`RodBearingWorld` built into a shared space; up to
+    ``worlds_per_space`` share one. Commands, the tension check and the rod-drop rule run with
+    numpy over every world at once, and bodies are read and written in one call per space
+    (``pymunk.batch``), so Python's cost per control step is shared by all worlds.
+
+    ``layout="apart"`` places the worlds side by side, ``arena_size + 2`` m apart: fastest,
+    but a world's coordinates carry its offset, so they round differently from a lone
+    world's and its trajectory agrees with one only to a tolerance (tests/test_vector.py
+    states it). ``layout="overlap"`` puts every world at the origin, kept apart by collision
+    categories (one bit each, at most :data:`MAX_OVERLAPPING` worlds a space): each world is
+    then bit-identical to a lone :class:`RodBearingWorld`, at about twice the physics cost.
+
+    Both layouts keep each world's joints in the order a fresh world adds them (drive joints,
+    then rod joints), across rod drops and resets, since chipmunk's solver is order-dependent:
+    a reset world gets fresh joints (no warm-started impulses), as a rebuilt world has.
+    """
+
+    def __init__(
+        self,
+        config: RodBearingConfig,
+        num_worlds: int,
+        layout: str = "apart",
+        worlds_per_space: int = MAX_OVERLAPPING,
+    ) -> None:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
+        if not 1 <= worlds_per_space <= (MAX_OVERLAPPING if layout == "overlap" else 10**6):
+            raise ValueError(
+                f"worlds_per_space: expected 1..{MAX_OVERLAPPING} for the overlap layout "
+                f"(one collision bit per world) or >= 1, got {worlds_per_space}"
+            )
+        self.config = config
+        self.num_worlds = num_worlds
+        self.layout = layout
+        self.spaces: list[pymunk.Space] = []
+        self.worlds: list[RodBearingWorld] = []
+        self._groups: list[tuple[int, int]] = []
+        spacing = config.arena_size + 2.0
+        for start in range(0, num_worlds, worlds_per_space):
+            stop = min(num_worlds, start + worlds_per_space)
+            space = new_space()
+            columns = math.ceil(math.sqrt(stop - start))
+            centre = (columns - 1) / 2.0
+            for k in range(stop - start):
+                if layout == "apart":
+                    offset = ((k % columns - centre) * spacing, (k // columns - centre) * spacing)
+                    category = None
+                else:
+                    offset, category = (0.0, 0.0), 1 << k
+                self.worlds.append(RodBearingWorld(config, space, offset, category))
+            self.spaces.append(space)
+            self._groups.append((start, stop))
+        self.offsets = np.array([w.offset for w in self.worlds], dtype=np.float64)
+        self._buffers: list[pymunk.batch.Buffer] = []
+        self._records: list[np.ndarray] = []
+        for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
+            self._check_body_order(space, self.worlds[start:stop])
+            # One record to spare, so that chipmunk never grows (reallocates) numpy's memory.
+            records = np.zeros((len(space.bodies) + 2, 6), dtype=np.float64)
+            buffer = pymunk.batch.Buffer()
+            buffer.set_float_buf(records.reshape(-1))
+            self._buffers.append(buffer)
+            self._records.append(records)
+        # Every world's body records, global coordinates: (N, 5, 6) as _ROBOT_ROWS etc. index.
+        self.bodies = np.zeros((num_worlds, _BODIES_PER_WORLD, 6), dtype=np.float64)
+        self.attached = np.zeros(num_worlds, dtype=bool)
+        self.tension = np.zeros(num_worlds, dtype=np.float64)
+        self.overload_time = np.zeros(num_worlds, dtype=np.float64)
+        self.wheel_speeds = np.zeros((num_worlds, 2, 2), dtype=np.float64)
+        self._anchors = np.zeros((num_worlds, 2, 2), dtype=np.float64)
+        self._rod_ptrs: list[tuple[Any, Any] | None] = [None] * num_worlds
+
+    @staticmethod
+    def _check_body_order(space: pymunk.Space, worlds: list[RodBearingWorld]) -> None:
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
+        found = list(memoryview(ids.int_buf()).cast("P"))
+        expected = [
+            body.id
+            for w in worlds
+            for body in (w.robots[0], w.controls[0], w.robots[1], w.controls[1], w.rod)
+        ]
+        if found[: len(expected)] != expected:
+            raise RuntimeError("WorldBatch: pymunk.batch does not list bodies in insertion order")
+
+    # ----------------------------------------------------------------- bulk I/O
+    def read(self) -> None:
+        """Refresh :attr:`bodies` from the spaces (one bulk read per space)."""
+        for space, buffer, records, (start, stop) in zip(
+            self.spaces, self._buffers, self._records, self._groups, strict=True
+        ):
+            buffer.clear()
+            pymunk.batch.get_space_bodies(space, _FIELDS, buffer)
+            count = stop - start
+            self.bodies[start:stop] = records[: count * _BODIES_PER_WORLD].reshape(
+                count, _BODIES_PER_WORLD, 6
+            )
+
+    def _write(self) -> None:
+        """Write :attr:`bodies` back into the spaces (one bulk write per space)."""
+        for space, buffer, records, (start, stop) in zip(
+            self.spaces, self._buffers, self._records, self._groups, strict=True
+        ):
+            count = stop - start
+            records[: count * _BODIES_PER_WORLD] = self.bodies[start:stop].reshape(-1, 6)
+            pymunk.batch.set_space_bodies(space, _FIELDS, buffer)
+
+    def robot_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(xy (N, 2, 2), angle (N, 2))`` of the robots, in each world's own coordinates."""
+        robots = self.bodies[:, _ROBOT_ROWS]
+        return robots[:, :, _X : _Y + 1] - self.offsets[:, None, :], robots[:, :, _ANGLE]
+
+    def rod_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(centre (N, 2), angle (N,))`` of the rods, in each world's own coordinates."""
+        rod = self.bodies[:, _ROD_ROW]
+        return rod[:, _X : _Y + 1] - self.offsets, rod[:, _ANGLE]
+
+    # ------------------------------------------------------------------ placing
+    def place(self, indices: Sequence[int], poses: Sequence[tuple[float, float, float]]) -> None:
+        """Start worlds ``indices`` afresh at ``poses`` = ``(x, y, heading)`` (their own frame).
+
+        As :meth:`RodBearingWorld.place_team` on a rebuilt world: at rest, rod attached,
+        fresh joints. :attr:`bodies` is refreshed.
+        """
+        for i, (x, y, heading) in zip(indices, poses, strict=True):
+            self.worlds[i]._set_pose(x, y, heading)
+        self._relink(fresh=set(indices), dropped=set())
+        index = np.asarray(indices, dtype=np.intp)
+        self.attached[index] = True
+        self.tension[index] = 0.0
+        self.overload_time[index] = 0.0
+        self.wheel_speeds[index] = 0.0
+        self.read()
+
+    def _relink(self, fresh: set[int], dropped: set[int]) -> None:
+        """Give worlds ``fresh`` new joints and take the rods of ``dropped`` off their robots.
+
+        Chipmunk removes a joint by moving the space's last one into its slot; removing every
+        joint from the first changed world on, last first, and adding them back in order keeps
+        each world's joints in the order a fresh world has them.
+        """
+        changed = fresh | dropped
+        for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
+            touched = [i for i in changed if start <= i < stop]
+            if not touched:
+                continue
+            first = min(touched)
+            worlds = self.worlds[first:stop]
+            old = [joint for w in worlds for joint in w.constraints()]
+            space.remove(*reversed(old))
+            for i in touched:
+                world = self.worlds[i]
+                if i in fresh:
+                    pairs = [
+                        world._drive_joints(control, body)
+                        for control, body in zip(world.controls, world.robots, strict=True)
+                    ]
+                    world.drive_pivots = [pivot for pivot, _ in pairs]
+                    world.drive_gears = [gear for _, gear in pairs]
+                    world.rod_joints = world._new_rod_joints()
+                    world.rod_attached = True
+                    self._rod_ptrs[i] = tuple(j._constraint for j in world.rod_joints)
+                    self._anchors[i] = 0.0
+                else:
+                    world.rod_joints = []
+                    world.rod_attached = False
+                    self._rod_ptrs[i] = None
+            space.add(*[joint for w in worlds for joint in w.constraints()])
+
+    # ------------------------------------------------------------------ driving
+    def _command(self, wheel_speeds: np.ndarray) -> None:
+        """Set every control body for its robot's wheel speeds, as RodBearingWorld._command."""
+        cfg = self.config
+        bodies = self.bodies
+        robots = bodies[:, _ROBOT_ROWS]
+        x, y, theta = robots[:, :, _X], robots[:, :, _Y], robots[:, :, _ANGLE]
+        v_left, v_right = wheel_speeds[:, :, 0], wheel_speeds[:, :, 1]
+        omega = (v_right - v_left) / cfg.wheel_base  # eq. (4)
+        straight = np.abs(omega) < _STRAIGHT_OMEGA
+        speed = 0.5 * (v_left + v_right)
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        # R is infinite for straight motion (eq. 3): those lanes take the straight branch.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            radius = cfg.wheel_base / 2.0 * (v_left + v_right) / (v_right - v_left)  # eq. (3)
+            icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
+            icc_y = np.where(straight, y, y + radius * cos_t)
+        controls = bodies[:, _CONTROL_ROWS]
+        controls[:, :, _X] = icc_x
+        controls[:, :, _Y] = icc_y
+        controls[:, :, _VX] = np.where(straight, speed * cos_t, 0.0)
+        controls[:, :, _VY] = np.where(straight, speed * sin_t, 0.0)
+        controls[:, :, _ANGLE] = np.where(straight, controls[:, :, _ANGLE], 0.0)
+        controls[:, :, _W] = omega
+        bodies[:, _CONTROL_ROWS] = controls
+        self._write()
+        anchors = np.stack([x - icc_x, y - icc_y], axis=-1)
+        anchors[straight] = 0.0
+        changed = np.argwhere((anchors != self._anchors).any(axis=-1))
+        for i, j in changed.tolist():
+            self.worlds[i].drive_pivots[j].anchor_a = (anchors[i, j, 0], anchors[i, j, 1])
+        self._anchors[:] = anchors
+        self.wheel_speeds[:] = wheel_speeds
+
+    def drive(self, wheel_speeds: np.ndarray) -> np.ndarray:
+        """One control step of every world, ``wheel_speeds`` ``(N, 2, 2)``; which rods dropped.
+
+        :meth:`RodBearingWorld.drive` for all worlds at once: the tension check runs after
+        every substep on every attached rod, and a rod dropped mid-step leaves the rest of
+        the step free, as in a lone world. :attr:`bodies` is refreshed.
+        """
+        cfg = self.config
+        dt = cfg.substep_dt
+        self._command(np.asarray(wheel_speeds, dtype=np.float64))
+        impulse = _lib.cpConstraintGetImpulse
+        held = self.attached.copy()
+        live = np.flatnonzero(held)
+        ptrs = [p for i in live.tolist() for p in self._rod_ptrs[i]]
+        peak = np.zeros(self.num_worlds)
+        overload = self.overload_time.copy()
+        dropped = np.zeros(self.num_worlds, dtype=bool)
+        limit, grip_time = cfg.tension_limit, cfg.grip_time
+        for _ in range(cfg.substeps):
+            for space in self.spaces:
+                space.step(dt)
+            if not live.size:
+                continue
+            impulses = np.array([impulse(p) for p in ptrs]).reshape(-1, 2)
+            force = np.maximum(impulses[:, 0], impulses[:, 1]) / dt
+            peak[live] = np.maximum(peak[live], force)
+            over = force > limit
+            overload[live] = np.where(over, overload[live] + dt, 0.0)
+            drop = over & (overload[live] > grip_time)
+            if drop.any():
+                gone = live[drop]
+                dropped[gone] = True
+                self._relink(fresh=set(), dropped=set(gone.tolist()))
+                live = live[~drop]
+                ptrs = [p for i in live.tolist() for p in self._rod_ptrs[i]]
+        self.tension = np.where(held, peak, 0.0)
+        self.overload_time = np.where(held, overload, self.overload_time)
+        self.attached &= ~dropped
+        self.read()
         return dropped

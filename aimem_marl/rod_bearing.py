@@ -323,42 +323,7 @@ class RodBearingEnv(ParallelEnv):
         return observations, infos
 
     def _start_pose(self, options: dict[str, Any]) -> tuple[float, float, float, str]:
-        cfg = self.config
-        if "pose" in options:
-            pose = tuple(float(v) for v in options["pose"])
-            if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-                raise ValueError(
-                    f"options['pose']: expected (x, y, heading), got {options['pose']!r}"
-                )
-            return pose[0], pose[1], pose[2], "pose"
-        start = options.get("start", cfg.start)
-        if start not in ("N", "E", "S", "W", "cardinal", "random"):
-            raise ValueError(
-                f"options['start']: expected one of N, E, S, W, cardinal, random; got {start!r}"
-            )
-        tx, ty = cfg.target
-        if start == "cardinal":
-            start = ("N", "E", "S", "W")[int(self.np_random.integers(4))]
-        if start == "random":
-            half = cfg.arena_size / 2.0
-            margin = cfg.rod_length / 2.0 + cfg.robot_radius + 0.1
-            while True:
-                x = float(self.np_random.uniform(-half + margin, half - margin))
-                y = float(self.np_random.uniform(-half + margin, half - margin))
-                if math.hypot(x - tx, y - ty) >= cfg.start_distance and self._clear_of_hazards(
-                    x, y
-                ):
-                    break
-            heading = float(self.np_random.uniform(-math.pi, math.pi))
-            return x, y, heading, "random"
-        direction = encoding.CARDINAL_HEADINGS[start]
-        x = tx + cfg.start_distance * math.cos(direction)
-        y = ty + cfg.start_distance * math.sin(direction)
-        return x, y, encoding.wrap_angle(direction + math.pi / 2.0), start
-
-    def _clear_of_hazards(self, x: float, y: float) -> bool:
-        reach = self.config.rod_length / 2.0 + self.config.robot_radius
-        return all(math.hypot(x - hx, y - hy) > r + reach for hx, hy, r in self.config.hazards)
+        return start_pose(self.config, self.np_random, options)
 
     # -------------------------------------------------------------------- step
     def step(
@@ -547,53 +512,20 @@ class RodBearingEnv(ParallelEnv):
         return np.clip(state, self.state_space.low, self.state_space.high)
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        # Flat by design (see INFO_FIELDS): every value a number, a bool or a fixed-shape
-        # int8 array, the same keys at reset and at every step, so TorchRL/BenchMARL can
-        # store each leaf as a tensor.
-        cfg = self.config
-        code = self._code
-        centre = self._rod_centre()
-        heading = self.team_heading()
-        bearing = encoding.target_bearing(heading, centre, cfg.target)
-        team = encoding.team_status(heading)
-        target = encoding.target_status(bearing)
         assert self.world is not None
-        common = {
-            "distance": self._distance,
-            **self._last_outcome,
-            "rod_tension": self.world.tension,
-            "path_length": self._path_length,
-            "step": self._steps,
-            "start": START_NAMES.index(self._start_name),
-            "heading": heading,
-            "bearing": bearing,
-            "team_status": team,
-            "target_status": target,
-            "antigen_binary": code.encode(team, target, "binary"),
-            "antigen_bipolar": code.encode(team, target, "bipolar"),
-        }
-        infos = {}
-        poses = self._poses()
-        # Each robot's own situation, from the true poses (a diagnostic: decentralised
-        # controllers compute theirs from their own observation, see
-        # controllers.observation): its own heading, and the target seen from the midpoint
-        # of the two robots, so that two robots facing the same way share an antigen.
-        midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
-        for i, agent in enumerate(self.agents):
-            theta = poses[i][2]
-            robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
-            r_team = encoding.team_status(theta)
-            r_target = encoding.target_status(robot_bearing)
-            infos[agent] = {
-                **common,
-                "robot_heading": encoding.wrap_angle(theta),
-                "robot_bearing": robot_bearing,
-                "robot_team_status": r_team,
-                "robot_target_status": r_target,
-                "robot_antigen_binary": code.encode(r_team, r_target, "binary"),
-                "robot_antigen_bipolar": code.encode(r_team, r_target, "bipolar"),
-            }
-        return infos
+        return team_infos(
+            self.config,
+            self._code,
+            self._rod_centre(),
+            self._poses(),
+            self._distance,
+            self._last_outcome,
+            self.world.tension,
+            self._path_length,
+            self._steps,
+            START_NAMES.index(self._start_name),
+            self.agents,
+        )
 
     # --------------------------------------------------------------- rendering
     def render(self) -> np.ndarray | None:
@@ -612,6 +544,108 @@ class RodBearingEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def team_infos(
+    config: RodBearingConfig,
+    code: encoding.AntigenCode,
+    centre: tuple[float, float],
+    poses: list[tuple[float, float, float]],
+    distance: float,
+    outcome: dict[str, bool],
+    tension: float,
+    path_length: float,
+    steps: int,
+    start: int,
+    agents: list[str],
+) -> dict[str, dict[str, Any]]:
+    """``infos`` of every agent in ``agents``: the keys of :data:`INFO_FIELDS`, in order.
+
+    Flat by design: every value a number, a bool or a fixed-shape int8 array, the same keys
+    at reset and at every step, so TorchRL/BenchMARL can store each leaf as a tensor.
+    ``poses`` are the robots' ``(x, y, heading)``, ``centre`` the rod's, ``outcome`` the
+    step's ``success``/``rod_dropped``/``hazard``.
+    """
+    cfg = config
+    a, b = poses[0][2], poses[1][2]
+    heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+    bearing = encoding.target_bearing(heading, centre, cfg.target)
+    team = encoding.team_status(heading)
+    target = encoding.target_status(bearing)
+    common = {
+        "distance": distance,
+        **outcome,
+        "rod_tension": tension,
+        "path_length": path_length,
+        "step": steps,
+        "start": start,
+        "heading": heading,
+        "bearing": bearing,
+        "team_status": team,
+        "target_status": target,
+        "antigen_binary": code.encode(team, target, "binary"),
+        "antigen_bipolar": code.encode(team, target, "bipolar"),
+    }
+    infos = {}
+    # Each robot's own situation, from the true poses (a diagnostic: decentralised
+    # controllers compute theirs from their own observation, see controllers.observation):
+    # its own heading, and the target seen from the midpoint of the two robots, so that two
+    # robots facing the same way share an antigen.
+    midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
+    for i, agent in enumerate(agents):
+        theta = poses[i][2]
+        robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
+        r_team = encoding.team_status(theta)
+        r_target = encoding.target_status(robot_bearing)
+        infos[agent] = {
+            **common,
+            "robot_heading": encoding.wrap_angle(theta),
+            "robot_bearing": robot_bearing,
+            "robot_team_status": r_team,
+            "robot_target_status": r_target,
+            "robot_antigen_binary": code.encode(r_team, r_target, "binary"),
+            "robot_antigen_bipolar": code.encode(r_team, r_target, "bipolar"),
+        }
+    return infos
+
+
+def start_pose(
+    config: RodBearingConfig, rng: np.random.Generator, options: dict[str, Any]
+) -> tuple[float, float, float, str]:
+    """The team's start ``(x, y, heading, name)`` for a reset with ``options``, from ``rng``."""
+    cfg = config
+    if "pose" in options:
+        pose = tuple(float(v) for v in options["pose"])
+        if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+            raise ValueError(f"options['pose']: expected (x, y, heading), got {options['pose']!r}")
+        return pose[0], pose[1], pose[2], "pose"
+    start = options.get("start", cfg.start)
+    if start not in ("N", "E", "S", "W", "cardinal", "random"):
+        raise ValueError(
+            f"options['start']: expected one of N, E, S, W, cardinal, random; got {start!r}"
+        )
+    tx, ty = cfg.target
+    if start == "cardinal":
+        start = ("N", "E", "S", "W")[int(rng.integers(4))]
+    if start == "random":
+        half = cfg.arena_size / 2.0
+        margin = cfg.rod_length / 2.0 + cfg.robot_radius + 0.1
+        while True:
+            x = float(rng.uniform(-half + margin, half - margin))
+            y = float(rng.uniform(-half + margin, half - margin))
+            if math.hypot(x - tx, y - ty) >= cfg.start_distance and _clear_of_hazards(cfg, x, y):
+                break
+        heading = float(rng.uniform(-math.pi, math.pi))
+        return x, y, heading, "random"
+    direction = encoding.CARDINAL_HEADINGS[start]
+    x = tx + cfg.start_distance * math.cos(direction)
+    y = ty + cfg.start_distance * math.sin(direction)
+    return x, y, encoding.wrap_angle(direction + math.pi / 2.0), start
+
+
+def _clear_of_hazards(config: RodBearingConfig, x: float, y: float) -> bool:
+    reach = config.rod_length / 2.0 + config.robot_radius
+    return all(math.hypot(x - hx, y - hy) > r + reach for hx, hy, r in config.hazards)
 
 
 def _as_discrete(agent: str, action: Any) -> int:

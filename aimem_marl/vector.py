@@ -1,12 +1,22 @@
 """The rod-bearing problem batched: ``N`` independent worlds stepped in one process.
 
 :class:`RodBearingVecEnv` is what trainers use: it takes and hands out arrays instead of dicts
-keyed by agent, and resets a finished world by itself. Each world is a
-:class:`~aimem_marl.rod_bearing.RodBearingEnv` stepped through its own ``step``: the batch is
-a loop, not a re-implementation, so world ``i`` reset with seed ``s`` follows exactly the
-trajectory of the single env reset with seed ``s`` and then reset without a seed at each
-episode end (the single env's own random stream carries on, as it does in
-:func:`experiments.common.run_episode`-style loops).
+keyed by agent, and resets a finished world by itself. Its worlds live in a few shared pymunk
+spaces (:class:`aimem_marl.physics.WorldBatch`): bodies are read and written in bulk through
+``pymunk.batch``, and commands, the tension check, observations, rewards and terminations are
+computed with numpy over every world at once. :class:`RodBearingLoopVecEnv` has the same API
+and steps one :class:`~aimem_marl.rod_bearing.RodBearingEnv` per world in a Python loop: it is
+the reference the batched env is tested against, and the ``--vector loop`` of ``aimem train``.
+
+What "world ``i`` is the single env" means: world ``i`` reset with seed ``s`` draws its starts
+(and its observation noise) from the same random stream as the single env reset with seed
+``s`` and then reset without a seed at each episode end. In the loop env it follows exactly
+that env's trajectory. In the batched env with ``layout="overlap"`` (every world at the
+origin, kept apart by collision categories) it does too, bit for bit; with the default
+``layout="apart"`` (worlds side by side, the fastest) its coordinates carry an offset of a
+few tens of metres and round differently, so its trajectory agrees with the single env's to
+a tolerance that tests/test_vector.py states, and sequences of decisions that hinge on a
+threshold (a rod dropped or not) may part. The same controller succeeds as often in both.
 
 Shapes (``N`` worlds, ``A = 2`` agents in :data:`~aimem_marl.rod_bearing.AGENTS` order):
 
@@ -39,14 +49,28 @@ its keys) with ``episode_return`` added, or ``None`` for a world that did not fi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
+from gymnasium.utils import seeding
 
+from aimem_marl import encoding
+from aimem_marl.behaviours import behaviour_wheel_speeds
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM, RodBearingEnv
+from aimem_marl.physics import MAX_OVERLAPPING, WorldBatch
+from aimem_marl.rod_bearing import (
+    AGENTS,
+    OBS_DIM,
+    START_NAMES,
+    STATE_DIM,
+    TENSION_OBS_CAP,
+    RodBearingEnv,
+    start_pose,
+    team_infos,
+)
 
 INFO_FIELDS: tuple[str, ...] = (
     "distance",
@@ -58,25 +82,27 @@ INFO_FIELDS: tuple[str, ...] = (
     "step",
 )
 _BOOL_FIELDS = frozenset({"success", "rod_dropped", "hazard"})
+# ``vector=`` of :func:`vector_env` and ``aimem train --vector``.
+VECTORS: tuple[str, ...] = ("batched", "loop")
 
 
-class RodBearingVecEnv:
-    """``num_envs`` independent rod-bearing worlds with array I/O and autoreset.
+def _hypot(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """Elementwise ``math.hypot``: the single env's distances, bit for bit (``np.hypot`` differs
+    from it in the last bit for about one pair in 200)."""
+    return np.fromiter(
+        map(math.hypot, dx.ravel().tolist(), dy.ravel().tolist()), np.float64, dx.size
+    ).reshape(dx.shape)
 
-    ``RodBearingVecEnv(num_envs, config=None, **kwargs)``: keyword arguments are fields of
-    :class:`~aimem_marl.config.RodBearingConfig`, as for ``aimem_marl.parallel_env``; every
-    world shares the one config. Call :meth:`reset` first.
-    """
 
-    def __init__(
-        self, num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any
-    ) -> None:
+class _VecEnvBase:
+    """What both vector envs share: arguments, spaces, seeds, action checks."""
+
+    def __init__(self, num_envs: int, config: RodBearingConfig | None, kwargs: dict[str, Any]):
+        name = type(self).__name__
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(
-                f"RodBearingVecEnv.num_envs: expected an integer >= 1, got {num_envs!r}"
-            )
+            raise ValueError(f"{name}.num_envs: expected an integer >= 1, got {num_envs!r}")
         if config is not None and kwargs:
-            raise TypeError("RodBearingVecEnv: pass either config or keyword fields, not both")
+            raise TypeError(f"{name}: pass either config or keyword fields, not both")
         if config is None:
             config = RodBearingConfig.from_kwargs(**kwargs)
         self.config = config
@@ -85,37 +111,13 @@ class RodBearingVecEnv:
         self.n_agents = len(AGENTS)
         self.obs_dim = OBS_DIM
         self.state_dim = STATE_DIM
-        self.envs = [RodBearingEnv(config=config) for _ in range(num_envs)]
-        first = self.envs[0]
-        self.single_observation_space: gymnasium.spaces.Box = first.observation_space(AGENTS[0])
-        self.single_action_space: gymnasium.spaces.Space = first.action_space(AGENTS[0])
-        self.state_space: gymnasium.spaces.Box = first.state_space
+        template = RodBearingEnv(config=config)
+        self.single_observation_space: gymnasium.spaces.Box = template.observation_space(AGENTS[0])
+        self.single_action_space: gymnasium.spaces.Space = template.action_space(AGENTS[0])
+        self.state_space: gymnasium.spaces.Box = template.state_space
         self.discrete = config.action_type == "discrete"
         self._returns = np.zeros(num_envs, dtype=np.float64)
         self._started = False
-
-    # ------------------------------------------------------------------- reset
-    def reset(
-        self,
-        seed: int | Sequence[int] | None = None,
-        options: dict[str, Any] | None = None,
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every world; returns observations ``(N, A, 15)`` and infos.
-
-        ``seed``: an int ``s`` seeds world ``i`` with ``s + i``; a sequence gives one seed per
-        world; ``None`` re-seeds nothing (each world's stream carries on). ``options`` is
-        passed to every world's ``reset`` (this reset only, not the autoresets).
-        """
-        seeds = self._seeds(seed)
-        observations = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
-        team_infos = []
-        for i, (env, world_seed) in enumerate(zip(self.envs, seeds, strict=True)):
-            obs, infos = env.reset(seed=world_seed, options=options)
-            self._write_observation(observations, i, obs)
-            team_infos.append(infos[AGENTS[0]])
-        self._returns[:] = 0.0
-        self._started = True
-        return observations, self._collect(team_infos, finals={})
 
     def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
         if seed is None:
@@ -127,18 +129,87 @@ class RodBearingVecEnv:
             isinstance(s, int | np.integer) and not isinstance(s, bool) for s in seeds
         ):
             raise ValueError(
-                f"RodBearingVecEnv.reset(seed=...): expected None, an int or {self.num_envs} ints, "
-                f"got {seed!r}"
+                f"{type(self).__name__}.reset(seed=...): expected None, an int or "
+                f"{self.num_envs} ints, got {seed!r}"
             )
         return [int(s) for s in seeds]
 
-    # -------------------------------------------------------------------- step
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        if not self._started:
+            raise RuntimeError(f"{type(self).__name__}.step() called before reset()")
+        n, a = self.num_envs, self.n_agents
+        actions = np.asarray(actions)
+        expected = (n, a) if self.discrete else (n, a, 2)
+        if actions.shape != expected:
+            raise ValueError(
+                f"{type(self).__name__}.step: expected actions of shape {expected} "
+                f"({self.config.action_type}), got {actions.shape}"
+            )
+        if self.discrete and not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(
+                f"{type(self).__name__}.step: expected integer behaviours, got {actions.dtype}"
+            )
+        return actions
+
+    def _final_arrays(
+        self, infos: dict[str, Any], finals: dict[int, tuple[np.ndarray, np.ndarray, dict]]
+    ) -> dict[str, Any]:
+        infos["episode_return"] = self._returns.copy()
+        mask = np.zeros(self.num_envs, dtype=bool)
+        final_observation = np.zeros((self.num_envs, self.n_agents, self.obs_dim), np.float32)
+        final_state = np.zeros((self.num_envs, self.state_dim), dtype=np.float32)
+        final_info: list[dict[str, Any] | None] = [None] * self.num_envs
+        for i, (obs, state, info) in finals.items():
+            mask[i] = True
+            final_observation[i] = obs
+            final_state[i] = state
+            final_info[i] = info
+        infos["_final"] = mask
+        infos["final_observation"] = final_observation
+        infos["final_state"] = final_state
+        infos["final_info"] = final_info
+        return infos
+
+    def close(self) -> None:
+        """Nothing to release (kept for the gymnasium-like API)."""
+
+
+class RodBearingLoopVecEnv(_VecEnvBase):
+    """``num_envs`` single envs stepped one after the other, with the batched env's API.
+
+    ``RodBearingLoopVecEnv(num_envs, config=None, **kwargs)``: keyword arguments are fields of
+    :class:`~aimem_marl.config.RodBearingConfig`. World ``i`` *is* a
+    :class:`~aimem_marl.rod_bearing.RodBearingEnv` (:attr:`envs`), stepped through its own
+    ``step``. Call :meth:`reset` first.
+    """
+
+    def __init__(
+        self, num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__(num_envs, config, kwargs)
+        self.envs = [RodBearingEnv(config=self.config) for _ in range(num_envs)]
+
+    def reset(
+        self,
+        seed: int | Sequence[int] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every world; as :meth:`RodBearingVecEnv.reset`."""
+        seeds = self._seeds(seed)
+        observations = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
+        team_infos = []
+        for i, (env, world_seed) in enumerate(zip(self.envs, seeds, strict=True)):
+            obs, infos = env.reset(seed=world_seed, options=options)
+            self._write_observation(observations, i, obs)
+            team_infos.append(infos[AGENTS[0]])
+        self._returns[:] = 0.0
+        self._started = True
+        return observations, self._collect(team_infos, finals={})
+
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every world once; finished worlds are reset (see the module docstring)."""
-        if not self._started:
-            raise RuntimeError("RodBearingVecEnv.step() called before reset()")
+        """Step every world once; as :meth:`RodBearingVecEnv.step`."""
         actions = self._check_actions(actions)
         n, a = self.num_envs, self.n_agents
         observations = np.empty((n, a, self.obs_dim), dtype=np.float32)
@@ -170,21 +241,6 @@ class RodBearingVecEnv:
             team_infos.append(info)
         return observations, rewards, terminations, truncations, self._collect(team_infos, finals)
 
-    def _check_actions(self, actions: Any) -> np.ndarray:
-        n, a = self.num_envs, self.n_agents
-        actions = np.asarray(actions)
-        expected = (n, a) if self.discrete else (n, a, 2)
-        if actions.shape != expected:
-            raise ValueError(
-                f"RodBearingVecEnv.step: expected actions of shape {expected} "
-                f"({self.config.action_type}), got {actions.shape}"
-            )
-        if self.discrete and not np.issubdtype(actions.dtype, np.integer):
-            raise ValueError(
-                f"RodBearingVecEnv.step: expected integer behaviours, got {actions.dtype}"
-            )
-        return actions
-
     def _write_observation(self, out: np.ndarray, i: int, obs: dict[str, np.ndarray]) -> None:
         for j, agent in enumerate(AGENTS):
             out[i, j] = obs[agent]
@@ -198,23 +254,8 @@ class RodBearingVecEnv:
         for name in INFO_FIELDS:
             dtype = bool if name in _BOOL_FIELDS else np.int64 if name == "step" else np.float64
             infos[name] = np.array([info[name] for info in team_infos], dtype=dtype)
-        infos["episode_return"] = self._returns.copy()
-        mask = np.zeros(self.num_envs, dtype=bool)
-        final_observation = np.zeros((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
-        final_state = np.zeros((self.num_envs, self.state_dim), dtype=np.float32)
-        final_info: list[dict[str, Any] | None] = [None] * self.num_envs
-        for i, (obs, state, info) in finals.items():
-            mask[i] = True
-            final_observation[i] = obs
-            final_state[i] = state
-            final_info[i] = info
-        infos["_final"] = mask
-        infos["final_observation"] = final_observation
-        infos["final_state"] = final_state
-        infos["final_info"] = final_info
-        return infos
+        return self._final_arrays(infos, finals)
 
-    # ------------------------------------------------------------------- state
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
         return np.stack([env.state() for env in self.envs])
@@ -224,8 +265,285 @@ class RodBearingVecEnv:
             env.close()
 
 
+class RodBearingVecEnv(_VecEnvBase):
+    """``num_envs`` independent rod-bearing worlds in shared spaces, array I/O, autoreset.
+
+    ``RodBearingVecEnv(num_envs, config=None, layout="apart", worlds_per_space=32, **kwargs)``:
+    keyword arguments are fields of :class:`~aimem_marl.config.RodBearingConfig`, as for
+    ``aimem_marl.parallel_env``; every world shares the one config. ``layout`` and
+    ``worlds_per_space`` are those of :class:`~aimem_marl.physics.WorldBatch` (see the module
+    docstring for what each layout guarantees). Call :meth:`reset` first.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: RodBearingConfig | None = None,
+        layout: str = "apart",
+        worlds_per_space: int = MAX_OVERLAPPING,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(num_envs, config, kwargs)
+        cfg = self.config
+        self.worlds = WorldBatch(cfg, num_envs, layout=layout, worlds_per_space=worlds_per_space)
+        template = RodBearingEnv(config=cfg)
+        self._obs_low, self._obs_high = template._obs_low, template._obs_high
+        self._speeds = np.array(behaviour_wheel_speeds(cfg), dtype=np.float64)
+        self._target = np.array(cfg.target, dtype=np.float64)
+        self._code = encoding.DEFAULT_CODE
+        self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._distance = np.zeros(num_envs, dtype=np.float64)
+        self._path_length = np.zeros(num_envs, dtype=np.float64)
+        self._centre = np.zeros((num_envs, 2), dtype=np.float64)
+        self._start = np.zeros(num_envs, dtype=np.int64)
+        self._success = np.zeros(num_envs, dtype=bool)
+        self._dropped = np.zeros(num_envs, dtype=bool)
+        self._hazard = np.zeros(num_envs, dtype=bool)
+
+    # ------------------------------------------------------------------- reset
+    def reset(
+        self,
+        seed: int | Sequence[int] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every world; returns observations ``(N, A, 15)`` and infos.
+
+        ``seed``: an int ``s`` seeds world ``i`` with ``s + i``; a sequence gives one seed per
+        world; ``None`` re-seeds nothing (each world's stream carries on). ``options`` is
+        passed to every world's start (this reset only, not the autoresets), as to
+        :meth:`RodBearingEnv.reset`.
+        """
+        for i, world_seed in enumerate(self._seeds(seed)):
+            if world_seed is not None:
+                self._rngs[i] = seeding.np_random(world_seed)[0]
+        everyone = np.arange(self.num_envs)
+        self._begin(everyone, options or {})
+        observations = self._observe(everyone)
+        self._returns[:] = 0.0
+        self._started = True
+        return observations, self._collect(finals={})
+
+    def _begin(self, index: np.ndarray, options: dict[str, Any]) -> None:
+        """Start an episode in worlds ``index`` (as :meth:`RodBearingEnv.reset` does)."""
+        poses = [start_pose(self.config, self._rngs[i], options) for i in index.tolist()]
+        self.worlds.place(index.tolist(), [(x, y, heading) for x, y, heading, _ in poses])
+        centre, _ = self.worlds.rod_pose()
+        self._centre[index] = centre[index]
+        self._distance[index] = _hypot(
+            centre[index, 0] - self._target[0], centre[index, 1] - self._target[1]
+        )
+        self._steps[index] = 0
+        self._path_length[index] = 0.0
+        self._start[index] = [START_NAMES.index(name) for *_, name in poses]
+        self._success[index] = self._dropped[index] = self._hazard[index] = False
+
+    # -------------------------------------------------------------------- step
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every world once; finished worlds are reset (see the module docstring)."""
+        cfg = self.config
+        wheel_speeds = self._wheel_speeds(self._check_actions(actions))
+        previous = self._distance
+        px, py = self._centre[:, 0], self._centre[:, 1]
+        dropped = self.worlds.drive(wheel_speeds)
+        self._steps += 1
+
+        centre, _ = self.worlds.rod_pose()
+        cx, cy = centre[:, 0], centre[:, 1]
+        self._path_length += _hypot(cx - px, cy - py)
+        self._centre = centre
+        self._distance = distance = _hypot(cx - self._target[0], cy - self._target[1])
+        success = distance <= cfg.target_radius
+        hazard = self._in_hazard()
+        self._success, self._dropped, self._hazard = success, dropped, hazard
+
+        reward = cfg.progress_reward * (previous - distance) - cfg.step_penalty
+        reward += cfg.success_reward * success
+        reward -= cfg.drop_penalty * dropped + cfg.hazard_penalty * hazard
+        terminated = success | dropped | hazard
+        truncated = ~terminated & (self._steps >= cfg.max_cycles)
+
+        everyone = np.arange(self.num_envs)
+        observations = self._observe(everyone)
+        rewards = np.repeat(reward[:, None], self.n_agents, axis=1)
+        self._returns += reward
+        finals: dict[int, tuple[np.ndarray, np.ndarray, dict[str, Any]]] = {}
+        done = np.flatnonzero(terminated | truncated)
+        if done.size:
+            states = self._states(done)
+            for k, i in enumerate(done.tolist()):
+                info = {**self._team_info(i), "episode_return": float(self._returns[i])}
+                finals[i] = (observations[i].copy(), states[k], info)
+            self._returns[done] = 0.0
+            self._begin(done, {})
+            observations[done] = self._observe(done)
+        return observations, rewards, terminated, truncated, self._collect(finals)
+
+    def _wheel_speeds(self, actions: np.ndarray) -> np.ndarray:
+        """``(V_l, V_r)`` of every robot, ``(N, 2, 2)`` float64, after checking the actions."""
+        if self.discrete:
+            bad = (actions < 0) | (actions >= len(self._speeds))
+            if bad.any():
+                i, j = np.argwhere(bad)[0].tolist()
+                raise ValueError(
+                    f"RodBearingVecEnv.step: actions[{i}, {j}] ({AGENTS[j]}): expected a "
+                    f"behaviour in 0..{len(self._speeds) - 1}, got {actions[i, j]}"
+                )
+            return self._speeds[actions]
+        speeds = actions.astype(np.float64)
+        v_max = self.config.max_wheel_speed
+        bad = ~np.isfinite(speeds).all(axis=-1) | (np.abs(speeds).max(axis=-1) > v_max * (1 + 1e-6))
+        if bad.any():
+            i, j = np.argwhere(bad)[0].tolist()
+            raise ValueError(
+                f"RodBearingVecEnv.step: actions[{i}, {j}] ({AGENTS[j]}): wheel speeds must be "
+                f"finite and lie in [-{v_max}, {v_max}], got {speeds[i, j].tolist()}"
+            )
+        return speeds
+
+    def _in_hazard(self) -> np.ndarray:
+        """Whether a robot or the rod's centre is inside a hazard, per world."""
+        cfg = self.config
+        inside = np.zeros(self.num_envs, dtype=bool)
+        if not cfg.hazards:
+            return inside
+        robots, _ = self.worlds.robot_poses()
+        points = np.concatenate([self._centre[:, None, :], robots], axis=1)  # (N, 3, 2)
+        margins = np.array([0.0, cfg.robot_radius, cfg.robot_radius])
+        for hx, hy, r in cfg.hazards:
+            near = _hypot(points[..., 0] - hx, points[..., 1] - hy) < r + margins
+            inside |= near.any(axis=1)
+        return inside
+
+    # ------------------------------------------------------------ observations
+    def _observe(self, index: np.ndarray) -> np.ndarray:
+        """Observations ``(len(index), A, 15)`` float32 of worlds ``index`` (env docstring)."""
+        cfg = self.config
+        robots, angles = self.worlds.robot_poses()
+        _, rod_angle = self.worlds.rod_pose()
+        x, y = robots[index, :, 0], robots[index, :, 1]
+        theta = angles[index]
+        c, s = np.cos(theta), np.sin(theta)
+        pdx, pdy = x[:, ::-1] - x, y[:, ::-1] - y
+        gdx, gdy = self._target[0] - x, self._target[1] - y
+        relative_rod = rod_angle[index, None] - theta
+        speeds = self.worlds.wheel_speeds[index]
+        out = np.empty((len(index), self.n_agents, OBS_DIM), dtype=np.float64)
+        out[..., 0] = x
+        out[..., 1] = y
+        out[..., 2] = c
+        out[..., 3] = s
+        out[..., 4] = speeds[..., 0]
+        out[..., 5] = speeds[..., 1]
+        out[..., 6] = c * pdx + s * pdy
+        out[..., 7] = -s * pdx + c * pdy
+        out[..., 8] = np.cos(relative_rod)
+        out[..., 9] = np.sin(relative_rod)
+        out[..., 10] = np.minimum(self.worlds.tension[index] / cfg.tension_limit, TENSION_OBS_CAP)[
+            :, None
+        ]
+        out[..., 11] = c * gdx + s * gdy
+        out[..., 12] = -s * gdx + c * gdy
+        out[..., 13] = self._distance[index, None]
+        out[..., 14] = np.minimum(self._steps[index] / cfg.max_cycles, 1.0)[:, None]
+        obs = out.astype(np.float32)
+        if cfg.obs_noise > 0:
+            for k, i in enumerate(index.tolist()):
+                rng = self._rngs[i]
+                for j in range(self.n_agents):
+                    obs[k, j, :14] += rng.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
+        np.clip(obs, self._obs_low, self._obs_high, out=obs)
+        return obs
+
+    def _states(self, index: np.ndarray) -> np.ndarray:
+        """Global states ``(len(index), 23)`` float32 of worlds ``index`` (STATE_FIELDS)."""
+        cfg = self.config
+        robots, angles = self.worlds.robot_poses()
+        centre, rod_angle = self.worlds.rod_pose()
+        theta = angles[index]
+        sin_sum, cos_sum = np.sin(theta).sum(axis=1), np.cos(theta).sum(axis=1)
+        heading = np.fromiter(
+            map(math.atan2, sin_sum.tolist(), cos_sum.tolist()), np.float64, len(index)
+        )
+        speeds = self.worlds.wheel_speeds[index]
+        out = np.empty((len(index), STATE_DIM), dtype=np.float64)
+        for j in range(self.n_agents):
+            base = 6 * j
+            out[:, base] = robots[index, j, 0]
+            out[:, base + 1] = robots[index, j, 1]
+            out[:, base + 2] = np.cos(theta[:, j])
+            out[:, base + 3] = np.sin(theta[:, j])
+            out[:, base + 4] = speeds[:, j, 0]
+            out[:, base + 5] = speeds[:, j, 1]
+        out[:, 12] = centre[index, 0]
+        out[:, 13] = centre[index, 1]
+        out[:, 14] = np.cos(rod_angle[index])
+        out[:, 15] = np.sin(rod_angle[index])
+        out[:, 16] = np.minimum(self.worlds.tension[index] / cfg.tension_limit, TENSION_OBS_CAP)
+        out[:, 17] = cfg.target[0]
+        out[:, 18] = cfg.target[1]
+        out[:, 19] = self._distance[index]
+        out[:, 20] = np.cos(heading)
+        out[:, 21] = np.sin(heading)
+        out[:, 22] = np.minimum(self._steps[index] / cfg.max_cycles, 1.0)
+        return np.clip(out.astype(np.float32), self.state_space.low, self.state_space.high)
+
+    def state(self) -> np.ndarray:
+        """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
+        return self._states(np.arange(self.num_envs))
+
+    def _team_info(self, i: int) -> dict[str, Any]:
+        """The single env's ``infos["robot_0"]`` for world ``i`` now (all INFO_FIELDS keys)."""
+        robots, angles = self.worlds.robot_poses()
+        poses = [
+            (float(robots[i, j, 0]), float(robots[i, j, 1]), float(angles[i, j]))
+            for j in range(self.n_agents)
+        ]
+        outcome = {
+            "success": bool(self._success[i]),
+            "rod_dropped": bool(self._dropped[i]),
+            "hazard": bool(self._hazard[i]),
+        }
+        infos = team_infos(
+            self.config,
+            self._code,
+            (float(self._centre[i, 0]), float(self._centre[i, 1])),
+            poses,
+            float(self._distance[i]),
+            outcome,
+            float(self.worlds.tension[i]),
+            float(self._path_length[i]),
+            int(self._steps[i]),
+            int(self._start[i]),
+            [AGENTS[0]],
+        )
+        return infos[AGENTS[0]]
+
+    def _collect(self, finals: dict[int, tuple[np.ndarray, np.ndarray, dict]]) -> dict[str, Any]:
+        infos: dict[str, Any] = {
+            "distance": self._distance.copy(),
+            "success": self._success.copy(),
+            "rod_dropped": self._dropped.copy(),
+            "hazard": self._hazard.copy(),
+            "rod_tension": self.worlds.tension.copy(),
+            "path_length": self._path_length.copy(),
+            "step": self._steps.copy(),
+        }
+        return self._final_arrays(infos, finals)
+
+
 def vector_env(
-    num_envs: int, config: RodBearingConfig | None = None, **kwargs: Any
-) -> RodBearingVecEnv:
-    """``num_envs`` batched rod-bearing worlds (see :class:`RodBearingVecEnv`)."""
-    return RodBearingVecEnv(num_envs, config=config, **kwargs)
+    num_envs: int,
+    config: RodBearingConfig | None = None,
+    vector: str = "batched",
+    **kwargs: Any,
+) -> RodBearingVecEnv | RodBearingLoopVecEnv:
+    """``num_envs`` rod-bearing worlds: ``vector="batched"`` (:class:`RodBearingVecEnv`,
+    keyword ``layout``/``worlds_per_space`` too) or ``"loop"`` (:class:`RodBearingLoopVecEnv`)."""
+    if vector == "batched":
+        return RodBearingVecEnv(num_envs, config=config, **kwargs)
+    if vector == "loop":
+        return RodBearingLoopVecEnv(num_envs, config=config, **kwargs)
+    raise ValueError(f"vector: expected one of {VECTORS}, got {vector!r}")
