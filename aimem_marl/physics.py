@@ -23,6 +23,7 @@ tension limit the rod is dropped.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -225,29 +226,44 @@ class RodBearingWorld:
             self.rod_attached = False
 
     # ------------------------------------------------------------------ driving
+    def poses(self) -> list[tuple[float, float, float]]:
+        """``(x, y, angle)`` of ``robot_0``, ``robot_1`` and the rod, in the world's own frame."""
+        ox, oy = self.offset
+        poses = []
+        for body in (self.robots[0], self.robots[1], self.rod):
+            handle = body._body
+            p = _lib.cpBodyGetPosition(handle)
+            poses.append((p.x - ox, p.y - oy, _lib.cpBodyGetAngle(handle)))
+        return poses
+
     def _command(self, index: int, v_left: float, v_right: float) -> None:
-        """Set robot ``index``'s control body to realise wheel speeds over the next control step."""
+        """Set robot ``index``'s control body to realise wheel speeds over the next control step.
+
+        Through chipmunk's setters directly (what pymunk's properties call, without their
+        Python-level checks): this runs for both robots at every control step.
+        """
         cfg = self.config
-        body = self.robots[index]
-        control = self.controls[index]
-        pivot = self.drive_pivots[index]
-        x, y = body.position
-        theta = body.angle
+        body = self.robots[index]._body
+        control = self.controls[index]._body
+        pivot = self.drive_pivots[index]._constraint
+        p = _lib.cpBodyGetPosition(body)
+        x, y = p.x, p.y
+        theta = _lib.cpBodyGetAngle(body)
         omega = kinematics.angular_velocity(v_left, v_right, cfg.wheel_base)
         if abs(omega) < _STRAIGHT_OMEGA:
             speed = kinematics.linear_velocity(v_left, v_right)
-            control.position = (x, y)
-            control.velocity = (speed * math.cos(theta), speed * math.sin(theta))
-            pivot.anchor_a = (0.0, 0.0)
+            _lib.cpBodySetPosition(control, (x, y))
+            _lib.cpBodySetVelocity(control, (speed * math.cos(theta), speed * math.sin(theta)))
+            _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
         else:
             radius = kinematics.icc_radius(v_left, v_right, cfg.wheel_base)
             icc_x, icc_y = kinematics.icc(x, y, theta, radius)
-            control.position = (icc_x, icc_y)
-            control.velocity = (0.0, 0.0)
+            _lib.cpBodySetPosition(control, (icc_x, icc_y))
+            _lib.cpBodySetVelocity(control, (0.0, 0.0))
             # Control body angle 0 at the start of the step: the anchor is in world axes.
-            control.angle = 0.0
-            pivot.anchor_a = (x - icc_x, y - icc_y)
-        control.angular_velocity = omega
+            _lib.cpBodySetAngle(control, 0.0)
+            _lib.cpPivotJointSetAnchorA(pivot, (x - icc_x, y - icc_y))
+        _lib.cpBodySetAngularVelocity(control, omega)
         self.wheel_speeds[index] = (v_left, v_right)
 
     def drive(self, wheel_speeds: list[tuple[float, float]]) -> bool:
@@ -263,7 +279,7 @@ class RodBearingWorld:
             self._command(index, v_left, v_right)
         cfg = self.config
         dt = cfg.substep_dt
-        step = self.space.step
+        step = functools.partial(_lib.cpSpaceStep, self.space._space)
         if not self.rod_attached:
             for _ in range(cfg.substeps):
                 step(dt)
@@ -426,6 +442,12 @@ class WorldBatch:
             self.bodies[start:stop] = records[: count * _BODIES_PER_WORLD].reshape(
                 count, _BODIES_PER_WORLD, 6
             )
+        robots = self.bodies[:, _ROBOT_ROWS]
+        rod = self.bodies[:, _ROD_ROW]
+        self._robot_xy = robots[:, :, _X : _Y + 1] - self.offsets[:, None, :]
+        self._robot_angle = robots[:, :, _ANGLE]
+        self._rod_xy = rod[:, _X : _Y + 1] - self.offsets
+        self._rod_angle = rod[:, _ANGLE]
 
     def _write(self) -> None:
         """Write :attr:`bodies` back into the spaces (one bulk write per space)."""
@@ -438,13 +460,11 @@ class WorldBatch:
 
     def robot_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """``(xy (N, 2, 2), angle (N, 2))`` of the robots, in each world's own coordinates."""
-        robots = self.bodies[:, _ROBOT_ROWS]
-        return robots[:, :, _X : _Y + 1] - self.offsets[:, None, :], robots[:, :, _ANGLE]
+        return self._robot_xy, self._robot_angle
 
     def rod_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """``(centre (N, 2), angle (N,))`` of the rods, in each world's own coordinates."""
-        rod = self.bodies[:, _ROD_ROW]
-        return rod[:, _X : _Y + 1] - self.offsets, rod[:, _ANGLE]
+        return self._rod_xy, self._rod_angle
 
     # ------------------------------------------------------------------ placing
     def place(self, indices: Sequence[int], poses: Sequence[tuple[float, float, float]]) -> None:
@@ -478,7 +498,6 @@ class WorldBatch:
             first = min(touched)
             worlds = self.worlds[first:stop]
             old = [joint for w in worlds for joint in w.constraints()]
-            space.remove(*reversed(old))
             for i in touched:
                 world = self.worlds[i]
                 if i in fresh:
@@ -496,9 +515,29 @@ class WorldBatch:
                     world.rod_joints = []
                     world.rod_attached = False
                     self._rod_ptrs[i] = None
-            space.add(*[joint for w in worlds for joint in w.constraints()])
+            new = [joint for w in worlds for joint in w.constraints()]
+            # Joints that stay go out and back in through chipmunk itself (pymunk's wrapper
+            # costs ten times as much and its bookkeeping of them does not change).
+            kept = set(old) & set(new)
+            handle = space._space
+            for joint in reversed(old):
+                if joint in kept:
+                    _lib.cpSpaceRemoveConstraint(handle, joint._constraint)
+                else:
+                    space.remove(joint)
+            for joint in new:
+                if joint in kept:
+                    _lib.cpSpaceAddConstraint(handle, joint._constraint)
+                else:
+                    space.add(joint)
 
     # ------------------------------------------------------------------ driving
+    @staticmethod
+    def _peak(rows: list[list[float]], dt: float) -> np.ndarray:
+        """Per world, the peak rod force over ``rows`` (substeps x 2 joints per world)."""
+        impulses = np.array(rows).reshape(len(rows), -1, 2)
+        return impulses.max(axis=(0, 2)) / dt
+
     def _command(self, wheel_speeds: np.ndarray) -> None:
         """Set every control body for its robot's wheel speeds, as RodBearingWorld._command."""
         cfg = self.config
@@ -510,11 +549,13 @@ class WorldBatch:
         straight = np.abs(omega) < _STRAIGHT_OMEGA
         speed = 0.5 * (v_left + v_right)
         cos_t, sin_t = np.cos(theta), np.sin(theta)
-        # R is infinite for straight motion (eq. 3): those lanes take the straight branch.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            radius = cfg.wheel_base / 2.0 * (v_left + v_right) / (v_right - v_left)  # eq. (3)
-            icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
-            icc_y = np.where(straight, y, y + radius * cos_t)
+        # R is infinite for straight motion (eq. 3): those lanes take the straight branch and
+        # divide by 1 instead, to stay finite.
+        difference = v_right - v_left
+        difference = np.where(difference == 0.0, 1.0, difference)
+        radius = cfg.wheel_base / 2.0 * (v_left + v_right) / difference  # eq. (3)
+        icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
+        icc_y = np.where(straight, y, y + radius * cos_t)
         controls = bodies[:, _CONTROL_ROWS]
         controls[:, :, _X] = icc_x
         controls[:, :, _Y] = icc_y
@@ -527,8 +568,9 @@ class WorldBatch:
         anchors = np.stack([x - icc_x, y - icc_y], axis=-1)
         anchors[straight] = 0.0
         changed = np.argwhere((anchors != self._anchors).any(axis=-1))
+        set_anchor = _lib.cpPivotJointSetAnchorA
         for i, j in changed.tolist():
-            self.worlds[i].drive_pivots[j].anchor_a = (anchors[i, j, 0], anchors[i, j, 1])
+            set_anchor(self.worlds[i].drive_pivots[j]._constraint, tuple(anchors[i, j].tolist()))
         self._anchors[:] = anchors
         self.wheel_speeds[:] = wheel_speeds
 
@@ -542,33 +584,58 @@ class WorldBatch:
         cfg = self.config
         dt = cfg.substep_dt
         self._command(np.asarray(wheel_speeds, dtype=np.float64))
-        impulse = _lib.cpConstraintGetImpulse
+        impulse, step = _lib.cpConstraintGetImpulse, _lib.cpSpaceStep
+        handles = [space._space for space in self.spaces]
         held = self.attached.copy()
         live = np.flatnonzero(held)
+        # Compact, per live world: its rod joints' handles, overload time; the joints'
+        # impulses of every substep since the last drop go to ``rows`` (peaks taken later).
         ptrs = [p for i in live.tolist() for p in self._rod_ptrs[i]]
-        peak = np.zeros(self.num_worlds)
-        overload = self.overload_time.copy()
+        overload = self.overload_time[live]
+        overloaded = bool(overload.any())
+        rows: list[list[float]] = []
+        tension = np.zeros(self.num_worlds)
+        peak = np.zeros(live.size)
+        overload_time = self.overload_time.copy()
         dropped = np.zeros(self.num_worlds, dtype=bool)
         limit, grip_time = cfg.tension_limit, cfg.grip_time
         for _ in range(cfg.substeps):
-            for space in self.spaces:
-                space.step(dt)
-            if not live.size:
+            for handle in handles:
+                step(handle, dt)
+            if not ptrs:
                 continue
-            impulses = np.array([impulse(p) for p in ptrs]).reshape(-1, 2)
+            row = list(map(impulse, ptrs))
+            rows.append(row)
+            # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
+            if max(row) / dt <= limit:
+                if overloaded:
+                    overload[:] = 0.0
+                    overloaded = False
+                continue
+            # Some rod is over the limit: the grip rule, world by world.
+            impulses = np.array(row).reshape(-1, 2)
             force = np.maximum(impulses[:, 0], impulses[:, 1]) / dt
-            peak[live] = np.maximum(peak[live], force)
             over = force > limit
-            overload[live] = np.where(over, overload[live] + dt, 0.0)
-            drop = over & (overload[live] > grip_time)
+            overload = np.where(over, overload + dt, 0.0)
+            overloaded = True
+            drop = over & (overload > grip_time)
             if drop.any():
+                np.maximum(peak, self._peak(rows, dt), out=peak)
+                rows = []
                 gone = live[drop]
                 dropped[gone] = True
+                tension[gone] = peak[drop]
+                overload_time[gone] = overload[drop]
                 self._relink(fresh=set(), dropped=set(gone.tolist()))
-                live = live[~drop]
+                keep = ~drop
+                live, peak, overload = live[keep], peak[keep], overload[keep]
                 ptrs = [p for i in live.tolist() for p in self._rod_ptrs[i]]
-        self.tension = np.where(held, peak, 0.0)
-        self.overload_time = np.where(held, overload, self.overload_time)
+        if rows and live.size:
+            np.maximum(peak, self._peak(rows, dt), out=peak)
+        tension[live] = peak
+        overload_time[live] = overload
+        self.tension = tension
+        self.overload_time = overload_time
         self.attached &= ~dropped
         self.read()
         return dropped

@@ -286,6 +286,8 @@ class RodBearingEnv(ParallelEnv):
         self._path_length = 0.0
         self._start_name = ""
         self._trail: list[tuple[float, float]] = []
+        # (x, y, angle) of robot_0, robot_1 and the rod, read once each time the world moves.
+        self._poses_now: list[tuple[float, float, float]] = []
         self._last_outcome = {"success": False, "rod_dropped": False, "hazard": False}
 
     # ------------------------------------------------------------------ spaces
@@ -309,6 +311,7 @@ class RodBearingEnv(ParallelEnv):
         self.world = RodBearingWorld(self.config)
         x, y, heading, name = self._start_pose(options or {})
         self.world.place_team(x, y, heading)
+        self._poses_now = self.world.poses()
         self.agents = list(self.possible_agents)
         self._steps = 0
         self._distance = self._team_distance()
@@ -343,6 +346,7 @@ class RodBearingEnv(ParallelEnv):
         previous = self._distance
         px, py = self._trail[-1]
         dropped = world.drive(wheel_speeds)
+        self._poses_now = world.poses()
         self._steps += 1
 
         cfg = self.config
@@ -411,9 +415,8 @@ class RodBearingEnv(ParallelEnv):
 
     # ------------------------------------------------------------ observations
     def _rod_centre(self) -> tuple[float, float]:
-        assert self.world is not None
-        x, y = self.world.rod.position
-        return float(x), float(y)
+        x, y, _ = self._poses_now[2]
+        return x, y
 
     def _team_distance(self) -> float:
         cx, cy = self._rod_centre()
@@ -423,7 +426,7 @@ class RodBearingEnv(ParallelEnv):
         if not self.config.hazards:
             return False
         assert self.world is not None
-        points = [self._rod_centre()] + [tuple(b.position) for b in self.world.robots]
+        points = [self._rod_centre()] + [(x, y) for x, y, _ in self._poses_now[:2]]
         margins = [0.0, self.config.robot_radius, self.config.robot_radius]
         return any(
             math.hypot(px - hx, py - hy) < r + margin
@@ -432,20 +435,19 @@ class RodBearingEnv(ParallelEnv):
         )
 
     def _poses(self) -> list[tuple[float, float, float]]:
-        assert self.world is not None
-        return [(*b.position, b.angle) for b in self.world.robots]
+        return self._poses_now[:2]
 
     def _observations(self) -> dict[str, np.ndarray]:
         world = self.world
         assert world is not None
         cfg = self.config
-        poses = self._poses()
+        poses = self._poses_now
         tx, ty = cfg.target
-        rod_angle = world.rod.angle
+        rod_angle = poses[2][2]
         tension = min(world.tension / cfg.tension_limit, TENSION_OBS_CAP)
         time_fraction = min(self._steps / cfg.max_cycles, 1.0)
-        observations = {}
-        for i, agent in enumerate(self.agents):
+        values: list[float] = []
+        for i in range(len(self.agents)):
             x, y, theta = poses[i]
             ox, oy, _ = poses[1 - i]
             c, s = math.cos(theta), math.sin(theta)
@@ -453,36 +455,37 @@ class RodBearingEnv(ParallelEnv):
             gdx, gdy = tx - x, ty - y
             v_left, v_right = world.wheel_speeds[i]
             relative_rod = rod_angle - theta
-            obs = np.array(
-                [
-                    x,
-                    y,
-                    c,
-                    s,
-                    v_left,
-                    v_right,
-                    c * pdx + s * pdy,
-                    -s * pdx + c * pdy,
-                    math.cos(relative_rod),
-                    math.sin(relative_rod),
-                    tension,
-                    c * gdx + s * gdy,
-                    -s * gdx + c * gdy,
-                    self._distance,
-                    time_fraction,
-                ],
-                dtype=np.float32,
-            )
-            if cfg.obs_noise > 0:
-                obs[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
-            np.clip(obs, self._obs_low, self._obs_high, out=obs)
-            observations[agent] = obs
-        return observations
+            values += [
+                x,
+                y,
+                c,
+                s,
+                v_left,
+                v_right,
+                c * pdx + s * pdy,
+                -s * pdx + c * pdy,
+                math.cos(relative_rod),
+                math.sin(relative_rod),
+                tension,
+                c * gdx + s * gdy,
+                -s * gdx + c * gdy,
+                self._distance,
+                time_fraction,
+            ]
+        # One array for both robots; each gets its row.
+        obs = np.array(values, dtype=np.float32).reshape(-1, OBS_DIM)
+        if cfg.obs_noise > 0:
+            for row in obs:
+                row[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
+        # np.clip(obs, low, high), without its Python-level dispatch.
+        np.maximum(obs, self._obs_low, out=obs)
+        np.minimum(obs, self._obs_high, out=obs)
+        return {agent: obs[i] for i, agent in enumerate(self.agents)}
 
     def team_heading(self) -> float:
         """The team's heading: the circular mean of the two robots' headings."""
         assert self.world is not None
-        a, b = (body.angle for body in self.world.robots)
+        a, b = self._poses_now[0][2], self._poses_now[1][2]
         return math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
 
     def state(self) -> np.ndarray:
@@ -498,8 +501,8 @@ class RodBearingEnv(ParallelEnv):
         values += [
             cx,
             cy,
-            math.cos(world.rod.angle),
-            math.sin(world.rod.angle),
+            math.cos(self._poses_now[2][2]),
+            math.sin(self._poses_now[2][2]),
             min(world.tension / cfg.tension_limit, TENSION_OBS_CAP),
             cfg.target[0],
             cfg.target[1],

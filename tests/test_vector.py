@@ -1,11 +1,28 @@
-"""The batched env: each world is the single env with its seed, step for step, with autoreset."""
+"""The vector envs: each world is the single env with its seed, step for step, with autoreset.
+
+The loop env and the batched env's ``overlap`` layout are bit-identical to the single env;
+the batched env's default ``apart`` layout agrees with it to a tolerance over whole episodes
+and succeeds as often with a fixed controller.
+"""
+
+import functools
 
 import numpy as np
 import pytest
 
 import aimem_marl
+from aimem_marl.physics import WorldBatch
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
-from aimem_marl.vector import INFO_FIELDS, RodBearingVecEnv, vector_env
+from aimem_marl.vector import INFO_FIELDS, RodBearingLoopVecEnv, RodBearingVecEnv, vector_env
+
+EXACT = {
+    "loop": RodBearingLoopVecEnv,
+    "batched-overlap": functools.partial(RodBearingVecEnv, layout="overlap"),
+}
+# The apart layout's tolerance: world coordinates carry offsets of ~10 m, so positions round
+# differently from a lone world's; over the whole episodes of these tests observations (and
+# states) stay within this of the single env's, and every episode ends on the same step.
+APART_TOLERANCE = 1e-6
 
 
 def team_actions(rng, n, discrete=True):
@@ -25,11 +42,22 @@ def single_step(env, action, discrete):
     return env.step(actions)
 
 
-@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
-def test_each_world_follows_the_single_env_with_its_seed_step_for_step(action_type):
+@pytest.mark.parametrize("kind", sorted(EXACT))
+@pytest.mark.parametrize(
+    "env_kwargs",
+    [
+        {"action_type": "discrete"},
+        {"action_type": "continuous"},
+        {"start": "random", "obs_noise": 0.02, "hazards": ((1.0, 1.0, 0.4),)},
+        {"start": "random", "obstacles": ((-1.5, 0.5, 0.5, 0.5),)},
+    ],
+    ids=["discrete", "continuous", "noise-hazard", "obstacle"],
+)
+def test_each_world_follows_the_single_env_with_its_seed_step_for_step(kind, env_kwargs):
     seeds = [11, 12, 13]
-    kwargs = {"action_type": action_type, "max_cycles": 25}
-    vec = RodBearingVecEnv(len(seeds), **kwargs)
+    kwargs = {"max_cycles": 25, **env_kwargs}
+    action_type = kwargs.get("action_type", "discrete")
+    vec = EXACT[kind](len(seeds), **kwargs)
     singles = [aimem_marl.parallel_env(**kwargs) for _ in seeds]
     obs, infos = vec.reset(seed=seeds)
     for i, (env, seed) in enumerate(zip(singles, seeds, strict=True)):
@@ -107,12 +135,14 @@ def test_truncation_and_termination_are_never_both_true():
 
 
 def test_int_seed_seeds_world_i_with_seed_plus_i():
-    vec = vector_env(3)
+    vec = vector_env(3, layout="overlap")
     obs, _ = vec.reset(seed=40)
-    again, _ = vector_env(3).reset(seed=[40, 41, 42])
+    again, _ = vector_env(3, layout="overlap").reset(seed=[40, 41, 42])
     assert np.array_equal(obs, again)
     single, _ = aimem_marl.parallel_env().reset(seed=42)
     assert np.array_equal(obs[2], np.stack([single[a] for a in AGENTS]))
+    apart, _ = vector_env(3).reset(seed=40)
+    assert np.abs(apart - obs).max() <= APART_TOLERANCE
 
 
 def test_shapes_and_dtypes_are_as_documented():
@@ -145,3 +175,97 @@ def test_bad_actions_and_seeds_raise_with_the_expected_shape():
     cont.reset(seed=0)
     with pytest.raises(ValueError, match=r"shape \(2, 2, 2\)"):
         cont.step(np.zeros((2, 2), dtype=np.float32))
+
+
+def test_the_apart_layout_keeps_to_the_single_env_within_its_tolerance_over_whole_episodes():
+    kwargs = {"max_cycles": 40, "start": "random", "hazards": ((1.0, 1.0, 0.4),)}
+    n = 6
+    vec = RodBearingVecEnv(n, **kwargs)
+    loop = RodBearingLoopVecEnv(n, **kwargs)
+    a, _ = vec.reset(seed=21)
+    b, _ = loop.reset(seed=21)
+    assert np.abs(a - b).max() <= APART_TOLERANCE
+    rng = np.random.default_rng(2)
+    ends = 0
+    worst = 0.0
+    for _ in range(250):
+        actions = team_actions(rng, n)
+        oa, ra, ta, ua, ia = vec.step(actions)
+        ob, rb, tb, ub, ib = loop.step(actions)
+        assert np.array_equal(ta, tb) and np.array_equal(ua, ub)
+        assert np.array_equal(ia["_final"], ib["_final"])
+        worst = max(worst, np.abs(oa - ob).max(), np.abs(vec.state() - loop.state()).max())
+        assert np.abs(ra - rb).max() <= APART_TOLERANCE
+        for i in np.flatnonzero(ia["_final"]):
+            ends += 1
+            assert ia["final_info"][i]["success"] == ib["final_info"][i]["success"]
+            assert ia["final_info"][i]["start"] == ib["final_info"][i]["start"]
+    assert worst <= APART_TOLERANCE, worst
+    assert worst > 0.0  # the layout really is not bit-identical (else the test says nothing)
+    assert ends >= 20
+
+
+def greedy_towards_target(observations):
+    """A fixed controller: the team turns towards the target, then drives at it.
+
+    The target is seen from the rod's centre (the mean of the robots' views of it); both robots
+    take the same behaviour.
+    """
+    dx, dy = observations[..., 11].mean(axis=1), observations[..., 12].mean(axis=1)
+    bearing = np.arctan2(dy, dx)
+    team = np.where(np.abs(bearing) < 0.35, 2, np.where(bearing > 0, 0, 1))
+    return np.repeat(team[:, None], 2, axis=1).astype(np.int64)
+
+
+def first_episode_outcomes(vec, seeds):
+    """Success and length of each world's first episode under :func:`greedy_towards_target`."""
+    obs, _ = vec.reset(seed=seeds)
+    outcome = np.full(len(seeds), -1)
+    length = np.zeros(len(seeds), dtype=int)
+    while (outcome < 0).any():
+        obs, _, terminated, truncated, infos = vec.step(greedy_towards_target(obs))
+        for i in np.flatnonzero(infos["_final"] & (outcome < 0)):
+            outcome[i] = int(infos["final_info"][i]["success"])
+            length[i] = infos["final_info"][i]["step"]
+    return outcome, length
+
+
+@pytest.mark.slow
+def test_the_apart_layout_succeeds_as_often_as_the_single_env_over_200_seeded_episodes():
+    seeds = list(range(1000, 1200))
+    # Obstacles to push against, and a budget that leaves some episodes short of the target.
+    kwargs = {
+        "start": "random",
+        "max_cycles": 30,
+        "obstacles": ((-1.0, 0.5, 0.8, 0.8), (1.2, -0.8, 0.8, 0.8)),
+    }
+    batched, batched_steps = first_episode_outcomes(RodBearingVecEnv(len(seeds), **kwargs), seeds)
+    single, single_steps = first_episode_outcomes(RodBearingLoopVecEnv(len(seeds), **kwargs), seeds)
+    # A real mix of outcomes, or the comparison says nothing.
+    assert 0.2 < single.mean() < 0.9, single.mean()
+    assert batched.sum() == single.sum()
+    assert (batched == single).mean() >= 0.99
+    assert (batched_steps == single_steps).mean() >= 0.99
+
+
+def test_world_batch_rejects_bad_layouts():
+    config = aimem_marl.parallel_env().config
+    with pytest.raises(ValueError, match="layout"):
+        WorldBatch(config, 2, layout="stacked")
+    with pytest.raises(ValueError, match="worlds_per_space"):
+        WorldBatch(config, 40, layout="overlap", worlds_per_space=33)
+    with pytest.raises(ValueError, match="vector"):
+        vector_env(2, vector="threads")
+
+
+def test_bad_behaviours_and_wheel_speeds_name_the_world_and_the_robot():
+    vec = vector_env(3)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions\[1, 0\] \(robot_0\).*0\.\.3"):
+        vec.step(np.array([[0, 0], [4, 0], [0, 0]]))
+    cont = vector_env(2, action_type="continuous")
+    cont.reset(seed=0)
+    speeds = np.zeros((2, 2, 2), dtype=np.float32)
+    speeds[0, 1, 0] = np.nan
+    with pytest.raises(ValueError, match=r"actions\[0, 1\] \(robot_1\)"):
+        cont.step(speeds)
