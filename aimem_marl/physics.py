@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk_cffi import ffi as _ffi
 from pymunk._chipmunk_cffi import lib as _lib
 
 from aimem_marl import kinematics
@@ -327,6 +328,9 @@ def new_space() -> pymunk.Space:
 # Worlds in one space with the "overlap" layout each take one bit of the collision mask.
 MAX_OVERLAPPING = 32
 LAYOUTS: tuple[str, ...] = ("apart", "overlap")
+# Worlds per space by default: a rod drop or a reset re-adds the joints of the worlds after it
+# in its space, so smaller spaces make those cheaper; below ~16 the per-space cost shows.
+WORLDS_PER_SPACE = 16
 # Body records of one world in a space's bulk read-out, in the order a world adds them.
 _ROBOT_ROWS = (0, 2)
 _CONTROL_ROWS = (1, 3)
@@ -367,7 +371,7 @@ class WorldBatch:
         config: RodBearingConfig,
         num_worlds: int,
         layout: str = "apart",
-        worlds_per_space: int = MAX_OVERLAPPING,
+        worlds_per_space: int = WORLDS_PER_SPACE,
     ) -> None:
         if layout not in LAYOUTS:
             raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
@@ -415,7 +419,17 @@ class WorldBatch:
         self.overload_time = np.zeros(num_worlds, dtype=np.float64)
         self.wheel_speeds = np.zeros((num_worlds, 2, 2), dtype=np.float64)
         self._anchors = np.zeros((num_worlds, 2, 2), dtype=np.float64)
-        self._rod_ptrs: list[tuple[Any, Any] | None] = [None] * num_worlds
+        # Each world's rod joints exist for good; pymunk registers them once, and from then on
+        # they (and the drive joints) go in and out of the space through chipmunk itself.
+        self._drive_handles: list[list[Any]] = []
+        self._rod_handles: list[list[Any]] = []
+        for world in self.worlds:
+            world.rod_joints = world._new_rod_joints()
+            world.space.add(*world.rod_joints)
+            for joint in reversed(world.rod_joints):
+                _lib.cpSpaceRemoveConstraint(world.space._space, joint._constraint)
+            self._drive_handles.append([j._constraint for j in world.constraints()[:4]])
+            self._rod_handles.append([j._constraint for j in world.rod_joints])
 
     @staticmethod
     def _check_body_order(space: pymunk.Space, worlds: list[RodBearingWorld]) -> None:
@@ -491,45 +505,58 @@ class WorldBatch:
         each world's joints in the order a fresh world has them.
         """
         changed = fresh | dropped
+        attached = self.attached
+        remove, add = _lib.cpSpaceRemoveConstraint, _lib.cpSpaceAddConstraint
         for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
             touched = [i for i in changed if start <= i < stop]
             if not touched:
                 continue
-            first = min(touched)
-            worlds = self.worlds[first:stop]
-            old = [joint for w in worlds for joint in w.constraints()]
+            handle = space._space
+            tail = range(min(touched), stop)
+            for i in reversed(tail):
+                if attached[i]:
+                    for joint in reversed(self._rod_handles[i]):
+                        remove(handle, joint)
+                for joint in reversed(self._drive_handles[i]):
+                    remove(handle, joint)
             for i in touched:
-                world = self.worlds[i]
                 if i in fresh:
-                    pairs = [
-                        world._drive_joints(control, body)
-                        for control, body in zip(world.controls, world.robots, strict=True)
-                    ]
-                    world.drive_pivots = [pivot for pivot, _ in pairs]
-                    world.drive_gears = [gear for _, gear in pairs]
-                    world.rod_joints = world._new_rod_joints()
-                    world.rod_attached = True
-                    self._rod_ptrs[i] = tuple(j._constraint for j in world.rod_joints)
+                    self._renew_joints(i)
+                    attached[i] = True
                     self._anchors[i] = 0.0
                 else:
-                    world.rod_joints = []
-                    world.rod_attached = False
-                    self._rod_ptrs[i] = None
-            new = [joint for w in worlds for joint in w.constraints()]
-            # Joints that stay go out and back in through chipmunk itself (pymunk's wrapper
-            # costs ten times as much and its bookkeeping of them does not change).
-            kept = set(old) & set(new)
-            handle = space._space
-            for joint in reversed(old):
-                if joint in kept:
-                    _lib.cpSpaceRemoveConstraint(handle, joint._constraint)
-                else:
-                    space.remove(joint)
-            for joint in new:
-                if joint in kept:
-                    _lib.cpSpaceAddConstraint(handle, joint._constraint)
-                else:
-                    space.add(joint)
+                    attached[i] = False
+                self.worlds[i].rod_attached = bool(attached[i])
+            for i in tail:
+                for joint in self._drive_handles[i]:
+                    add(handle, joint)
+                if attached[i]:
+                    for joint in self._rod_handles[i]:
+                        add(handle, joint)
+
+    def _renew_joints(self, i: int) -> None:
+        """Re-initialise world ``i``'s joints (out of the space) as a rebuilt world has them.
+
+        ``cp*JointInit`` zeroes the accumulated impulses that chipmunk warm-starts the next
+        step from, as in a freshly built joint; the joints' settings are then set again.
+        """
+        cfg = self.config
+        world = self.worlds[i]
+        half = cfg.rod_length / 2.0
+        for pivot, gear, control, body in zip(
+            world.drive_pivots, world.drive_gears, world.controls, world.robots, strict=True
+        ):
+            _reinit_pivot(pivot, control, body, (0.0, 0.0))
+            _lib.cpConstraintSetMaxBias(pivot._constraint, 0.0)
+            _lib.cpConstraintSetMaxForce(pivot._constraint, cfg.traction_force)
+            typed = _ffi.cast("cpGearJoint *", gear._constraint)
+            _reinit(gear, _lib.cpGearJointInit, typed, control._body, body._body, 0.0, 1.0)
+            _lib.cpConstraintSetErrorBias(gear._constraint, 0.0)
+            _lib.cpConstraintSetMaxBias(gear._constraint, 0.0)
+            _lib.cpConstraintSetMaxForce(gear._constraint, cfg.turn_torque)
+        first, second = world.rod_joints
+        _reinit_pivot(first, world.rod, world.robots[0], (half, 0.0))
+        _reinit_pivot(second, world.rod, world.robots[1], (-half, 0.0))
 
     # ------------------------------------------------------------------ driving
     @staticmethod
@@ -590,7 +617,7 @@ class WorldBatch:
         live = np.flatnonzero(held)
         # Compact, per live world: its rod joints' handles, overload time; the joints'
         # impulses of every substep since the last drop go to ``rows`` (peaks taken later).
-        ptrs = [p for i in live.tolist() for p in self._rod_ptrs[i]]
+        ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
         overload = self.overload_time[live]
         overloaded = bool(overload.any())
         rows: list[list[float]] = []
@@ -629,7 +656,7 @@ class WorldBatch:
                 self._relink(fresh=set(), dropped=set(gone.tolist()))
                 keep = ~drop
                 live, peak, overload = live[keep], peak[keep], overload[keep]
-                ptrs = [p for i in live.tolist() for p in self._rod_ptrs[i]]
+                ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
         if rows and live.size:
             np.maximum(peak, self._peak(rows, dt), out=peak)
         tension[live] = peak
@@ -639,3 +666,18 @@ class WorldBatch:
         self.attached &= ~dropped
         self.read()
         return dropped
+
+
+def _reinit(joint: pymunk.Constraint, init: Any, typed: Any, *args: Any) -> None:
+    """Run chipmunk's ``init(typed, *args)`` on ``joint``, keeping pymunk's user data on it."""
+    user_data = _lib.cpConstraintGetUserData(joint._constraint)
+    init(typed, *args)
+    _lib.cpConstraintSetUserData(joint._constraint, user_data)
+
+
+def _reinit_pivot(
+    joint: pymunk.PivotJoint, a: pymunk.Body, b: pymunk.Body, anchor_a: tuple[float, float]
+) -> None:
+    """A pivot joint between ``a`` and ``b`` at ``anchor_a`` on ``a`` and ``b``'s centre, anew."""
+    typed = _ffi.cast("cpPivotJoint *", joint._constraint)
+    _reinit(joint, _lib.cpPivotJointInit, typed, a._body, b._body, anchor_a, (0.0, 0.0))

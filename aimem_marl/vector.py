@@ -60,7 +60,7 @@ from gymnasium.utils import seeding
 from aimem_marl import encoding
 from aimem_marl.behaviours import behaviour_wheel_speeds
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.physics import MAX_OVERLAPPING, WorldBatch
+from aimem_marl.physics import WORLDS_PER_SPACE, WorldBatch
 from aimem_marl.rod_bearing import (
     AGENTS,
     OBS_DIM,
@@ -268,7 +268,7 @@ class RodBearingLoopVecEnv(_VecEnvBase):
 class RodBearingVecEnv(_VecEnvBase):
     """``num_envs`` independent rod-bearing worlds in shared spaces, array I/O, autoreset.
 
-    ``RodBearingVecEnv(num_envs, config=None, layout="apart", worlds_per_space=32, **kwargs)``:
+    ``RodBearingVecEnv(num_envs, config=None, layout="apart", worlds_per_space=16, **kwargs)``:
     keyword arguments are fields of :class:`~aimem_marl.config.RodBearingConfig`, as for
     ``aimem_marl.parallel_env``; every world shares the one config. ``layout`` and
     ``worlds_per_space`` are those of :class:`~aimem_marl.physics.WorldBatch` (see the module
@@ -280,7 +280,7 @@ class RodBearingVecEnv(_VecEnvBase):
         num_envs: int,
         config: RodBearingConfig | None = None,
         layout: str = "apart",
-        worlds_per_space: int = MAX_OVERLAPPING,
+        worlds_per_space: int = WORLDS_PER_SPACE,
         **kwargs: Any,
     ) -> None:
         super().__init__(num_envs, config, kwargs)

@@ -1,16 +1,37 @@
-"""``aimem bench env``: step rates of the env, of its raw pymunk floor, and of reference envs.
+"""``aimem bench env``: how fast the env, the batched env, training and the controllers run.
 
 All figures are measured in this one process, one after the other, so their ratios compare
-like with like on whatever machine runs it.
+like with like on whatever machine runs it (on a shared machine, the ratios hold better than
+the absolute rates: report those). ``--out`` (default ``docs/bench``) gets ``bench.json``
+(every figure), ``batched.png`` (env-steps/s against N) and ``REPORT.md``.
+
+What each figure is:
+
+* **single env vs floor**: parallel-API steps/s of RodBearing-v0 against the same pymunk scene
+  with its control bodies set and stepped and nothing else (the floor), stepped through the
+  call the world uses (chipmunk's ``cpSpaceStep``); the floor through pymunk's ``Space.step``
+  wrapper is printed too.
+* **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
+  for N worlds, both robots of a world on the same random behaviour, autoreset.
+* **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
+  same arguments, ``--vector loop`` and ``--vector batched``.
+* **immune controller**: team decisions/s of ``joint-immune`` (both robots' behaviours per call),
+  timed around the controller's calls only, in episodes of the default scenario.
+* **memory recall**: probes/s of ``HeteroAssociativeMemory.recall_batch`` on 1e6 random probes
+  against the bare matmul of eq. (12) (``float64 probes @ W``).
+* **references**: mpe2 ``simple_spread_v3`` (steps/s of one env: it has no batched mode, N copies
+  in a loop step at the same rate) and VMAS ``balance`` on CPU at the same N, where installed.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import importlib.util
+import math
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,23 +39,32 @@ import aimem_marl
 from aimem_marl.behaviours import behaviour_wheel_speeds
 from aimem_marl.physics import RodBearingWorld
 
-HELP = "Benchmark the environment: steps/s of the env, raw pymunk and (if installed) mpe2."
+HELP = "Benchmark the env, the batched env, training, controllers and memory (ratios, one run)."
 
-# Extra rate functions registered by other modules (e.g. the batched env): name -> fn(steps).
-EXTRA_BENCHMARKS: dict[str, Callable[[int, int], float]] = {}
+BATCH_SIZES: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+# The N at which the batched env is compared with the references and its targets are set.
+REFERENCE_N = 64
+RECALL_PROBES = 1_000_000
+INSTALL_BENCH = "pip install -c constraints.txt '.[bench]'"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("target", choices=("env",), help="what to benchmark")
-    parser.add_argument("--steps", type=int, default=20000, help="control steps per measurement")
+    parser.add_argument("target", choices=tuple(BENCHES), help="what to benchmark")
+    parser.add_argument("--steps", type=int, default=20000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    parser.add_argument(
+        "--train-frames", type=int, default=16384, help="frames per training measurement"
+    )
+    parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
+    parser.add_argument("--out", type=Path, default=Path("docs/bench"), help="results folder")
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
     return max(fn() for _ in range(repeats))
 
 
+# ------------------------------------------------------------------ the envs
 def env_rate(steps: int, seed: int) -> float:
     """Parallel-API steps/s of RodBearing-v0, both robots running the same random behaviour."""
     env = aimem_marl.parallel_env(start="random", max_cycles=10**9)
@@ -49,8 +79,13 @@ def env_rate(steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def raw_pymunk_rate(steps: int, seed: int) -> float:
-    """The floor: the same pymunk scene, its control bodies set and stepped, no env around it."""
+def raw_pymunk_rate(steps: int, seed: int, wrapper: bool = False) -> float:
+    """The floor: the same pymunk scene, its control bodies set and stepped, no env around it.
+
+    Stepped as the world steps (``cpSpaceStep``), or with ``wrapper`` through ``Space.step``.
+    """
+    from pymunk._chipmunk_cffi import lib
+
     env = aimem_marl.parallel_env(start="random")
     env.reset(seed=seed)
     world = RodBearingWorld(env.config)
@@ -59,6 +94,7 @@ def raw_pymunk_rate(steps: int, seed: int) -> float:
     actions = np.random.default_rng(seed).integers(0, 4, steps)
     controls, pivots = world.controls, world.drive_pivots
     dt, substeps, space = env.config.substep_dt, env.config.substeps, world.space
+    handle = space._space
     start = time.perf_counter()
     for a in actions:
         v_left, v_right = speeds[int(a)]
@@ -66,8 +102,12 @@ def raw_pymunk_rate(steps: int, seed: int) -> float:
             control.velocity = (0.5 * (v_left + v_right), 0.0)
             control.angular_velocity = (v_right - v_left) / env.config.wheel_base
             pivot.anchor_a = (0.0, 0.0)
-        for _ in range(substeps):
-            space.step(dt)
+        if wrapper:
+            for _ in range(substeps):
+                space.step(dt)
+        else:
+            for _ in range(substeps):
+                lib.cpSpaceStep(handle, dt)
     return steps / (time.perf_counter() - start)
 
 
@@ -89,10 +129,6 @@ def vector_env_rate(steps: int, seed: int, num_envs: int) -> float:
     return batches * num_envs / (time.perf_counter() - start)
 
 
-for _n in (1, 16, 64):
-    EXTRA_BENCHMARKS[f"batched env, N={_n}"] = functools.partial(vector_env_rate, num_envs=_n)
-
-
 def mpe2_rate(steps: int, seed: int) -> float | None:
     """steps/s of mpe2's simple_spread_v3 (3 agents), or None where mpe2 is not installed."""
     if importlib.util.find_spec("mpe2") is None:
@@ -110,29 +146,255 @@ def mpe2_rate(steps: int, seed: int) -> float | None:
     return steps / (time.perf_counter() - start)
 
 
-def main(args: argparse.Namespace) -> int:
-    print(
-        f"benchmark: {args.steps} control steps, 10 physics substeps each, no render, "
-        f"best of {args.repeats}"
+def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
+    """env-steps/s of VMAS ``balance`` on CPU with ``num_envs`` worlds, or None without vmas."""
+    if importlib.util.find_spec("vmas") is None:
+        return None
+    import torch
+    import vmas
+
+    env = vmas.make_env("balance", num_envs=num_envs, device="cpu", seed=seed)
+    env.reset()
+    generator = torch.Generator().manual_seed(seed)
+    batches = max(1, steps // num_envs)
+    actions = [
+        [torch.rand((num_envs, 2), generator=generator) * 2 - 1 for _ in env.agents]
+        for _ in range(batches)
+    ]
+    start = time.perf_counter()
+    for joint in actions:
+        env.step(joint)
+    return batches * num_envs / (time.perf_counter() - start)
+
+
+# ------------------------------------------------------- training, controllers
+def training_rate(frames: int, num_envs: int, vector: str, seed: int) -> float:
+    """MAPPO frames/s of ``aimem train`` with ``--vector vector`` (rollout and update)."""
+    from controllers.baselines.ppo import Args, train
+
+    num_steps = 64
+    iterations = max(1, math.ceil(frames / (num_envs * num_steps)))
+    args = Args(
+        algo="mappo",
+        seed=seed,
+        total_steps=iterations * num_envs * num_steps,
+        num_envs=num_envs,
+        num_steps=num_steps,
+        vector=vector,
+        curriculum_steps=0,
+        checkpoint_every=0,
     )
-    env = _best(lambda: env_rate(args.steps, args.seed), args.repeats)
-    raw = _best(lambda: raw_pymunk_rate(args.steps, args.seed), args.repeats)
-    print(f"RodBearing-v0 parallel step : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
-    print(f"raw pymunk floor            : {raw:10.0f} steps/s  ({1e6 / raw:6.1f} us/step)")
-    print(f"env step time / floor       : {raw / env:10.2f} x   (target <= 4)")
-    mpe = mpe2_rate(args.steps, args.seed)
-    if mpe is None:
+    return train(args, out_dir=None, progress=False).frames_per_s
+
+
+def immune_decision_rate(steps: int, seed: int) -> float:
+    """Team decisions/s of the ``joint-immune`` controller, timed around its calls only."""
+    from controllers import make_controller
+
+    env = aimem_marl.parallel_env()
+    controller = make_controller("joint-immune", env, seed=seed)
+    observations, infos = env.reset(seed=seed)
+    controller.reset()
+    spent = 0.0
+    for _ in range(steps):
+        start = time.perf_counter()
+        actions = controller(observations, infos)
+        spent += time.perf_counter() - start
+        observations, rewards, _, _, infos = env.step(actions)
+        if hasattr(controller, "observe"):
+            controller.observe(actions, rewards, infos)
+        if not env.agents:
+            observations, infos = env.reset()
+            controller.reset()
+    return steps / spent
+
+
+def recall_rates(probes: int, seed: int) -> tuple[float, float]:
+    """``(recall_batch probes/s, bare matmul probes/s)`` on ``probes`` random bipolar probes."""
+    from controllers.memory import HeteroAssociativeMemory
+
+    memory = HeteroAssociativeMemory()
+    rng = np.random.default_rng(seed)
+    n = memory.config.n_inputs
+    for behaviour in range(memory.config.n_behaviours):
+        memory.memorize(rng.choice(np.array([-1, 1], dtype=np.int8), n), behaviour)
+    probes_x = rng.choice(np.array([-1, 1], dtype=np.int8), (probes, n))
+    weights = memory._W
+    start = time.perf_counter()
+    memory.recall_batch(probes_x)
+    recall = probes / (time.perf_counter() - start)
+    start = time.perf_counter()
+    np.asarray(probes_x, dtype=np.float64) @ weights
+    bare = probes / (time.perf_counter() - start)
+    return recall, bare
+
+
+# ---------------------------------------------------------------------- main
+def plot_batched(path: Path, rates: dict[int, float], single: float, vmas: dict[int, float]):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.common import save_figure
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ns = sorted(rates)
+    ax.plot(ns, [rates[n] for n in ns], "o-", label="RodBearingVecEnv (batched)")
+    ax.axhline(single, color="grey", ls="--", label="single env")
+    if vmas:
+        ax.plot(sorted(vmas), [vmas[n] for n in sorted(vmas)], "s:", label="VMAS balance (CPU)")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("worlds N")
+    ax.set_ylabel("env-steps/s")
+    ax.set_title("Env-steps/s against N (one process, this machine)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def env_main(args: argparse.Namespace) -> int:
+    from experiments.common import atomic_write_text, write_json
+
+    steps, seed, repeats = args.steps, args.seed, args.repeats
+    print(
+        f"benchmark: {steps} steps per measurement, 10 physics substeps each, no render, "
+        f"best of {repeats}; figures from one process, one after the other"
+    )
+    results: dict[str, Any] = {"steps": steps, "repeats": repeats, "seed": seed}
+    env = _best(lambda: env_rate(steps, seed), repeats)
+    raw = _best(lambda: raw_pymunk_rate(steps, seed), repeats)
+    wrapped = _best(lambda: raw_pymunk_rate(steps, seed, wrapper=True), repeats)
+    results.update(env=env, floor=raw, floor_space_step=wrapped)
+    print(f"RodBearing-v0 parallel step  : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
+    print(f"floor (cpSpaceStep)          : {raw:10.0f} steps/s  ({1e6 / raw:6.1f} us/step)")
+    print(f"floor (pymunk Space.step)    : {wrapped:10.0f} steps/s  ({1e6 / wrapped:6.1f} us/step)")
+    print(f"env step time / floor        : {raw / env:10.2f} x   (target <= 2)")
+    print(f"env step time / Space.step floor: {wrapped / env:7.2f} x")
+
+    batched: dict[int, float] = {}
+    for n in BATCH_SIZES:
+        batched[n] = _best(lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n), repeats)
         print(
-            "mpe2 simple_spread_v3       :  not installed "
-            "(pip install -c constraints.txt '.[bench]')"
+            f"batched env, N={n:<4d}          : {batched[n]:10.0f} env-steps/s "
+            f"({batched[n] / env:5.2f} x the single env)"
         )
+    results["batched"] = batched
+    ref = batched[REFERENCE_N]
+    print(
+        f"batched N={REFERENCE_N} / single env     : {ref / env:10.2f} x   (target >= 4.5; "
+        f"{ref:.0f} env-steps/s, target >= 30k)"
+    )
+
+    loop = training_rate(args.train_frames, args.train_envs, "loop", seed)
+    fast = training_rate(args.train_frames, args.train_envs, "batched", seed)
+    results["training"] = {
+        "envs": args.train_envs,
+        "frames": args.train_frames,
+        "loop": loop,
+        "batched": fast,
+    }
+    print(f"MAPPO training, --envs {args.train_envs} --vector loop    : {loop:8.0f} frames/s")
+    print(
+        f"MAPPO training, --envs {args.train_envs} --vector batched : {fast:8.0f} frames/s "
+        f"({fast / loop:4.2f} x; target >= 3)"
+    )
+
+    decisions = immune_decision_rate(min(steps, 5000), seed)
+    results["immune_decisions"] = decisions
+    print(f"joint-immune controller      : {decisions:10.0f} team decisions/s")
+    recall, bare = _best_pair(lambda: recall_rates(RECALL_PROBES, seed), repeats)
+    results["recall"] = {"probes": RECALL_PROBES, "recall_batch": recall, "bare_matmul": bare}
+    print(f"memory recall_batch, 1e6     : {recall:10.0f} probes/s")
+    print(
+        f"bare matmul (eq. 12), 1e6    : {bare:10.0f} probes/s  (recall = {bare / recall:.2f} x "
+        f"its time; target <= 2)"
+    )
+
+    mpe = mpe2_rate(steps, seed)
+    if mpe is not None:
+        mpe = max([mpe] + [mpe2_rate(steps, seed) or 0.0 for _ in range(repeats - 1)])
+        print(f"mpe2 simple_spread_v3        : {mpe:10.0f} steps/s (one env; no batched mode)")
+        print(f"RodBearing-v0 / simple_spread: {env / mpe:10.2f} x")
     else:
-        mpe = max(
-            [mpe] + [mpe2_rate(args.steps, args.seed) or 0.0 for _ in range(args.repeats - 1)]
-        )
-        print(f"mpe2 simple_spread_v3       : {mpe:10.0f} steps/s")
-        print(f"RodBearing-v0 / simple_spread: {env / mpe:9.2f} x   (target >= 1.5)")
-    for name, fn in EXTRA_BENCHMARKS.items():
-        rate = _best(lambda fn=fn: fn(args.steps, args.seed), args.repeats)
-        print(f"{name:28s}: {rate:10.0f} env-steps/s ({rate / env:4.2f} x the single env)")
+        print(f"mpe2 simple_spread_v3        :  not installed ({INSTALL_BENCH})")
+    results["mpe2_simple_spread"] = mpe
+    vmas: dict[int, float] = {}
+    if importlib.util.find_spec("vmas") is not None:
+        for n in (1, 16, REFERENCE_N, 256):
+            vmas[n] = _best(lambda n=n: vmas_rate(max(steps // 4, 20 * n), seed, n) or 0.0, repeats)
+            print(
+                f"VMAS balance (CPU), N={n:<4d}   : {vmas[n]:10.0f} env-steps/s "
+                f"(batched RodBearing {batched[n] / vmas[n]:5.2f} x)"
+            )
+    else:
+        print(f"VMAS balance                 :  not installed ({INSTALL_BENCH})")
+    results["vmas_balance"] = vmas or None
+
+    out: Path = args.out
+    write_json(out / "bench.json", results)
+    plot_batched(out / "batched.png", batched, env, vmas)
+    atomic_write_text(out / "REPORT.md", report(results))
+    print(f"wrote {out}/")
     return 0
+
+
+def _best_pair(fn: Callable[[], tuple[float, float]], repeats: int) -> tuple[float, float]:
+    pairs = [fn() for _ in range(repeats)]
+    return max(p[0] for p in pairs), max(p[1] for p in pairs)
+
+
+def report(r: dict[str, Any]) -> str:
+    env = r["env"]
+    lines = [
+        "# Benchmark",
+        "",
+        "`aimem bench env` (experiments/bench.py): every figure from one process, one after",
+        "the other, best of "
+        f"{r['repeats']} runs of {r['steps']} steps. On a shared machine the ratios hold better",
+        "than the absolute rates.",
+        "",
+        "| what | rate | ratio |",
+        "| --- | --- | --- |",
+        f"| RodBearing-v0 parallel step | {env:,.0f} steps/s | {r['floor'] / env:.2f}x its floor "
+        "(target <= 2) |",
+        f"| floor: same scene, `cpSpaceStep` | {r['floor']:,.0f} steps/s | |",
+        f"| floor through pymunk `Space.step` | {r['floor_space_step']:,.0f} steps/s | env = "
+        f"{r['floor_space_step'] / env:.2f}x |",
+    ]
+    for n, rate in r["batched"].items():
+        lines.append(
+            f"| batched env, N = {n} | {rate:,.0f} env-steps/s | {rate / env:.2f}x single |"
+        )
+    t = r["training"]
+    lines += [
+        f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | |",
+        f"| MAPPO training, --envs {t['envs']}, batched | {t['batched']:,.0f} frames/s | "
+        f"{t['batched'] / t['loop']:.2f}x loop (target >= 3) |",
+        f"| joint-immune controller | {r['immune_decisions']:,.0f} team decisions/s | |",
+        f"| memory recall_batch, 1e6 probes | {r['recall']['recall_batch']:,.0f} probes/s | "
+        f"{r['recall']['bare_matmul'] / r['recall']['recall_batch']:.2f}x the bare matmul's "
+        "time (target <= 2) |",
+        f"| bare matmul x @ W | {r['recall']['bare_matmul']:,.0f} probes/s | |",
+    ]
+    if r["mpe2_simple_spread"]:
+        lines.append(
+            f"| mpe2 simple_spread_v3 (one env) | {r['mpe2_simple_spread']:,.0f} steps/s | "
+            f"single RodBearing {env / r['mpe2_simple_spread']:.2f}x |"
+        )
+    for n, rate in (r["vmas_balance"] or {}).items():
+        lines.append(
+            f"| VMAS balance (CPU), N = {n} | {rate:,.0f} env-steps/s | batched "
+            f"RodBearing {r['batched'][int(n)] / rate:.2f}x |"
+        )
+    lines += ["", "![env-steps/s against N](batched.png)", ""]
+    return "\n".join(lines)
+
+
+# Each bench target: ``aimem bench TARGET`` runs ``BENCHES[TARGET](args)``.
+BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {"env": env_main}
+
+
+def main(args: argparse.Namespace) -> int:
+    return BENCHES[args.target](args)

@@ -19,12 +19,18 @@ import platform
 from pathlib import Path
 from typing import Any
 
+from aimem_marl.vector import VECTORS
 from experiments.common import atomic_write_text, save_figure, write_json
 
 HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CSV, checkpoints."
 
 # The share of the last iterations whose training episodes give the "final" training numbers.
 FINAL_SHARE = 0.05
+
+
+# Short flags for some fields of Args, and the fields that take one of a few values.
+ALIASES: dict[str, tuple[str, ...]] = {"num_envs": ("--envs",)}
+CHOICES: dict[str, tuple[str, ...]] = {"vector": VECTORS}
 
 
 def _flag(name: str) -> str:
@@ -55,12 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if f.name in ("algo", "env", "curriculum_env"):
             continue
         default = getattr(defaults, f.name)
+        flags = [_flag(f.name), *ALIASES.get(f.name, ())]
         if isinstance(default, bool):
-            parser.add_argument(
-                _flag(f.name), action=argparse.BooleanOptionalAction, default=default
-            )
+            parser.add_argument(*flags, action=argparse.BooleanOptionalAction, default=default)
+        elif f.name in CHOICES:
+            parser.add_argument(*flags, choices=CHOICES[f.name], default=default)
         else:
-            parser.add_argument(_flag(f.name), type=type(default), default=default)
+            parser.add_argument(*flags, type=type(default), default=default)
 
 
 def build_args(ns: argparse.Namespace) -> Any:
@@ -247,7 +254,7 @@ def report(args: Any, summary: dict[str, Any]) -> str:
         f"# {args.algo.upper()} training, seed {args.seed}",
         "",
         f"- budget: {summary['env_steps']} env steps (frames), "
-        f"{args.num_envs} worlds x {args.num_steps} steps per iteration",
+        f"{args.num_envs} worlds ({args.vector}) x {args.num_steps} steps per iteration",
         f"- wall time: {summary['wall_time_s'] / 60:.1f} min; throughput "
         f"{summary['frames_per_s']:.0f} frames/s on {summary['torch_threads']} torch thread(s)",
     ]

@@ -71,7 +71,7 @@ from tqdm import tqdm
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
-from aimem_marl.vector import RodBearingVecEnv
+from aimem_marl.vector import VECTORS, RodBearingLoopVecEnv, RodBearingVecEnv, vector_env
 
 ALGOS: tuple[str, ...] = ("mappo", "ippo")
 CHECKPOINT_FORMAT = "aimem-ppo-v1"
@@ -105,7 +105,11 @@ class Args:
     """Env steps (frames) to train for, curriculum included; rounded up to whole iterations.
     Enough for MAPPO; IPPO needed 2M on one seed of three (module docstring)."""
     num_envs: int = 16
-    """Worlds stepped together (:class:`aimem_marl.vector.RodBearingVecEnv`)."""
+    """Worlds stepped together (``--envs``; :mod:`aimem_marl.vector`)."""
+    vector: str = "batched"
+    """How the worlds are stepped: ``batched`` (:class:`aimem_marl.vector.RodBearingVecEnv`,
+    shared spaces, numpy) or ``loop`` (:class:`aimem_marl.vector.RodBearingLoopVecEnv`, one
+    single env after another); the same worlds to a tolerance (aimem_marl.vector)."""
     num_steps: int = 128
     """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples."""
     env: dict[str, Any] = field(default_factory=dict)
@@ -159,6 +163,7 @@ class Args:
             require(ok, name, f"a finite number in {bracket}{low}, {high}]")
 
         require(self.algo in ALGOS, "algo", f"one of {ALGOS}")
+        require(self.vector in VECTORS, "vector", f"one of {VECTORS}")
         integer("seed", 0)
         for name in ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches"):
             integer(name, 1)
@@ -575,9 +580,9 @@ def train(
 
     def start_worlds(
         config: RodBearingConfig, phase: int
-    ) -> tuple[RodBearingVecEnv, np.ndarray, np.ndarray | None]:
+    ) -> tuple[RodBearingVecEnv | RodBearingLoopVecEnv, np.ndarray, np.ndarray | None]:
         """Fresh worlds for a phase, seeded from the run's seed (phase 0: curriculum)."""
-        world = RodBearingVecEnv(n_envs, config=config)
+        world = vector_env(n_envs, config=config, vector=args.vector)
         seeds = np.random.SeedSequence([args.seed, phase]).generate_state(n_envs).tolist()
         first, _ = world.reset(seed=seeds)
         return world, first, (world.state() if mappo else None)
