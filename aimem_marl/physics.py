@@ -189,19 +189,21 @@ class RodBearingWorld:
             (x + half * math.cos(left), y + half * math.sin(left)),
             (x - half * math.cos(left), y - half * math.sin(left)),
         ]
-        for body, control, end in zip(self.robots, self.controls, ends, strict=True):
-            body.position = end
-            body.angle = heading
-            body.velocity = (0.0, 0.0)
-            body.angular_velocity = 0.0
-            control.position = end
-            control.angle = heading
-            control.velocity = (0.0, 0.0)
-            control.angular_velocity = 0.0
-        self.rod.position = (x, y)
-        self.rod.angle = left
-        self.rod.velocity = (0.0, 0.0)
-        self.rod.angular_velocity = 0.0
+        # pymunk's setters, called through chipmunk directly (a reset of every world per
+        # episode in the batched env).
+        placements = [
+            (self.robots[0], ends[0], heading),
+            (self.controls[0], ends[0], heading),
+            (self.robots[1], ends[1], heading),
+            (self.controls[1], ends[1], heading),
+            (self.rod, (x, y), left),
+        ]
+        for body, position, angle in placements:
+            handle = body._body
+            _lib.cpBodySetPosition(handle, position)
+            _lib.cpBodySetAngle(handle, angle)
+            _lib.cpBodySetVelocity(handle, (0.0, 0.0))
+            _lib.cpBodySetAngularVelocity(handle, 0.0)
         self.rod_attached = True
         self.wheel_speeds = [(0.0, 0.0), (0.0, 0.0)]
         self.tension = 0.0
