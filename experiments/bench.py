@@ -45,12 +45,14 @@ BATCH_SIZES: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
 # The N at which the batched env is compared with the references and its targets are set.
 REFERENCE_N = 64
 RECALL_PROBES = 1_000_000
+# mpe2 steps ~10x slower than our env: fewer steps keep the run short.
+MPE2_STEPS = 2000
 INSTALL_BENCH = "pip install -c constraints.txt '.[bench]'"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("target", choices=tuple(BENCHES), help="what to benchmark")
-    parser.add_argument("--steps", type=int, default=20000, help="env steps per measurement")
+    parser.add_argument("--steps", type=int, default=10000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
     parser.add_argument(
@@ -129,6 +131,31 @@ def vector_env_rate(steps: int, seed: int, num_envs: int) -> float:
     return batches * num_envs / (time.perf_counter() - start)
 
 
+def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
+    """env-steps/s of the batched env's physics alone: its spaces stepped, nothing else.
+
+    The ceiling of the batched env on this machine (no commands, no tension check, no
+    observations); worlds placed at random starts, at rest.
+    """
+    from pymunk._chipmunk_cffi import lib
+
+    from aimem_marl.physics import WorldBatch
+
+    config = aimem_marl.parallel_env().config
+    batch = WorldBatch(config, num_envs)
+    rng = np.random.default_rng(seed)
+    poses = [(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)) for _ in range(num_envs)]
+    batch.place(list(range(num_envs)), poses)
+    handles = [space._space for space in batch.spaces]
+    batches = max(1, steps // num_envs)
+    dt = config.substep_dt
+    start = time.perf_counter()
+    for _ in range(batches * config.substeps):
+        for handle in handles:
+            lib.cpSpaceStep(handle, dt)
+    return batches * num_envs / (time.perf_counter() - start)
+
+
 def mpe2_rate(steps: int, seed: int) -> float | None:
     """steps/s of mpe2's simple_spread_v3 (3 agents), or None where mpe2 is not installed."""
     if importlib.util.find_spec("mpe2") is None:
@@ -147,7 +174,10 @@ def mpe2_rate(steps: int, seed: int) -> float | None:
 
 
 def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
-    """env-steps/s of VMAS ``balance`` on CPU with ``num_envs`` worlds, or None without vmas."""
+    """env-steps/s of VMAS ``balance`` on CPU with ``num_envs`` worlds, or None without vmas.
+
+    10 to 50 batches (VMAS steps one world at ~20 env-steps/s on 2 cores).
+    """
     if importlib.util.find_spec("vmas") is None:
         return None
     import torch
@@ -156,7 +186,7 @@ def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
     env = vmas.make_env("balance", num_envs=num_envs, device="cpu", seed=seed)
     env.reset()
     generator = torch.Generator().manual_seed(seed)
-    batches = max(1, steps // num_envs)
+    batches = max(10, min(50, steps // num_envs))
     actions = [
         [torch.rand((num_envs, 2), generator=generator) * 2 - 1 for _ in env.agents]
         for _ in range(batches)
@@ -281,6 +311,12 @@ def env_main(args: argparse.Namespace) -> int:
             f"({batched[n] / env:5.2f} x the single env)"
         )
     results["batched"] = batched
+    physics = _best(lambda: batched_physics_rate(steps, seed, REFERENCE_N), repeats)
+    results["batched_physics"] = {"envs": REFERENCE_N, "rate": physics}
+    print(
+        f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
+        f"({physics / env:5.2f} x the single env: the batched env's ceiling)"
+    )
     ref = batched[REFERENCE_N]
     print(
         f"batched N={REFERENCE_N} / single env     : {ref / env:10.2f} x   (target >= 4.5; "
@@ -312,9 +348,10 @@ def env_main(args: argparse.Namespace) -> int:
         f"its time; target <= 2)"
     )
 
-    mpe = mpe2_rate(steps, seed)
+    mpe_steps = min(steps, MPE2_STEPS)
+    mpe = mpe2_rate(mpe_steps, seed)
     if mpe is not None:
-        mpe = max([mpe] + [mpe2_rate(steps, seed) or 0.0 for _ in range(repeats - 1)])
+        mpe = max([mpe] + [mpe2_rate(mpe_steps, seed) or 0.0 for _ in range(repeats - 1)])
         print(f"mpe2 simple_spread_v3        : {mpe:10.0f} steps/s (one env; no batched mode)")
         print(f"RodBearing-v0 / simple_spread: {env / mpe:10.2f} x")
     else:
@@ -323,7 +360,7 @@ def env_main(args: argparse.Namespace) -> int:
     vmas: dict[int, float] = {}
     if importlib.util.find_spec("vmas") is not None:
         for n in (1, 16, REFERENCE_N, 256):
-            vmas[n] = _best(lambda n=n: vmas_rate(max(steps // 4, 20 * n), seed, n) or 0.0, repeats)
+            vmas[n] = _best(lambda n=n: vmas_rate(steps, seed, n) or 0.0, repeats)
             print(
                 f"VMAS balance (CPU), N={n:<4d}   : {vmas[n]:10.0f} env-steps/s "
                 f"(batched RodBearing {batched[n] / vmas[n]:5.2f} x)"
@@ -367,6 +404,11 @@ def report(r: dict[str, Any]) -> str:
         lines.append(
             f"| batched env, N = {n} | {rate:,.0f} env-steps/s | {rate / env:.2f}x single |"
         )
+    p = r["batched_physics"]
+    lines.append(
+        f"| batched physics alone, N = {p['envs']} | {p['rate']:,.0f} env-steps/s | "
+        f"{p['rate'] / env:.2f}x single (the ceiling) |"
+    )
     t = r["training"]
     lines += [
         f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | |",

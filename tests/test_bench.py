@@ -1,0 +1,22 @@
+"""``aimem bench env`` runs end to end and writes its figures (no timing is asserted)."""
+
+import json
+
+import pytest
+
+from experiments.cli import main
+
+
+@pytest.mark.slow
+def test_bench_env_writes_every_figure(tmp_path, capsys):
+    out = tmp_path / "bench"
+    args = ["bench", "env", "--steps", "200", "--repeats", "1", "--train-frames", "1"]
+    assert main([*args, "--train-envs", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "env step time / floor" in printed and "MAPPO training" in printed
+    results = json.loads((out / "bench.json").read_text())
+    assert set(results["batched"]) == {str(n) for n in (1, 2, 4, 8, 16, 32, 64, 128, 256)}
+    assert results["training"]["loop"] > 0 and results["training"]["batched"] > 0
+    assert results["recall"]["probes"] == 1_000_000
+    assert (out / "batched.png").stat().st_size > 0
+    assert "| batched env, N = 64 |" in (out / "REPORT.md").read_text()
