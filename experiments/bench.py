@@ -1,5 +1,8 @@
 """``aimem bench env``: how fast the env, the batched env, training and the controllers run.
 
+``aimem bench learning RUN...``: whether training on the batched env learns as well as on the
+loop of single envs (``aimem train`` folders that differ only in ``--vector``).
+
 All figures are measured in this one process, one after the other, so their ratios compare
 like with like on whatever machine runs it (on a shared machine, the ratios hold better than
 the absolute rates: report those). ``--out`` (default ``docs/bench``) gets ``bench.json``
@@ -21,12 +24,15 @@ What each figure is:
   against the bare matmul of eq. (12) (``float64 probes @ W``).
 * **references**: mpe2 ``simple_spread_v3`` (steps/s of one env: it has no batched mode, N copies
   in a loop step at the same rate) and VMAS ``balance`` on CPU at the same N, where installed.
+
+Each target is an entry of :data:`BENCHES`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import math
 import time
 from collections.abc import Callable
@@ -60,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
     parser.add_argument("--out", type=Path, default=Path("docs/bench"), help="results folder")
+    parser.add_argument(
+        "runs", nargs="*", type=Path, help="learning: the `aimem train` folders to compare"
+    )
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
@@ -434,8 +443,109 @@ def report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------ learning
+def learning_table(runs: list[Path], points: int = 4) -> dict[str, Any]:
+    """Success of ``--vector loop`` and ``batched`` training runs at the same frame counts.
+
+    At each of ``points`` frame counts (equal shares of the shortest run), the training
+    episodes that ended in the last eighth of the frames before it, pooled over each path's
+    seeds, with a 95% Clopper-Pearson interval; and each path's mean frames/s.
+    """
+    from scipy.stats import binomtest
+
+    from experiments.train import read_curve_csv
+
+    paths: dict[str, list[tuple[int, list[dict[str, Any]], float]]] = {}
+    for run in runs:
+        config = json.loads((run / "config.json").read_text())
+        summary = json.loads((run / "summary.json").read_text())
+        curve = read_curve_csv(run / "curve.csv")
+        vector = config["args"].get("vector", "loop")
+        paths.setdefault(vector, []).append(
+            (config["args"]["seed"], curve, summary["frames_per_s"])
+        )
+    if set(paths) != {"loop", "batched"}:
+        raise ValueError(
+            f"bench learning: expected runs of both --vector loop and batched, got {sorted(paths)}"
+        )
+    budget = min(curve[-1]["env_steps"] for runs_ in paths.values() for _, curve, _ in runs_)
+    window = budget / (2 * points)
+    table: dict[str, Any] = {"frames": [], "window": window}
+    for vector, runs_ in paths.items():
+        table[vector] = {
+            "seeds": sorted(s for s, _, _ in runs_),
+            "frames_per_s": float(np.mean([f for *_, f in runs_])),
+            "success": [],
+        }
+    for k in range(1, points + 1):
+        frames = budget * k / points
+        table["frames"].append(frames)
+        for vector, runs_ in paths.items():
+            wins = total = 0.0
+            for _, curve, _ in runs_:
+                for row in curve:
+                    if frames - window < row["env_steps"] <= frames and row["episodes"] > 0:
+                        total += row["episodes"]
+                        wins += row["episodes"] * row["success_rate"]
+            wins, total = round(wins), round(total)
+            low, high = (
+                binomtest(wins, total).proportion_ci(method="exact")
+                if total
+                else (math.nan, math.nan)
+            )
+            table[vector]["success"].append(
+                {
+                    "episodes": total,
+                    "rate": wins / total if total else math.nan,
+                    "low": float(low),
+                    "high": float(high),
+                }
+            )
+    return table
+
+
+def learning_main(args: argparse.Namespace) -> int:
+    from experiments.common import atomic_write_text, write_json
+
+    table = learning_table(list(args.runs))
+    lines = [
+        "# Training on the two vector envs",
+        "",
+        "`aimem bench learning RUN...`: `aimem train` runs that differ only in `--vector`; at each",
+        "frame count, the success of the training episodes that ended in the "
+        f"{table['window']:,.0f} frames before it, pooled over seeds, with a 95% Clopper-Pearson",
+        "interval.",
+        "",
+        f"| frames | loop (seeds {table['loop']['seeds']}) "
+        f"| batched (seeds {table['batched']['seeds']}) |",
+        "| --- | --- | --- |",
+    ]
+    for k, frames in enumerate(table["frames"]):
+        cells = []
+        for vector in ("loop", "batched"):
+            cell = table[vector]["success"][k]
+            cells.append(
+                f"{cell['rate']:.1%} [{cell['low']:.1%}, {cell['high']:.1%}] of {cell['episodes']}"
+            )
+        lines.append(f"| {frames:,.0f} | {cells[0]} | {cells[1]} |")
+    loop, fast = table["loop"]["frames_per_s"], table["batched"]["frames_per_s"]
+    lines += [
+        f"| frames/s (mean over seeds) | {loop:,.0f} | {fast:,.0f} ({fast / loop:.2f}x) |",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    write_json(args.out / "learning.json", table)
+    atomic_write_text(args.out / "LEARNING.md", text)
+    print(f"wrote {args.out}/")
+    return 0
+
+
 # Each bench target: ``aimem bench TARGET`` runs ``BENCHES[TARGET](args)``.
-BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {"env": env_main}
+BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
+    "env": env_main,
+    "learning": learning_main,
+}
 
 
 def main(args: argparse.Namespace) -> int:
