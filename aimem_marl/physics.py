@@ -19,6 +19,12 @@ The rod is a dynamic segment held at its two ends by pivot joints on the robots'
 a robot can turn in place under it. When the robots' motions disagree, the joints carry the
 conflict: the rod swings, the wheels slip, and when either joint's force exceeds the
 tension limit the rod is dropped.
+
+:class:`WorldBatch` holds many such worlds in a few shared spaces for the batched env
+(:mod:`aimem_marl.vector`). Both step through chipmunk's ``cpSpaceStep`` (and set bodies and
+joints through chipmunk's own setters on the hot paths): pymunk's ``Space.step`` wrapper
+handles collision callbacks and objects added during a step, which these worlds never use,
+and costs as much again as the physics of one world.
 """
 
 from __future__ import annotations
