@@ -75,6 +75,12 @@ def _best(fn: Callable[[], float], repeats: int) -> float:
     return max(fn() for _ in range(repeats))
 
 
+def _interleaved(fns: list[Callable[[], float]], repeats: int) -> list[float]:
+    """The best of ``repeats`` rounds of each of ``fns``, run in turn within each round."""
+    rounds = [[fn() for fn in fns] for _ in range(repeats)]
+    return [max(column) for column in zip(*rounds, strict=True)]
+
+
 # ------------------------------------------------------------------ the envs
 def env_rate(steps: int, seed: int) -> float:
     """Parallel-API steps/s of RodBearing-v0, both robots running the same random behaviour."""
@@ -302,9 +308,14 @@ def env_main(args: argparse.Namespace) -> int:
         f"best of {repeats}; figures from one process, one after the other"
     )
     results: dict[str, Any] = {"steps": steps, "repeats": repeats, "seed": seed}
-    env = _best(lambda: env_rate(steps, seed), repeats)
-    raw = _best(lambda: raw_pymunk_rate(steps, seed), repeats)
-    wrapped = _best(lambda: raw_pymunk_rate(steps, seed, wrapper=True), repeats)
+    env, raw, wrapped = _interleaved(
+        [
+            lambda: env_rate(steps, seed),
+            lambda: raw_pymunk_rate(steps, seed),
+            lambda: raw_pymunk_rate(steps, seed, wrapper=True),
+        ],
+        repeats,
+    )
     results.update(env=env, floor=raw, floor_space_step=wrapped)
     print(f"RodBearing-v0 parallel step  : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
     print(f"floor (cpSpaceStep)          : {raw:10.0f} steps/s  ({1e6 / raw:6.1f} us/step)")
@@ -312,24 +323,40 @@ def env_main(args: argparse.Namespace) -> int:
     print(f"env step time / floor        : {raw / env:10.2f} x   (target <= 2)")
     print(f"env step time / Space.step floor: {wrapped / env:7.2f} x")
 
+    # Each N against the single env measured in the same rounds (the load of a shared
+    # machine drifts over a run of minutes).
     batched: dict[int, float] = {}
+    single: dict[int, float] = {}
     for n in BATCH_SIZES:
-        batched[n] = _best(lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n), repeats)
+        single[n], batched[n] = _interleaved(
+            [
+                lambda: env_rate(steps // 2, seed),
+                lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n),
+            ],
+            repeats,
+        )
         print(
             f"batched env, N={n:<4d}          : {batched[n]:10.0f} env-steps/s "
-            f"({batched[n] / env:5.2f} x the single env)"
+            f"({batched[n] / single[n]:5.2f} x the single env at {single[n]:.0f})"
         )
     results["batched"] = batched
-    physics = _best(lambda: batched_physics_rate(steps, seed, REFERENCE_N), repeats)
-    results["batched_physics"] = {"envs": REFERENCE_N, "rate": physics}
+    results["batched_single"] = single
+    single_ref, physics = _interleaved(
+        [
+            lambda: env_rate(steps // 2, seed),
+            lambda: batched_physics_rate(steps, seed, REFERENCE_N),
+        ],
+        repeats,
+    )
+    results["batched_physics"] = {"envs": REFERENCE_N, "rate": physics, "single": single_ref}
     print(
         f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
-        f"({physics / env:5.2f} x the single env: the batched env's ceiling)"
+        f"({physics / single_ref:5.2f} x the single env: the batched env's ceiling)"
     )
     ref = batched[REFERENCE_N]
     print(
-        f"batched N={REFERENCE_N} / single env     : {ref / env:10.2f} x   (target >= 4.5; "
-        f"{ref:.0f} env-steps/s, target >= 30k)"
+        f"batched N={REFERENCE_N} / single env     : {ref / single[REFERENCE_N]:10.2f} x   "
+        f"(target >= 4.5; {ref:.0f} env-steps/s, target >= 30k)"
     )
 
     loop = training_rate(args.train_frames, args.train_envs, "loop", seed)
@@ -410,13 +437,15 @@ def report(r: dict[str, Any]) -> str:
         f"{r['floor_space_step'] / env:.2f}x |",
     ]
     for n, rate in r["batched"].items():
+        single = r["batched_single"][n]
         lines.append(
-            f"| batched env, N = {n} | {rate:,.0f} env-steps/s | {rate / env:.2f}x single |"
+            f"| batched env, N = {n} | {rate:,.0f} env-steps/s | {rate / single:.2f}x the single "
+            f"env's {single:,.0f} in the same rounds |"
         )
     p = r["batched_physics"]
     lines.append(
         f"| batched physics alone, N = {p['envs']} | {p['rate']:,.0f} env-steps/s | "
-        f"{p['rate'] / env:.2f}x single (the ceiling) |"
+        f"{p['rate'] / p['single']:.2f}x single (the ceiling) |"
     )
     t = r["training"]
     lines += [
