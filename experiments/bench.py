@@ -473,7 +473,7 @@ def report(r: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------ learning
-def learning_table(runs: list[Path], points: int = 4) -> dict[str, Any]:
+def learning_table(runs: list[Path], points: int = 8) -> dict[str, Any]:
     """Success of ``--vector loop`` and ``batched`` training runs at the same frame counts.
 
     At each of ``points`` frame counts (equal shares of the shortest run), the training
