@@ -15,7 +15,8 @@ What each figure is:
   call the world uses (chipmunk's ``cpSpaceStep``); the floor through pymunk's ``Space.step``
   wrapper is printed too.
 * **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
-  for N worlds, both robots of a world on the same random behaviour, autoreset.
+  for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
+  ceiling, the physics of its spaces alone at N = 64.
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
   same arguments, ``--vector loop`` and ``--vector batched``.
 * **immune controller**: team decisions/s of ``joint-immune`` (both robots' behaviours per call),
@@ -149,8 +150,9 @@ def vector_env_rate(steps: int, seed: int, num_envs: int) -> float:
 def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
     """env-steps/s of the batched env's physics alone: its spaces stepped, nothing else.
 
-    The ceiling of the batched env on this machine (no commands, no tension check, no
-    observations); worlds placed at random starts, at rest.
+    The ceiling of the batched env on this machine (no commands after the first, no tension
+    check, no observations): worlds placed at random starts, every robot commanded once to
+    drive forward (A3), so the worlds move and meet their walls as in :func:`vector_env_rate`.
     """
     from pymunk._chipmunk_cffi import lib
 
@@ -161,6 +163,8 @@ def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
     rng = np.random.default_rng(seed)
     poses = [(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)) for _ in range(num_envs)]
     batch.place(list(range(num_envs)), poses)
+    forward = np.array(behaviour_wheel_speeds(config)[2], dtype=np.float64)
+    batch._command(np.broadcast_to(forward, (num_envs, 2, 2)).copy())
     handles = [space._space for space in batch.spaces]
     batches = max(1, steps // num_envs)
     dt = config.substep_dt
