@@ -58,7 +58,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from aimem_marl import encoding
-from aimem_marl.behaviours import behaviour_wheel_speeds
+from aimem_marl.behaviours import N_BEHAVIOURS, behaviour_wheel_speeds
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.physics import WORLDS_PER_SPACE, WorldBatch
 from aimem_marl.rod_bearing import (
@@ -68,7 +68,6 @@ from aimem_marl.rod_bearing import (
     STATE_DIM,
     TENSION_OBS_CAP,
     RodBearingEnv,
-    start_pose,
     team_infos,
 )
 
@@ -92,6 +91,30 @@ def _hypot(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     return np.fromiter(
         map(math.hypot, dx.ravel().tolist(), dy.ravel().tolist()), np.float64, dx.size
     ).reshape(dx.shape)
+
+
+def validate_actions(actions: np.ndarray, discrete: bool, max_wheel_speed: float) -> None:
+    """Check every world's actions before any world steps: a bad one raises naming it.
+
+    ``actions`` has the batch's shape, ``(N, A)`` behaviours or ``(N, A, 2)`` wheel speeds;
+    the rules are the single env's (behaviours 0..3; finite speeds within
+    ``max_wheel_speed``), so a batch that passes here steps without an error in any world.
+    """
+    if discrete:
+        bad = (actions < 0) | (actions >= N_BEHAVIOURS)
+        expected = f"a behaviour in 0..{N_BEHAVIOURS - 1}"
+    else:
+        values = actions.astype(np.float64, copy=False)
+        limit = max_wheel_speed * (1 + 1e-6)
+        with np.errstate(invalid="ignore"):
+            bad = (~np.isfinite(values) | (np.abs(values) > limit)).any(axis=-1)
+        expected = f"finite wheel speeds in [-{max_wheel_speed}, {max_wheel_speed}]"
+    if bad.any():
+        world, agent = (int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"RodBearingVecEnv.step: actions[{world}, {agent}] ({AGENTS[agent]} of world "
+            f"{world}): expected {expected}, got {actions[world, agent]!r}; no world was stepped"
+        )
 
 
 class _VecEnvBase:
@@ -149,6 +172,8 @@ class _VecEnvBase:
             raise ValueError(
                 f"{type(self).__name__}.step: expected integer behaviours, got {actions.dtype}"
             )
+        # Every world's action is checked before any world steps (nothing half-done).
+        validate_actions(actions, self.discrete, self.config.max_wheel_speed)
         return actions
 
     def _final_arrays(
@@ -211,6 +236,8 @@ class RodBearingLoopVecEnv(_VecEnvBase):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every world once; as :meth:`RodBearingVecEnv.step`."""
         actions = self._check_actions(actions)
+        # Every world's action is checked before any world steps (nothing half-done).
+        validate_actions(actions, self.discrete, self.config.max_wheel_speed)
         n, a = self.num_envs, self.n_agents
         observations = np.empty((n, a, self.obs_dim), dtype=np.float32)
         rewards = np.empty((n, a), dtype=np.float64)
@@ -286,8 +313,8 @@ class RodBearingVecEnv(_VecEnvBase):
         super().__init__(num_envs, config, kwargs)
         cfg = self.config
         self.worlds = WorldBatch(cfg, num_envs, layout=layout, worlds_per_space=worlds_per_space)
-        template = RodBearingEnv(config=cfg)
-        self._obs_low, self._obs_high = template._obs_low, template._obs_high
+        self._template = RodBearingEnv(config=cfg)
+        self._obs_low, self._obs_high = self._template._obs_low, self._template._obs_high
         self._speeds = np.array(behaviour_wheel_speeds(cfg), dtype=np.float64)
         self._target = np.array(cfg.target, dtype=np.float64)
         self._code = encoding.DEFAULT_CODE
@@ -326,7 +353,12 @@ class RodBearingVecEnv(_VecEnvBase):
 
     def _begin(self, index: np.ndarray, options: dict[str, Any]) -> None:
         """Start an episode in worlds ``index`` (as :meth:`RodBearingEnv.reset` does)."""
-        poses = [start_pose(self.config, self._rngs[i], options) for i in index.tolist()]
+        # The single env's own start rule (and its checks), drawn from world i's stream.
+        template = self._template
+        poses = []
+        for i in index.tolist():
+            template.np_random = self._rngs[i]
+            poses.append(template._start_pose(options))
         self.worlds.place(index.tolist(), [(x, y, heading) for x, y, heading, _ in poses])
         centre, _ = self.worlds.rod_pose()
         self._centre[index] = centre[index]
@@ -382,26 +414,10 @@ class RodBearingVecEnv(_VecEnvBase):
         return observations, rewards, terminated, truncated, self._collect(finals)
 
     def _wheel_speeds(self, actions: np.ndarray) -> np.ndarray:
-        """``(V_l, V_r)`` of every robot, ``(N, 2, 2)`` float64, after checking the actions."""
+        """``(V_l, V_r)`` of every robot, ``(N, 2, 2)`` float64 (actions already checked)."""
         if self.discrete:
-            bad = (actions < 0) | (actions >= len(self._speeds))
-            if bad.any():
-                i, j = np.argwhere(bad)[0].tolist()
-                raise ValueError(
-                    f"RodBearingVecEnv.step: actions[{i}, {j}] ({AGENTS[j]}): expected a "
-                    f"behaviour in 0..{len(self._speeds) - 1}, got {actions[i, j]}"
-                )
             return self._speeds[actions]
-        speeds = actions.astype(np.float64)
-        v_max = self.config.max_wheel_speed
-        bad = ~np.isfinite(speeds).all(axis=-1) | (np.abs(speeds).max(axis=-1) > v_max * (1 + 1e-6))
-        if bad.any():
-            i, j = np.argwhere(bad)[0].tolist()
-            raise ValueError(
-                f"RodBearingVecEnv.step: actions[{i}, {j}] ({AGENTS[j]}): wheel speeds must be "
-                f"finite and lie in [-{v_max}, {v_max}], got {speeds[i, j].tolist()}"
-            )
-        return speeds
+        return actions.astype(np.float64)
 
     def _in_hazard(self) -> np.ndarray:
         """Whether a robot or the rod's centre is inside a hazard, per world."""

@@ -58,7 +58,12 @@ INSTALL_BENCH = "pip install -c constraints.txt '.[bench]'"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("target", choices=tuple(BENCHES), help="what to benchmark")
+    parser.add_argument(
+        "target",
+        choices=tuple(BENCHES),
+        help="env: rates and ratios; learning: loop vs batched training runs; "
+        "soak: a long random run counting broken physics invariants",
+    )
     parser.add_argument("--steps", type=int, default=10000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
@@ -574,12 +579,23 @@ def learning_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def soak_main(args: argparse.Namespace) -> int:
+    from experiments import soak
+
+    return soak.main(args.steps, args.seed)
+
+
 # Each bench target: ``aimem bench TARGET`` runs ``BENCHES[TARGET](args)``.
 BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
     "env": env_main,
     "learning": learning_main,
+    "soak": soak_main,
 }
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.steps < 1:
+        raise ValueError(f"--steps: expected an integer >= 1, got {args.steps}")
+    if args.repeats < 1:
+        raise ValueError(f"--repeats: expected an integer >= 1, got {args.repeats}")
     return BENCHES[args.target](args)

@@ -261,11 +261,11 @@ def test_world_batch_rejects_bad_layouts():
 def test_bad_behaviours_and_wheel_speeds_name_the_world_and_the_robot():
     vec = vector_env(3)
     vec.reset(seed=0)
-    with pytest.raises(ValueError, match=r"actions\[1, 0\] \(robot_0\).*0\.\.3"):
+    with pytest.raises(ValueError, match=r"actions\[1, 0\] \(robot_0 of world 1\).*0\.\.3"):
         vec.step(np.array([[0, 0], [4, 0], [0, 0]]))
     cont = vector_env(2, action_type="continuous")
     cont.reset(seed=0)
     speeds = np.zeros((2, 2, 2), dtype=np.float32)
     speeds[0, 1, 0] = np.nan
-    with pytest.raises(ValueError, match=r"actions\[0, 1\] \(robot_1\)"):
+    with pytest.raises(ValueError, match=r"actions\[0, 1\] \(robot_1 of world 0\)"):
         cont.step(speeds)
