@@ -68,7 +68,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
     parser.add_argument(
-        "--train-frames", type=int, default=16384, help="frames per training measurement"
+        "--train-frames",
+        type=int,
+        default=None,
+        help="frames per training measurement (default: twice --steps, whole iterations)",
     )
     parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
     parser.add_argument("--out", type=Path, default=Path("docs/bench"), help="results folder")
@@ -339,7 +342,7 @@ def env_main(args: argparse.Namespace) -> int:
     for n in BATCH_SIZES:
         single[n], batched[n] = _interleaved(
             [
-                lambda: env_rate(steps // 2, seed),
+                lambda: env_rate(max(1, steps // 2), seed),
                 lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n),
             ],
             repeats,
@@ -352,7 +355,7 @@ def env_main(args: argparse.Namespace) -> int:
     results["batched_single"] = single
     single_ref, physics = _interleaved(
         [
-            lambda: env_rate(steps // 2, seed),
+            lambda: env_rate(max(1, steps // 2), seed),
             lambda: batched_physics_rate(steps, seed, REFERENCE_N),
         ],
         repeats,
@@ -368,11 +371,12 @@ def env_main(args: argparse.Namespace) -> int:
         f"(target >= 4.5; {ref:.0f} env-steps/s, target >= 30k)"
     )
 
-    loop = training_rate(args.train_frames, args.train_envs, "loop", seed)
-    fast = training_rate(args.train_frames, args.train_envs, "batched", seed)
+    frames = args.train_frames if args.train_frames is not None else 2 * steps
+    loop = training_rate(frames, args.train_envs, "loop", seed)
+    fast = training_rate(frames, args.train_envs, "batched", seed)
     results["training"] = {
         "envs": args.train_envs,
-        "frames": args.train_frames,
+        "frames": frames,
         "loop": loop,
         "batched": fast,
     }
