@@ -5,7 +5,7 @@ loop of single envs (``aimem train`` folders that differ only in ``--vector``).
 
 All figures are measured in this one process, one after the other, so their ratios compare
 like with like on whatever machine runs it (on a shared machine, the ratios hold better than
-the absolute rates: report those). ``--out`` (default ``docs/bench``) gets ``bench.json``
+the absolute rates: report those). ``--out DIR`` (``docs/bench`` in the README) gets ``bench.json``
 (every figure), ``batched.png`` (env-steps/s against N) and ``REPORT.md``.
 
 What each figure is:
@@ -74,7 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="frames per training measurement (default: twice --steps, whole iterations)",
     )
     parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
-    parser.add_argument("--out", type=Path, default=Path("docs/bench"), help="results folder")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="results folder (docs/bench); none: print only"
+    )
     parser.add_argument(
         "runs", nargs="*", type=Path, help="learning: the `aimem train` folders to compare"
     )
@@ -418,11 +420,12 @@ def env_main(args: argparse.Namespace) -> int:
         print(f"VMAS balance                 :  not installed ({INSTALL_BENCH})")
     results["vmas_balance"] = vmas or None
 
-    out: Path = args.out
-    write_json(out / "bench.json", results)
-    plot_batched(out / "batched.png", batched, env, vmas)
-    atomic_write_text(out / "REPORT.md", report(results))
-    print(f"wrote {out}/")
+    out: Path | None = args.out
+    if out is not None:
+        write_json(out / "bench.json", results)
+        plot_batched(out / "batched.png", batched, env, vmas)
+        atomic_write_text(out / "REPORT.md", report(results))
+        print(f"wrote {out}/")
     return 0
 
 
@@ -577,9 +580,10 @@ def learning_main(args: argparse.Namespace) -> int:
     ]
     text = "\n".join(lines)
     print(text)
-    write_json(args.out / "learning.json", table)
-    atomic_write_text(args.out / "LEARNING.md", text)
-    print(f"wrote {args.out}/")
+    if args.out is not None:
+        write_json(args.out / "learning.json", table)
+        atomic_write_text(args.out / "LEARNING.md", text)
+        print(f"wrote {args.out}/")
     return 0
 
 
