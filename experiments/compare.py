@@ -148,7 +148,9 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             seed = _seed(config, config_path, "args", "seed")
             curriculum = _config_value(config, config_path, "args").get("curriculum_steps")
             curve = read_curve_csv(path / "curve.csv")
-            label = algo.upper() + ("" if curriculum else " (no curriculum)")
+            label = (config.get("label") or algo.upper()) + (
+                "" if curriculum else " (no curriculum)"
+            )
             trainings.append(
                 Training(algo, label, seed, curve, path, _summary(path / "summary.json"))
             )

@@ -391,6 +391,7 @@ def main(args: argparse.Namespace) -> int:
     config = RodBearingConfig.from_kwargs(**overrides)
     seeds = episode_seeds(args.seed, args.episodes)
     env = RodBearingEnv(config=config)
+    label = args.label or args.controller
     immune = immune_config(args.immune) if args.immune else None
     if immune is not None and args.controller not in IMMUNE:
         raise ValueError(f"--immune: --controller {args.controller} is not an immune controller")
@@ -400,7 +401,7 @@ def main(args: argparse.Namespace) -> int:
     run_config = {
         "kind": "evaluation",
         "controller": args.controller,
-        "label": args.label or args.controller,
+        "label": label,
         "checkpoint": str(checkpoint) if checkpoint is not None else None,
         "stochastic": bool(args.stochastic),
         "episodes": args.episodes,
@@ -413,7 +414,7 @@ def main(args: argparse.Namespace) -> int:
     out: Path = args.out
     # The folder is checked (and refused) before any episode runs, and appears whole.
     with staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder:
-        rows, traces = evaluate(controller, config, seeds, progress=True, desc=args.controller)
+        rows, traces = evaluate(controller, config, seeds, progress=True, desc=label)
         summary = summarise(rows)
         summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
             args.controller, rows, checkpoint
@@ -423,10 +424,10 @@ def main(args: argparse.Namespace) -> int:
         write_json(
             folder / "summary.json", {"controller": args.controller, "seed": args.seed, **summary}
         )
-        plot_distances(folder / "distances.png", traces, rows, args.controller)
-        atomic_write_text(folder / "REPORT.md", report(args.controller, summary, run_config))
+        plot_distances(folder / "distances.png", traces, rows, label)
+        atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
     print(
-        f"{args.controller}: success {summary['success_rate']:.2%}, steps to target "
+        f"{label}: success {summary['success_rate']:.2%}, steps to target "
         f"{summary['steps_to_target'] if summary['steps_to_target'] is not None else 'n/a'}, "
         f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"
