@@ -19,13 +19,26 @@ The rod is a dynamic segment held at its two ends by pivot joints on the robots'
 a robot can turn in place under it. When the robots' motions disagree, the joints carry the
 conflict: the rod swings, the wheels slip, and when either joint's force exceeds the
 tension limit the rod is dropped.
+
+:class:`WorldBatch` holds many such worlds in a few shared spaces for the batched env
+(:mod:`aimem_marl.vector`). Both step through chipmunk's ``cpSpaceStep`` (and set bodies and
+joints through chipmunk's own setters on the hot paths): pymunk's ``Space.step`` wrapper
+handles collision callbacks and objects added during a step, which these worlds never use,
+and costs as much again as the physics of one world.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Sequence
+from typing import Any
 
+import numpy as np
 import pymunk
+import pymunk.batch
+from pymunk._chipmunk_cffi import ffi as _ffi
+from pymunk._chipmunk_cffi import lib as _lib
 
 from aimem_marl import kinematics
 from aimem_marl.config import ROD_RADIUS, WALL_RADIUS, RodBearingConfig
@@ -57,19 +70,38 @@ class RodBearingWorld:
 
     Rebuilt from scratch for every episode: rebuilding in the same order is bit-identical,
     while ``Space.copy()`` is not an exact snapshot (NOTES.md §3).
+
+    ``space``, ``offset`` and ``category`` build the world inside a shared space instead
+    (:class:`WorldBatch`): every coordinate shifted by ``offset``, and with ``category``
+    (a one-bit mask) its shapes colliding only with shapes of the same category.
     """
 
-    def __init__(self, config: RodBearingConfig) -> None:
+    def __init__(
+        self,
+        config: RodBearingConfig,
+        space: pymunk.Space | None = None,
+        offset: tuple[float, float] = (0.0, 0.0),
+        category: int | None = None,
+    ) -> None:
         self.config = config
-        space = pymunk.Space(threaded=False)
-        space.gravity = (0.0, 0.0)
-        space.iterations = 20
+        if space is None:
+            space = new_space()
         self.space = space
+        self.offset = offset
+        if category is None:
+            self._static_filter = pymunk.ShapeFilter()
+            self._team_filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
+        else:
+            self._static_filter = pymunk.ShapeFilter(categories=category, mask=category)
+            self._team_filter = pymunk.ShapeFilter(
+                group=_TEAM_GROUP, categories=category, mask=category
+            )
         self._build_walls()
         self._build_obstacles()
         self.robots: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
         self.drive_pivots: list[pymunk.PivotJoint] = []
+        self.drive_gears: list[pymunk.GearJoint] = []
         for _ in range(2):
             self._build_robot()
         self.rod = self._build_rod()
@@ -82,32 +114,55 @@ class RodBearingWorld:
     # ----------------------------------------------------------------- building
     def _build_walls(self) -> None:
         half = self.config.arena_size / 2.0
-        corners = [(-half, -half), (half, -half), (half, half), (-half, half)]
+        ox, oy = self.offset
+        corners = [
+            (ox - half, oy - half),
+            (ox + half, oy - half),
+            (ox + half, oy + half),
+            (ox - half, oy + half),
+        ]
         static = self.space.static_body
         for i in range(4):
             wall = pymunk.Segment(static, corners[i], corners[(i + 1) % 4], WALL_RADIUS)
             wall.friction = 0.5
             wall.elasticity = 0.0
+            wall.filter = self._static_filter
             self.space.add(wall)
 
     def _build_obstacles(self) -> None:
         static = self.space.static_body
+        ox, oy = self.offset
         for x, y, width, height in self.config.obstacles:
             w, h = width / 2.0, height / 2.0
+            x, y = ox + x, oy + y
             box = pymunk.Poly(
                 static, [(x - w, y - h), (x + w, y - h), (x + w, y + h), (x - w, y + h)]
             )
             box.friction = 0.5
+            box.filter = self._static_filter
             self.space.add(box)
 
     def _build_robot(self) -> None:
         cfg = self.config
         moment = pymunk.moment_for_circle(cfg.robot_mass, 0.0, cfg.robot_radius)
         body = pymunk.Body(cfg.robot_mass, moment)
+        body.position = self.offset
         shape = pymunk.Circle(body, cfg.robot_radius)
         shape.friction = 0.5
-        shape.filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
+        shape.filter = self._team_filter
         control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        control.position = self.offset
+        pivot, gear = self._drive_joints(control, body)
+        self.space.add(body, shape, control, pivot, gear)
+        self.robots.append(body)
+        self.controls.append(control)
+        self.drive_pivots.append(pivot)
+        self.drive_gears.append(gear)
+
+    def _drive_joints(
+        self, control: pymunk.Body, body: pymunk.Body
+    ) -> tuple[pymunk.PivotJoint, pymunk.GearJoint]:
+        cfg = self.config
         pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
         pivot.max_bias = 0.0
         pivot.max_force = cfg.traction_force
@@ -115,57 +170,71 @@ class RodBearingWorld:
         gear.error_bias = 0.0
         gear.max_bias = 0.0
         gear.max_force = cfg.turn_torque
-        self.space.add(body, shape, control, pivot, gear)
-        self.robots.append(body)
-        self.controls.append(control)
-        self.drive_pivots.append(pivot)
+        return pivot, gear
 
     def _build_rod(self) -> pymunk.Body:
         cfg = self.config
         half = cfg.rod_length / 2.0
         moment = pymunk.moment_for_segment(cfg.rod_mass, (-half, 0.0), (half, 0.0), ROD_RADIUS)
         rod = pymunk.Body(cfg.rod_mass, moment)
+        rod.position = self.offset
         shape = pymunk.Segment(rod, (-half, 0.0), (half, 0.0), ROD_RADIUS)
         shape.friction = 0.3
-        shape.filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
+        shape.filter = self._team_filter
         self.space.add(rod, shape)
         return rod
 
+    def _new_rod_joints(self) -> list[pymunk.PivotJoint]:
+        half = self.config.rod_length / 2.0
+        # The rod's local +x end is on robot_0, its -x end on robot_1.
+        return [
+            pymunk.PivotJoint(self.rod, self.robots[0], (half, 0.0), (0.0, 0.0)),
+            pymunk.PivotJoint(self.rod, self.robots[1], (-half, 0.0), (0.0, 0.0)),
+        ]
+
+    def constraints(self) -> list[pymunk.Constraint]:
+        """The world's joints in the space's solving order (the order a fresh world adds them)."""
+        drive = [j for pair in zip(self.drive_pivots, self.drive_gears, strict=True) for j in pair]
+        return drive + self.rod_joints
+
     # ------------------------------------------------------------------ placing
+    def _set_pose(self, x: float, y: float, heading: float) -> None:
+        """Move the team to ``(x, y, heading)`` (local coordinates), at rest; joints untouched."""
+        ox, oy = self.offset
+        x, y = ox + x, oy + y
+        left = heading + math.pi / 2.0
+        ends = rod_ends(x, y, heading, self.config.rod_length)
+        # pymunk's setters, called through chipmunk directly (a reset of every world per
+        # episode in the batched env).
+        placements = [
+            (self.robots[0], ends[0], heading),
+            (self.controls[0], ends[0], heading),
+            (self.robots[1], ends[1], heading),
+            (self.controls[1], ends[1], heading),
+            (self.rod, (x, y), left),
+        ]
+        for body, position, angle in placements:
+            handle = body._body
+            _lib.cpBodySetPosition(handle, position)
+            _lib.cpBodySetAngle(handle, angle)
+            _lib.cpBodySetVelocity(handle, (0.0, 0.0))
+            _lib.cpBodySetAngularVelocity(handle, 0.0)
+        self.rod_attached = True
+        self.wheel_speeds = [(0.0, 0.0), (0.0, 0.0)]
+        self.tension = 0.0
+        self.overload_time = 0.0
+
     def place_team(self, x: float, y: float, heading: float) -> None:
         """Put the rod's centre at ``(x, y)``, both robots facing ``heading``, side by side.
 
         ``robot_0`` holds the rod's end on the team's left, ``robot_1`` on its right; the rod
         lies across the heading. Velocities are zero and the rod is attached.
         """
-        half = self.config.rod_length / 2.0
-        left = heading + math.pi / 2.0
-        ends = rod_ends(x, y, heading, self.config.rod_length)
-        for body, control, end in zip(self.robots, self.controls, ends, strict=True):
-            body.position = end
-            body.angle = heading
-            body.velocity = (0.0, 0.0)
-            body.angular_velocity = 0.0
-            control.position = end
-            control.angle = heading
-            control.velocity = (0.0, 0.0)
-            control.angular_velocity = 0.0
-        self.rod.position = (x, y)
-        self.rod.angle = left
-        self.rod.velocity = (0.0, 0.0)
-        self.rod.angular_velocity = 0.0
+        self._set_pose(x, y, heading)
         if self.rod_joints:
             self.space.remove(*self.rod_joints)
-        # The rod's local +x end is on robot_0, its -x end on robot_1.
-        self.rod_joints = [
-            pymunk.PivotJoint(self.rod, self.robots[0], (half, 0.0), (0.0, 0.0)),
-            pymunk.PivotJoint(self.rod, self.robots[1], (-half, 0.0), (0.0, 0.0)),
-        ]
+        self.rod_joints = self._new_rod_joints()
         self.space.add(*self.rod_joints)
-        self.rod_attached = True
-        self.wheel_speeds = [(0.0, 0.0), (0.0, 0.0)]
-        self.tension = 0.0
-        self.overload_time = 0.0
 
     def drop_rod(self) -> None:
         """Detach the rod from both robots (it stays in the world, free)."""
@@ -175,29 +244,44 @@ class RodBearingWorld:
             self.rod_attached = False
 
     # ------------------------------------------------------------------ driving
+    def poses(self) -> list[tuple[float, float, float]]:
+        """``(x, y, angle)`` of ``robot_0``, ``robot_1`` and the rod, in the world's own frame."""
+        ox, oy = self.offset
+        poses = []
+        for body in (self.robots[0], self.robots[1], self.rod):
+            handle = body._body
+            p = _lib.cpBodyGetPosition(handle)
+            poses.append((p.x - ox, p.y - oy, _lib.cpBodyGetAngle(handle)))
+        return poses
+
     def _command(self, index: int, v_left: float, v_right: float) -> None:
-        """Set robot ``index``'s control body to realise wheel speeds over the next control step."""
+        """Set robot ``index``'s control body to realise wheel speeds over the next control step.
+
+        Through chipmunk's setters directly (what pymunk's properties call, without their
+        Python-level checks): this runs for both robots at every control step.
+        """
         cfg = self.config
-        body = self.robots[index]
-        control = self.controls[index]
-        pivot = self.drive_pivots[index]
-        x, y = body.position
-        theta = body.angle
+        body = self.robots[index]._body
+        control = self.controls[index]._body
+        pivot = self.drive_pivots[index]._constraint
+        p = _lib.cpBodyGetPosition(body)
+        x, y = p.x, p.y
+        theta = _lib.cpBodyGetAngle(body)
         omega = kinematics.angular_velocity(v_left, v_right, cfg.wheel_base)
         if abs(omega) < _STRAIGHT_OMEGA:
             speed = kinematics.linear_velocity(v_left, v_right)
-            control.position = (x, y)
-            control.velocity = (speed * math.cos(theta), speed * math.sin(theta))
-            pivot.anchor_a = (0.0, 0.0)
+            _lib.cpBodySetPosition(control, (x, y))
+            _lib.cpBodySetVelocity(control, (speed * math.cos(theta), speed * math.sin(theta)))
+            _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
         else:
             radius = kinematics.icc_radius(v_left, v_right, cfg.wheel_base)
             icc_x, icc_y = kinematics.icc(x, y, theta, radius)
-            control.position = (icc_x, icc_y)
-            control.velocity = (0.0, 0.0)
+            _lib.cpBodySetPosition(control, (icc_x, icc_y))
+            _lib.cpBodySetVelocity(control, (0.0, 0.0))
             # Control body angle 0 at the start of the step: the anchor is in world axes.
-            control.angle = 0.0
-            pivot.anchor_a = (x - icc_x, y - icc_y)
-        control.angular_velocity = omega
+            _lib.cpBodySetAngle(control, 0.0)
+            _lib.cpPivotJointSetAnchorA(pivot, (x - icc_x, y - icc_y))
+        _lib.cpBodySetAngularVelocity(control, omega)
         self.wheel_speeds[index] = (v_left, v_right)
 
     def drive(self, wheel_speeds: list[tuple[float, float]]) -> bool:
@@ -213,13 +297,15 @@ class RodBearingWorld:
             self._command(index, v_left, v_right)
         cfg = self.config
         dt = cfg.substep_dt
-        step = self.space.step
+        step = functools.partial(_lib.cpSpaceStep, self.space._space)
         if not self.rod_attached:
             for _ in range(cfg.substeps):
                 step(dt)
             self.tension = 0.0
             return False
-        joint_a, joint_b = self.rod_joints
+        # The joints' impulses read straight from chipmunk: the property costs 3x as much.
+        impulse = _lib.cpConstraintGetImpulse
+        joint_a, joint_b = (joint._constraint for joint in self.rod_joints)
         limit, grip_time = cfg.tension_limit, cfg.grip_time
         peak = 0.0
         overload = self.overload_time
@@ -228,7 +314,7 @@ class RodBearingWorld:
         while done < cfg.substeps:
             step(dt)
             done += 1
-            force = max(joint_a.impulse, joint_b.impulse) / dt
+            force = max(impulse(joint_a), impulse(joint_b)) / dt
             if force > peak:
                 peak = force
             if force > limit:
@@ -246,3 +332,369 @@ class RodBearingWorld:
             for _ in range(cfg.substeps - done):
                 step(dt)
         return dropped
+
+
+def new_space() -> pymunk.Space:
+    """An empty space with the rod-bearing problem's settings (no gravity, 20 iterations)."""
+    space = pymunk.Space(threaded=False)
+    space.gravity = (0.0, 0.0)
+    space.iterations = 20
+    return space
+
+
+# Worlds in one space with the "overlap" layout each take one bit of the collision mask.
+MAX_OVERLAPPING = 32
+LAYOUTS: tuple[str, ...] = ("apart", "overlap")
+# Worlds per space by default: a rod drop or a reset re-adds the joints of the worlds after it
+# in its space, so smaller spaces make those cheaper; below ~16 the per-space cost shows.
+WORLDS_PER_SPACE = 16
+# Body records of one world in a space's bulk read-out, in the order a world adds them.
+_ROBOT_ROWS = (0, 2)
+_CONTROL_ROWS = (1, 3)
+_ROD_ROW = 4
+_BODIES_PER_WORLD = 5
+_FIELDS = (
+    pymunk.batch.BodyFields.ANGLE
+    | pymunk.batch.BodyFields.POSITION
+    | pymunk.batch.BodyFields.VELOCITY
+    | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+)
+# Columns of a body record (pymunk.batch's packing order for _FIELDS).
+_ANGLE, _X, _Y, _VX, _VY, _W = range(6)
+
+
+class WorldBatch:
+    """``num_worlds`` rod-bearing worlds in a few shared pymunk spaces, driven together.
+
+    Each world is a :class:`RodBearingWorld` built into a shared space; up to
+    ``worlds_per_space`` share one. Commands, the tension check and the rod-drop rule run with
+    numpy over every world at once, and bodies are read and written in one call per space
+    (``pymunk.batch``), so Python's cost per control step is shared by all worlds.
+
+    ``layout="apart"`` places the worlds side by side, ``arena_size + 2`` m apart: fastest,
+    but a world's coordinates carry its offset, so they round differently from a lone
+    world's and its trajectory agrees with one only to a tolerance (tests/test_vector.py
+    states it). ``layout="overlap"`` puts every world at the origin, kept apart by collision
+    categories (one bit each, at most :data:`MAX_OVERLAPPING` worlds a space): each world is
+    then bit-identical to a lone :class:`RodBearingWorld`, at about twice the physics cost.
+
+    Both layouts keep each world's joints in the order a fresh world adds them (drive joints,
+    then rod joints), across rod drops and resets, since chipmunk's solver is order-dependent:
+    a reset world gets fresh joints (no warm-started impulses), as a rebuilt world has.
+    """
+
+    def __init__(
+        self,
+        config: RodBearingConfig,
+        num_worlds: int,
+        layout: str = "apart",
+        worlds_per_space: int = WORLDS_PER_SPACE,
+    ) -> None:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
+        if not 1 <= worlds_per_space <= (MAX_OVERLAPPING if layout == "overlap" else 10**6):
+            raise ValueError(
+                f"worlds_per_space: expected 1..{MAX_OVERLAPPING} for the overlap layout "
+                f"(one collision bit per world) or >= 1, got {worlds_per_space}"
+            )
+        self.config = config
+        self.num_worlds = num_worlds
+        self.layout = layout
+        self.spaces: list[pymunk.Space] = []
+        self.worlds: list[RodBearingWorld] = []
+        self._groups: list[tuple[int, int]] = []
+        spacing = config.arena_size + 2.0
+        for start in range(0, num_worlds, worlds_per_space):
+            stop = min(num_worlds, start + worlds_per_space)
+            space = new_space()
+            columns = math.ceil(math.sqrt(stop - start))
+            centre = (columns - 1) / 2.0
+            for k in range(stop - start):
+                if layout == "apart":
+                    offset = ((k % columns - centre) * spacing, (k // columns - centre) * spacing)
+                    category = None
+                else:
+                    offset, category = (0.0, 0.0), 1 << k
+                self.worlds.append(RodBearingWorld(config, space, offset, category))
+            self.spaces.append(space)
+            self._groups.append((start, stop))
+        self.offsets = np.array([w.offset for w in self.worlds], dtype=np.float64)
+        self._buffers: list[pymunk.batch.Buffer] = []
+        self._records: list[np.ndarray] = []
+        for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
+            self._check_body_order(space, self.worlds[start:stop])
+            # One record to spare, so that chipmunk never grows (reallocates) numpy's memory.
+            records = np.zeros((len(space.bodies) + 2, 6), dtype=np.float64)
+            buffer = pymunk.batch.Buffer()
+            buffer.set_float_buf(records.reshape(-1))
+            self._buffers.append(buffer)
+            self._records.append(records)
+        # Every world's body records, global coordinates: (N, 5, 6) as _ROBOT_ROWS etc. index.
+        self.bodies = np.zeros((num_worlds, _BODIES_PER_WORLD, 6), dtype=np.float64)
+        self.attached = np.zeros(num_worlds, dtype=bool)
+        self.tension = np.zeros(num_worlds, dtype=np.float64)
+        self.overload_time = np.zeros(num_worlds, dtype=np.float64)
+        self.wheel_speeds = np.zeros((num_worlds, 2, 2), dtype=np.float64)
+        self._anchors = np.zeros((num_worlds, 2, 2), dtype=np.float64)
+        # Each world's rod joints exist for good; pymunk registers them once, and from then on
+        # they (and the drive joints) go in and out of the space through chipmunk itself.
+        self._drive_handles: list[list[Any]] = []
+        self._rod_handles: list[list[Any]] = []
+        for world in self.worlds:
+            world.rod_joints = world._new_rod_joints()
+            world.space.add(*world.rod_joints)
+            for joint in reversed(world.rod_joints):
+                _lib.cpSpaceRemoveConstraint(world.space._space, joint._constraint)
+            self._drive_handles.append([j._constraint for j in world.constraints()[:4]])
+            self._rod_handles.append([j._constraint for j in world.rod_joints])
+
+    @staticmethod
+    def _check_body_order(space: pymunk.Space, worlds: list[RodBearingWorld]) -> None:
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
+        found = list(memoryview(ids.int_buf()).cast("P"))
+        expected = [
+            body.id
+            for w in worlds
+            for body in (w.robots[0], w.controls[0], w.robots[1], w.controls[1], w.rod)
+        ]
+        if found[: len(expected)] != expected:
+            raise RuntimeError("WorldBatch: pymunk.batch does not list bodies in insertion order")
+
+    # ----------------------------------------------------------------- bulk I/O
+    def read(self) -> None:
+        """Refresh :attr:`bodies` from the spaces (one bulk read per space)."""
+        for space, buffer, records, (start, stop) in zip(
+            self.spaces, self._buffers, self._records, self._groups, strict=True
+        ):
+            buffer.clear()
+            pymunk.batch.get_space_bodies(space, _FIELDS, buffer)
+            count = stop - start
+            self.bodies[start:stop] = records[: count * _BODIES_PER_WORLD].reshape(
+                count, _BODIES_PER_WORLD, 6
+            )
+        robots = self.bodies[:, _ROBOT_ROWS]
+        rod = self.bodies[:, _ROD_ROW]
+        self._robot_xy = robots[:, :, _X : _Y + 1] - self.offsets[:, None, :]
+        self._robot_angle = robots[:, :, _ANGLE]
+        self._rod_xy = rod[:, _X : _Y + 1] - self.offsets
+        self._rod_angle = rod[:, _ANGLE]
+
+    def _write(self) -> None:
+        """Write :attr:`bodies` back into the spaces (one bulk write per space)."""
+        for space, buffer, records, (start, stop) in zip(
+            self.spaces, self._buffers, self._records, self._groups, strict=True
+        ):
+            count = stop - start
+            records[: count * _BODIES_PER_WORLD] = self.bodies[start:stop].reshape(-1, 6)
+            pymunk.batch.set_space_bodies(space, _FIELDS, buffer)
+
+    def robot_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(xy (N, 2, 2), angle (N, 2))`` of the robots, in each world's own coordinates."""
+        return self._robot_xy, self._robot_angle
+
+    def rod_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(centre (N, 2), angle (N,))`` of the rods, in each world's own coordinates."""
+        return self._rod_xy, self._rod_angle
+
+    # ------------------------------------------------------------------ placing
+    def place(self, indices: Sequence[int], poses: Sequence[tuple[float, float, float]]) -> None:
+        """Start worlds ``indices`` afresh at ``poses`` = ``(x, y, heading)`` (their own frame).
+
+        As :meth:`RodBearingWorld.place_team` on a rebuilt world: at rest, rod attached,
+        fresh joints. :attr:`bodies` is refreshed.
+        """
+        for i, (x, y, heading) in zip(indices, poses, strict=True):
+            self.worlds[i]._set_pose(x, y, heading)
+        self._relink(fresh=set(indices), dropped=set())
+        index = np.asarray(indices, dtype=np.intp)
+        self.attached[index] = True
+        self.tension[index] = 0.0
+        self.overload_time[index] = 0.0
+        self.wheel_speeds[index] = 0.0
+        self.read()
+
+    def _relink(self, fresh: set[int], dropped: set[int]) -> None:
+        """Give worlds ``fresh`` new joints and take the rods of ``dropped`` off their robots.
+
+        Chipmunk removes a joint by moving the space's last one into its slot; removing every
+        joint from the first changed world on, last first, and adding them back in order keeps
+        each world's joints in the order a fresh world has them.
+        """
+        changed = fresh | dropped
+        attached = self.attached
+        remove, add = _lib.cpSpaceRemoveConstraint, _lib.cpSpaceAddConstraint
+        for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
+            touched = [i for i in changed if start <= i < stop]
+            if not touched:
+                continue
+            handle = space._space
+            tail = range(min(touched), stop)
+            for i in reversed(tail):
+                if attached[i]:
+                    for joint in reversed(self._rod_handles[i]):
+                        remove(handle, joint)
+                for joint in reversed(self._drive_handles[i]):
+                    remove(handle, joint)
+            for i in touched:
+                if i in fresh:
+                    self._renew_joints(i)
+                    attached[i] = True
+                    self._anchors[i] = 0.0
+                else:
+                    attached[i] = False
+                self.worlds[i].rod_attached = bool(attached[i])
+            for i in tail:
+                for joint in self._drive_handles[i]:
+                    add(handle, joint)
+                if attached[i]:
+                    for joint in self._rod_handles[i]:
+                        add(handle, joint)
+
+    def _renew_joints(self, i: int) -> None:
+        """Re-initialise world ``i``'s joints (out of the space) as a rebuilt world has them.
+
+        ``cp*JointInit`` zeroes the accumulated impulses that chipmunk warm-starts the next
+        step from, as in a freshly built joint; the joints' settings are then set again.
+        """
+        cfg = self.config
+        world = self.worlds[i]
+        half = cfg.rod_length / 2.0
+        for pivot, gear, control, body in zip(
+            world.drive_pivots, world.drive_gears, world.controls, world.robots, strict=True
+        ):
+            _reinit_pivot(pivot, control, body, (0.0, 0.0))
+            _lib.cpConstraintSetMaxBias(pivot._constraint, 0.0)
+            _lib.cpConstraintSetMaxForce(pivot._constraint, cfg.traction_force)
+            typed = _ffi.cast("cpGearJoint *", gear._constraint)
+            _reinit(gear, _lib.cpGearJointInit, typed, control._body, body._body, 0.0, 1.0)
+            _lib.cpConstraintSetErrorBias(gear._constraint, 0.0)
+            _lib.cpConstraintSetMaxBias(gear._constraint, 0.0)
+            _lib.cpConstraintSetMaxForce(gear._constraint, cfg.turn_torque)
+        first, second = world.rod_joints
+        _reinit_pivot(first, world.rod, world.robots[0], (half, 0.0))
+        _reinit_pivot(second, world.rod, world.robots[1], (-half, 0.0))
+
+    # ------------------------------------------------------------------ driving
+    @staticmethod
+    def _peak(rows: list[list[float]], dt: float) -> np.ndarray:
+        """Per world, the peak rod force over ``rows`` (substeps x 2 joints per world)."""
+        impulses = np.array(rows).reshape(len(rows), -1, 2)
+        return impulses.max(axis=(0, 2)) / dt
+
+    def _command(self, wheel_speeds: np.ndarray) -> None:
+        """Set every control body for its robot's wheel speeds, as RodBearingWorld._command."""
+        cfg = self.config
+        bodies = self.bodies
+        robots = bodies[:, _ROBOT_ROWS]
+        x, y, theta = robots[:, :, _X], robots[:, :, _Y], robots[:, :, _ANGLE]
+        v_left, v_right = wheel_speeds[:, :, 0], wheel_speeds[:, :, 1]
+        omega = (v_right - v_left) / cfg.wheel_base  # eq. (4)
+        straight = np.abs(omega) < _STRAIGHT_OMEGA
+        speed = 0.5 * (v_left + v_right)
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        # R is infinite for straight motion (eq. 3): those lanes take the straight branch and
+        # divide by 1 instead, to stay finite.
+        difference = v_right - v_left
+        difference = np.where(difference == 0.0, 1.0, difference)
+        radius = cfg.wheel_base / 2.0 * (v_left + v_right) / difference  # eq. (3)
+        icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
+        icc_y = np.where(straight, y, y + radius * cos_t)
+        controls = bodies[:, _CONTROL_ROWS]
+        controls[:, :, _X] = icc_x
+        controls[:, :, _Y] = icc_y
+        controls[:, :, _VX] = np.where(straight, speed * cos_t, 0.0)
+        controls[:, :, _VY] = np.where(straight, speed * sin_t, 0.0)
+        controls[:, :, _ANGLE] = np.where(straight, controls[:, :, _ANGLE], 0.0)
+        controls[:, :, _W] = omega
+        bodies[:, _CONTROL_ROWS] = controls
+        self._write()
+        anchors = np.stack([x - icc_x, y - icc_y], axis=-1)
+        anchors[straight] = 0.0
+        changed = np.argwhere((anchors != self._anchors).any(axis=-1))
+        set_anchor = _lib.cpPivotJointSetAnchorA
+        for i, j in changed.tolist():
+            set_anchor(self.worlds[i].drive_pivots[j]._constraint, tuple(anchors[i, j].tolist()))
+        self._anchors[:] = anchors
+        self.wheel_speeds[:] = wheel_speeds
+
+    def drive(self, wheel_speeds: np.ndarray) -> np.ndarray:
+        """One control step of every world, ``wheel_speeds`` ``(N, 2, 2)``; which rods dropped.
+
+        :meth:`RodBearingWorld.drive` for all worlds at once: the tension check runs after
+        every substep on every attached rod, and a rod dropped mid-step leaves the rest of
+        the step free, as in a lone world. :attr:`bodies` is refreshed.
+        """
+        cfg = self.config
+        dt = cfg.substep_dt
+        self._command(np.asarray(wheel_speeds, dtype=np.float64))
+        impulse, step = _lib.cpConstraintGetImpulse, _lib.cpSpaceStep
+        handles = [space._space for space in self.spaces]
+        held = self.attached.copy()
+        live = np.flatnonzero(held)
+        # Compact, per live world: its rod joints' handles, overload time; the joints'
+        # impulses of every substep since the last drop go to ``rows`` (peaks taken later).
+        ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
+        overload = self.overload_time[live]
+        overloaded = bool(overload.any())
+        rows: list[list[float]] = []
+        tension = np.zeros(self.num_worlds)
+        peak = np.zeros(live.size)
+        overload_time = self.overload_time.copy()
+        dropped = np.zeros(self.num_worlds, dtype=bool)
+        limit, grip_time = cfg.tension_limit, cfg.grip_time
+        for _ in range(cfg.substeps):
+            for handle in handles:
+                step(handle, dt)
+            if not ptrs:
+                continue
+            row = list(map(impulse, ptrs))
+            rows.append(row)
+            # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
+            if max(row) / dt <= limit:
+                if overloaded:
+                    overload[:] = 0.0
+                    overloaded = False
+                continue
+            # Some rod is over the limit: the grip rule, world by world.
+            impulses = np.array(row).reshape(-1, 2)
+            force = np.maximum(impulses[:, 0], impulses[:, 1]) / dt
+            over = force > limit
+            overload = np.where(over, overload + dt, 0.0)
+            overloaded = True
+            drop = over & (overload > grip_time)
+            if drop.any():
+                np.maximum(peak, self._peak(rows, dt), out=peak)
+                rows = []
+                gone = live[drop]
+                dropped[gone] = True
+                tension[gone] = peak[drop]
+                overload_time[gone] = overload[drop]
+                self._relink(fresh=set(), dropped=set(gone.tolist()))
+                keep = ~drop
+                live, peak, overload = live[keep], peak[keep], overload[keep]
+                ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
+        if rows and live.size:
+            np.maximum(peak, self._peak(rows, dt), out=peak)
+        tension[live] = peak
+        overload_time[live] = overload
+        self.tension = tension
+        self.overload_time = overload_time
+        self.attached &= ~dropped
+        self.read()
+        return dropped
+
+
+def _reinit(joint: pymunk.Constraint, init: Any, typed: Any, *args: Any) -> None:
+    """Run chipmunk's ``init(typed, *args)`` on ``joint``, keeping pymunk's user data on it."""
+    user_data = _lib.cpConstraintGetUserData(joint._constraint)
+    init(typed, *args)
+    _lib.cpConstraintSetUserData(joint._constraint, user_data)
+
+
+def _reinit_pivot(
+    joint: pymunk.PivotJoint, a: pymunk.Body, b: pymunk.Body, anchor_a: tuple[float, float]
+) -> None:
+    """A pivot joint between ``a`` and ``b`` at ``anchor_a`` on ``a`` and ``b``'s centre, anew."""
+    typed = _ffi.cast("cpPivotJoint *", joint._constraint)
+    _reinit(joint, _lib.cpPivotJointInit, typed, a._body, b._body, anchor_a, (0.0, 0.0))

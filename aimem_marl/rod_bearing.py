@@ -306,6 +306,8 @@ class RodBearingEnv(ParallelEnv):
         self._path_length = 0.0
         self._start_name = ""
         self._trail: list[tuple[float, float]] = []
+        # (x, y, angle) of robot_0, robot_1 and the rod, read once each time the world moves.
+        self._poses_now: list[tuple[float, float, float]] = []
         self._last_outcome = {"success": False, "rod_dropped": False, "hazard": False}
         self._debug = debug_checks()
         self._check_fixed_starts()
@@ -333,6 +335,7 @@ class RodBearingEnv(ParallelEnv):
         x, y, heading, name = self._start_pose(options or {})
         self.world = RodBearingWorld(self.config)
         self.world.place_team(x, y, heading)
+        self._poses_now = self.world.poses()
         self.agents = list(self.possible_agents)
         self._steps = 0
         self._distance = self._team_distance()
@@ -482,6 +485,7 @@ class RodBearingEnv(ParallelEnv):
         previous = self._distance
         px, py = self._trail[-1]
         dropped = world.drive(wheel_speeds)
+        self._poses_now = world.poses()
         self._steps += 1
         if self._debug:
             self._check_invariants()
@@ -571,9 +575,8 @@ class RodBearingEnv(ParallelEnv):
 
     # ------------------------------------------------------------ observations
     def _rod_centre(self) -> tuple[float, float]:
-        assert self.world is not None
-        x, y = self.world.rod.position
-        return float(x), float(y)
+        x, y, _ = self._poses_now[2]
+        return x, y
 
     def _team_distance(self) -> float:
         cx, cy = self._rod_centre()
@@ -583,7 +586,7 @@ class RodBearingEnv(ParallelEnv):
         if not self.config.hazards:
             return False
         assert self.world is not None
-        points = [self._rod_centre()] + [tuple(b.position) for b in self.world.robots]
+        points = [self._rod_centre()] + [(x, y) for x, y, _ in self._poses_now[:2]]
         margins = [0.0, self.config.robot_radius, self.config.robot_radius]
         return any(
             math.hypot(px - hx, py - hy) < r + margin
@@ -592,20 +595,19 @@ class RodBearingEnv(ParallelEnv):
         )
 
     def _poses(self) -> list[tuple[float, float, float]]:
-        assert self.world is not None
-        return [(*b.position, b.angle) for b in self.world.robots]
+        return self._poses_now[:2]
 
     def _observations(self) -> dict[str, np.ndarray]:
         world = self.world
         assert world is not None
         cfg = self.config
-        poses = self._poses()
+        poses = self._poses_now
         tx, ty = cfg.target
-        rod_angle = world.rod.angle
+        rod_angle = poses[2][2]
         tension = min(world.tension / cfg.tension_limit, TENSION_OBS_CAP)
         time_fraction = min(self._steps / cfg.max_cycles, 1.0)
-        observations = {}
-        for i, agent in enumerate(self.agents):
+        values: list[float] = []
+        for i in range(len(self.agents)):
             x, y, theta = poses[i]
             ox, oy, _ = poses[1 - i]
             c, s = math.cos(theta), math.sin(theta)
@@ -613,36 +615,37 @@ class RodBearingEnv(ParallelEnv):
             gdx, gdy = tx - x, ty - y
             v_left, v_right = world.wheel_speeds[i]
             relative_rod = rod_angle - theta
-            obs = np.array(
-                [
-                    x,
-                    y,
-                    c,
-                    s,
-                    v_left,
-                    v_right,
-                    c * pdx + s * pdy,
-                    -s * pdx + c * pdy,
-                    math.cos(relative_rod),
-                    math.sin(relative_rod),
-                    tension,
-                    c * gdx + s * gdy,
-                    -s * gdx + c * gdy,
-                    self._distance,
-                    time_fraction,
-                ],
-                dtype=np.float32,
-            )
-            if cfg.obs_noise > 0:
-                obs[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
-            np.clip(obs, self._obs_low, self._obs_high, out=obs)
-            observations[agent] = obs
-        return observations
+            values += [
+                x,
+                y,
+                c,
+                s,
+                v_left,
+                v_right,
+                c * pdx + s * pdy,
+                -s * pdx + c * pdy,
+                math.cos(relative_rod),
+                math.sin(relative_rod),
+                tension,
+                c * gdx + s * gdy,
+                -s * gdx + c * gdy,
+                self._distance,
+                time_fraction,
+            ]
+        # One array for both robots; each gets its row.
+        obs = np.array(values, dtype=np.float32).reshape(-1, OBS_DIM)
+        if cfg.obs_noise > 0:
+            for row in obs:
+                row[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
+        # np.clip(obs, low, high), without its Python-level dispatch.
+        np.maximum(obs, self._obs_low, out=obs)
+        np.minimum(obs, self._obs_high, out=obs)
+        return {agent: obs[i] for i, agent in enumerate(self.agents)}
 
     def team_heading(self) -> float:
         """The team's heading: the circular mean of the two robots' headings."""
         assert self.world is not None
-        a, b = (body.angle for body in self.world.robots)
+        a, b = self._poses_now[0][2], self._poses_now[1][2]
         return math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
 
     def state(self) -> np.ndarray:
@@ -658,8 +661,8 @@ class RodBearingEnv(ParallelEnv):
         values += [
             cx,
             cy,
-            math.cos(world.rod.angle),
-            math.sin(world.rod.angle),
+            math.cos(self._poses_now[2][2]),
+            math.sin(self._poses_now[2][2]),
             min(world.tension / cfg.tension_limit, TENSION_OBS_CAP),
             cfg.target[0],
             cfg.target[1],
@@ -672,53 +675,20 @@ class RodBearingEnv(ParallelEnv):
         return np.clip(state, self.state_space.low, self.state_space.high)
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        # Flat by design (see INFO_FIELDS): every value a number, a bool or a fixed-shape
-        # int8 array, the same keys at reset and at every step, so TorchRL/BenchMARL can
-        # store each leaf as a tensor.
-        cfg = self.config
-        code = self._code
-        centre = self._rod_centre()
-        heading = self.team_heading()
-        bearing = encoding.target_bearing(heading, centre, cfg.target)
-        team = encoding.team_status(heading)
-        target = encoding.target_status(bearing)
         assert self.world is not None
-        common = {
-            "distance": self._distance,
-            **self._last_outcome,
-            "rod_tension": self.world.tension,
-            "path_length": self._path_length,
-            "step": self._steps,
-            "start": START_NAMES.index(self._start_name),
-            "heading": heading,
-            "bearing": bearing,
-            "team_status": team,
-            "target_status": target,
-            "antigen_binary": code.encode(team, target, "binary"),
-            "antigen_bipolar": code.encode(team, target, "bipolar"),
-        }
-        infos = {}
-        poses = self._poses()
-        # Each robot's own situation, from the true poses (a diagnostic: decentralised
-        # controllers compute theirs from their own observation, see
-        # controllers.observation): its own heading, and the target seen from the midpoint
-        # of the two robots, so that two robots facing the same way share an antigen.
-        midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
-        for i, agent in enumerate(self.agents):
-            theta = poses[i][2]
-            robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
-            r_team = encoding.team_status(theta)
-            r_target = encoding.target_status(robot_bearing)
-            infos[agent] = {
-                **common,
-                "robot_heading": encoding.wrap_angle(theta),
-                "robot_bearing": robot_bearing,
-                "robot_team_status": r_team,
-                "robot_target_status": r_target,
-                "robot_antigen_binary": code.encode(r_team, r_target, "binary"),
-                "robot_antigen_bipolar": code.encode(r_team, r_target, "bipolar"),
-            }
-        return infos
+        return team_infos(
+            self.config,
+            self._code,
+            self._rod_centre(),
+            self._poses(),
+            self._distance,
+            self._last_outcome,
+            self.world.tension,
+            self._path_length,
+            self._steps,
+            START_NAMES.index(self._start_name),
+            self.agents,
+        )
 
     # --------------------------------------------------------------- rendering
     def render(self) -> np.ndarray | None:
@@ -737,6 +707,69 @@ class RodBearingEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def team_infos(
+    config: RodBearingConfig,
+    code: encoding.AntigenCode,
+    centre: tuple[float, float],
+    poses: list[tuple[float, float, float]],
+    distance: float,
+    outcome: dict[str, bool],
+    tension: float,
+    path_length: float,
+    steps: int,
+    start: int,
+    agents: list[str],
+) -> dict[str, dict[str, Any]]:
+    """``infos`` of every agent in ``agents``: the keys of :data:`INFO_FIELDS`, in order.
+
+    Flat by design: every value a number, a bool or a fixed-shape int8 array, the same keys
+    at reset and at every step, so TorchRL/BenchMARL can store each leaf as a tensor.
+    ``poses`` are the robots' ``(x, y, heading)``, ``centre`` the rod's, ``outcome`` the
+    step's ``success``/``rod_dropped``/``hazard``.
+    """
+    cfg = config
+    a, b = poses[0][2], poses[1][2]
+    heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+    bearing = encoding.target_bearing(heading, centre, cfg.target)
+    team = encoding.team_status(heading)
+    target = encoding.target_status(bearing)
+    common = {
+        "distance": distance,
+        **outcome,
+        "rod_tension": tension,
+        "path_length": path_length,
+        "step": steps,
+        "start": start,
+        "heading": heading,
+        "bearing": bearing,
+        "team_status": team,
+        "target_status": target,
+        "antigen_binary": code.encode(team, target, "binary"),
+        "antigen_bipolar": code.encode(team, target, "bipolar"),
+    }
+    infos = {}
+    # Each robot's own situation, from the true poses (a diagnostic: decentralised
+    # controllers compute theirs from their own observation, see controllers.observation):
+    # its own heading, and the target seen from the midpoint of the two robots, so that two
+    # robots facing the same way share an antigen.
+    midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
+    for i, agent in enumerate(agents):
+        theta = poses[i][2]
+        robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
+        r_team = encoding.team_status(theta)
+        r_target = encoding.target_status(robot_bearing)
+        infos[agent] = {
+            **common,
+            "robot_heading": encoding.wrap_angle(theta),
+            "robot_bearing": robot_bearing,
+            "robot_team_status": r_team,
+            "robot_target_status": r_target,
+            "robot_antigen_binary": code.encode(r_team, r_target, "binary"),
+            "robot_antigen_bipolar": code.encode(r_team, r_target, "bipolar"),
+        }
+    return infos
 
 
 def _point_box_distance(x: float, y: float, box: tuple[float, float, float, float]) -> float:

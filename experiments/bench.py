@@ -1,16 +1,44 @@
-"""``aimem bench env``: step rates of the env, of its raw pymunk floor, and of reference envs.
+"""``aimem bench env``: how fast the env, the batched env, training and the controllers run.
+
+``aimem bench learning RUN...``: whether training on the batched env learns as well as on the
+loop of single envs (``aimem train`` folders that differ only in ``--vector``).
 
 All figures are measured in this one process, one after the other, so their ratios compare
-like with like on whatever machine runs it.
+like with like on whatever machine runs it (on a shared machine, the ratios hold better than
+the absolute rates: report those). ``--out DIR`` (``docs/bench`` in the README) gets ``bench.json``
+(every figure), ``batched.png`` (env-steps/s against N) and ``REPORT.md``.
+
+What each figure is:
+
+* **single env vs floor**: parallel-API steps/s of RodBearing-v0 against the same pymunk scene
+  with its control bodies set and stepped and nothing else (the floor), stepped through the
+  call the world uses (chipmunk's ``cpSpaceStep``); the floor through pymunk's ``Space.step``
+  wrapper is printed too.
+* **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
+  for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
+  ceiling, the physics of its spaces alone at N = 64.
+* **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
+  same arguments, ``--vector loop`` and ``--vector batched``.
+* **immune controller**: team decisions/s of ``joint-immune`` (both robots' behaviours per call),
+  timed around the controller's calls only, in episodes of the default scenario.
+* **memory recall**: probes/s of ``HeteroAssociativeMemory.recall_batch`` on 1e6 random probes
+  against the bare matmul of eq. (12) (``float64 probes @ W``).
+* **references**: mpe2 ``simple_spread_v3`` (steps/s of one env: it has no batched mode, N copies
+  in a loop step at the same rate) and VMAS ``balance`` on CPU at the same N, where installed.
+
+Each target is an entry of :data:`BENCHES`.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import importlib.util
+import json
+import math
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,27 +46,53 @@ import aimem_marl
 from aimem_marl.behaviours import behaviour_wheel_speeds
 from aimem_marl.physics import RodBearingWorld
 
-HELP = "Benchmark the environment: steps/s of the env, raw pymunk and (if installed) mpe2."
+HELP = "Benchmark the env, the batched env, training, controllers and memory (ratios, one run)."
 
-# Extra rate functions registered by other modules (e.g. the batched env): name -> fn(steps).
-EXTRA_BENCHMARKS: dict[str, Callable[[int, int], float]] = {}
+BATCH_SIZES: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+# The N at which the batched env is compared with the references and its targets are set.
+REFERENCE_N = 64
+RECALL_PROBES = 1_000_000
+# mpe2 steps ~10x slower than our env: fewer steps keep the run short.
+MPE2_STEPS = 2000
+INSTALL_BENCH = "pip install -c constraints.txt '.[bench]'"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "target",
-        choices=("env", "soak"),
-        help="env: step rates; soak: a long random run counting broken physics invariants",
+        choices=tuple(BENCHES),
+        help="env: rates and ratios; learning: loop vs batched training runs; "
+        "soak: a long random run counting broken physics invariants",
     )
-    parser.add_argument("--steps", type=int, default=20000, help="control steps per measurement")
+    parser.add_argument("--steps", type=int, default=10000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    parser.add_argument(
+        "--train-frames",
+        type=int,
+        default=None,
+        help="frames per training measurement (default: twice --steps, whole iterations)",
+    )
+    parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="results folder (docs/bench); none: print only"
+    )
+    parser.add_argument(
+        "runs", nargs="*", type=Path, help="learning: the `aimem train` folders to compare"
+    )
 
 
 def _best(fn: Callable[[], float], repeats: int) -> float:
     return max(fn() for _ in range(repeats))
 
 
+def _interleaved(fns: list[Callable[[], float]], repeats: int) -> list[float]:
+    """The best of ``repeats`` rounds of each of ``fns``, run in turn within each round."""
+    rounds = [[fn() for fn in fns] for _ in range(repeats)]
+    return [max(column) for column in zip(*rounds, strict=True)]
+
+
+# ------------------------------------------------------------------ the envs
 def env_rate(steps: int, seed: int) -> float:
     """Parallel-API steps/s of RodBearing-v0, both robots running the same random behaviour."""
     env = aimem_marl.parallel_env(start="random", max_cycles=10**9)
@@ -53,8 +107,13 @@ def env_rate(steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def raw_pymunk_rate(steps: int, seed: int) -> float:
-    """The floor: the same pymunk scene, its control bodies set and stepped, no env around it."""
+def raw_pymunk_rate(steps: int, seed: int, wrapper: bool = False) -> float:
+    """The floor: the same pymunk scene, its control bodies set and stepped, no env around it.
+
+    Stepped as the world steps (``cpSpaceStep``), or with ``wrapper`` through ``Space.step``.
+    """
+    from pymunk._chipmunk_cffi import lib
+
     env = aimem_marl.parallel_env(start="random")
     env.reset(seed=seed)
     world = RodBearingWorld(env.config)
@@ -63,6 +122,7 @@ def raw_pymunk_rate(steps: int, seed: int) -> float:
     actions = np.random.default_rng(seed).integers(0, 4, steps)
     controls, pivots = world.controls, world.drive_pivots
     dt, substeps, space = env.config.substep_dt, env.config.substeps, world.space
+    handle = space._space
     start = time.perf_counter()
     for a in actions:
         v_left, v_right = speeds[int(a)]
@@ -70,8 +130,12 @@ def raw_pymunk_rate(steps: int, seed: int) -> float:
             control.velocity = (0.5 * (v_left + v_right), 0.0)
             control.angular_velocity = (v_right - v_left) / env.config.wheel_base
             pivot.anchor_a = (0.0, 0.0)
-        for _ in range(substeps):
-            space.step(dt)
+        if wrapper:
+            for _ in range(substeps):
+                space.step(dt)
+        else:
+            for _ in range(substeps):
+                lib.cpSpaceStep(handle, dt)
     return steps / (time.perf_counter() - start)
 
 
@@ -93,8 +157,32 @@ def vector_env_rate(steps: int, seed: int, num_envs: int) -> float:
     return batches * num_envs / (time.perf_counter() - start)
 
 
-for _n in (1, 16, 64):
-    EXTRA_BENCHMARKS[f"batched env, N={_n}"] = functools.partial(vector_env_rate, num_envs=_n)
+def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
+    """env-steps/s of the batched env's physics alone: its spaces stepped, nothing else.
+
+    The ceiling of the batched env on this machine (no commands after the first, no tension
+    check, no observations): worlds placed at random starts, every robot commanded once to
+    drive forward (A3), so the worlds move and meet their walls as in :func:`vector_env_rate`.
+    """
+    from pymunk._chipmunk_cffi import lib
+
+    from aimem_marl.physics import WorldBatch
+
+    config = aimem_marl.parallel_env().config
+    batch = WorldBatch(config, num_envs)
+    rng = np.random.default_rng(seed)
+    poses = [(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)) for _ in range(num_envs)]
+    batch.place(list(range(num_envs)), poses)
+    forward = np.array(behaviour_wheel_speeds(config)[2], dtype=np.float64)
+    batch._command(np.broadcast_to(forward, (num_envs, 2, 2)).copy())
+    handles = [space._space for space in batch.spaces]
+    batches = max(1, steps // num_envs)
+    dt = config.substep_dt
+    start = time.perf_counter()
+    for _ in range(batches * config.substeps):
+        for handle in handles:
+            lib.cpSpaceStep(handle, dt)
+    return batches * num_envs / (time.perf_counter() - start)
 
 
 def mpe2_rate(steps: int, seed: int) -> float | None:
@@ -114,37 +202,408 @@ def mpe2_rate(steps: int, seed: int) -> float | None:
     return steps / (time.perf_counter() - start)
 
 
+def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
+    """env-steps/s of VMAS ``balance`` on CPU with ``num_envs`` worlds, or None without vmas.
+
+    10 to 50 batches (VMAS steps one world at ~20 env-steps/s on 2 cores).
+    """
+    if importlib.util.find_spec("vmas") is None:
+        return None
+    import torch
+    import vmas
+
+    env = vmas.make_env("balance", num_envs=num_envs, device="cpu", seed=seed)
+    env.reset()
+    generator = torch.Generator().manual_seed(seed)
+    batches = max(10, min(50, steps // num_envs))
+    actions = [
+        [torch.rand((num_envs, 2), generator=generator) * 2 - 1 for _ in env.agents]
+        for _ in range(batches)
+    ]
+    start = time.perf_counter()
+    for joint in actions:
+        env.step(joint)
+    return batches * num_envs / (time.perf_counter() - start)
+
+
+# ------------------------------------------------------- training, controllers
+def training_rate(frames: int, num_envs: int, vector: str, seed: int) -> float:
+    """MAPPO frames/s of ``aimem train`` with ``--vector vector`` (rollout and update)."""
+    from controllers.baselines.ppo import Args, train
+
+    num_steps = 64
+    iterations = max(1, math.ceil(frames / (num_envs * num_steps)))
+    args = Args(
+        algo="mappo",
+        seed=seed,
+        total_steps=iterations * num_envs * num_steps,
+        num_envs=num_envs,
+        num_steps=num_steps,
+        vector=vector,
+        curriculum_steps=0,
+        checkpoint_every=0,
+    )
+    return train(args, out_dir=None, progress=False).frames_per_s
+
+
+def immune_decision_rate(steps: int, seed: int) -> float:
+    """Team decisions/s of the ``joint-immune`` controller, timed around its calls only."""
+    from controllers import make_controller
+
+    env = aimem_marl.parallel_env()
+    controller = make_controller("joint-immune", env, seed=seed)
+    observations, infos = env.reset(seed=seed)
+    controller.reset()
+    spent = 0.0
+    for _ in range(steps):
+        start = time.perf_counter()
+        actions = controller(observations, infos)
+        spent += time.perf_counter() - start
+        observations, rewards, _, _, infos = env.step(actions)
+        if hasattr(controller, "observe"):
+            controller.observe(actions, rewards, infos)
+        if not env.agents:
+            observations, infos = env.reset()
+            controller.reset()
+    return steps / spent
+
+
+def recall_rates(probes: int, seed: int) -> tuple[float, float]:
+    """``(recall_batch probes/s, bare matmul probes/s)`` on ``probes`` random bipolar probes."""
+    from controllers.memory import HeteroAssociativeMemory
+
+    memory = HeteroAssociativeMemory()
+    rng = np.random.default_rng(seed)
+    n = memory.config.n_inputs
+    for behaviour in range(memory.config.n_behaviours):
+        memory.memorize(rng.choice(np.array([-1, 1], dtype=np.int8), n), behaviour)
+    probes_x = rng.choice(np.array([-1, 1], dtype=np.int8), (probes, n))
+    weights = memory._W
+    start = time.perf_counter()
+    memory.recall_batch(probes_x)
+    recall = probes / (time.perf_counter() - start)
+    start = time.perf_counter()
+    np.asarray(probes_x, dtype=np.float64) @ weights
+    bare = probes / (time.perf_counter() - start)
+    return recall, bare
+
+
+# ---------------------------------------------------------------------- main
+def plot_batched(path: Path, rates: dict[int, float], single: float, vmas: dict[int, float]):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.common import save_figure
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ns = sorted(rates)
+    ax.plot(ns, [rates[n] for n in ns], "o-", label="RodBearingVecEnv (batched)")
+    ax.axhline(single, color="grey", ls="--", label="single env")
+    if vmas:
+        ax.plot(sorted(vmas), [vmas[n] for n in sorted(vmas)], "s:", label="VMAS balance (CPU)")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("worlds N")
+    ax.set_ylabel("env-steps/s")
+    ax.set_title("Env-steps/s against N (one process, this machine)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def env_main(args: argparse.Namespace) -> int:
+    from experiments.common import atomic_write_text, write_json
+
+    steps, seed, repeats = args.steps, args.seed, args.repeats
+    print(
+        f"benchmark: {steps} steps per measurement, 10 physics substeps each, no render, "
+        f"best of {repeats}; figures from one process, one after the other"
+    )
+    results: dict[str, Any] = {"steps": steps, "repeats": repeats, "seed": seed}
+    env, raw, wrapped = _interleaved(
+        [
+            lambda: env_rate(steps, seed),
+            lambda: raw_pymunk_rate(steps, seed),
+            lambda: raw_pymunk_rate(steps, seed, wrapper=True),
+        ],
+        repeats,
+    )
+    results.update(env=env, floor=raw, floor_space_step=wrapped)
+    print(f"RodBearing-v0 parallel step  : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
+    print(f"floor (cpSpaceStep)          : {raw:10.0f} steps/s  ({1e6 / raw:6.1f} us/step)")
+    print(f"floor (pymunk Space.step)    : {wrapped:10.0f} steps/s  ({1e6 / wrapped:6.1f} us/step)")
+    print(f"env step time / floor        : {raw / env:10.2f} x   (target <= 2)")
+    print(f"env step time / Space.step floor: {wrapped / env:7.2f} x")
+
+    # Each N against the single env measured in the same rounds (the load of a shared
+    # machine drifts over a run of minutes).
+    batched: dict[int, float] = {}
+    single: dict[int, float] = {}
+    for n in BATCH_SIZES:
+        single[n], batched[n] = _interleaved(
+            [
+                lambda: env_rate(max(1, steps // 2), seed),
+                lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n),
+            ],
+            repeats,
+        )
+        print(
+            f"batched env, N={n:<4d}          : {batched[n]:10.0f} env-steps/s "
+            f"({batched[n] / single[n]:5.2f} x the single env at {single[n]:.0f})"
+        )
+    results["batched"] = batched
+    results["batched_single"] = single
+    single_ref, physics = _interleaved(
+        [
+            lambda: env_rate(max(1, steps // 2), seed),
+            lambda: batched_physics_rate(steps, seed, REFERENCE_N),
+        ],
+        repeats,
+    )
+    results["batched_physics"] = {"envs": REFERENCE_N, "rate": physics, "single": single_ref}
+    print(
+        f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
+        f"({physics / single_ref:5.2f} x the single env: the batched env's ceiling)"
+    )
+    ref = batched[REFERENCE_N]
+    print(
+        f"batched N={REFERENCE_N} / single env     : {ref / single[REFERENCE_N]:10.2f} x   "
+        f"(target >= 4.5; {ref:.0f} env-steps/s, target >= 30k)"
+    )
+
+    frames = args.train_frames if args.train_frames is not None else 2 * steps
+    loop = training_rate(frames, args.train_envs, "loop", seed)
+    fast = training_rate(frames, args.train_envs, "batched", seed)
+    results["training"] = {
+        "envs": args.train_envs,
+        "frames": frames,
+        "loop": loop,
+        "batched": fast,
+    }
+    print(f"MAPPO training, --envs {args.train_envs} --vector loop    : {loop:8.0f} frames/s")
+    print(
+        f"MAPPO training, --envs {args.train_envs} --vector batched : {fast:8.0f} frames/s "
+        f"({fast / loop:4.2f} x; target >= 3)"
+    )
+
+    decisions = immune_decision_rate(min(steps, 5000), seed)
+    results["immune_decisions"] = decisions
+    print(f"joint-immune controller      : {decisions:10.0f} team decisions/s")
+    recall, bare = _best_pair(lambda: recall_rates(RECALL_PROBES, seed), repeats)
+    results["recall"] = {"probes": RECALL_PROBES, "recall_batch": recall, "bare_matmul": bare}
+    print(f"memory recall_batch, 1e6     : {recall:10.0f} probes/s")
+    print(
+        f"bare matmul (eq. 12), 1e6    : {bare:10.0f} probes/s  (recall = {bare / recall:.2f} x "
+        f"its time; target <= 2)"
+    )
+
+    mpe_steps = min(steps, MPE2_STEPS)
+    mpe = mpe2_rate(mpe_steps, seed)
+    if mpe is not None:
+        mpe = max([mpe] + [mpe2_rate(mpe_steps, seed) or 0.0 for _ in range(repeats - 1)])
+        print(f"mpe2 simple_spread_v3        : {mpe:10.0f} steps/s (one env; no batched mode)")
+        print(f"RodBearing-v0 / simple_spread: {env / mpe:10.2f} x")
+    else:
+        print(f"mpe2 simple_spread_v3        :  not installed ({INSTALL_BENCH})")
+    results["mpe2_simple_spread"] = mpe
+    vmas: dict[int, float] = {}
+    if importlib.util.find_spec("vmas") is not None:
+        for n in (1, 16, REFERENCE_N, 256):
+            vmas[n] = _best(lambda n=n: vmas_rate(steps, seed, n) or 0.0, repeats)
+            print(
+                f"VMAS balance (CPU), N={n:<4d}   : {vmas[n]:10.0f} env-steps/s "
+                f"(batched RodBearing {batched[n] / vmas[n]:5.2f} x)"
+            )
+    else:
+        print(f"VMAS balance                 :  not installed ({INSTALL_BENCH})")
+    results["vmas_balance"] = vmas or None
+
+    out: Path | None = args.out
+    if out is not None:
+        write_json(out / "bench.json", results)
+        plot_batched(out / "batched.png", batched, env, vmas)
+        atomic_write_text(out / "REPORT.md", report(results))
+        print(f"wrote {out}/")
+    return 0
+
+
+def _best_pair(fn: Callable[[], tuple[float, float]], repeats: int) -> tuple[float, float]:
+    pairs = [fn() for _ in range(repeats)]
+    return max(p[0] for p in pairs), max(p[1] for p in pairs)
+
+
+def report(r: dict[str, Any]) -> str:
+    env = r["env"]
+    lines = [
+        "# Benchmark",
+        "",
+        "`aimem bench env` (experiments/bench.py): every figure from one process, one after",
+        "the other, best of "
+        f"{r['repeats']} runs of {r['steps']} steps. On a shared machine the ratios hold better",
+        "than the absolute rates.",
+        "",
+        "| what | rate | ratio |",
+        "| --- | --- | --- |",
+        f"| RodBearing-v0 parallel step | {env:,.0f} steps/s | {r['floor'] / env:.2f}x its floor "
+        "(target <= 2) |",
+        f"| floor: same scene, `cpSpaceStep` | {r['floor']:,.0f} steps/s | |",
+        f"| floor through pymunk `Space.step` | {r['floor_space_step']:,.0f} steps/s | env = "
+        f"{r['floor_space_step'] / env:.2f}x |",
+    ]
+    for n, rate in r["batched"].items():
+        single = r["batched_single"][n]
+        lines.append(
+            f"| batched env, N = {n} | {rate:,.0f} env-steps/s | {rate / single:.2f}x the single "
+            f"env's {single:,.0f} in the same rounds |"
+        )
+    p = r["batched_physics"]
+    lines.append(
+        f"| batched physics alone, N = {p['envs']} | {p['rate']:,.0f} env-steps/s | "
+        f"{p['rate'] / p['single']:.2f}x single (the ceiling) |"
+    )
+    t = r["training"]
+    lines += [
+        f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | |",
+        f"| MAPPO training, --envs {t['envs']}, batched | {t['batched']:,.0f} frames/s | "
+        f"{t['batched'] / t['loop']:.2f}x loop (target >= 3) |",
+        f"| joint-immune controller | {r['immune_decisions']:,.0f} team decisions/s | |",
+        f"| memory recall_batch, 1e6 probes | {r['recall']['recall_batch']:,.0f} probes/s | "
+        f"{r['recall']['bare_matmul'] / r['recall']['recall_batch']:.2f}x the bare matmul's "
+        "time (target <= 2) |",
+        f"| bare matmul x @ W | {r['recall']['bare_matmul']:,.0f} probes/s | |",
+    ]
+    if r["mpe2_simple_spread"]:
+        lines.append(
+            f"| mpe2 simple_spread_v3 (one env) | {r['mpe2_simple_spread']:,.0f} steps/s | "
+            f"single RodBearing {env / r['mpe2_simple_spread']:.2f}x |"
+        )
+    for n, rate in (r["vmas_balance"] or {}).items():
+        lines.append(
+            f"| VMAS balance (CPU), N = {n} | {rate:,.0f} env-steps/s | batched "
+            f"RodBearing {r['batched'][int(n)] / rate:.2f}x |"
+        )
+    lines += ["", "![env-steps/s against N](batched.png)", ""]
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ learning
+def learning_table(runs: list[Path], points: int = 8) -> dict[str, Any]:
+    """Success of ``--vector loop`` and ``batched`` training runs at the same frame counts.
+
+    At each of ``points`` frame counts (equal shares of the shortest run), the training
+    episodes that ended in the last eighth of the frames before it, pooled over each path's
+    seeds, with a 95% Clopper-Pearson interval; and each path's mean frames/s.
+    """
+    from scipy.stats import binomtest
+
+    from experiments.train import read_curve_csv
+
+    paths: dict[str, list[tuple[int, list[dict[str, Any]], float]]] = {}
+    for run in runs:
+        config = json.loads((run / "config.json").read_text())
+        summary = json.loads((run / "summary.json").read_text())
+        curve = read_curve_csv(run / "curve.csv")
+        vector = config["args"].get("vector", "loop")
+        paths.setdefault(vector, []).append(
+            (config["args"]["seed"], curve, summary["frames_per_s"])
+        )
+    if set(paths) != {"loop", "batched"}:
+        raise ValueError(
+            f"bench learning: expected runs of both --vector loop and batched, got {sorted(paths)}"
+        )
+    budget = min(curve[-1]["env_steps"] for runs_ in paths.values() for _, curve, _ in runs_)
+    window = budget / (2 * points)
+    table: dict[str, Any] = {"frames": [], "window": window}
+    for vector, runs_ in paths.items():
+        table[vector] = {
+            "seeds": sorted(s for s, _, _ in runs_),
+            "frames_per_s": float(np.mean([f for *_, f in runs_])),
+            "success": [],
+        }
+    for k in range(1, points + 1):
+        frames = budget * k / points
+        table["frames"].append(frames)
+        for vector, runs_ in paths.items():
+            wins = total = 0.0
+            for _, curve, _ in runs_:
+                for row in curve:
+                    if frames - window < row["env_steps"] <= frames and row["episodes"] > 0:
+                        total += row["episodes"]
+                        wins += row["episodes"] * row["success_rate"]
+            wins, total = round(wins), round(total)
+            low, high = (
+                binomtest(wins, total).proportion_ci(method="exact")
+                if total
+                else (math.nan, math.nan)
+            )
+            table[vector]["success"].append(
+                {
+                    "episodes": total,
+                    "rate": wins / total if total else math.nan,
+                    "low": float(low),
+                    "high": float(high),
+                }
+            )
+    return table
+
+
+def learning_main(args: argparse.Namespace) -> int:
+    from experiments.common import atomic_write_text, write_json
+
+    table = learning_table(list(args.runs))
+    lines = [
+        "# Training on the two vector envs",
+        "",
+        "`aimem bench learning RUN...`: `aimem train` runs that differ only in `--vector`; at each",
+        "frame count, the success of the training episodes that ended in the "
+        f"{table['window']:,.0f} frames before it, pooled over seeds, with a 95% Clopper-Pearson",
+        "interval.",
+        "",
+        f"| frames | loop (seeds {table['loop']['seeds']}) "
+        f"| batched (seeds {table['batched']['seeds']}) |",
+        "| --- | --- | --- |",
+    ]
+    for k, frames in enumerate(table["frames"]):
+        cells = []
+        for vector in ("loop", "batched"):
+            cell = table[vector]["success"][k]
+            cells.append(
+                f"{cell['rate']:.1%} [{cell['low']:.1%}, {cell['high']:.1%}] of {cell['episodes']}"
+            )
+        lines.append(f"| {frames:,.0f} | {cells[0]} | {cells[1]} |")
+    loop, fast = table["loop"]["frames_per_s"], table["batched"]["frames_per_s"]
+    lines += [
+        f"| frames/s (mean over seeds) | {loop:,.0f} | {fast:,.0f} ({fast / loop:.2f}x) |",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.out is not None:
+        write_json(args.out / "learning.json", table)
+        atomic_write_text(args.out / "LEARNING.md", text)
+        print(f"wrote {args.out}/")
+    return 0
+
+
+def soak_main(args: argparse.Namespace) -> int:
+    from experiments import soak
+
+    return soak.main(args.steps, args.seed)
+
+
+# Each bench target: ``aimem bench TARGET`` runs ``BENCHES[TARGET](args)``.
+BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
+    "env": env_main,
+    "learning": learning_main,
+    "soak": soak_main,
+}
+
+
 def main(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise ValueError(f"--steps: expected an integer >= 1, got {args.steps}")
-    if args.target == "soak":
-        from experiments import soak
-
-        return soak.main(args.steps, args.seed)
     if args.repeats < 1:
         raise ValueError(f"--repeats: expected an integer >= 1, got {args.repeats}")
-    print(
-        f"benchmark: {args.steps} control steps, 10 physics substeps each, no render, "
-        f"best of {args.repeats}"
-    )
-    env = _best(lambda: env_rate(args.steps, args.seed), args.repeats)
-    raw = _best(lambda: raw_pymunk_rate(args.steps, args.seed), args.repeats)
-    print(f"RodBearing-v0 parallel step : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
-    print(f"raw pymunk floor            : {raw:10.0f} steps/s  ({1e6 / raw:6.1f} us/step)")
-    print(f"env step time / floor       : {raw / env:10.2f} x   (target <= 4)")
-    mpe = mpe2_rate(args.steps, args.seed)
-    if mpe is None:
-        print(
-            "mpe2 simple_spread_v3       :  not installed "
-            "(pip install -c constraints.txt '.[bench]')"
-        )
-    else:
-        mpe = max(
-            [mpe] + [mpe2_rate(args.steps, args.seed) or 0.0 for _ in range(args.repeats - 1)]
-        )
-        print(f"mpe2 simple_spread_v3       : {mpe:10.0f} steps/s")
-        print(f"RodBearing-v0 / simple_spread: {env / mpe:9.2f} x   (target >= 1.5)")
-    for name, fn in EXTRA_BENCHMARKS.items():
-        rate = _best(lambda fn=fn: fn(args.steps, args.seed), args.repeats)
-        print(f"{name:28s}: {rate:10.0f} env-steps/s ({rate / env:4.2f} x the single env)")
-    return 0
+    return BENCHES[args.target](args)

@@ -17,7 +17,7 @@ import torch
 import aimem_marl
 from aimem_marl.config import MAX_SUBSTEPS, RodBearingConfig
 from aimem_marl.rod_bearing import PhysicsInvariantError
-from aimem_marl.vector import RodBearingVecEnv
+from aimem_marl.vector import vector_env
 from controllers.baselines.ppo import Args, load_checkpoint, train
 from controllers.memory import MAX_FILE_ARRAY_BYTES, HeteroAssociativeMemory, MemoryConfig
 from experiments import cli
@@ -184,12 +184,14 @@ def test_evaluate_into_a_training_folder_is_refused_and_leaves_it(capsys, traine
 def test_evaluate_again_with_the_same_config_replaces_the_folder_whole(capsys, tmp_path):
     out = tmp_path / "eval"
     argv = f"evaluate --controller oracle --episodes 2 --out {out}"
+    # Only the episode count changes (the temporary path may hold any digit).
+    other = f"evaluate --controller oracle --episodes 3 --out {out}"
     assert run_cli(capsys, argv)[0] == 0
     (out / "stray.txt").write_text("from before")
     assert run_cli(capsys, argv)[0] == 0
     assert not (out / "stray.txt").exists()
-    assert_one_line_error(capsys, argv.replace("2", "3"), "another configuration", "episodes")
-    assert run_cli(capsys, argv.replace("2", "3") + " --overwrite")[0] == 0
+    assert_one_line_error(capsys, other, "another configuration", "episodes")
+    assert run_cli(capsys, other + " --overwrite")[0] == 0
     assert json.loads((out / "config.json").read_text())["episodes"] == 3
 
 
@@ -380,19 +382,21 @@ def test_a_checkpoint_for_a_controller_that_ignores_it_is_refused(capsys, traine
         ({"action_type": "continuous"}, 0.9, r"actions\[2, 1\].*\[-0.5, 0.5\]"),
     ],
 )
-def test_a_bad_action_for_one_world_steps_no_world(kwargs, bad, needle):
-    vec = RodBearingVecEnv(3, **kwargs)
+@pytest.mark.parametrize("vector", ["batched", "loop"])
+def test_a_bad_action_for_one_world_steps_no_world(kwargs, bad, needle, vector):
+    vec = vector_env(3, vector=vector, **kwargs)
     vec.reset(seed=0)
     continuous = bool(kwargs)
     actions = np.full((3, 2, 2), 0.1) if continuous else np.full((3, 2), FORWARD)
-    vec.step(actions)
+    *_, infos = vec.step(actions)
     before = vec.state().copy()
-    steps = [env._steps for env in vec.envs]
+    good = actions.copy()
     actions[2, 1] = bad
     with pytest.raises(ValueError, match=needle):
         vec.step(actions)
     np.testing.assert_array_equal(vec.state(), before)
-    assert [env._steps for env in vec.envs] == steps
+    *_, after = vec.step(good)  # the next step is each world's second
+    assert (after["step"] == infos["step"] + 1).all()
 
 
 # ------------------------------------------------------------------ 8. memory loader

@@ -88,7 +88,7 @@ from aimem_marl import encoding
 from aimem_marl.behaviours import N_BEHAVIOURS
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
-from aimem_marl.vector import RodBearingVecEnv
+from aimem_marl.vector import VECTORS, RodBearingLoopVecEnv, RodBearingVecEnv, vector_env
 from controllers.observation import robot_view
 from controllers.teams import default_bearing_weight, objective
 
@@ -130,7 +130,11 @@ class Args:
     """Env steps (frames) to train for, curriculum included; rounded up to whole iterations.
     Enough for MAPPO; IPPO needed 2M on one seed of three (module docstring)."""
     num_envs: int = 16
-    """Worlds stepped together (:class:`aimem_marl.vector.RodBearingVecEnv`)."""
+    """Worlds stepped together (``--envs``; :mod:`aimem_marl.vector`)."""
+    vector: str = "batched"
+    """How the worlds are stepped: ``batched`` (:class:`aimem_marl.vector.RodBearingVecEnv`,
+    shared spaces, numpy) or ``loop`` (:class:`aimem_marl.vector.RodBearingLoopVecEnv`, one
+    single env after another); the same worlds to a tolerance (aimem_marl.vector)."""
     num_steps: int = 128
     """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples."""
     env: dict[str, Any] = field(default_factory=dict)
@@ -191,6 +195,7 @@ class Args:
             require(ok, name, f"a finite number in {bracket}{low}, {high}]")
 
         require(self.algo in ALGOS, "algo", f"one of {ALGOS}")
+        require(self.vector in VECTORS, "vector", f"one of {VECTORS}")
         require(self.reward in REWARDS, "reward", f"one of {REWARDS}")
         require(self.joint_action in JOINT_ACTIONS, "joint_action", f"one of {JOINT_ACTIONS}")
         require(isinstance(self.antigen, bool), "antigen", "a bool")
@@ -875,9 +880,9 @@ def train(
 
     def start_worlds(
         config: RodBearingConfig, phase: int
-    ) -> tuple[RodBearingVecEnv, np.ndarray, np.ndarray | None]:
+    ) -> tuple[RodBearingVecEnv | RodBearingLoopVecEnv, np.ndarray, np.ndarray | None]:
         """Fresh worlds for a phase, seeded from the run's seed (phase 0: curriculum)."""
-        world = RodBearingVecEnv(n_envs, config=config)
+        world = vector_env(n_envs, config=config, vector=args.vector)
         seeds = np.random.SeedSequence([args.seed, phase]).generate_state(n_envs).tolist()
         first, _ = world.reset(seed=seeds)
         return world, first, (world.state() if mappo else None)
