@@ -268,11 +268,14 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def sample_cost(name: str, rows: list[dict[str, Any]], checkpoint: Path | None) -> tuple[int, str]:
     """Env steps a controller spent learning, and what they are.
 
-    Immune controllers: the steps of their primary response (episode 0). IPPO/MAPPO: the
-    env steps their checkpoint was trained for. Random and oracle learn nothing.
+    Controllers that learn online (the immune controllers, Q-learning): the env steps of
+    every episode of the evaluation, since they learn on each (the same count as
+    ``aimem compare``'s learning steps; its sample cost to 90% success is in
+    :mod:`experiments.learning`). IPPO/MAPPO: the env steps their checkpoint was trained
+    for. Random and oracle learn nothing.
     """
-    if name in IMMUNE:
-        return int(rows[0]["steps"]), "primary-response env steps"
+    if name in REGISTRY and REGISTRY[name].learns_online:
+        return int(sum(r["steps"] for r in rows)), "env steps of every episode (online learner)"
     if name in LEARNERS and checkpoint is not None:
         from controllers.baselines.ppo import load_checkpoint
 
