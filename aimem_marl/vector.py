@@ -40,9 +40,10 @@ state and infos under ``infos["final_observation"][i]``, ``infos["final_state"][
 episode from ``final_observation``/``final_state``, never from the reset observation.
 
 ``infos`` holds one array of shape ``(N,)`` per scalar team field of the single env's infos
-(:data:`INFO_FIELDS`: ``distance``, ``success``, ``rod_dropped``, ``hazard``, ``rod_tension``,
-``path_length``, ``step``) plus ``episode_return`` (the team reward summed over the current
-episode) and ``episode``/``final_info``/``final_observation``/``final_state``/``_final``.
+(:data:`BATCHED_INFO_FIELDS`: ``distance``, ``success``, ``rod_dropped``, ``hazard``,
+``rod_tension``, ``path_length``, ``step``) plus ``episode_return`` (the team reward summed
+over the current episode) and ``episode``, ``final_info``, ``final_observation``,
+``final_state``, ``_final``.
 ``final_info[i]`` is the single env's infos dict of ``robot_0`` at the episode's end (all of
 its keys) with ``episode_return`` added, or ``None`` for a world that did not finish.
 """
@@ -71,7 +72,7 @@ from aimem_marl.rod_bearing import (
     team_infos,
 )
 
-INFO_FIELDS: tuple[str, ...] = (
+BATCHED_INFO_FIELDS: tuple[str, ...] = (
     "distance",
     "success",
     "rod_dropped",
@@ -278,7 +279,7 @@ class RodBearingLoopVecEnv(_VecEnvBase):
         finals: dict[int, tuple[np.ndarray, np.ndarray, dict[str, Any]]],
     ) -> dict[str, Any]:
         infos: dict[str, Any] = {}
-        for name in INFO_FIELDS:
+        for name in BATCHED_INFO_FIELDS:
             dtype = bool if name in _BOOL_FIELDS else np.int64 if name == "step" else np.float64
             infos[name] = np.array([info[name] for info in team_infos], dtype=dtype)
         return self._final_arrays(infos, finals)
@@ -511,7 +512,7 @@ class RodBearingVecEnv(_VecEnvBase):
         return self._states(np.arange(self.num_envs))
 
     def _team_info(self, i: int) -> dict[str, Any]:
-        """The single env's ``infos["robot_0"]`` for world ``i`` now (all INFO_FIELDS keys)."""
+        """The single env's ``infos["robot_0"]`` for world ``i`` now (every INFO_FIELDS key)."""
         robots, angles = self.worlds.robot_poses()
         poses = [
             (float(robots[i, j, 0]), float(robots[i, j, 1]), float(angles[i, j]))

@@ -130,9 +130,9 @@ def main(ns: argparse.Namespace) -> int:
     from experiments.evaluate import episode_seeds, evaluate, summarise
     from experiments.train import (
         build_args,
-        curriculum_note,
         final_training_stats,
         plot_curve,
+        print_outcome,
         report,
         write_curve_csv,
     )
@@ -213,17 +213,5 @@ def main(ns: argparse.Namespace) -> int:
         f"{wall / 60:.1f} min (BenchMARL {benchmarl.__version__}, TorchRL "
         f"{torchrl.__version__}), {args.torch_threads} torch thread(s)"
     )
-    note = curriculum_note(args, rows)
-    if note:
-        print(note)
-    print(
-        f"final training episodes: success {final['success_rate']:.1%}, return "
-        f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
-    )
-    if greedy is not None:
-        print(
-            f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
-            f"{greedy['success_rate']:.1%}, path efficiency {greedy['path_efficiency']:.3f}"
-        )
-    print(f"wrote {out}/")
+    print_outcome(args, rows, final, greedy, out)
     return 0

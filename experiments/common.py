@@ -191,6 +191,21 @@ def read_csv_rows(
 # (:func:`claim_run_folder`).
 
 
+def add_immune_argument(
+    parser: argparse.ArgumentParser, scope: str = "immune controllers only"
+) -> None:
+    """``--immune FIELD=VALUE`` (repeatable): an ``ImmuneConfig`` field, dotted for nested ones,
+    parsed by :func:`immune_config`."""
+    parser.add_argument(
+        "--immune",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="an ImmuneConfig field, dotted for nested ones (network.k4=2, memory.theta=0.5; "
+        f"repeatable; {scope})",
+    )
+
+
 def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
     """``--overwrite``: replace a non-empty ``--out`` that holds another run."""
     parser.add_argument(

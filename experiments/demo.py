@@ -24,6 +24,7 @@ import aimem_marl
 from controllers import REGISTRY, controller_names, make_controller
 from experiments.common import (
     EpisodeResult,
+    add_immune_argument,
     immune_config,
     parse_overrides,
     run_episode,
@@ -52,14 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="per-robot controllers: each robot's network its own generator, or one seed for "
         "both (default: the controller's own)",
     )
-    parser.add_argument(
-        "--immune",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="an ImmuneConfig field, dotted for nested ones (network.k4=2, memory.theta=0.5; "
-        "repeatable; immune controllers only)",
-    )
+    add_immune_argument(parser)
     parser.add_argument("--start", default="N", help="N, E, S, W, cardinal or random")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-cycles", type=int, default=300)

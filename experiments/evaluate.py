@@ -43,6 +43,7 @@ from controllers import REGISTRY, controller_names
 from controllers import make_controller as registry_make
 from experiments.aggregate import run_scores
 from experiments.common import (
+    add_immune_argument,
     add_overwrite_argument,
     atomic_write_text,
     immune_config,
@@ -99,14 +100,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FIELD=VALUE",
         help="a RodBearingConfig field to change from the default scenario (repeatable)",
     )
-    parser.add_argument(
-        "--immune",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="an ImmuneConfig field, dotted for nested ones (network.k4=2, memory.theta=0.5; "
-        "repeatable; immune controllers only)",
-    )
+    add_immune_argument(parser)
     parser.add_argument(
         "--stochastic", action="store_true", help="IPPO/MAPPO: sample actions, not the mode"
     )

@@ -55,6 +55,7 @@ from aimem_marl.behaviours import BEHAVIOUR_LABELS
 from controllers.teams import default_bearing_weight
 from experiments import ablations, fig7, recognition_report, reproduce_report
 from experiments.common import (
+    add_immune_argument,
     add_overwrite_argument,
     atomic_write_text,
     immune_config,
@@ -273,14 +274,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="base seed of every random choice")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds: a smoke run")
-    parser.add_argument(
-        "--immune",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="an ImmuneConfig field for Fig. 7 and the rules, dotted for nested ones "
-        "(network.k4=2, memory.theta=0.5; repeatable); the sensitivity and ablation rows "
-        "keep their own settings",
+    add_immune_argument(
+        parser, "Fig. 7 and the rules; the sensitivity and ablation rows keep their own settings"
     )
     parser.add_argument(
         "--workers",

@@ -257,6 +257,30 @@ def _resumed_args(ns: argparse.Namespace, saved: Any) -> None:
             )
 
 
+def print_outcome(
+    args: Any,
+    curve: list[dict[str, Any]],
+    final: dict[str, Any],
+    greedy: dict[str, Any] | None,
+    out: Path,
+) -> None:
+    """The lines every training run ends with: the curriculum note, the final training
+    episodes, the greedy evaluation, the folder."""
+    note = curriculum_note(args, curve)
+    if note:
+        print(note)
+    print(
+        f"final training episodes: success {final['success_rate']:.1%}, return "
+        f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
+    )
+    if greedy is not None:
+        print(
+            f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
+            f"{greedy['success_rate']:.1%}, path efficiency {greedy['path_efficiency']:.3f}"
+        )
+    print(f"wrote {out}/")
+
+
 def curriculum_note(args: Any, curve: list[dict[str, Any]]) -> str | None:
     """A line saying that a run ended inside its curriculum, else ``None``."""
     if not args.curriculum_steps or not curve or curve[-1].get("phase") != "curriculum":
@@ -419,19 +443,7 @@ def main(ns: argparse.Namespace) -> int:
         f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
         f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores"
     )
-    note = curriculum_note(args, result.curve)
-    if note:
-        print(note)
-    print(
-        f"final training episodes: success {final['success_rate']:.1%}, return "
-        f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
-    )
-    if greedy is not None:
-        print(
-            f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
-            f"{greedy['success_rate']:.1%}, path efficiency {greedy['path_efficiency']:.3f}"
-        )
-    print(f"wrote {out}/")
+    print_outcome(args, result.curve, final, greedy, out)
     return 0
 
 

@@ -13,7 +13,12 @@ import pytest
 import aimem_marl
 from aimem_marl.physics import WorldBatch
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
-from aimem_marl.vector import INFO_FIELDS, RodBearingLoopVecEnv, RodBearingVecEnv, vector_env
+from aimem_marl.vector import (
+    BATCHED_INFO_FIELDS,
+    RodBearingLoopVecEnv,
+    RodBearingVecEnv,
+    vector_env,
+)
 
 EXACT = {
     "loop": RodBearingLoopVecEnv,
@@ -76,7 +81,7 @@ def test_each_world_follows_the_single_env_with_its_seed_step_for_step(kind, env
             info = s_infos["robot_0"]
             assert rewards[i].tolist() == [s_rew[a] for a in AGENTS]
             assert terminated[i] == s_term["robot_0"] and truncated[i] == s_trunc["robot_0"]
-            for name in INFO_FIELDS:
+            for name in BATCHED_INFO_FIELDS:
                 if terminated[i] or truncated[i]:
                     assert infos["final_info"][i][name] == info[name]
                 else:
