@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
@@ -71,6 +71,9 @@ from aimem_marl.rod_bearing import (
     RodBearingEnv,
     team_infos,
 )
+
+if TYPE_CHECKING:
+    from aimem_marl.shards import RodBearingShardedVecEnv
 
 BATCHED_INFO_FIELDS: tuple[str, ...] = (
     "distance",
@@ -555,11 +558,26 @@ def vector_env(
     num_envs: int,
     config: RodBearingConfig | None = None,
     vector: str = "batched",
+    workers: int | None = 1,
     **kwargs: Any,
-) -> RodBearingVecEnv | RodBearingLoopVecEnv:
+) -> RodBearingVecEnv | RodBearingLoopVecEnv | RodBearingShardedVecEnv:
     """``num_envs`` rod-bearing worlds: ``vector="batched"`` (:class:`RodBearingVecEnv`,
-    keyword ``layout``/``worlds_per_space`` too) or ``"loop"`` (:class:`RodBearingLoopVecEnv`)."""
+    keyword ``layout``/``worlds_per_space`` too) or ``"loop"`` (:class:`RodBearingLoopVecEnv`).
+
+    ``workers`` (batched only): processes stepping the worlds, the calling one included;
+    ``None`` is one per available core. Above one, and with more than one space of worlds,
+    the batched env is cut into shards (:class:`aimem_marl.shards.RodBearingShardedVecEnv`,
+    the same results bit for bit).
+    """
     if vector == "batched":
+        from aimem_marl.shards import RodBearingShardedVecEnv, available_cores, shard_ranges
+
+        wanted = available_cores() if workers is None else workers
+        per_space = kwargs.get("worlds_per_space", WORLDS_PER_SPACE)
+        if isinstance(wanted, int) and len(shard_ranges(num_envs, wanted, per_space)) > 1:
+            return RodBearingShardedVecEnv(num_envs, config=config, workers=wanted, **kwargs)
+        if not isinstance(wanted, int) or isinstance(wanted, bool) or wanted < 1:
+            raise ValueError(f"workers: expected an integer >= 1 or None, got {workers!r}")
         return RodBearingVecEnv(num_envs, config=config, **kwargs)
     if vector == "loop":
         return RodBearingLoopVecEnv(num_envs, config=config, **kwargs)

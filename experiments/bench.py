@@ -44,7 +44,8 @@ import numpy as np
 
 import aimem_marl
 from aimem_marl.behaviours import behaviour_wheel_speeds
-from aimem_marl.physics import RodBearingWorld
+from aimem_marl.physics import WORLDS_PER_SPACE, RodBearingWorld
+from aimem_marl.shards import available_cores, shard_ranges
 
 HELP = "Benchmark the env, the batched env, training, controllers and memory (ratios, one run)."
 
@@ -139,22 +140,27 @@ def raw_pymunk_rate(steps: int, seed: int, wrapper: bool = False) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def vector_env_rate(steps: int, seed: int, num_envs: int) -> float:
+def vector_env_rate(steps: int, seed: int, num_envs: int, workers: int = 1) -> float:
     """env-steps/s of the batched env (:mod:`aimem_marl.vector`), ``num_envs`` worlds, autoreset.
 
     Both robots of a world run the same random behaviour, as in :func:`env_rate`; every world
-    step counts (``steps`` in all, rounded to whole batches).
+    step counts (``steps`` in all, rounded to whole batches). ``workers`` processes step the
+    worlds (:mod:`aimem_marl.shards`; started before the clock starts).
     """
-    from aimem_marl.vector import RodBearingVecEnv
+    from aimem_marl.vector import vector_env
 
-    vec = RodBearingVecEnv(num_envs, start="random", max_cycles=10**9)
-    vec.reset(seed=seed)
-    batches = max(1, steps // num_envs)
-    actions = np.random.default_rng(seed).integers(0, 4, (batches, num_envs, 1)).repeat(2, axis=2)
-    start = time.perf_counter()
-    for batch in actions:
-        vec.step(batch)
-    return batches * num_envs / (time.perf_counter() - start)
+    vec = vector_env(num_envs, workers=workers, start="random", max_cycles=10**9)
+    try:
+        vec.reset(seed=seed)
+        batches = max(1, steps // num_envs)
+        shape = (batches, num_envs, 1)
+        actions = np.random.default_rng(seed).integers(0, 4, shape).repeat(2, axis=2)
+        start = time.perf_counter()
+        for batch in actions:
+            vec.step(batch)
+        return batches * num_envs / (time.perf_counter() - start)
+    finally:
+        vec.close()
 
 
 def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
@@ -227,8 +233,8 @@ def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
 
 
 # ------------------------------------------------------- training, controllers
-def training_rate(frames: int, num_envs: int, vector: str, seed: int) -> float:
-    """MAPPO frames/s of ``aimem train`` with ``--vector vector`` (rollout and update)."""
+def training_rate(frames: int, num_envs: int, vector: str, seed: int, workers: int = 0) -> float:
+    """MAPPO frames/s of ``aimem train`` with ``--vector vector --workers workers``."""
     from controllers.baselines.ppo import Args, train
 
     num_steps = 64
@@ -240,6 +246,7 @@ def training_rate(frames: int, num_envs: int, vector: str, seed: int) -> float:
         num_envs=num_envs,
         num_steps=num_steps,
         vector=vector,
+        workers=workers,
         curriculum_steps=0,
         checkpoint_every=0,
     )
@@ -289,7 +296,14 @@ def recall_rates(probes: int, seed: int) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------- main
-def plot_batched(path: Path, rates: dict[int, float], single: float, vmas: dict[int, float]):
+def plot_batched(
+    path: Path,
+    rates: dict[int, float],
+    sharded: dict[int, float],
+    cores: int,
+    single: float,
+    vmas: dict[int, float],
+):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -299,7 +313,11 @@ def plot_batched(path: Path, rates: dict[int, float], single: float, vmas: dict[
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ns = sorted(rates)
-    ax.plot(ns, [rates[n] for n in ns], "o-", label="RodBearingVecEnv (batched)")
+    ax.plot(ns, [rates[n] for n in ns], "o-", label="RodBearingVecEnv (batched, one process)")
+    if sharded:
+        ms = sorted(sharded)
+        label = f"batched, up to {cores} processes (shards)"
+        ax.plot(ms, [sharded[n] for n in ms], "^-", label=label)
     ax.axhline(single, color="grey", ls="--", label="single env")
     if vmas:
         ax.plot(sorted(vmas), [vmas[n] for n in sorted(vmas)], "s:", label="VMAS balance (CPU)")
@@ -338,22 +356,33 @@ def env_main(args: argparse.Namespace) -> int:
     print(f"env step time / Space.step floor: {wrapped / env:7.2f} x")
 
     # Each N against the single env measured in the same rounds (the load of a shared
-    # machine drifts over a run of minutes).
+    # machine drifts over a run of minutes); in one process, and where N fills more than one
+    # space, in one process per core (aimem_marl.shards: the same worlds, bit for bit).
+    cores = available_cores()
     batched: dict[int, float] = {}
+    sharded: dict[int, float] = {}
     single: dict[int, float] = {}
     for n in BATCH_SIZES:
-        single[n], batched[n] = _interleaved(
-            [
-                lambda: env_rate(max(1, steps // 2), seed),
-                lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n),
-            ],
-            repeats,
-        )
-        print(
+        fns = [
+            lambda: env_rate(max(1, steps // 2), seed),
+            lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n),
+        ]
+        shards = len(shard_ranges(n, cores, WORLDS_PER_SPACE))
+        if shards > 1:
+            fns.append(lambda n=n: vector_env_rate(max(steps, 20 * n), seed, n, workers=cores))
+        rates = _interleaved(fns, repeats)
+        single[n], batched[n] = rates[:2]
+        line = (
             f"batched env, N={n:<4d}          : {batched[n]:10.0f} env-steps/s "
             f"({batched[n] / single[n]:5.2f} x the single env at {single[n]:.0f})"
         )
+        if shards > 1:
+            sharded[n] = rates[2]
+            line += f"; {shards} processes {sharded[n]:8.0f} ({sharded[n] / single[n]:5.2f} x)"
+        print(line)
+    results["cores"] = cores
     results["batched"] = batched
+    results["batched_sharded"] = sharded
     results["batched_single"] = single
     single_ref, physics = _interleaved(
         [
@@ -365,26 +394,39 @@ def env_main(args: argparse.Namespace) -> int:
     results["batched_physics"] = {"envs": REFERENCE_N, "rate": physics, "single": single_ref}
     print(
         f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
-        f"({physics / single_ref:5.2f} x the single env: the batched env's ceiling)"
+        f"({physics / single_ref:5.2f} x the single env: one process's ceiling)"
     )
-    ref = batched[REFERENCE_N]
+    ref = sharded.get(REFERENCE_N, batched[REFERENCE_N])
     print(
         f"batched N={REFERENCE_N} / single env     : {ref / single[REFERENCE_N]:10.2f} x   "
         f"(target >= 4.5; {ref:.0f} env-steps/s, target >= 30k)"
     )
 
     frames = args.train_frames if args.train_frames is not None else 2 * steps
-    loop = training_rate(frames, args.train_envs, "loop", seed)
-    fast = training_rate(frames, args.train_envs, "batched", seed)
+    envs = args.train_envs
+    loop, one, fast = _interleaved(
+        [
+            lambda: training_rate(frames, envs, "loop", seed),
+            lambda: training_rate(frames, envs, "batched", seed, workers=1),
+            lambda: training_rate(frames, envs, "batched", seed),
+        ],
+        repeats,
+    )
     results["training"] = {
-        "envs": args.train_envs,
+        "envs": envs,
         "frames": frames,
         "loop": loop,
+        "batched_one_process": one,
         "batched": fast,
+        "workers": len(shard_ranges(envs, cores, WORLDS_PER_SPACE)),
     }
-    print(f"MAPPO training, --envs {args.train_envs} --vector loop    : {loop:8.0f} frames/s")
+    print(f"MAPPO training, --envs {envs} --vector loop    : {loop:8.0f} frames/s")
     print(
-        f"MAPPO training, --envs {args.train_envs} --vector batched : {fast:8.0f} frames/s "
+        f"MAPPO training, --envs {envs} --vector batched --workers 1 : {one:8.0f} frames/s "
+        f"({one / loop:4.2f} x)"
+    )
+    print(
+        f"MAPPO training, --envs {envs} --vector batched : {fast:8.0f} frames/s "
         f"({fast / loop:4.2f} x; target >= 3)"
     )
 
@@ -423,7 +465,7 @@ def env_main(args: argparse.Namespace) -> int:
     out: Path | None = args.out
     if out is not None:
         write_json(out / "bench.json", results)
-        plot_batched(out / "batched.png", batched, env, vmas)
+        plot_batched(out / "batched.png", batched, sharded, cores, env, vmas)
         atomic_write_text(out / "REPORT.md", report(results))
         print(f"wrote {out}/")
     return 0
@@ -458,6 +500,13 @@ def report(r: dict[str, Any]) -> str:
             f"| batched env, N = {n} | {rate:,.0f} env-steps/s | {rate / single:.2f}x the single "
             f"env's {single:,.0f} in the same rounds |"
         )
+        if n in r["batched_sharded"]:
+            rate = r["batched_sharded"][n]
+            shards = len(shard_ranges(n, r["cores"], WORLDS_PER_SPACE))
+            lines.append(
+                f"| batched env, N = {n}, {shards} processes | {rate:,.0f} env-steps/s | "
+                f"{rate / single:.2f}x |"
+            )
     p = r["batched_physics"]
     lines.append(
         f"| batched physics alone, N = {p['envs']} | {p['rate']:,.0f} env-steps/s | "
@@ -466,8 +515,11 @@ def report(r: dict[str, Any]) -> str:
     t = r["training"]
     lines += [
         f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | |",
-        f"| MAPPO training, --envs {t['envs']}, batched | {t['batched']:,.0f} frames/s | "
-        f"{t['batched'] / t['loop']:.2f}x loop (target >= 3) |",
+        f"| MAPPO training, --envs {t['envs']}, batched, one process | "
+        f"{t['batched_one_process']:,.0f} frames/s | {t['batched_one_process'] / t['loop']:.2f}x "
+        "loop |",
+        f"| MAPPO training, --envs {t['envs']}, batched, {t['workers']} processes (default) | "
+        f"{t['batched']:,.0f} frames/s | {t['batched'] / t['loop']:.2f}x loop (target >= 3) |",
         f"| joint-immune controller | {r['immune_decisions']:,.0f} team decisions/s | |",
         f"| memory recall_batch, 1e6 probes | {r['recall']['recall_batch']:,.0f} probes/s | "
         f"{r['recall']['bare_matmul'] / r['recall']['recall_batch']:.2f}x the bare matmul's "

@@ -1,6 +1,7 @@
 """``aimem bench env`` runs end to end and writes its figures (no timing is asserted)."""
 
 import json
+import re
 
 import pytest
 
@@ -17,6 +18,12 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
     results = json.loads((out / "bench.json").read_text())
     assert set(results["batched"]) == {str(n) for n in (1, 2, 4, 8, 16, 32, 64, 128, 256)}
     assert results["training"]["loop"] > 0 and results["training"]["batched"] > 0
+    assert results["training"]["batched_one_process"] > 0
+    if results["cores"] > 1:  # N = 32 and up fill more than one space: sharded too
+        assert set(results["batched_sharded"]) == {str(n) for n in (32, 64, 128, 256)}
+        assert re.search(
+            r"\| batched env, N = 64, \d+ processes \|", (out / "REPORT.md").read_text()
+        )
     assert results["recall"]["probes"] == 1_000_000
     assert (out / "batched.png").stat().st_size > 0
     assert "| batched env, N = 64 |" in (out / "REPORT.md").read_text()

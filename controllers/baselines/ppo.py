@@ -82,10 +82,12 @@ from aimem_marl import encoding
 from aimem_marl.behaviours import N_BEHAVIOURS
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
+from aimem_marl.shards import RodBearingShardedVecEnv
 from aimem_marl.vector import VECTORS, RodBearingLoopVecEnv, RodBearingVecEnv, vector_env
 from controllers.observation import robot_view
 from controllers.teams import default_bearing_weight, objective
 
+VecEnv = RodBearingVecEnv | RodBearingLoopVecEnv | RodBearingShardedVecEnv
 ALGOS: tuple[str, ...] = ("mappo", "ippo", "joint-ppo")
 REWARDS: tuple[str, ...] = ("env", "objective")
 JOINT_ACTIONS: tuple[str, ...] = ("shared", "product")
@@ -129,6 +131,9 @@ class Args:
     """How the worlds are stepped: ``batched`` (:class:`aimem_marl.vector.RodBearingVecEnv`,
     shared spaces, numpy) or ``loop`` (:class:`aimem_marl.vector.RodBearingLoopVecEnv`, one
     single env after another); the same worlds to a tolerance (aimem_marl.vector)."""
+    workers: int = 0
+    """Processes stepping the batched worlds (``--vector batched``), this one included; 0: one
+    per available core (:mod:`aimem_marl.shards`). The results do not depend on it."""
     num_steps: int = 128
     """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples."""
     env: dict[str, Any] = field(default_factory=dict)
@@ -198,6 +203,7 @@ class Args:
             integer(name, 1)
         integer("hidden", 1)
         integer("torch_threads", 1)
+        integer("workers", 0)
         integer("checkpoint_every", 0)
         integer("curriculum_steps", 0)
         for name in ("env", "curriculum_env"):
@@ -874,9 +880,10 @@ def train(
 
     def start_worlds(
         config: RodBearingConfig, phase: int
-    ) -> tuple[RodBearingVecEnv | RodBearingLoopVecEnv, np.ndarray, np.ndarray | None]:
+    ) -> tuple[VecEnv, np.ndarray, np.ndarray | None]:
         """Fresh worlds for a phase, seeded from the run's seed (phase 0: curriculum)."""
-        world = vector_env(n_envs, config=config, vector=args.vector)
+        workers = (args.workers or None) if args.vector == "batched" else 1
+        world = vector_env(n_envs, config=config, vector=args.vector, workers=workers)
         seeds = np.random.SeedSequence([args.seed, phase]).generate_state(n_envs).tolist()
         first, _ = world.reset(seed=seeds)
         return world, first, (world.state() if mappo else None)

@@ -1,0 +1,310 @@
+"""The batched env cut into shards, each stepped by its own process: every core steps worlds.
+
+:class:`RodBearingShardedVecEnv` has :class:`~aimem_marl.vector.RodBearingVecEnv`'s API and its
+results, bit for bit: its worlds are the batched env's, cut along the batched env's own
+spaces (``worlds_per_space`` worlds each), so every space holds the same worlds at the same
+places as in one process, and each world draws from its own random stream
+(tests/test_shards.py pins the equality). The first shard is stepped in the calling process
+while the others are stepped at the same time in worker processes; actions go out and
+results come back through pipes (pickled arrays, ~0.4 KB a world a step).
+
+A batched step of N = 64 worlds costs ~2.5 ms of one core, two thirds of it chipmunk's solver
+(``aimem bench env`` prints the split): what is left to gain in one process is small, while a
+second core halves it. Workers start with the env (the ``fork`` start method where the
+platform has it, else ``spawn``), live in their own process group (a Ctrl-C reaches only the
+calling process, which then closes them) and exit when the calling process goes.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import time
+import traceback
+import weakref
+from collections.abc import Sequence
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from aimem_marl.config import RodBearingConfig
+from aimem_marl.physics import WORLDS_PER_SPACE
+from aimem_marl.vector import RodBearingVecEnv, _VecEnvBase
+
+# How long a process polls for the next message before it blocks (see _wait).
+SPIN_S = 0.005
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def shard_ranges(num_envs: int, workers: int, worlds_per_space: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` of each shard's worlds: whole spaces, as even as they can be.
+
+    At most one shard per space (``ceil(num_envs / worlds_per_space)`` of them), so a space is
+    never cut and stays the one-process batched env's.
+    """
+    spaces = math.ceil(num_envs / worlds_per_space)
+    count = max(1, min(workers, spaces))
+    edges = [min(num_envs, (k * spaces // count) * worlds_per_space) for k in range(count + 1)]
+    edges[-1] = num_envs
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def default_workers(num_envs: int, worlds_per_space: int = WORLDS_PER_SPACE) -> int:
+    """Shards ``vector_env`` uses by default: one per core, at most one per space."""
+    return len(shard_ranges(num_envs, available_cores(), worlds_per_space))
+
+
+def _serve(
+    conn: Connection,
+    num_envs: int,
+    config: RodBearingConfig,
+    layout: str,
+    worlds_per_space: int,
+    spin_s: float,
+) -> None:
+    """A worker: one :class:`RodBearingVecEnv` shard, stepped on the calling process's word.
+
+    Every reply is ``("ok", value)`` or ``("error", exception)``; after a reset or a step the
+    value carries the shard's global state too (MAPPO reads it every step).
+    """
+    if hasattr(os, "setpgrp"):
+        os.setpgrp()
+    try:
+        env = RodBearingVecEnv(
+            num_envs, config=config, layout=layout, worlds_per_space=worlds_per_space
+        )
+    except Exception as exc:
+        _reply_error(conn, exc)
+        return
+    conn.send(("ok", None))
+    while True:
+        try:
+            command, payload = _wait(conn, spin_s)
+        except (EOFError, OSError):
+            return
+        try:
+            if command == "step":
+                result = env.step(payload)
+            elif command == "reset":
+                seeds, options = payload
+                result = env.reset(seed=seeds, options=options)
+            elif command == "close":
+                conn.send(("ok", None))
+                return
+            else:
+                raise ValueError(f"unknown command {command!r}")
+            conn.send(("ok", (result, env.state())))
+        except Exception as exc:
+            _reply_error(conn, exc)
+
+
+def _wait(conn: Connection, spin_s: float) -> Any:
+    """``conn.recv()``, polling for up to ``spin_s`` seconds before blocking.
+
+    A process that blocks between steps lets its core idle for a fraction of a millisecond;
+    on the virtual machines measured, it then runs the next step's physics ~20% slower, and
+    the wake-up itself costs ~0.1 ms. Polling through the short wait between two steps
+    avoids both; a longer wait (a trainer's update) blocks.
+    """
+    if spin_s > 0 and not conn.poll(0):
+        end = time.perf_counter() + spin_s
+        while not conn.poll(0):
+            if time.perf_counter() > end:
+                break
+    return conn.recv()
+
+
+def _reply_error(conn: Connection, exc: Exception) -> None:
+    """Send ``exc`` back (or, where it does not pickle, a RuntimeError with its traceback)."""
+    try:
+        conn.send(("error", exc))
+    except Exception:
+        text = "".join(traceback.format_exception(exc))
+        conn.send(("error", RuntimeError(text)))
+
+
+def _close_workers(conns: list[Connection], processes: list[Any]) -> None:
+    for conn in conns:
+        try:
+            conn.send(("close", None))
+        except (OSError, ValueError):
+            pass
+    for process in processes:
+        process.join(timeout=5)
+        if process.is_alive():
+            process.terminate()
+            process.join(timeout=5)
+    for conn in conns:
+        conn.close()
+
+
+class RodBearingShardedVecEnv(_VecEnvBase):
+    """``num_envs`` batched worlds in ``workers`` shards stepped at once, one per process.
+
+    ``RodBearingShardedVecEnv(num_envs, config=None, workers=None, layout="apart",
+    worlds_per_space=16, start_method=None, spin_s=0.005, **kwargs)``: as
+    :class:`~aimem_marl.vector.RodBearingVecEnv`, plus ``workers`` (shards, the calling
+    process's own included; ``None``: one per available core), capped at one per space
+    (:func:`shard_ranges`), and ``start_method`` (``multiprocessing``'s; ``None``: ``fork``
+    where available) and ``spin_s`` (how long a process polls for the next message before
+    it blocks: :func:`_wait`). Call :meth:`reset` first and :meth:`close` at the end (it is also
+    called when the env is garbage-collected).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: RodBearingConfig | None = None,
+        workers: int | None = None,
+        layout: str = "apart",
+        worlds_per_space: int = WORLDS_PER_SPACE,
+        start_method: str | None = None,
+        spin_s: float = SPIN_S,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(num_envs, config, kwargs)
+        self.spin_s = spin_s
+        if workers is None:
+            workers = available_cores()
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(
+                f"RodBearingShardedVecEnv.workers: expected an integer >= 1, got {workers!r}"
+            )
+        self.ranges = shard_ranges(num_envs, workers, worlds_per_space)
+        self.workers = len(self.ranges)
+        if start_method is None:
+            methods = multiprocessing.get_all_start_methods()
+            start_method = "fork" if "fork" in methods else "spawn"
+        context = multiprocessing.get_context(start_method)
+        self._conns: list[Connection] = []
+        self._processes: list[Any] = []
+        self._closer = weakref.finalize(self, _close_workers, self._conns, self._processes)
+        for start, stop in self.ranges[1:]:
+            parent, child = context.Pipe()
+            process = context.Process(
+                target=_serve,
+                args=(child, stop - start, self.config, layout, worlds_per_space, spin_s),
+                name=f"aimem-shard-{start}-{stop}",
+                daemon=True,
+            )
+            process.start()
+            child.close()
+            self._conns.append(parent)
+            self._processes.append(process)
+        start, stop = self.ranges[0]
+        self._local = RodBearingVecEnv(
+            stop - start, config=self.config, layout=layout, worlds_per_space=worlds_per_space
+        )
+        for k in range(1, self.workers):
+            self._receive(k)
+        self._remote_states: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ talking
+    def _ended(self, k: int) -> RuntimeError:
+        """The error for shard ``k``'s worker having gone."""
+        process = self._processes[k - 1]
+        process.join(timeout=1)
+        start, stop = self.ranges[k]
+        return RuntimeError(
+            f"RodBearingShardedVecEnv: the worker of worlds {start}..{stop - 1} ended "
+            f"(exit code {process.exitcode}); the env cannot go on"
+        )
+
+    def _receive(self, k: int) -> Any:
+        """Shard ``k``'s reply (``k >= 1``); its error is raised here."""
+        try:
+            status, value = _wait(self._conns[k - 1], self.spin_s)
+        except (EOFError, OSError):
+            raise self._ended(k) from None
+        if status == "error":
+            raise value
+        return value
+
+    def _all(self, command: str, payloads: list[Any], local: Any) -> list[Any]:
+        """Send ``command`` to every worker, run ``local()`` meanwhile, gather all replies.
+
+        Every reply is read, errors or not, so that none is left for the next command; the
+        first error (the calling process's shard first) is then raised.
+        """
+        for k, (conn, payload) in enumerate(zip(self._conns, payloads[1:], strict=True), 1):
+            try:
+                conn.send((command, payload))
+            except (OSError, ValueError):
+                raise self._ended(k) from None
+        errors: list[Exception] = []
+        try:
+            first = local()
+        except Exception as exc:
+            errors.append(exc)
+        replies = []
+        for k in range(1, self.workers):
+            try:
+                replies.append(self._receive(k))
+            except Exception as exc:
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+        self._remote_states = [state for _, state in replies]
+        return [first] + [result for result, _ in replies]
+
+    # -------------------------------------------------------------- the env API
+    def reset(
+        self,
+        seed: int | Sequence[int] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every world; as :meth:`RodBearingVecEnv.reset` (world ``i`` seeded ``s + i``)."""
+        seeds = self._seeds(seed)
+        payloads = [
+            (None if seed is None else seeds[start:stop], options) for start, stop in self.ranges
+        ]
+        results = self._all("reset", payloads, lambda: self._local.reset(*payloads[0]))
+        self._started = True
+        observations = np.concatenate([obs for obs, _ in results])
+        return observations, _merge_infos([infos for _, infos in results])
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every world once; as :meth:`RodBearingVecEnv.step` (no world steps on a bad
+        action: the whole batch is checked first)."""
+        actions = self._check_actions(actions)
+        payloads = [actions[start:stop] for start, stop in self.ranges]
+        results = self._all("step", payloads, lambda: self._local.step(payloads[0]))
+        observations, rewards, terminated, truncated, infos = zip(*results, strict=True)
+        return (
+            np.concatenate(observations),
+            np.concatenate(rewards),
+            np.concatenate(terminated),
+            np.concatenate(truncated),
+            _merge_infos(list(infos)),
+        )
+
+    def state(self) -> np.ndarray:
+        """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
+        if not self._started:
+            raise RuntimeError("RodBearingShardedVecEnv.state() called before reset()")
+        return np.concatenate([self._local.state(), *self._remote_states])
+
+    def close(self) -> None:
+        """Stop the workers (idempotent)."""
+        self._closer()
+
+
+def _merge_infos(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One infos dict of the whole batch from the shards' (arrays joined, lists chained)."""
+    merged: dict[str, Any] = {}
+    for key, value in parts[0].items():
+        if isinstance(value, list):
+            merged[key] = [item for part in parts for item in part[key]]
+        else:
+            merged[key] = np.concatenate([part[key] for part in parts])
+    return merged
