@@ -140,6 +140,11 @@ class AntigenCode:
         bipolar.setflags(write=False)
         object.__setattr__(self, "codewords", table)
         object.__setattr__(self, "_bipolar", bipolar)
+        pairs = tuple(
+            tuple((table[team, target], bipolar[team, target]) for target in range(N_STATUS))
+            for team in range(N_STATUS)
+        )
+        object.__setattr__(self, "_pairs", pairs)
 
     @property
     def n_bits(self) -> int:
@@ -157,6 +162,13 @@ class AntigenCode:
         raise ValueError(
             f"representation: expected one of {REPRESENTATIONS}, got {representation!r}"
         )
+
+    def antigens(self, team: int, target: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(binary, bipolar)``: the read-only antigens of (team status 0..3, target status 0..3).
+
+        The same two array objects at every call for the same pair.
+        """
+        return self._pairs[team][target]  # type: ignore[attr-defined]
 
     def all_antigens(self, representation: Representation = "bipolar") -> np.ndarray:
         """All 16 antigens, shape ``(16, n_bits)``, row ``4 * team + target``."""

@@ -29,7 +29,6 @@ and costs as much again as the physics of one world.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -110,6 +109,16 @@ class RodBearingWorld:
         self.wheel_speeds: list[tuple[float, float]] = [(0.0, 0.0), (0.0, 0.0)]
         self.tension = 0.0
         self.overload_time = 0.0
+        # Chipmunk's handles and the settings that :meth:`drive` reads at every control step,
+        # looked up once (the bodies and drive joints live as long as the world).
+        self._space_handle = space._space
+        self._robot_handles = [body._body for body in self.robots]
+        self._control_handles = [body._body for body in self.controls]
+        self._pivot_handles = [pivot._constraint for pivot in self.drive_pivots]
+        self._pose_handles = [body._body for body in (*self.robots, self.rod)]
+        self._substep_dt = config.substep_dt
+        # The rod joints' handles, for the rod_joints list they were read from.
+        self._rod_handles: tuple[list[pymunk.PivotJoint], tuple[Any, ...]] = ([], ())
 
     # ----------------------------------------------------------------- building
     def _build_walls(self) -> None:
@@ -247,11 +256,11 @@ class RodBearingWorld:
     def poses(self) -> list[tuple[float, float, float]]:
         """``(x, y, angle)`` of ``robot_0``, ``robot_1`` and the rod, in the world's own frame."""
         ox, oy = self.offset
+        get_position, get_angle = _lib.cpBodyGetPosition, _lib.cpBodyGetAngle
         poses = []
-        for body in (self.robots[0], self.robots[1], self.rod):
-            handle = body._body
-            p = _lib.cpBodyGetPosition(handle)
-            poses.append((p.x - ox, p.y - oy, _lib.cpBodyGetAngle(handle)))
+        for handle in self._pose_handles:
+            p = get_position(handle)
+            poses.append((p.x - ox, p.y - oy, get_angle(handle)))
         return poses
 
     def _command(self, index: int, v_left: float, v_right: float) -> None:
@@ -260,21 +269,21 @@ class RodBearingWorld:
         Through chipmunk's setters directly (what pymunk's properties call, without their
         Python-level checks): this runs for both robots at every control step.
         """
-        cfg = self.config
-        body = self.robots[index]._body
-        control = self.controls[index]._body
-        pivot = self.drive_pivots[index]._constraint
+        wheel_base = self.config.wheel_base
+        body = self._robot_handles[index]
+        control = self._control_handles[index]
+        pivot = self._pivot_handles[index]
         p = _lib.cpBodyGetPosition(body)
         x, y = p.x, p.y
         theta = _lib.cpBodyGetAngle(body)
-        omega = kinematics.angular_velocity(v_left, v_right, cfg.wheel_base)
+        omega = kinematics.angular_velocity(v_left, v_right, wheel_base)
         if abs(omega) < _STRAIGHT_OMEGA:
             speed = kinematics.linear_velocity(v_left, v_right)
             _lib.cpBodySetPosition(control, (x, y))
             _lib.cpBodySetVelocity(control, (speed * math.cos(theta), speed * math.sin(theta)))
             _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
         else:
-            radius = kinematics.icc_radius(v_left, v_right, cfg.wheel_base)
+            radius = kinematics.icc_radius(v_left, v_right, wheel_base)
             icc_x, icc_y = kinematics.icc(x, y, theta, radius)
             _lib.cpBodySetPosition(control, (icc_x, icc_y))
             _lib.cpBodySetVelocity(control, (0.0, 0.0))
@@ -296,31 +305,39 @@ class RodBearingWorld:
         for index, (v_left, v_right) in enumerate(wheel_speeds):
             self._command(index, v_left, v_right)
         cfg = self.config
-        dt = cfg.substep_dt
-        step = functools.partial(_lib.cpSpaceStep, self.space._space)
+        dt = self._substep_dt
+        substeps = cfg.substeps
+        step, handle = _lib.cpSpaceStep, self._space_handle
         if not self.rod_attached:
-            for _ in range(cfg.substeps):
-                step(dt)
+            for _ in range(substeps):
+                step(handle, dt)
             self.tension = 0.0
             return False
         # The joints' impulses read straight from chipmunk: the property costs 3x as much.
         impulse = _lib.cpConstraintGetImpulse
-        joint_a, joint_b = (joint._constraint for joint in self.rod_joints)
+        joints, handles = self._rod_handles
+        if joints is not self.rod_joints:
+            handles = tuple(joint._constraint for joint in self.rod_joints)
+            self._rod_handles = (self.rod_joints, handles)
+        joint_a, joint_b = handles
         limit, grip_time = cfg.tension_limit, cfg.grip_time
         peak = 0.0
         overload = self.overload_time
         dropped = False
-        done = 0
-        while done < cfg.substeps:
-            step(dt)
-            done += 1
-            force = max(impulse(joint_a), impulse(joint_b)) / dt
+        done = substeps
+        for substep in range(1, substeps + 1):
+            step(handle, dt)
+            a = impulse(joint_a)
+            b = impulse(joint_b)
+            # max(a, b), without the call.
+            force = (b if b > a else a) / dt
             if force > peak:
                 peak = force
             if force > limit:
                 overload += dt
                 if overload > grip_time:
                     dropped = True
+                    done = substep
                     break
             else:
                 overload = 0.0
@@ -329,8 +346,8 @@ class RodBearingWorld:
         if dropped:
             # The rest of the control step runs with the rod free.
             self.drop_rod()
-            for _ in range(cfg.substeps - done):
-                step(dt)
+            for _ in range(substeps - done):
+                step(handle, dt)
         return dropped
 
 

@@ -242,6 +242,8 @@ class RodBearingEnv(ParallelEnv):
         self.config = config
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)
+        self._agent_set = frozenset(AGENTS)
+        self._discrete = config.action_type == "discrete"
         self.agents: list[str] = []
         self.max_cycles = config.max_cycles
 
@@ -305,6 +307,7 @@ class RodBearingEnv(ParallelEnv):
         self._distance = 0.0
         self._path_length = 0.0
         self._start_name = ""
+        self._start_index = 0
         self._trail: list[tuple[float, float]] = []
         # (x, y, angle) of robot_0, robot_1 and the rod, read once each time the world moves.
         self._poses_now: list[tuple[float, float, float]] = []
@@ -341,6 +344,7 @@ class RodBearingEnv(ParallelEnv):
         self._distance = self._team_distance()
         self._path_length = 0.0
         self._start_name = name
+        self._start_index = START_NAMES.index(name)
         self._trail = [self._rod_centre()]
         self._last_outcome = {"success": False, "rod_dropped": False, "hazard": False}
         observations = self._observations()
@@ -507,9 +511,9 @@ class RodBearingEnv(ParallelEnv):
 
         observations = self._observations()
         infos = self._infos()
-        rewards = {a: float(reward) for a in self.agents}
-        terminations = {a: terminated for a in self.agents}
-        truncations = {a: truncated for a in self.agents}
+        rewards = dict.fromkeys(self.agents, float(reward))
+        terminations = dict.fromkeys(self.agents, terminated)
+        truncations = dict.fromkeys(self.agents, truncated)
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":
@@ -537,21 +541,27 @@ class RodBearingEnv(ParallelEnv):
             raise ValueError(
                 f"actions: expected a dict keyed by agent, got {type(actions).__name__}"
             )
-        unknown = [a for a in actions if a not in self.agents]
-        if unknown:
-            raise ValueError(
-                f"actions: unknown or finished agent(s) {unknown}; live agents {self.agents}"
-            )
+        # Both robots live or neither (the episode ends for the team): a step's actions are
+        # right when their keys are exactly the two agents, checked in one comparison.
+        if actions.keys() != self._agent_set:
+            unknown = [a for a in actions if a not in self.agents]
+            if unknown:
+                raise ValueError(
+                    f"actions: unknown or finished agent(s) {unknown}; live agents {self.agents}"
+                )
+            missing = [a for a in self.agents if a not in actions]
+            raise ValueError(f"actions: missing an action for agent {missing[0]!r}")
         speeds = []
-        discrete = self.config.action_type == "discrete"
+        discrete = self._discrete
         v_max = self.config.max_wheel_speed
         for agent in self.possible_agents:
-            if agent not in actions:
-                raise ValueError(f"actions: missing an action for agent {agent!r}")
             action = actions[agent]
             if discrete:
-                index = _as_discrete(agent, action)
-                speeds.append(self._behaviour_speeds[index])
+                # A plain int in range needs none of _as_discrete's checks.
+                if type(action) is int and 0 <= action < N_BEHAVIOURS:
+                    speeds.append(self._behaviour_speeds[action])
+                else:
+                    speeds.append(self._behaviour_speeds[_as_discrete(agent, action)])
             else:
                 try:
                     value = np.asarray(action, dtype=np.float64)
@@ -606,16 +616,17 @@ class RodBearingEnv(ParallelEnv):
         rod_angle = poses[2][2]
         tension = min(world.tension / cfg.tension_limit, TENSION_OBS_CAP)
         time_fraction = min(self._steps / cfg.max_cycles, 1.0)
+        distance = self._distance
+        cos, sin = math.cos, math.sin
         values: list[float] = []
-        for i in range(len(self.agents)):
+        for i, (v_left, v_right) in enumerate(world.wheel_speeds[: len(self.agents)]):
             x, y, theta = poses[i]
             ox, oy, _ = poses[1 - i]
-            c, s = math.cos(theta), math.sin(theta)
+            c, s = cos(theta), sin(theta)
             pdx, pdy = ox - x, oy - y
             gdx, gdy = tx - x, ty - y
-            v_left, v_right = world.wheel_speeds[i]
             relative_rod = rod_angle - theta
-            values += [
+            values.extend((
                 x,
                 y,
                 c,
@@ -624,14 +635,14 @@ class RodBearingEnv(ParallelEnv):
                 v_right,
                 c * pdx + s * pdy,
                 -s * pdx + c * pdy,
-                math.cos(relative_rod),
-                math.sin(relative_rod),
+                cos(relative_rod),
+                sin(relative_rod),
                 tension,
                 c * gdx + s * gdy,
                 -s * gdx + c * gdy,
-                self._distance,
+                distance,
                 time_fraction,
-            ]
+            ))
         # One array for both robots; each gets its row.
         obs = np.array(values, dtype=np.float32).reshape(-1, OBS_DIM)
         if cfg.obs_noise > 0:
@@ -675,18 +686,20 @@ class RodBearingEnv(ParallelEnv):
         return np.clip(state, self.state_space.low, self.state_space.high)
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        assert self.world is not None
+        world = self.world
+        assert world is not None
+        poses = self._poses_now
         return team_infos(
             self.config,
             self._code,
-            self._rod_centre(),
-            self._poses(),
+            poses[2][:2],
+            poses,
             self._distance,
             self._last_outcome,
-            self.world.tension,
+            world.tension,
             self._path_length,
             self._steps,
-            START_NAMES.index(self._start_name),
+            self._start_index,
             self.agents,
         )
 
@@ -730,44 +743,46 @@ def team_infos(
     step's ``success``/``rod_dropped``/``hazard``.
     """
     cfg = config
-    a, b = poses[0][2], poses[1][2]
+    (x0, y0, a), (x1, y1, b) = poses[0], poses[1]
     heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
     bearing = encoding.target_bearing(heading, centre, cfg.target)
     team = encoding.team_status(heading)
     target = encoding.target_status(bearing)
-    common = {
-        "distance": distance,
-        **outcome,
-        "rod_tension": tension,
-        "path_length": path_length,
-        "step": steps,
-        "start": start,
-        "heading": heading,
-        "bearing": bearing,
-        "team_status": team,
-        "target_status": target,
-        "antigen_binary": code.encode(team, target, "binary"),
-        "antigen_bipolar": code.encode(team, target, "bipolar"),
-    }
-    infos = {}
+    binary, bipolar = code.antigens(team, target)
+    success, dropped, hazard = outcome["success"], outcome["rod_dropped"], outcome["hazard"]
     # Each robot's own situation, from the true poses (a diagnostic: decentralised
     # controllers compute theirs from their own observation, see controllers.observation):
     # its own heading, and the target seen from the midpoint of the two robots, so that two
     # robots facing the same way share an antigen.
-    midpoint = ((poses[0][0] + poses[1][0]) / 2.0, (poses[0][1] + poses[1][1]) / 2.0)
-    for i, agent in enumerate(agents):
-        theta = poses[i][2]
+    midpoint = ((x0 + x1) / 2.0, (y0 + y1) / 2.0)
+    infos = {}
+    # One dict literal per agent, in INFO_FIELDS order: this runs at every step.
+    for agent, theta in zip(agents, (a, b), strict=False):
         robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
         r_team = encoding.team_status(theta)
         r_target = encoding.target_status(robot_bearing)
+        r_binary, r_bipolar = code.antigens(r_team, r_target)
         infos[agent] = {
-            **common,
+            "distance": distance,
+            "success": success,
+            "rod_dropped": dropped,
+            "hazard": hazard,
+            "rod_tension": tension,
+            "path_length": path_length,
+            "step": steps,
+            "start": start,
+            "heading": heading,
+            "bearing": bearing,
+            "team_status": team,
+            "target_status": target,
+            "antigen_binary": binary,
+            "antigen_bipolar": bipolar,
             "robot_heading": encoding.wrap_angle(theta),
             "robot_bearing": robot_bearing,
             "robot_team_status": r_team,
             "robot_target_status": r_target,
-            "robot_antigen_binary": code.encode(r_team, r_target, "binary"),
-            "robot_antigen_bipolar": code.encode(r_team, r_target, "bipolar"),
+            "robot_antigen_binary": r_binary,
+            "robot_antigen_bipolar": r_bipolar,
         }
     return infos
 
