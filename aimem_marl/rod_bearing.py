@@ -495,12 +495,13 @@ class RodBearingEnv(ParallelEnv):
             self._check_invariants()
 
         cfg = self.config
-        cx, cy = self._rod_centre()
+        cx, cy, _ = self._poses_now[2]
         self._path_length += math.hypot(cx - px, cy - py)
         self._trail.append((cx, cy))
-        self._distance = distance = math.hypot(cx - cfg.target[0], cy - cfg.target[1])
+        tx, ty = cfg.target
+        self._distance = distance = math.hypot(cx - tx, cy - ty)
         success = distance <= cfg.target_radius
-        hazard = self._in_hazard()
+        hazard = self._in_hazard() if cfg.hazards else False
         self._last_outcome = {"success": success, "rod_dropped": dropped, "hazard": hazard}
 
         reward = cfg.progress_reward * (previous - distance) - cfg.step_penalty
@@ -626,23 +627,25 @@ class RodBearingEnv(ParallelEnv):
             pdx, pdy = ox - x, oy - y
             gdx, gdy = tx - x, ty - y
             relative_rod = rod_angle - theta
-            values.extend((
-                x,
-                y,
-                c,
-                s,
-                v_left,
-                v_right,
-                c * pdx + s * pdy,
-                -s * pdx + c * pdy,
-                cos(relative_rod),
-                sin(relative_rod),
-                tension,
-                c * gdx + s * gdy,
-                -s * gdx + c * gdy,
-                distance,
-                time_fraction,
-            ))
+            values.extend(
+                (
+                    x,
+                    y,
+                    c,
+                    s,
+                    v_left,
+                    v_right,
+                    c * pdx + s * pdy,
+                    -s * pdx + c * pdy,
+                    cos(relative_rod),
+                    sin(relative_rod),
+                    tension,
+                    c * gdx + s * gdy,
+                    -s * gdx + c * gdy,
+                    distance,
+                    time_fraction,
+                )
+            )
         # One array for both robots; each gets its row.
         obs = np.array(values, dtype=np.float32).reshape(-1, OBS_DIM)
         if cfg.obs_noise > 0:
