@@ -33,6 +33,7 @@ What the paper leaves open, and the choices offered by :class:`MemoryConfig`
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import zipfile
 from collections.abc import Iterable, Sequence
@@ -200,6 +201,19 @@ def _above(y_net: np.ndarray, theta: float, tie_policy: TiePolicy) -> np.ndarray
     raise ValueError(f"tie_policy: expected one of {TIE_POLICIES}, got {tie_policy!r}")
 
 
+# recall_batch reads a row's on units as the bits of one code up to this many behaviours.
+_PACKED_MAX = 16
+
+
+@functools.cache
+def _decode_table(k: int) -> np.ndarray:
+    """Behaviour index of each of the ``2**k`` on-unit codes: ``b`` for ``1 << b``, else -1."""
+    table = np.full(1 << k, -1, dtype=np.int64)
+    table[1 << np.arange(k)] = np.arange(k)
+    table.setflags(write=False)
+    return table
+
+
 # --- The memory --------------------------------------------------------------------------
 
 
@@ -325,9 +339,21 @@ class HeteroAssociativeMemory:
         """Thresholded (or winner-take-all) outputs of net inputs, shape ``(..., n_behaviours)``."""
         if self.config.readout == "threshold":
             return self._threshold(y_net)
+        return np.where(self._winners(y_net), 1, self.config.low_value).astype(np.int8)
+
+    @staticmethod
+    def _winners(y_net: np.ndarray) -> np.ndarray:
+        """The argmax read-out's on units: the unique maximum of ``y_net``, none where tied."""
         is_max = y_net == y_net.max(axis=-1, keepdims=True)
         unique = is_max.sum(axis=-1, keepdims=True) == 1
-        return np.where(is_max & unique, 1, self.config.low_value).astype(np.int8)
+        return is_max & unique
+
+    def _active(self, y_net: np.ndarray) -> np.ndarray:
+        """Where :meth:`_output` is +1, as booleans (eq. 13 or 14's on-set for the threshold)."""
+        c = self.config
+        if c.readout == "threshold":
+            return _above(y_net, c.theta, c.tie_policy)
+        return self._winners(y_net)
 
     def recall_output(self, x: np.ndarray) -> np.ndarray:
         """The output vector ``y_out`` of one antigen (int8).
@@ -353,9 +379,15 @@ class HeteroAssociativeMemory:
         Returns an int64 array of behaviour indices, -1 where there is no suitable response.
         """
         X = self._check_antigens(X, "X", batch=True)  # noqa: N806
-        active = self._output(net_input(X, self._W)) == 1
-        decoded = active.sum(axis=1) == 1
-        return np.where(decoded, active.argmax(axis=1), -1).astype(np.int64)
+        active = self._active(net_input(X, self._W))
+        k = self.config.n_behaviours
+        if k > _PACKED_MAX:
+            decoded = active.sum(axis=1) == 1
+            return np.where(decoded, active.argmax(axis=1), -1).astype(np.int64)
+        # Each row's on units as the bits of one integer: a row decodes where exactly one bit
+        # is set, to that bit's index (a table of the 2**k codes).
+        codes = active.view(np.uint8) @ (1 << np.arange(k, dtype=np.uint16))
+        return _decode_table(k)[codes]
 
     # --- persistence -------------------------------------------------------------------------
 
