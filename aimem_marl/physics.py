@@ -457,6 +457,8 @@ class WorldBatch:
         # they (and the drive joints) go in and out of the space through chipmunk itself.
         self._drive_handles: list[list[Any]] = []
         self._rod_handles: list[list[Any]] = []
+        # Per space, its worlds in the order their joints lie in chipmunk's array (_relink).
+        self._order: list[list[int]] = [list(range(a, b)) for a, b in self._groups]
         for world in self.worlds:
             world.rod_joints = world._new_rod_joints()
             world.space.add(*world.rod_joints)
@@ -534,25 +536,41 @@ class WorldBatch:
     def _relink(self, fresh: set[int], dropped: set[int]) -> None:
         """Give worlds ``fresh`` new joints and take the rods of ``dropped`` off their robots.
 
-        Chipmunk removes a joint by moving the space's last one into its slot; removing every
-        joint from the first changed world on, last first, and adding them back in order keeps
-        each world's joints in the order a fresh world has them.
+        Chipmunk's solver takes a space's joints in the order of its array, and removes a
+        joint by moving the array's last one into its slot. Only the order within a world
+        matters (worlds share no bodies), so each world's joints are kept together, in the
+        order a fresh world adds them; :attr:`_order` lists the worlds as the array holds them.
+        A world's joints are taken out last first where the array ends with another world's
+        as many joints: those then fill its slots, in their order. Where it ends otherwise,
+        the last worlds are taken out (from the end, nothing moves) and added back after.
         """
         changed = fresh | dropped
         attached = self.attached
         remove, add = _lib.cpSpaceRemoveConstraint, _lib.cpSpaceAddConstraint
-        for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
-            touched = [i for i in changed if start <= i < stop]
+        for s, space in enumerate(self.spaces):
+            start, stop = self._groups[s]
+            touched = sorted(i for i in changed if start <= i < stop)
             if not touched:
                 continue
             handle = space._space
-            tail = range(min(touched), stop)
-            for i in reversed(tail):
-                if attached[i]:
-                    for joint in reversed(self._rod_handles[i]):
+            order = self._order[s]
+            out: list[int] = []
+            for i in touched:
+                if i in out:
+                    continue
+                count = len(self._joints_in_space(i))
+                while order[-1] != i and len(self._joints_in_space(order[-1])) != count:
+                    last = order.pop()
+                    for joint in reversed(self._joints_in_space(last)):
                         remove(handle, joint)
-                for joint in reversed(self._drive_handles[i]):
+                    out.append(last)
+                for joint in reversed(self._joints_in_space(i)):
                     remove(handle, joint)
+                last = order.pop()
+                if last != i:
+                    # The last world's joints now sit in i's slots.
+                    order[order.index(i)] = last
+                out.append(i)
             for i in touched:
                 if i in fresh:
                     self._renew_joints(i)
@@ -561,12 +579,16 @@ class WorldBatch:
                 else:
                     attached[i] = False
                 self.worlds[i].rod_attached = bool(attached[i])
-            for i in tail:
-                for joint in self._drive_handles[i]:
+            for i in out:
+                for joint in self._joints_in_space(i):
                     add(handle, joint)
-                if attached[i]:
-                    for joint in self._rod_handles[i]:
-                        add(handle, joint)
+            order.extend(out)
+
+    def _joints_in_space(self, i: int) -> list[Any]:
+        """World ``i``'s joint handles in its space, in a fresh world's order."""
+        if self.attached[i]:
+            return self._drive_handles[i] + self._rod_handles[i]
+        return self._drive_handles[i]
 
     def _renew_joints(self, i: int) -> None:
         """Re-initialise world ``i``'s joints (out of the space) as a rebuilt world has them.
