@@ -274,3 +274,30 @@ def test_bad_behaviours_and_wheel_speeds_name_the_world_and_the_robot():
     speeds[0, 1, 0] = np.nan
     with pytest.raises(ValueError, match=r"actions\[0, 1\] \(robot_1 of world 0\)"):
         cont.step(speeds)
+
+
+def test_ten_worlds_in_one_space_stay_exact_through_many_drops_and_resets():
+    # Drops and resets in random worlds move joints around chipmunk's array
+    # (WorldBatch._relink); each world must still be the single env, bit for bit.
+    seeds = list(range(30, 40))
+    vec = RodBearingVecEnv(len(seeds), layout="overlap", max_cycles=15)
+    singles = [aimem_marl.parallel_env(max_cycles=15) for _ in seeds]
+    obs, _ = vec.reset(seed=seeds)
+    for env, seed in zip(singles, seeds, strict=True):
+        env.reset(seed=seed)
+    rng = np.random.default_rng(5)
+    drops = resets = 0
+    for _ in range(120):
+        actions = rng.integers(0, 4, (len(seeds), 2))
+        obs, _, terminated, truncated, infos = vec.step(actions)
+        drops += int(
+            infos["rod_dropped"].sum()
+            + sum(bool(f is not None and f["rod_dropped"]) for f in infos["final_info"])
+        )
+        for i, env in enumerate(singles):
+            s_obs, *_ = single_step(env, actions[i], True)
+            if terminated[i] or truncated[i]:
+                resets += 1
+                s_obs, _ = env.reset()
+            assert np.array_equal(obs[i], np.stack([s_obs[a] for a in AGENTS])), i
+    assert drops >= 20 and resets >= 40, (drops, resets)
