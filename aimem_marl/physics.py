@@ -257,11 +257,13 @@ class RodBearingWorld:
         """``(x, y, angle)`` of ``robot_0``, ``robot_1`` and the rod, in the world's own frame."""
         ox, oy = self.offset
         get_position, get_angle = _lib.cpBodyGetPosition, _lib.cpBodyGetAngle
-        poses = []
-        for handle in self._pose_handles:
-            p = get_position(handle)
-            poses.append((p.x - ox, p.y - oy, get_angle(handle)))
-        return poses
+        first, second, rod = self._pose_handles
+        a, b, c = get_position(first), get_position(second), get_position(rod)
+        return [
+            (a.x - ox, a.y - oy, get_angle(first)),
+            (b.x - ox, b.y - oy, get_angle(second)),
+            (c.x - ox, c.y - oy, get_angle(rod)),
+        ]
 
     def _command(self, index: int, v_left: float, v_right: float) -> None:
         """Set robot ``index``'s control body to realise wheel speeds over the next control step.

@@ -651,9 +651,8 @@ class RodBearingEnv(ParallelEnv):
         if cfg.obs_noise > 0:
             for row in obs:
                 row[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
-        # np.clip(obs, low, high), without its Python-level dispatch.
-        np.maximum(obs, self._obs_low, out=obs)
-        np.minimum(obs, self._obs_high, out=obs)
+        # In place: the method costs half of np.clip's dispatch.
+        obs.clip(self._obs_low, self._obs_high, out=obs)
         return {agent: obs[i] for i, agent in enumerate(self.agents)}
 
     def team_heading(self) -> float:
@@ -686,7 +685,7 @@ class RodBearingEnv(ParallelEnv):
             min(self._steps / cfg.max_cycles, 1.0),
         ]
         state = np.array(values, dtype=np.float32)
-        return np.clip(state, self.state_space.low, self.state_space.high)
+        return state.clip(self.state_space.low, self.state_space.high, out=state)
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         world = self.world
