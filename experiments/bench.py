@@ -18,7 +18,9 @@ What each figure is:
   for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
   ceiling, the physics of its spaces alone at N = 64.
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
-  same arguments, ``--vector loop`` and ``--vector batched``.
+  same arguments, ``--vector loop``, ``--vector batched --workers 1`` and ``--vector batched``
+  (one process per core), each with the share of its time spent stepping the worlds, and the
+  ratio to the loop that the batched run would reach with an env that cost nothing.
 * **immune controller**: team decisions/s of ``joint-immune`` (both robots' behaviours per call),
   timed around the controller's calls only, in episodes of the default scenario.
 * **memory recall**: probes/s of ``HeteroAssociativeMemory.recall_batch`` on 1e6 random probes
@@ -235,6 +237,14 @@ def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
 # ------------------------------------------------------- training, controllers
 def training_rate(frames: int, num_envs: int, vector: str, seed: int, workers: int = 0) -> float:
     """MAPPO frames/s of ``aimem train`` with ``--vector vector --workers workers``."""
+    return training_run(frames, num_envs, vector, seed, workers)[0]
+
+
+def training_run(
+    frames: int, num_envs: int, vector: str, seed: int, workers: int = 0
+) -> tuple[float, float]:
+    """``(frames/s, env share)`` of a short MAPPO run: the share of its wall time that went
+    to stepping the worlds (the rest is the policy, the update and the bookkeeping)."""
     from controllers.baselines.ppo import Args, train
 
     num_steps = 64
@@ -250,7 +260,8 @@ def training_rate(frames: int, num_envs: int, vector: str, seed: int, workers: i
         curriculum_steps=0,
         checkpoint_every=0,
     )
-    return train(args, out_dir=None, progress=False).frames_per_s
+    result = train(args, out_dir=None, progress=False)
+    return result.frames_per_s, result.env_time_s / result.wall_time_s
 
 
 def immune_decision_rate(steps: int, seed: int) -> float:
@@ -325,7 +336,7 @@ def plot_batched(
     ax.set_yscale("log")
     ax.set_xlabel("worlds N")
     ax.set_ylabel("env-steps/s")
-    ax.set_title("Env-steps/s against N (one process, this machine)")
+    ax.set_title(f"Env-steps/s against N ({cores} cores, this machine)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return save_figure(fig, path)
@@ -404,14 +415,20 @@ def env_main(args: argparse.Namespace) -> int:
 
     frames = args.train_frames if args.train_frames is not None else 2 * steps
     envs = args.train_envs
-    loop, one, fast = _interleaved(
+    # Each path's fastest round, with the env's share of that round's wall time.
+    rounds = [
         [
-            lambda: training_rate(frames, envs, "loop", seed),
-            lambda: training_rate(frames, envs, "batched", seed, workers=1),
-            lambda: training_rate(frames, envs, "batched", seed),
-        ],
-        repeats,
+            training_run(frames, envs, "loop", seed),
+            training_run(frames, envs, "batched", seed, workers=1),
+            training_run(frames, envs, "batched", seed),
+        ]
+        for _ in range(repeats)
+    ]
+    (loop, loop_env), (one, one_env), (fast, fast_env) = (
+        max(column) for column in zip(*rounds, strict=True)
     )
+    # With an env that cost nothing, the batched run would take its non-env time.
+    bound = (1.0 / loop) / ((1.0 - fast_env) / fast)
     results["training"] = {
         "envs": envs,
         "frames": frames,
@@ -419,16 +436,22 @@ def env_main(args: argparse.Namespace) -> int:
         "batched_one_process": one,
         "batched": fast,
         "workers": len(shard_ranges(envs, cores, WORLDS_PER_SPACE)),
+        "env_share": {"loop": loop_env, "batched_one_process": one_env, "batched": fast_env},
+        "ratio_bound": bound,
     }
-    print(f"MAPPO training, --envs {envs} --vector loop    : {loop:8.0f} frames/s")
+    print(
+        f"MAPPO training, --envs {envs} --vector loop    : {loop:8.0f} frames/s "
+        f"(env {loop_env:.0%} of the time)"
+    )
     print(
         f"MAPPO training, --envs {envs} --vector batched --workers 1 : {one:8.0f} frames/s "
-        f"({one / loop:4.2f} x)"
+        f"({one / loop:4.2f} x; env {one_env:.0%})"
     )
     print(
         f"MAPPO training, --envs {envs} --vector batched : {fast:8.0f} frames/s "
-        f"({fast / loop:4.2f} x; target >= 3)"
+        f"({fast / loop:4.2f} x; env {fast_env:.0%}; target >= 3)"
     )
+    print(f"  the same with an env that cost nothing: at most {bound:4.2f} x the loop")
 
     decisions = immune_decision_rate(min(steps, 5000), seed)
     results["immune_decisions"] = decisions
@@ -514,12 +537,14 @@ def report(r: dict[str, Any]) -> str:
     )
     t = r["training"]
     lines += [
-        f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | |",
+        f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | "
+        f"env {t['env_share']['loop']:.0%} of the time |",
         f"| MAPPO training, --envs {t['envs']}, batched, one process | "
         f"{t['batched_one_process']:,.0f} frames/s | {t['batched_one_process'] / t['loop']:.2f}x "
-        "loop |",
+        f"loop; env {t['env_share']['batched_one_process']:.0%} |",
         f"| MAPPO training, --envs {t['envs']}, batched, {t['workers']} processes (default) | "
-        f"{t['batched']:,.0f} frames/s | {t['batched'] / t['loop']:.2f}x loop (target >= 3) |",
+        f"{t['batched']:,.0f} frames/s | {t['batched'] / t['loop']:.2f}x loop (target >= 3); "
+        f"env {t['env_share']['batched']:.0%}; at most {t['ratio_bound']:.2f}x with a free env |",
         f"| joint-immune controller | {r['immune_decisions']:,.0f} team decisions/s | |",
         f"| memory recall_batch, 1e6 probes | {r['recall']['recall_batch']:,.0f} probes/s | "
         f"{r['recall']['bare_matmul'] / r['recall']['recall_batch']:.2f}x the bare matmul's "

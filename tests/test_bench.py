@@ -19,6 +19,10 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
     assert set(results["batched"]) == {str(n) for n in (1, 2, 4, 8, 16, 32, 64, 128, 256)}
     assert results["training"]["loop"] > 0 and results["training"]["batched"] > 0
     assert results["training"]["batched_one_process"] > 0
+    shares = results["training"]["env_share"]
+    assert set(shares) == {"loop", "batched_one_process", "batched"}
+    assert all(0.0 < share < 1.0 for share in shares.values()), shares
+    assert results["training"]["ratio_bound"] > 0
     if results["cores"] > 1:  # N = 32 and up fill more than one space: sharded too
         assert set(results["batched_sharded"]) == {str(n) for n in (32, 64, 128, 256)}
         assert re.search(

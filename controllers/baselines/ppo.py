@@ -737,6 +737,9 @@ class TrainResult:
     interrupted: bool = False
     """True when ``stop()`` ended the run early (its state is in ``state_path``)."""
     state_path: Path | None = None
+    env_time_s: float = 0.0
+    """Seconds of ``wall_time_s`` spent stepping the worlds and reading their state (this
+    process's view: the rest went to the policy, the update and the bookkeeping)."""
 
 
 # ============================================================ RESUMING A RUN
@@ -930,6 +933,7 @@ def train(
         torch.set_rng_state(resume.torch_rng)
 
     start = time.perf_counter() - elapsed
+    env_time = 0.0
     last_save = time.perf_counter()
     checkpoint: Path | None = None
     state_path = out / TRAIN_STATE_FILE if out is not None else None
@@ -997,14 +1001,16 @@ def train(
                 args, env_actions(action.numpy(), discrete, cfg.max_wheel_speed)
             )
             sent.append(batch_actions)
+            stepped = time.perf_counter()
             observations, rewards, terminated, truncated, infos = vec.step(batch_actions)
+            states = vec.state() if mappo else None
+            env_time += time.perf_counter() - stepped
             if args.reward == "objective":
                 after = bearings_after(observations, infos)
                 rewards = rewards + objective_shaping(args, bearings, after)[:, None]
                 bearings = team_situation(observations)[0]
             rewards = rewards[:, :n_agents]
             env_steps += n_envs
-            states = vec.state() if mappo else None
             policy_in = policy_inputs(args, observations)
             actor_in = torch.from_numpy(with_agent_id(policy_in))
             critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
@@ -1151,4 +1157,6 @@ def train(
         checkpoint = final if final.is_file() else None
     wall = time.perf_counter() - start
     rate = env_steps / wall if wall > 0 else 0.0
-    return TrainResult(curve, env_steps, wall, rate, checkpoint, interrupted, state_path)
+    return TrainResult(
+        curve, env_steps, wall, rate, checkpoint, interrupted, state_path, env_time_s=env_time
+    )
