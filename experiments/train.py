@@ -432,6 +432,7 @@ def main(ns: argparse.Namespace) -> int:
         "frames_per_s": result.frames_per_s,
         "agent_steps_per_s": result.frames_per_s * 2,
         "torch_threads": args.torch_threads,
+        "env_time_s": result.env_time_s,
         "final_training": final,
         "greedy_evaluation": greedy,
         "checkpoint": str(result.checkpoint) if result.checkpoint else None,
@@ -441,7 +442,8 @@ def main(ns: argparse.Namespace) -> int:
     print(
         f"throughput: {result.frames_per_s:.0f} env frames/s ({2 * result.frames_per_s:.0f} agent "
         f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
-        f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores"
+        f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores; stepping the worlds "
+        f"took {result.env_time_s / max(result.wall_time_s, 1e-9):.0%} of the time"
     )
     print_outcome(args, result.curve, final, greedy, out)
     return 0
