@@ -619,41 +619,41 @@ class RodBearingEnv(ParallelEnv):
         time_fraction = min(self._steps / cfg.max_cycles, 1.0)
         distance = self._distance
         cos, sin = math.cos, math.sin
-        values: list[float] = []
-        for i, (v_left, v_right) in enumerate(world.wheel_speeds[: len(self.agents)]):
-            x, y, theta = poses[i]
-            ox, oy, _ = poses[1 - i]
-            c, s = cos(theta), sin(theta)
-            pdx, pdy = ox - x, oy - y
-            gdx, gdy = tx - x, ty - y
-            relative_rod = rod_angle - theta
-            values.extend(
-                (
-                    x,
-                    y,
-                    c,
-                    s,
-                    v_left,
-                    v_right,
-                    c * pdx + s * pdy,
-                    -s * pdx + c * pdy,
-                    cos(relative_rod),
-                    sin(relative_rod),
-                    tension,
-                    c * gdx + s * gdy,
-                    -s * gdx + c * gdy,
-                    distance,
-                    time_fraction,
-                )
-            )
+        # Both robots written out (an episode always has both): robot i sees its partner at
+        # (px, py) and the target at (gx, gy), both in its own frame.
+        (x0, y0, a0), (x1, y1, a1) = poses[0], poses[1]
+        (l0, r0), (l1, r1) = world.wheel_speeds
+        c0, s0, c1, s1 = cos(a0), sin(a0), cos(a1), sin(a1)
+        px0, py0, px1, py1 = x1 - x0, y1 - y0, x0 - x1, y0 - y1
+        gx0, gy0, gx1, gy1 = tx - x0, ty - y0, tx - x1, ty - y1
+        rod0, rod1 = rod_angle - a0, rod_angle - a1
         # One array for both robots; each gets its row.
-        obs = np.array(values, dtype=np.float32).reshape(-1, OBS_DIM)
+        obs = np.array(
+            [
+                [
+                    x0, y0, c0, s0, l0, r0,
+                    c0 * px0 + s0 * py0, -s0 * px0 + c0 * py0,
+                    cos(rod0), sin(rod0), tension,
+                    c0 * gx0 + s0 * gy0, -s0 * gx0 + c0 * gy0,
+                    distance, time_fraction,
+                ],
+                [
+                    x1, y1, c1, s1, l1, r1,
+                    c1 * px1 + s1 * py1, -s1 * px1 + c1 * py1,
+                    cos(rod1), sin(rod1), tension,
+                    c1 * gx1 + s1 * gy1, -s1 * gx1 + c1 * gy1,
+                    distance, time_fraction,
+                ],
+            ],
+            dtype=np.float32,
+        )  # fmt: skip
         if cfg.obs_noise > 0:
             for row in obs:
                 row[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
         # In place: the method costs half of np.clip's dispatch.
         obs.clip(self._obs_low, self._obs_high, out=obs)
-        return {agent: obs[i] for i, agent in enumerate(self.agents)}
+        first, second = self.agents
+        return {first: obs[0], second: obs[1]}
 
     def team_heading(self) -> float:
         """The team's heading: the circular mean of the two robots' headings."""
