@@ -20,7 +20,9 @@ What each figure is:
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
   same arguments, ``--vector loop``, ``--vector batched --workers 1`` and ``--vector batched``
   (one process per core), each with the share of its time spent stepping the worlds, and the
-  ratio to the loop that the batched run would reach with an env that cost nothing.
+  ratio to the loop that the batched run would reach with an env that cost nothing; and, for
+  reference, the one-process batched run with one torch thread per core (not the default: a
+  run's numbers depend on its thread count).
 * **immune controller**: team decisions/s of ``joint-immune`` (both robots' behaviours per call),
   timed around the controller's calls only, in episodes of the default scenario.
 * **memory recall**: probes/s of ``HeteroAssociativeMemory.recall_batch`` on 1e6 random probes
@@ -241,7 +243,7 @@ def training_rate(frames: int, num_envs: int, vector: str, seed: int, workers: i
 
 
 def training_run(
-    frames: int, num_envs: int, vector: str, seed: int, workers: int = 0
+    frames: int, num_envs: int, vector: str, seed: int, workers: int = 0, torch_threads: int = 1
 ) -> tuple[float, float]:
     """``(frames/s, env share)`` of a short MAPPO run: the share of its wall time that went
     to stepping the worlds (the rest is the policy, the update and the bookkeeping)."""
@@ -259,6 +261,7 @@ def training_run(
         workers=workers,
         curriculum_steps=0,
         checkpoint_every=0,
+        torch_threads=torch_threads,
     )
     result = train(args, out_dir=None, progress=False)
     return result.frames_per_s, result.env_time_s / result.wall_time_s
@@ -421,10 +424,12 @@ def env_main(args: argparse.Namespace) -> int:
             training_run(frames, envs, "loop", seed),
             training_run(frames, envs, "batched", seed, workers=1),
             training_run(frames, envs, "batched", seed),
+            # Torch's threads take the other cores: one process steps the worlds.
+            training_run(frames, envs, "batched", seed, workers=1, torch_threads=cores),
         ]
         for _ in range(repeats)
     ]
-    (loop, loop_env), (one, one_env), (fast, fast_env) = (
+    (loop, loop_env), (one, one_env), (fast, fast_env), (threaded, _) = (
         max(column) for column in zip(*rounds, strict=True)
     )
     # With an env that cost nothing, the batched run would take its non-env time.
@@ -438,6 +443,7 @@ def env_main(args: argparse.Namespace) -> int:
         "workers": len(shard_ranges(envs, cores, WORLDS_PER_SPACE)),
         "env_share": {"loop": loop_env, "batched_one_process": one_env, "batched": fast_env},
         "ratio_bound": bound,
+        "batched_torch_threads": {"threads": cores, "rate": threaded},
     }
     print(
         f"MAPPO training, --envs {envs} --vector loop    : {loop:8.0f} frames/s "
@@ -452,6 +458,11 @@ def env_main(args: argparse.Namespace) -> int:
         f"({fast / loop:4.2f} x; env {fast_env:.0%}; target >= 3)"
     )
     print(f"  the same with an env that cost nothing: at most {bound:4.2f} x the loop")
+    print(
+        f"  --workers 1 --torch-threads {cores} (other numbers than 1 thread) : {threaded:8.0f} "
+        "frames/s "
+        f"({threaded / loop:4.2f} x the 1-thread loop)"
+    )
 
     decisions = immune_decision_rate(min(steps, 5000), seed)
     results["immune_decisions"] = decisions
@@ -545,6 +556,10 @@ def report(r: dict[str, Any]) -> str:
         f"| MAPPO training, --envs {t['envs']}, batched, {t['workers']} processes (default) | "
         f"{t['batched']:,.0f} frames/s | {t['batched'] / t['loop']:.2f}x loop (target >= 3); "
         f"env {t['env_share']['batched']:.0%}; at most {t['ratio_bound']:.2f}x with a free env |",
+        f"| MAPPO training, --envs {t['envs']}, batched, one process, --torch-threads "
+        f"{t['batched_torch_threads']['threads']} (not the default: other numbers) | "
+        f"{t['batched_torch_threads']['rate']:,.0f} frames/s | "
+        f"{t['batched_torch_threads']['rate'] / t['loop']:.2f}x the 1-thread loop |",
         f"| joint-immune controller | {r['immune_decisions']:,.0f} team decisions/s | |",
         f"| memory recall_batch, 1e6 probes | {r['recall']['recall_batch']:,.0f} probes/s | "
         f"{r['recall']['bare_matmul'] / r['recall']['recall_batch']:.2f}x the bare matmul's "
