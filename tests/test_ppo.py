@@ -121,6 +121,17 @@ def test_same_seed_gives_the_same_curve(algo):
     assert list(first[0]) == list(CURVE_FIELDS)
 
 
+def test_the_curve_does_not_depend_on_the_workers_stepping_the_worlds():
+    # 32 worlds fill two spaces: --workers 2 steps them in two processes (aimem_marl.shards).
+    args = {"algo": "mappo", "total_steps": 32 * 8 * 2, "num_envs": 32, "num_steps": 8}
+    args |= {"curriculum_steps": 0, "checkpoint_every": 0, "env": {"max_cycles": 12}}
+    one = train(Args(workers=1, **args), progress=False)
+    two = train(Args(workers=2, **args), progress=False)
+    assert _comparable(one.curve) == _comparable(two.curve)
+    assert one.curve[-1]["episodes"] > 0
+    assert 0.0 < one.env_time_s < one.wall_time_s and 0.0 < two.env_time_s < two.wall_time_s
+
+
 # An easy world: no rod drops, the target 1 m away.
 EASY = {"grip_time": 1e9, "start_distance": 1.0, "max_cycles": 60}
 
