@@ -758,7 +758,8 @@ def team_infos(
     # robots facing the same way share an antigen.
     midpoint = ((x0 + x1) / 2.0, (y0 + y1) / 2.0)
     infos = {}
-    # One dict literal per agent, in INFO_FIELDS order: this runs at every step.
+    # One dict literal per agent, in INFO_FIELDS order: this runs at every step. ``agents``
+    # may be robot_0 alone (the batched env's per-world infos).
     for agent, theta in zip(agents, (a, b), strict=False):
         robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
         r_team = encoding.team_status(theta)
