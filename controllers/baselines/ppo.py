@@ -275,7 +275,11 @@ def mlp(n_in: int, hidden: int, feature_norm: bool) -> nn.Sequential:
     relu_gain = nn.init.calculate_gain("relu")
     norm: nn.Module = nn.LayerNorm(n_in) if feature_norm else nn.Identity()
     return nn.Sequential(
-        norm, layer(n_in, hidden, relu_gain), nn.ReLU(), layer(hidden, hidden, relu_gain), nn.ReLU()
+        norm,
+        layer(n_in, hidden, relu_gain),
+        nn.ReLU(inplace=True),
+        layer(hidden, hidden, relu_gain),
+        nn.ReLU(inplace=True),
     )
 
 
