@@ -49,17 +49,19 @@ REPRESENTATIONS: tuple[str, ...] = ("binary", "bipolar")
 
 # Quadrant index of heading / 90deg (0 = E, 1 = N, 2 = W, 3 = S) -> team status index (N,E,S,W).
 _QUARTER_TO_TEAM_STATUS = (1, 0, 3, 2)
+# The angles the functions below use, computed once (the env calls them at every step).
+_PI, _TAU, _QUARTER_TURN = math.pi, 2.0 * math.pi, math.pi / 2
 
 
 def wrap_angle(angle: float) -> float:
     """Wrap an angle in radians to ``(-pi, pi]``."""
-    wrapped = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
+    wrapped = math.remainder(angle, _TAU)
+    return _PI if wrapped == -_PI else wrapped
 
 
 def team_status(heading: float) -> int:
     """Team status index (0..3 for N, E, S, W) of a world heading in radians."""
-    quarter = round(wrap_angle(heading) / (math.pi / 2)) % 4
+    quarter = round(wrap_angle(heading) / _QUARTER_TURN) % 4
     return _QUARTER_TO_TEAM_STATUS[quarter]
 
 
@@ -75,7 +77,7 @@ def target_bearing(heading: float, position: Sequence[float], target: Sequence[f
 
 def target_status(bearing: float) -> int:
     """Target status index (0..3 for Q1 front, Q2 left, Q3 rear, Q4 right) of a bearing."""
-    return round(wrap_angle(bearing) / (math.pi / 2)) % 4
+    return round(wrap_angle(bearing) / _QUARTER_TURN) % 4
 
 
 def one_hot_codewords() -> np.ndarray:
