@@ -117,8 +117,8 @@ class RodBearingWorld:
         self._pivot_handles = [pivot._constraint for pivot in self.drive_pivots]
         self._pose_handles = [body._body for body in (*self.robots, self.rod)]
         self._substep_dt = config.substep_dt
-        # The rod joints' handles, for the rod_joints list they were read from.
-        self._rod_handles: tuple[list[pymunk.PivotJoint], tuple[Any, ...]] = ([], ())
+        # The attached rod joints' handles (set by place_team, emptied by drop_rod).
+        self._rod_handles: tuple[Any, ...] = ()
 
     # ----------------------------------------------------------------- building
     def _build_walls(self) -> None:
@@ -244,12 +244,14 @@ class RodBearingWorld:
             self.space.remove(*self.rod_joints)
         self.rod_joints = self._new_rod_joints()
         self.space.add(*self.rod_joints)
+        self._rod_handles = tuple(joint._constraint for joint in self.rod_joints)
 
     def drop_rod(self) -> None:
         """Detach the rod from both robots (it stays in the world, free)."""
         if self.rod_attached:
             self.space.remove(*self.rod_joints)
             self.rod_joints = []
+            self._rod_handles = ()
             self.rod_attached = False
 
     # ------------------------------------------------------------------ driving
@@ -317,11 +319,7 @@ class RodBearingWorld:
             return False
         # The joints' impulses read straight from chipmunk: the property costs 3x as much.
         impulse = _lib.cpConstraintGetImpulse
-        joints, handles = self._rod_handles
-        if joints is not self.rod_joints:
-            handles = tuple(joint._constraint for joint in self.rod_joints)
-            self._rod_handles = (self.rod_joints, handles)
-        joint_a, joint_b = handles
+        joint_a, joint_b = self._rod_handles
         limit, grip_time = cfg.tension_limit, cfg.grip_time
         peak = 0.0
         overload = self.overload_time

@@ -91,8 +91,11 @@ def _best(fn: Callable[[], float], repeats: int) -> float:
     return max(fn() for _ in range(repeats))
 
 
-def _interleaved(fns: list[Callable[[], float]], repeats: int) -> list[float]:
-    """The best of ``repeats`` rounds of each of ``fns``, run in turn within each round."""
+def _interleaved(fns: list[Callable[[], Any]], repeats: int) -> list[Any]:
+    """The best of ``repeats`` rounds of each of ``fns``, run in turn within each round.
+
+    A function may return a tuple: its round with the largest first element is kept whole.
+    """
     rounds = [[fn() for fn in fns] for _ in range(repeats)]
     return [max(column) for column in zip(*rounds, strict=True)]
 
@@ -237,11 +240,6 @@ def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
 
 
 # ------------------------------------------------------- training, controllers
-def training_rate(frames: int, num_envs: int, vector: str, seed: int, workers: int = 0) -> float:
-    """MAPPO frames/s of ``aimem train`` with ``--vector vector --workers workers``."""
-    return training_run(frames, num_envs, vector, seed, workers)[0]
-
-
 def training_run(
     frames: int, num_envs: int, vector: str, seed: int, workers: int = 0, torch_threads: int = 1
 ) -> tuple[float, float]:
@@ -419,18 +417,15 @@ def env_main(args: argparse.Namespace) -> int:
     frames = args.train_frames if args.train_frames is not None else 2 * steps
     envs = args.train_envs
     # Each path's fastest round, with the env's share of that round's wall time.
-    rounds = [
+    (loop, loop_env), (one, one_env), (fast, fast_env), (threaded, _) = _interleaved(
         [
-            training_run(frames, envs, "loop", seed),
-            training_run(frames, envs, "batched", seed, workers=1),
-            training_run(frames, envs, "batched", seed),
+            lambda: training_run(frames, envs, "loop", seed),
+            lambda: training_run(frames, envs, "batched", seed, workers=1),
+            lambda: training_run(frames, envs, "batched", seed),
             # Torch's threads take the other cores: one process steps the worlds.
-            training_run(frames, envs, "batched", seed, workers=1, torch_threads=cores),
-        ]
-        for _ in range(repeats)
-    ]
-    (loop, loop_env), (one, one_env), (fast, fast_env), (threaded, _) = (
-        max(column) for column in zip(*rounds, strict=True)
+            lambda: training_run(frames, envs, "batched", seed, workers=1, torch_threads=cores),
+        ],
+        repeats,
     )
     # With an env that cost nothing, the batched run would take its non-env time.
     bound = (1.0 / loop) / ((1.0 - fast_env) / fast)
@@ -459,9 +454,8 @@ def env_main(args: argparse.Namespace) -> int:
     )
     print(f"  the same with an env that cost nothing: at most {bound:4.2f} x the loop")
     print(
-        f"  --workers 1 --torch-threads {cores} (other numbers than 1 thread) : {threaded:8.0f} "
-        "frames/s "
-        f"({threaded / loop:4.2f} x the 1-thread loop)"
+        f"  --workers 1 --torch-threads {cores} (other numbers than 1 thread) : "
+        f"{threaded:8.0f} frames/s ({threaded / loop:4.2f} x the 1-thread loop)"
     )
 
     decisions = immune_decision_rate(min(steps, 5000), seed)

@@ -290,10 +290,8 @@ def test_ten_worlds_in_one_space_stay_exact_through_many_drops_and_resets():
     for _ in range(120):
         actions = rng.integers(0, 4, (len(seeds), 2))
         obs, _, terminated, truncated, infos = vec.step(actions)
-        drops += int(
-            infos["rod_dropped"].sum()
-            + sum(bool(f is not None and f["rod_dropped"]) for f in infos["final_info"])
-        )
+        # A drop ends its episode: it shows in the finished episode's final info.
+        drops += sum(f is not None and f["rod_dropped"] for f in infos["final_info"])
         for i, env in enumerate(singles):
             s_obs, *_ = single_step(env, actions[i], True)
             if terminated[i] or truncated[i]:
