@@ -21,8 +21,10 @@ What each figure is:
   same arguments, ``--vector loop``, ``--vector batched --workers 1`` and ``--vector batched``
   (one process per core), each with the share of its time spent stepping the worlds, and the
   ratio to the loop that the batched run would reach with an env that cost nothing; and, for
-  reference, the one-process batched run with one torch thread per core (not the default: a
-  run's numbers depend on its thread count).
+  reference, the default batched run with the update in one thread (``--update-threads 1``:
+  the critic's epochs after the actor's, the same numbers) and the one-process batched run
+  with one torch thread per core (not the default: a run's numbers depend on its thread
+  count).
 * **immune controller**: team decisions/s of ``joint-immune`` (both robots' behaviours per call),
   timed around the controller's calls only, in episodes of the default scenario.
 * **memory recall**: probes/s of ``HeteroAssociativeMemory.recall_batch`` on 1e6 random probes
@@ -241,7 +243,13 @@ def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
 
 # ------------------------------------------------------- training, controllers
 def training_run(
-    frames: int, num_envs: int, vector: str, seed: int, workers: int = 0, torch_threads: int = 1
+    frames: int,
+    num_envs: int,
+    vector: str,
+    seed: int,
+    workers: int = 0,
+    torch_threads: int = 1,
+    update_threads: int = 2,
 ) -> tuple[float, float]:
     """``(frames/s, env share)`` of a short MAPPO run: the share of its wall time that went
     to stepping the worlds (the rest is the policy, the update and the bookkeeping)."""
@@ -260,6 +268,7 @@ def training_run(
         curriculum_steps=0,
         checkpoint_every=0,
         torch_threads=torch_threads,
+        update_threads=update_threads,
     )
     result = train(args, out_dir=None, progress=False)
     return result.frames_per_s, result.env_time_s / result.wall_time_s
@@ -417,16 +426,21 @@ def env_main(args: argparse.Namespace) -> int:
     frames = args.train_frames if args.train_frames is not None else 2 * steps
     envs = args.train_envs
     # Each path's fastest round, with the env's share of that round's wall time.
-    (loop, loop_env), (one, one_env), (fast, fast_env), (threaded, _) = _interleaved(
+    rounds = _interleaved(
         [
             lambda: training_run(frames, envs, "loop", seed),
             lambda: training_run(frames, envs, "batched", seed, workers=1),
             lambda: training_run(frames, envs, "batched", seed),
+            # The update in one thread, the critic's epochs after the actor's (same numbers).
+            lambda: training_run(frames, envs, "batched", seed, update_threads=1),
             # Torch's threads take the other cores: one process steps the worlds.
-            lambda: training_run(frames, envs, "batched", seed, workers=1, torch_threads=cores),
+            lambda: training_run(
+                frames, envs, "batched", seed, workers=1, torch_threads=cores, update_threads=1
+            ),
         ],
         repeats,
     )
+    (loop, loop_env), (one, one_env), (fast, fast_env), (serial, _), (threaded, _) = rounds
     # With an env that cost nothing, the batched run would take its non-env time.
     bound = (1.0 / loop) / ((1.0 - fast_env) / fast)
     results["training"] = {
@@ -438,6 +452,7 @@ def env_main(args: argparse.Namespace) -> int:
         "workers": len(shard_ranges(envs, cores, WORLDS_PER_SPACE)),
         "env_share": {"loop": loop_env, "batched_one_process": one_env, "batched": fast_env},
         "ratio_bound": bound,
+        "batched_serial_update": serial,
         "batched_torch_threads": {"threads": cores, "rate": threaded},
     }
     print(
@@ -454,7 +469,11 @@ def env_main(args: argparse.Namespace) -> int:
     )
     print(f"  the same with an env that cost nothing: at most {bound:4.2f} x the loop")
     print(
-        f"  --workers 1 --torch-threads {cores} (other numbers than 1 thread) : "
+        f"  --update-threads 1 (the critic's epochs after the actor's) : {serial:8.0f} frames/s "
+        f"({serial / loop:4.2f} x)"
+    )
+    print(
+        f"  --workers 1 --torch-threads {cores} --update-threads 1 (other numbers) : "
         f"{threaded:8.0f} frames/s ({threaded / loop:4.2f} x the 1-thread loop)"
     )
 
@@ -550,8 +569,13 @@ def report(r: dict[str, Any]) -> str:
         f"| MAPPO training, --envs {t['envs']}, batched, {t['workers']} processes (default) | "
         f"{t['batched']:,.0f} frames/s | {t['batched'] / t['loop']:.2f}x loop (target >= 3); "
         f"env {t['env_share']['batched']:.0%}; at most {t['ratio_bound']:.2f}x with a free env |",
+        f"| MAPPO training, --envs {t['envs']}, batched, {t['workers']} processes, "
+        "--update-threads 1 (the same numbers) | "
+        f"{t['batched_serial_update']:,.0f} frames/s | "
+        f"{t['batched_serial_update'] / t['loop']:.2f}x loop |",
         f"| MAPPO training, --envs {t['envs']}, batched, one process, --torch-threads "
-        f"{t['batched_torch_threads']['threads']} (not the default: other numbers) | "
+        f"{t['batched_torch_threads']['threads']} --update-threads 1 (not the default: other "
+        "numbers) | "
         f"{t['batched_torch_threads']['rate']:,.0f} frames/s | "
         f"{t['batched_torch_threads']['rate'] / t['loop']:.2f}x the 1-thread loop |",
         f"| joint-immune controller | {r['immune_decisions']:,.0f} team decisions/s | |",

@@ -24,6 +24,7 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
     assert all(0.0 < share < 1.0 for share in shares.values()), shares
     assert results["training"]["ratio_bound"] > 0
     assert results["training"]["batched_torch_threads"]["rate"] > 0
+    assert results["training"]["batched_serial_update"] > 0
     if results["cores"] > 1:  # N = 32 and up fill more than one space: sharded too
         assert set(results["batched_sharded"]) == {str(n) for n in (32, 64, 128, 256)}
         assert re.search(

@@ -12,12 +12,15 @@ from controllers.baselines.ppo import (
     CURVE_FIELDS,
     Args,
     ValueNorm,
+    build_networks,
     compute_gae,
     critic_inputs,
     huber,
     load_checkpoint,
     load_policy,
     train,
+    update_actor,
+    update_critic,
 )
 from controllers.reference import RandomPolicy
 from experiments import cli
@@ -132,6 +135,94 @@ def test_the_curve_does_not_depend_on_the_workers_stepping_the_worlds():
     assert 0.0 < one.env_time_s < one.wall_time_s and 0.0 < two.env_time_s < two.wall_time_s
 
 
+def _summed_loss_update(args, nets, orders, minibatch, actor_batch, critic_batch):
+    """The update as one backward pass of ``pg - ent_coef ent + vf_coef v`` per minibatch."""
+    actor, critic = nets.actor, nets.critic
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=args.lr, eps=args.adam_eps)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=args.lr, eps=args.adam_eps)
+    for order in orders:
+        for begin in range(0, order.shape[0], minibatch):
+            idx = order[begin : begin + minibatch]
+            x, action, old_logprob, advantage = (t[idx] for t in actor_batch)
+            critic_x, old_value, target = (t[idx] for t in critic_batch)
+            logprob, entropy = actor.log_prob_entropy(x, action)
+            ratio = (logprob - old_logprob).exp()
+            clipped_ratio = ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+            pg = -torch.min(ratio * advantage, clipped_ratio * advantage).mean()
+            value = critic(critic_x)
+            clipped = old_value + (value - old_value).clamp(-args.clip_coef, args.clip_coef)
+            v = torch.max(
+                huber(target - value, args.huber_delta), huber(target - clipped, args.huber_delta)
+            ).mean()
+            actor_opt.zero_grad()
+            critic_opt.zero_grad()
+            (pg - args.ent_coef * entropy.mean() + args.vf_coef * v).backward()
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), args.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(critic.parameters(), args.max_grad_norm)
+            actor_opt.step()
+            critic_opt.step()
+
+
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+def test_the_actor_and_critic_updates_apart_equal_one_pass_of_the_summed_loss(action_type):
+    # Non-default coefficients, so that a factor lost or doubled shows.
+    args = Args(env={"action_type": action_type}, ent_coef=0.03, vf_coef=0.7, max_grad_norm=0.5)
+    rows, minibatch = 512, 128
+    gen = torch.Generator().manual_seed(5)
+    actor_in, critic_in = (
+        torch.randn(rows, OBS_DIM + 2, generator=gen),
+        torch.randn(rows, 25, generator=gen),
+    )
+    if action_type == "discrete":
+        actions = torch.randint(0, 4, (rows,), generator=gen).float()
+    else:
+        actions = torch.randn(rows, 2, generator=gen)
+    logprobs, advantages = torch.randn(rows, generator=gen) - 1.5, torch.randn(rows, generator=gen)
+    values, targets = torch.randn(rows, generator=gen), torch.randn(rows, generator=gen)
+    actor_batch, critic_batch = (
+        (actor_in, actions, logprobs, advantages),
+        (critic_in, values, targets),
+    )
+    orders = [torch.randperm(rows, generator=gen) for _ in range(3)]
+
+    torch.manual_seed(0)
+    reference = build_networks(args)
+    torch.manual_seed(0)
+    apart = build_networks(args)
+    _summed_loss_update(args, reference, orders, minibatch, actor_batch, critic_batch)
+    actor_opt = torch.optim.Adam(apart.actor.parameters(), lr=args.lr, eps=args.adam_eps)
+    critic_opt = torch.optim.Adam(apart.critic.parameters(), lr=args.lr, eps=args.adam_eps)
+    # The critic first: the order of the two does not matter.
+    v_losses = update_critic(apart.critic, critic_opt, args, orders, minibatch, critic_batch)
+    stats = update_actor(apart.actor, actor_opt, args, orders, minibatch, actor_batch)
+    assert len(v_losses) == len(stats["pg"]) == 3 * rows // minibatch
+    for mine, theirs in ((apart.actor, reference.actor), (apart.critic, reference.critic)):
+        for (name, a), b in zip(
+            mine.state_dict().items(), theirs.state_dict().values(), strict=True
+        ):
+            assert torch.equal(a, b), name
+    start = next(iter(build_networks(args).actor.parameters()))
+    assert not torch.equal(next(iter(apart.actor.parameters())), start)
+
+
+def test_the_curve_and_weights_do_not_depend_on_the_update_threads(tmp_path):
+    args = {"algo": "mappo", "total_steps": 4 * 16 * 3, "num_envs": 4, "num_steps": 16}
+    args |= {"curriculum_steps": 0, "checkpoint_every": 0, "env": {"max_cycles": 12}}
+    runs = {}
+    for threads in (1, 2):
+        out = tmp_path / f"threads{threads}"
+        result = train(Args(update_threads=threads, **args), out, progress=False)
+        runs[threads] = (
+            _comparable(result.curve),
+            load_checkpoint(out / "checkpoints" / "final.pt"),
+        )
+    assert runs[1][0] == runs[2][0]
+    one, two = runs[1][1][1], runs[2][1][1]
+    for net in ("actor", "critic", "value_norm"):
+        a, b = getattr(one, net).state_dict(), getattr(two, net).state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a), net
+
+
 # An easy world: no rod drops, the target 1 m away.
 EASY = {"grip_time": 1e9, "start_distance": 1.0, "max_cycles": 60}
 
@@ -213,6 +304,7 @@ def test_continuous_actions_train_and_act_within_the_wheel_limits(tmp_path):
         ("gamma", 1.5, "gamma"),
         ("num_envs", 0, "num_envs"),
         ("num_minibatches", 3, "num_minibatches"),
+        ("update_threads", 3, "update_threads"),
         ("env", {"max_cycles": 0}, "max_cycles"),
     ],
 )

@@ -67,7 +67,8 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -162,6 +163,10 @@ class Args:
     log_std_init: float = -0.5
     """Initial log std of the Gaussian policy (continuous actions), in units of max speed."""
     torch_threads: int = 1
+    update_threads: int = 2
+    """Threads of the update: 2 runs the critic's epochs in a second thread beside the actor's
+    (the networks share no parameter and each has its own optimiser, so the weights come out
+    the same bit for bit; :func:`update_actor`); 1 runs one after the other."""
     checkpoint_every: int = 50
     """Iterations between checkpoints (0: only the final one)."""
     antigen: bool = False
@@ -203,6 +208,7 @@ class Args:
             integer(name, 1)
         integer("hidden", 1)
         integer("torch_threads", 1)
+        require(self.update_threads in (1, 2), "update_threads", "1 or 2")
         integer("workers", 0)
         integer("checkpoint_every", 0)
         integer("curriculum_steps", 0)
@@ -424,6 +430,85 @@ def huber(error: torch.Tensor, delta: float) -> torch.Tensor:
     """Elementwise Huber loss: quadratic within ``delta``, linear outside."""
     absolute = error.abs()
     return torch.where(absolute <= delta, 0.5 * error**2, delta * (absolute - 0.5 * delta))
+
+
+def _minibatches(orders: list[torch.Tensor], minibatch: int) -> Iterator[torch.Tensor]:
+    """The sample indices of every minibatch of an update: each epoch's order, in slices."""
+    for order in orders:
+        for begin in range(0, order.shape[0], minibatch):
+            yield order[begin : begin + minibatch]
+
+
+def update_actor(
+    actor: Actor,
+    optimizer: torch.optim.Optimizer,
+    args: Args,
+    orders: list[torch.Tensor],
+    minibatch: int,
+    batch: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor],
+) -> dict[str, list[float]]:
+    """The policy's part of an update: the clipped surrogate and the entropy bonus.
+
+    ``batch`` is ``(inputs, actions, log-probabilities, advantages)`` of the rollout, one row
+    per sample; ``orders`` one permutation of the rows per epoch. Returns each step's
+    ``pg``, ``ent``, ``kl`` and ``clip``.
+
+    The actor and the critic (:func:`update_critic`) share no parameter, and the loss
+    ``pg - ent_coef * ent + vf_coef * v`` sends each only its own terms' gradients, with the
+    same factors as the two losses apart: either update can run first, or both at once in
+    two threads, and the weights are the same bit for bit as one backward pass of the sum.
+    """
+    stats: dict[str, list[float]] = {k: [] for k in ("pg", "ent", "kl", "clip")}
+    for idx in _minibatches(orders, minibatch):
+        # The minibatch's rows; index_select copies them as t[idx] does, 5x faster.
+        inputs, actions, old_logprob, advantage = (t.index_select(0, idx) for t in batch)
+        new_logprob, entropy = actor.log_prob_entropy(inputs, actions)
+        log_ratio = new_logprob - old_logprob
+        ratio = log_ratio.exp()
+        pg_loss = -torch.min(
+            ratio * advantage, ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef) * advantage
+        ).mean()
+        entropy_loss = entropy.mean()
+        optimizer.zero_grad()
+        (pg_loss - args.ent_coef * entropy_loss).backward()
+        nn.utils.clip_grad_norm_(actor.parameters(), args.max_grad_norm)
+        optimizer.step()
+        with torch.no_grad():
+            stats["pg"].append(pg_loss.item())
+            stats["ent"].append(entropy_loss.item())
+            stats["kl"].append(((ratio - 1) - log_ratio).mean().item())
+            stats["clip"].append(((ratio - 1).abs() > args.clip_coef).float().mean().item())
+    return stats
+
+
+def update_critic(
+    critic: Critic,
+    optimizer: torch.optim.Optimizer,
+    args: Args,
+    orders: list[torch.Tensor],
+    minibatch: int,
+    batch: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+) -> list[float]:
+    """The value function's part of an update: MAPPO's clipped Huber loss.
+
+    ``batch`` is ``(inputs, old values, targets)``, both values normalised; ``orders`` as
+    :func:`update_actor`'s (the same ones). Returns each step's value loss.
+    """
+    losses = []
+    for idx in _minibatches(orders, minibatch):
+        inputs, old_value, target = (t.index_select(0, idx) for t in batch)
+        new_value = critic(inputs)
+        clipped = old_value + (new_value - old_value).clamp(-args.clip_coef, args.clip_coef)
+        v_loss = torch.max(
+            huber(target - new_value, args.huber_delta),
+            huber(target - clipped, args.huber_delta),
+        ).mean()
+        optimizer.zero_grad()
+        (args.vf_coef * v_loss).backward()
+        nn.utils.clip_grad_norm_(critic.parameters(), args.max_grad_norm)
+        optimizer.step()
+        losses.append(v_loss.item())
+    return losses
 
 
 # ================================================================ THE AGENT
@@ -969,6 +1054,12 @@ def train(
             ),
         )
 
+    # The critic's half of each update (update_threads = 2; update_actor's docstring).
+    critic_thread = (
+        ThreadPoolExecutor(1, thread_name_prefix="critic-update")
+        if args.update_threads == 2
+        else None
+    )
     bar = tqdm(
         total=args.iterations * n_envs * n_steps,
         initial=done_iterations * n_envs * n_steps,
@@ -1069,52 +1160,18 @@ def train(
             b_targets = value_norm.normalize(b_targets)
         batch = b_logprobs.shape[0]
         minibatch = batch // args.num_minibatches
-        stats: dict[str, list[float]] = {k: [] for k in ("pg", "v", "ent", "kl", "clip")}
-        for _ in range(args.update_epochs):
-            order = torch.randperm(batch)
-            for begin in range(0, batch, minibatch):
-                idx = order[begin : begin + minibatch]
-                # The minibatch's rows; index_select copies them as t[idx] does, 5x faster.
-                mb_actor_in, mb_actions, mb_logprobs, adv, mb_critic_in, old_value, target = (
-                    t.index_select(0, idx)
-                    for t in (
-                        b_actor_in,
-                        b_actions,
-                        b_logprobs,
-                        b_advantages,
-                        b_critic_in,
-                        b_values,
-                        b_targets,
-                    )
-                )
-                new_logprob, entropy = actor.log_prob_entropy(mb_actor_in, mb_actions)
-                log_ratio = new_logprob - mb_logprobs
-                ratio = log_ratio.exp()
-                pg_loss = -torch.min(
-                    ratio * adv, ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef) * adv
-                ).mean()
-                entropy_loss = entropy.mean()
-
-                new_value = critic(mb_critic_in)
-                clipped = old_value + (new_value - old_value).clamp(-args.clip_coef, args.clip_coef)
-                v_loss = torch.max(
-                    huber(target - new_value, args.huber_delta),
-                    huber(target - clipped, args.huber_delta),
-                ).mean()
-
-                actor_opt.zero_grad()
-                critic_opt.zero_grad()
-                (pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss).backward()
-                nn.utils.clip_grad_norm_(actor.parameters(), args.max_grad_norm)
-                nn.utils.clip_grad_norm_(critic.parameters(), args.max_grad_norm)
-                actor_opt.step()
-                critic_opt.step()
-                with torch.no_grad():
-                    stats["pg"].append(pg_loss.item())
-                    stats["v"].append(v_loss.item())
-                    stats["ent"].append(entropy_loss.item())
-                    stats["kl"].append(((ratio - 1) - log_ratio).mean().item())
-                    stats["clip"].append(((ratio - 1).abs() > args.clip_coef).float().mean().item())
+        orders = [torch.randperm(batch) for _ in range(args.update_epochs)]
+        actor_batch = (b_actor_in, b_actions, b_logprobs, b_advantages)
+        critic_batch = (b_critic_in, b_values, b_targets)
+        if critic_thread is not None:
+            critic_job = critic_thread.submit(
+                update_critic, critic, critic_opt, args, orders, minibatch, critic_batch
+            )
+            stats = update_actor(actor, actor_opt, args, orders, minibatch, actor_batch)
+            stats["v"] = critic_job.result()
+        else:
+            stats = update_actor(actor, actor_opt, args, orders, minibatch, actor_batch)
+            stats["v"] = update_critic(critic, critic_opt, args, orders, minibatch, critic_batch)
 
         # ---------------------------------------------------------------- LOGGING
         wall = time.perf_counter() - start
@@ -1166,6 +1223,8 @@ def train(
             break
     bar.close()
     vec.close()
+    if critic_thread is not None:
+        critic_thread.shutdown()
     if out is not None and not interrupted:
         final = out / "checkpoints" / "final.pt"
         checkpoint = final if final.is_file() else None
