@@ -6,7 +6,8 @@ spaces (``worlds_per_space`` worlds each), so every space holds the same worlds 
 places as in one process, and each world draws from its own random stream
 (tests/test_shards.py pins the equality). The first shard is stepped in the calling process
 while the others are stepped at the same time in worker processes; actions go out and
-results come back through pipes (pickled arrays, ~0.4 KB a world a step).
+every array of the results comes back through one block of shared memory (each worker writes
+its worlds' rows), only the finished episodes' ``final_info`` through the pipe.
 
 A batched step of N = 64 worlds costs ~2.5 ms of one core, two thirds of it chipmunk's solver
 (``aimem bench env`` prints the split): what is left to gain in one process is small, while a
@@ -31,7 +32,8 @@ import numpy as np
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.physics import WORLDS_PER_SPACE
-from aimem_marl.vector import RodBearingVecEnv, _VecEnvBase
+from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
+from aimem_marl.vector import BATCHED_INFO_FIELDS, INFO_DTYPES, RodBearingVecEnv, _VecEnvBase
 
 # How long a process polls for the next message before it blocks (see _wait).
 SPIN_S = 0.005
@@ -62,25 +64,94 @@ def default_workers(num_envs: int, worlds_per_space: int = WORLDS_PER_SPACE) -> 
     return len(shard_ranges(num_envs, available_cores(), worlds_per_space))
 
 
+def _result_slots() -> list[tuple[str, np.dtype, tuple[int, ...]]]:
+    """``(name, dtype, shape of one world's rows)`` of every array a reset or a step hands back
+    (:class:`RodBearingVecEnv`'s), the global state included; the infos in their order."""
+    robots = (len(AGENTS), OBS_DIM)
+    slots: list[tuple[str, Any, tuple[int, ...]]] = [
+        ("observations", np.float32, robots),
+        ("rewards", np.float64, (len(AGENTS),)),
+        ("terminated", np.bool_, ()),
+        ("truncated", np.bool_, ()),
+        ("state", np.float32, (STATE_DIM,)),
+    ]
+    slots += [(name, INFO_DTYPES[name], ()) for name in BATCHED_INFO_FIELDS]
+    slots += [
+        ("episode_return", np.float64, ()),
+        ("_final", np.bool_, ()),
+        ("final_observation", np.float32, robots),
+        ("final_state", np.float32, (STATE_DIM,)),
+    ]
+    return [(name, np.dtype(dtype), shape) for name, dtype, shape in slots]
+
+
+# The slots that are a step's own outputs (or the state), not its infos.
+_RESULT_ARRAYS = frozenset({"observations", "rewards", "terminated", "truncated", "state"})
+
+
+def _result_block_size(num_envs: int) -> int:
+    """Bytes of the block :func:`_result_views` lays out (every array 8-byte aligned)."""
+    size = 0
+    for _, dtype, shape in _result_slots():
+        size = -(-size // 8) * 8 + num_envs * math.prod(shape) * dtype.itemsize
+    return size
+
+
+def _result_views(block: Any, num_envs: int) -> dict[str, np.ndarray]:
+    """The whole batch's result arrays as views into ``block`` (shared memory), by name."""
+    memory = np.frombuffer(block, dtype=np.uint8)
+    views = {}
+    offset = 0
+    for name, dtype, shape in _result_slots():
+        offset = -(-offset // 8) * 8
+        size = num_envs * math.prod(shape) * dtype.itemsize
+        views[name] = memory[offset : offset + size].view(dtype).reshape(num_envs, *shape)
+        offset += size
+    return views
+
+
+def _arrays_of(command: str, result: Any) -> tuple[dict[str, np.ndarray], list[Any]]:
+    """A reset's or a step's arrays by slot name (infos in their order), and its final_info."""
+    if command == "step":
+        observations, rewards, terminated, truncated, infos = result
+        arrays = {
+            "observations": observations,
+            "rewards": rewards,
+            "terminated": terminated,
+            "truncated": truncated,
+        }
+    else:
+        observations, infos = result
+        arrays = {"observations": observations}
+    arrays.update((key, value) for key, value in infos.items() if key != "final_info")
+    return arrays, infos["final_info"]
+
+
 def _serve(
     conn: Connection,
-    num_envs: int,
+    rows: tuple[int, int],
     config: RodBearingConfig,
     layout: str,
     worlds_per_space: int,
     spin_s: float,
+    block: Any,
+    total: int,
 ) -> None:
-    """A worker: one :class:`RodBearingVecEnv` shard, stepped on the calling process's word.
+    """A worker: one :class:`RodBearingVecEnv` shard (worlds ``rows`` of ``total``), stepped on
+    the calling process's word.
 
-    Every reply is ``("ok", value)`` or ``("error", exception)``; after a reset or a step the
-    value carries the shard's global state too (MAPPO reads it every step).
+    After a reset or a step it writes the results' arrays and the shard's global state
+    (MAPPO reads it every step) into its rows of ``block`` and replies ``("ok",
+    final_info)``; otherwise ``("ok", None)`` or ``("error", exception)``.
     """
     if hasattr(os, "setpgrp"):
         os.setpgrp()
+    start, stop = rows
     try:
         env = RodBearingVecEnv(
-            num_envs, config=config, layout=layout, worlds_per_space=worlds_per_space
+            stop - start, config=config, layout=layout, worlds_per_space=worlds_per_space
         )
+        views = _result_views(block, total)
     except Exception as exc:
         _reply_error(conn, exc)
         return
@@ -101,7 +172,11 @@ def _serve(
                 return
             else:
                 raise ValueError(f"unknown command {command!r}")
-            conn.send(("ok", (result, env.state())))
+            arrays, final_info = _arrays_of(command, result)
+            arrays["state"] = env.state()
+            for name, array in arrays.items():
+                views[name][start:stop] = array
+            conn.send(("ok", final_info))
         except Exception as exc:
             _reply_error(conn, exc)
 
@@ -184,6 +259,9 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             methods = multiprocessing.get_all_start_methods()
             start_method = "fork" if "fork" in methods else "spawn"
         context = multiprocessing.get_context(start_method)
+        # The workers' results, every world's rows of every array (the first shard's unused).
+        self._block = context.RawArray("B", _result_block_size(num_envs))
+        self._views = _result_views(self._block, num_envs)
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
         self._closer = weakref.finalize(self, _close_workers, self._conns, self._processes)
@@ -191,7 +269,16 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             parent, child = context.Pipe()
             process = context.Process(
                 target=_serve,
-                args=(child, stop - start, self.config, layout, worlds_per_space, spin_s),
+                args=(
+                    child,
+                    (start, stop),
+                    self.config,
+                    layout,
+                    worlds_per_space,
+                    spin_s,
+                    self._block,
+                    num_envs,
+                ),
                 name=f"aimem-shard-{start}-{stop}",
                 daemon=True,
             )
@@ -205,7 +292,6 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         )
         for k in range(1, self.workers):
             self._receive(k)
-        self._remote_states: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ talking
     def _ended(self, k: int) -> RuntimeError:
@@ -228,8 +314,9 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             raise value
         return value
 
-    def _all(self, command: str, payloads: list[Any], local: Any) -> list[Any]:
-        """Send ``command`` to every worker, run ``local()`` meanwhile, gather all replies.
+    def _all(self, command: str, payloads: list[Any], local: Any) -> tuple[Any, list[Any]]:
+        """Send ``command`` to every worker, run ``local()`` meanwhile, gather all replies:
+        ``(local()'s result, the workers' replies)``.
 
         Every reply is read, errors or not, so that none is left for the next command; the
         first error (the calling process's shard first) is then raised.
@@ -252,8 +339,28 @@ class RodBearingShardedVecEnv(_VecEnvBase):
                 errors.append(exc)
         if errors:
             raise errors[0]
-        self._remote_states = [state for _, state in replies]
-        return [first] + [result for result, _ in replies]
+        return first, replies
+
+    def _merged(self, command: str, local: Any, replies: list[Any]) -> Any:
+        """The whole batch's reset or step result: the first shard's arrays, then the workers'
+        rows of the shared block (copied), and every shard's final_info in world order."""
+        arrays, final_info = _arrays_of(command, local)
+        split = self.ranges[0][1]
+        out = {
+            name: np.concatenate([array, self._views[name][split:]])
+            for name, array in arrays.items()
+        }
+        infos = {key: out.pop(key) for key in list(out) if key not in _RESULT_ARRAYS}
+        infos["final_info"] = [*final_info, *(item for part in replies for item in part)]
+        if command == "step":
+            return (
+                out["observations"],
+                out["rewards"],
+                out["terminated"],
+                out["truncated"],
+                infos,
+            )
+        return out["observations"], infos
 
     # -------------------------------------------------------------- the env API
     def reset(
@@ -266,10 +373,9 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         payloads = [
             (None if seed is None else seeds[start:stop], options) for start, stop in self.ranges
         ]
-        results = self._all("reset", payloads, lambda: self._local.reset(*payloads[0]))
+        local, replies = self._all("reset", payloads, lambda: self._local.reset(*payloads[0]))
         self._started = True
-        observations = np.concatenate([obs for obs, _ in results])
-        return observations, _merge_infos([infos for _, infos in results])
+        return self._merged("reset", local, replies)
 
     def step(
         self, actions: np.ndarray
@@ -278,33 +384,15 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         action: the whole batch is checked first)."""
         actions = self._check_actions(actions)
         payloads = [actions[start:stop] for start, stop in self.ranges]
-        results = self._all("step", payloads, lambda: self._local.step(payloads[0]))
-        observations, rewards, terminated, truncated, infos = zip(*results, strict=True)
-        return (
-            np.concatenate(observations),
-            np.concatenate(rewards),
-            np.concatenate(terminated),
-            np.concatenate(truncated),
-            _merge_infos(list(infos)),
-        )
+        local, replies = self._all("step", payloads, lambda: self._local.step(payloads[0]))
+        return self._merged("step", local, replies)
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
         if not self._started:
             raise RuntimeError("RodBearingShardedVecEnv.state() called before reset()")
-        return np.concatenate([self._local.state(), *self._remote_states])
+        return np.concatenate([self._local.state(), self._views["state"][self.ranges[0][1] :]])
 
     def close(self) -> None:
         """Stop the workers (idempotent)."""
         self._closer()
-
-
-def _merge_infos(parts: list[dict[str, Any]]) -> dict[str, Any]:
-    """One infos dict of the whole batch from the shards' (arrays joined, lists chained)."""
-    merged: dict[str, Any] = {}
-    for key, value in parts[0].items():
-        if isinstance(value, list):
-            merged[key] = [item for part in parts for item in part[key]]
-        else:
-            merged[key] = np.concatenate([part[key] for part in parts])
-    return merged

@@ -85,6 +85,11 @@ BATCHED_INFO_FIELDS: tuple[str, ...] = (
     "step",
 )
 _BOOL_FIELDS = frozenset({"success", "rod_dropped", "hazard"})
+# The dtype of each of those arrays in a batch's infos.
+INFO_DTYPES: dict[str, type] = {
+    name: bool if name in _BOOL_FIELDS else np.int64 if name == "step" else np.float64
+    for name in BATCHED_INFO_FIELDS
+}
 # ``vector=`` of :func:`vector_env` and ``aimem train --vector``.
 VECTORS: tuple[str, ...] = ("batched", "loop")
 
@@ -283,8 +288,7 @@ class RodBearingLoopVecEnv(_VecEnvBase):
     ) -> dict[str, Any]:
         infos: dict[str, Any] = {}
         for name in BATCHED_INFO_FIELDS:
-            dtype = bool if name in _BOOL_FIELDS else np.int64 if name == "step" else np.float64
-            infos[name] = np.array([info[name] for info in team_infos], dtype=dtype)
+            infos[name] = np.array([info[name] for info in team_infos], dtype=INFO_DTYPES[name])
         return self._final_arrays(infos, finals)
 
     def state(self) -> np.ndarray:

@@ -73,7 +73,8 @@ def test_every_world_matches_the_one_process_batched_env_bit_for_bit(kwargs):
             for x, y in zip(ra[:4], rb[:4], strict=True):
                 assert np.array_equal(x, y) and x.dtype == y.dtype
             assert_same_infos(ra[4], rb[4])
-            assert np.array_equal(one.state(), sharded.state())
+            sa, sb = one.state(), sharded.state()
+            assert np.array_equal(sa, sb) and sa.dtype == sb.dtype
             finished += int(ra[4]["_final"].sum())
         assert finished >= 20  # autoresets happened in every shard's worlds
         # A reset without a seed carries every world's stream on; options reach every world.
@@ -83,6 +84,27 @@ def test_every_world_matches_the_one_process_batched_env_bit_for_bit(kwargs):
         ra = one.reset(seed=[3] * n, options=options)
         rb = sharded.reset(seed=[3] * n, options=options)
         assert np.array_equal(ra[0], rb[0])
+    finally:
+        sharded.close()
+
+
+def test_spawned_workers_give_the_same_results_through_the_shared_block():
+    # spawn: the workers import the package afresh and get the result block by inheritance
+    # of its file descriptor, not by fork.
+    n, per_space = 24, 8
+    one = RodBearingVecEnv(n, worlds_per_space=per_space, max_cycles=15)
+    sharded = RodBearingShardedVecEnv(
+        n, workers=2, worlds_per_space=per_space, start_method="spawn", max_cycles=15
+    )
+    try:
+        assert np.array_equal(one.reset(seed=2)[0], sharded.reset(seed=2)[0])
+        rng = np.random.default_rng(1)
+        for _ in range(40):
+            actions = team_actions(rng, n)
+            ra, rb = one.step(actions), sharded.step(actions)
+            assert all(np.array_equal(x, y) for x, y in zip(ra[:4], rb[:4], strict=True))
+            assert_same_infos(ra[4], rb[4])
+            assert np.array_equal(one.state(), sharded.state())
     finally:
         sharded.close()
 
