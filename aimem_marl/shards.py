@@ -89,25 +89,27 @@ def _result_slots() -> list[tuple[str, np.dtype, tuple[int, ...]]]:
 _RESULT_ARRAYS = frozenset({"observations", "rewards", "terminated", "truncated", "state"})
 
 
-def _result_block_size(num_envs: int) -> int:
-    """Bytes of the block :func:`_result_views` lays out (every array 8-byte aligned)."""
-    size = 0
-    for _, dtype, shape in _result_slots():
-        size = -(-size // 8) * 8 + num_envs * math.prod(shape) * dtype.itemsize
-    return size
+def _result_layout(num_envs: int) -> tuple[list[tuple[str, np.dtype, tuple, int, int]], int]:
+    """Where each slot lies in the block: ``(name, dtype, shape, byte offset, bytes)`` for the
+    whole batch, each 8-byte aligned, and the block's size."""
+    layout = []
+    end = 0
+    for name, dtype, shape in _result_slots():
+        offset = -(-end // 8) * 8
+        size = num_envs * math.prod(shape) * dtype.itemsize
+        layout.append((name, dtype, (num_envs, *shape), offset, size))
+        end = offset + size
+    return layout, end
 
 
 def _result_views(block: Any, num_envs: int) -> dict[str, np.ndarray]:
     """The whole batch's result arrays as views into ``block`` (shared memory), by name."""
     memory = np.frombuffer(block, dtype=np.uint8)
-    views = {}
-    offset = 0
-    for name, dtype, shape in _result_slots():
-        offset = -(-offset // 8) * 8
-        size = num_envs * math.prod(shape) * dtype.itemsize
-        views[name] = memory[offset : offset + size].view(dtype).reshape(num_envs, *shape)
-        offset += size
-    return views
+    layout, _ = _result_layout(num_envs)
+    return {
+        name: memory[offset : offset + size].view(dtype).reshape(shape)
+        for name, dtype, shape, offset, size in layout
+    }
 
 
 def _arrays_of(command: str, result: Any) -> tuple[dict[str, np.ndarray], list[Any]]:
@@ -260,7 +262,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             start_method = "fork" if "fork" in methods else "spawn"
         context = multiprocessing.get_context(start_method)
         # The workers' results, every world's rows of every array (the first shard's unused).
-        self._block = context.RawArray("B", _result_block_size(num_envs))
+        self._block = context.RawArray("B", _result_layout(num_envs)[1])
         self._views = _result_views(self._block, num_envs)
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
