@@ -318,16 +318,25 @@ class RodBearingShardedVecEnv(_VecEnvBase):
 
     def _all(self, command: str, payloads: list[Any], local: Any) -> tuple[Any, list[Any]]:
         """Send ``command`` to every worker, run ``local()`` meanwhile, gather all replies:
-        ``(local()'s result, the workers' replies)``.
+        ``(local()'s result, the workers' replies)``."""
+        self._send(command, payloads)
+        return self._gather(local)
 
-        Every reply is read, errors or not, so that none is left for the next command; the
-        first error (the calling process's shard first) is then raised.
-        """
+    def _send(self, command: str, payloads: list[Any]) -> None:
+        """Send ``command`` with ``payloads[k]`` to worker ``k`` (``payloads[0]`` is the
+        calling process's)."""
         for k, (conn, payload) in enumerate(zip(self._conns, payloads[1:], strict=True), 1):
             try:
                 conn.send((command, payload))
             except (OSError, ValueError):
                 raise self._ended(k) from None
+
+    def _gather(self, local: Any) -> tuple[Any, list[Any]]:
+        """Run ``local()`` and read every worker's reply to the command sent.
+
+        Every reply is read, errors or not, so that none is left for the next command; the
+        first error (the calling process's shard first) is then raised.
+        """
         errors: list[Exception] = []
         try:
             first = local()
@@ -371,6 +380,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every world; as :meth:`RodBearingVecEnv.reset` (world ``i`` seeded ``s + i``)."""
+        self._no_step_in_flight("reset")
         seeds = self._seeds(seed)
         payloads = [
             (None if seed is None else seeds[start:stop], options) for start, stop in self.ranges
@@ -384,15 +394,42 @@ class RodBearingShardedVecEnv(_VecEnvBase):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every world once; as :meth:`RodBearingVecEnv.step` (no world steps on a bad
         action: the whole batch is checked first)."""
+        self.step_async(actions)
+        return self.step_wait()
+
+    def _no_step_in_flight(self, call: str) -> None:
+        if self._sent is not None:
+            raise RuntimeError(
+                f"RodBearingShardedVecEnv.{call}() called between step_async() and step_wait()"
+            )
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Check the actions and send the workers theirs: they step while the caller goes on
+        (the calling process's own shard steps in :meth:`step_wait`). A bad action raises
+        here and nothing is sent."""
+        if self._sent is not None:
+            raise RuntimeError(
+                "RodBearingShardedVecEnv.step_async() called twice: call step_wait() first"
+            )
         actions = self._check_actions(actions)
         payloads = [actions[start:stop] for start, stop in self.ranges]
-        local, replies = self._all("step", payloads, lambda: self._local.step(payloads[0]))
+        self._send("step", payloads)
+        self._sent = payloads[0]
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step the calling process's shard, then gather the workers' results: the step's
+        results, as :meth:`step` returns them."""
+        if self._sent is None:
+            raise RuntimeError("RodBearingShardedVecEnv.step_wait() called before step_async()")
+        mine, self._sent = self._sent, None
+        local, replies = self._gather(lambda: self._local.step(mine))
         return self._merged("step", local, replies)
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
         if not self._started:
             raise RuntimeError("RodBearingShardedVecEnv.state() called before reset()")
+        self._no_step_in_flight("state")
         return np.concatenate([self._local.state(), self._views["state"][self.ranges[0][1] :]])
 
     def close(self) -> None:

@@ -150,6 +150,24 @@ class _VecEnvBase:
         self.discrete = config.action_type == "discrete"
         self._returns = np.zeros(num_envs, dtype=np.float64)
         self._started = False
+        self._sent: np.ndarray | None = None
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Hand over a step's actions; :meth:`step_wait` steps the worlds and returns the
+        results, as ``step(actions)`` would (gymnasium's ``VectorEnv`` split). A bad action
+        raises here. Here the actions are kept until then; the sharded env sends them, so that
+        its workers step while the caller does other work."""
+        name = type(self).__name__
+        if self._sent is not None:
+            raise RuntimeError(f"{name}.step_async() called twice: call step_wait() first")
+        self._sent = self._check_actions(actions)
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """The results of the step whose actions :meth:`step_async` handed over."""
+        if self._sent is None:
+            raise RuntimeError(f"{type(self).__name__}.step_wait() called before step_async()")
+        actions, self._sent = self._sent, None
+        return self.step(actions)  # type: ignore[attr-defined]
 
     def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
         if seed is None:

@@ -109,6 +109,41 @@ def test_spawned_workers_give_the_same_results_through_the_shared_block():
         sharded.close()
 
 
+def test_step_async_then_step_wait_is_a_step_and_the_order_is_checked():
+    n, per_space = 16, 8
+    one = RodBearingVecEnv(n, worlds_per_space=per_space, max_cycles=12)
+    sharded = RodBearingShardedVecEnv(n, workers=2, worlds_per_space=per_space, max_cycles=12)
+    try:
+        for env in (one, sharded):
+            env.reset(seed=4)
+            with pytest.raises(RuntimeError, match="before step_async"):
+                env.step_wait()
+        rng = np.random.default_rng(3)
+        for _ in range(30):
+            actions = team_actions(rng, n)
+            for env in (one, sharded):
+                env.step_async(actions)
+            # The calling process can work here while the workers step.
+            ra, rb = one.step_wait(), sharded.step_wait()
+            assert all(np.array_equal(x, y) for x, y in zip(ra[:4], rb[:4], strict=True))
+            assert_same_infos(ra[4], rb[4])
+        for env in (one, sharded):
+            env.step_async(actions)
+            with pytest.raises(RuntimeError, match="twice"):
+                env.step_async(actions)
+        for call in (sharded.state, sharded.reset):
+            with pytest.raises(RuntimeError, match="between step_async"):
+                call()
+        ra, rb = one.step_wait(), sharded.step_wait()  # what was sent still steps
+        assert np.array_equal(ra[0], rb[0])
+        for env in (one, sharded):
+            with pytest.raises(ValueError, match="behaviour"):
+                env.step_async(np.full((n, 2), 9))  # nothing is sent
+        assert np.array_equal(one.step(actions)[0], sharded.step(actions)[0])
+    finally:
+        sharded.close()
+
+
 def test_vector_env_shards_only_where_there_is_more_than_one_space():
     assert isinstance(vector_env(16, workers=2), RodBearingVecEnv)
     sharded = vector_env(32, workers=2)

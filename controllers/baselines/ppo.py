@@ -1054,6 +1054,42 @@ def train(
             ),
         )
 
+    def finish_step(
+        t: int,
+        next_critic_in: torch.Tensor,
+        rewards: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        infos: dict[str, Any],
+        ended: tuple[list[float], list[float], list[int]],
+    ) -> torch.Tensor:
+        """Step ``t``'s bootstrap value, rewards and ends into the buffers, its finished
+        episodes into ``ended``; returns the value of the state it led to (``buf_values[t +
+        1]``)."""
+        with torch.no_grad():
+            value = critic(next_critic_in)
+            bootstrap = value.clone()
+            if truncated.any():
+                # The episode went on past the cut: its value is that of the final obs.
+                final_in = critic_inputs(
+                    args.algo,
+                    policy_inputs(args, infos["final_observation"]),
+                    infos["final_state"],
+                )
+                bootstrap[truncated] = critic(torch.from_numpy(final_in[truncated]))
+            buf_next_values[t] = value_norm.denormalize(bootstrap) if args.value_norm else bootstrap
+        if t + 1 < n_steps:
+            buf_values[t + 1] = value
+        buf_rewards[t] = torch.from_numpy(rewards).float()
+        buf_terminated[t] = torch.from_numpy(terminated)[:, None].float()
+        buf_dones[t] = torch.from_numpy(terminated | truncated)[:, None].float()
+        for info in infos["final_info"]:
+            if info is not None:
+                ended[0].append(info["episode_return"])
+                ended[1].append(float(info["success"]))
+                ended[2].append(info["step"])
+        return value
+
     # The critic's half of each update (update_threads = 2; update_actor's docstring).
     critic_thread = (
         ThreadPoolExecutor(1, thread_name_prefix="critic-update")
@@ -1083,11 +1119,12 @@ def train(
                 value = critic(critic_in)
 
         # ---------------------------------------------------------------- ROLLOUT
-        episode_returns, successes, lengths = [], [], []
+        ended: tuple[list[float], list[float], list[int]] = ([], [], [])
+        buf_values[0] = value
+        pending: tuple[Any, ...] | None = None
         for t in range(n_steps):
             buf_actor_in[t] = actor_in
             buf_critic_in[t] = critic_in
-            buf_values[t] = value
             with torch.no_grad():
                 action, logprob = actor.act(actor_in)
             buf_actions[t] = action
@@ -1097,40 +1134,28 @@ def train(
             )
             sent.append(batch_actions)
             stepped = time.perf_counter()
-            observations, rewards, terminated, truncated, infos = vec.step(batch_actions)
+            vec.step_async(batch_actions)
+            env_time += time.perf_counter() - stepped
+            if pending is not None:
+                # While the shard workers step: the critic's part of the step before (no
+                # action needs it and it draws no random numbers, so the numbers are the same).
+                value = finish_step(*pending, ended)
+            stepped = time.perf_counter()
+            observations, rewards, terminated, truncated, infos = vec.step_wait()
             states = vec.state() if mappo else None
             env_time += time.perf_counter() - stepped
             if args.reward == "objective":
                 after = bearings_after(observations, infos)
                 rewards = rewards + objective_shaping(args, bearings, after)[:, None]
                 bearings = team_situation(observations)[0]
-            rewards = rewards[:, :n_agents]
             env_steps += n_envs
             policy_in = policy_inputs(args, observations)
             actor_in = torch.from_numpy(with_agent_id(policy_in))
             critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
-            with torch.no_grad():
-                value = critic(critic_in)
-                bootstrap = value.clone()
-                if truncated.any():
-                    # The episode went on past the cut: its value is that of the final obs.
-                    final_in = critic_inputs(
-                        args.algo,
-                        policy_inputs(args, infos["final_observation"]),
-                        infos["final_state"],
-                    )
-                    bootstrap[truncated] = critic(torch.from_numpy(final_in[truncated]))
-                buf_next_values[t] = (
-                    value_norm.denormalize(bootstrap) if args.value_norm else bootstrap
-                )
-            buf_rewards[t] = torch.from_numpy(rewards).float()
-            buf_terminated[t] = torch.from_numpy(terminated)[:, None].float()
-            buf_dones[t] = torch.from_numpy(terminated | truncated)[:, None].float()
-            for info in infos["final_info"]:
-                if info is not None:
-                    episode_returns.append(info["episode_return"])
-                    successes.append(float(info["success"]))
-                    lengths.append(info["step"])
+            pending = (t, critic_in, rewards[:, :n_agents], terminated, truncated, infos)
+        assert pending is not None
+        value = finish_step(*pending, ended)
+        episode_returns, successes, lengths = ended
 
         # -------------------------------------------------------------- ADVANTAGE
         with torch.no_grad():
