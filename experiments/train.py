@@ -432,6 +432,7 @@ def main(ns: argparse.Namespace) -> int:
         "frames_per_s": result.frames_per_s,
         "agent_steps_per_s": result.frames_per_s * 2,
         "torch_threads": args.torch_threads,
+        "update_threads": args.update_threads,
         "env_time_s": result.env_time_s,
         "final_training": final,
         "greedy_evaluation": greedy,
@@ -442,7 +443,8 @@ def main(ns: argparse.Namespace) -> int:
     print(
         f"throughput: {result.frames_per_s:.0f} env frames/s ({2 * result.frames_per_s:.0f} agent "
         f"steps/s) over {result.env_steps} frames in {result.wall_time_s / 60:.1f} min, "
-        f"{args.torch_threads} torch thread(s), {os.cpu_count()} cores; stepping the worlds "
+        f"{args.torch_threads} torch thread(s), {args.update_threads} update thread(s), "
+        f"{os.cpu_count()} cores; stepping the worlds "
         f"took {result.env_time_s / max(result.wall_time_s, 1e-9):.0%} of the time"
     )
     print_outcome(args, result.curve, final, greedy, out)
@@ -463,7 +465,12 @@ def report(
         f"- budget: {summary['env_steps']} env steps (frames), "
         f"{args.num_envs} worlds ({args.vector}) x {args.num_steps} steps per iteration",
         f"- wall time: {summary['wall_time_s'] / 60:.1f} min; throughput "
-        f"{summary['frames_per_s']:.0f} frames/s on {summary['torch_threads']} torch thread(s)",
+        f"{summary['frames_per_s']:.0f} frames/s on {summary['torch_threads']} torch thread(s)"
+        + (
+            f", {summary['update_threads']} update thread(s)"
+            if summary.get("update_threads")
+            else ""
+        ),
     ]
     if args.curriculum_steps:
         lines.append(
