@@ -9,11 +9,13 @@ while the others are stepped at the same time in worker processes; actions go ou
 every array of the results comes back through one block of shared memory (each worker writes
 its worlds' rows), only the finished episodes' ``final_info`` through the pipe.
 
-A batched step of N = 64 worlds costs ~2.5 ms of one core, two thirds of it chipmunk's solver
-(``aimem bench env`` prints the split): what is left to gain in one process is small, while a
-second core halves it. Workers start with the env (the ``fork`` start method where the
-platform has it, else ``spawn``), live in their own process group (a Ctrl-C reaches only the
-calling process, which then closes them) and exit when the calling process goes.
+Most of a batched step is chipmunk's solver (``aimem bench env`` prints the batched env beside
+its physics alone): what is left to gain in one process is small, while a second core shares
+the solver's work. :meth:`RodBearingShardedVecEnv.step_async` sends the workers their actions
+and returns, so that the caller can work while they step. Workers start with the env (the
+``fork`` start method where the platform has it, else ``spawn``), live in their own process
+group (a Ctrl-C reaches only the calling process, which then closes them) and exit when the
+calling process goes.
 """
 
 from __future__ import annotations
