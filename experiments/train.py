@@ -18,13 +18,17 @@ as one that was never stopped.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import inspect
 import json
 import math
 import os
 import platform
+import re
 import signal
 import sys
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +56,29 @@ CHOICES: dict[str, tuple[str, ...]] = {"vector": VECTORS}
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each dataclass field's docstring (the string after it in the class body) as one line of
+    help: Sphinx roles and double backticks dropped, ``%`` escaped for argparse. Empty where
+    the source cannot be read."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, after in zip(body, body[1:], strict=False):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
+            text = re.sub(r":\w+:`([^`]+)`", r"\1", " ".join(after.value.value.split()))
+            docs[node.target.id] = text.replace("``", "").replace("%", "%%")
+    return docs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,17 +123,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     defaults = Args()
+    docs = field_docs(Args)
     for f in dataclasses.fields(Args):
         if f.name in ("algo", "env", "curriculum_env"):
             continue
         default = getattr(defaults, f.name)
         flags = [_flag(f.name), *ALIASES.get(f.name, ())]
+        doc = docs.get(f.name)
         if isinstance(default, bool):
-            parser.add_argument(*flags, action=argparse.BooleanOptionalAction, default=default)
+            parser.add_argument(
+                *flags, action=argparse.BooleanOptionalAction, default=default, help=doc
+            )
         elif f.name in CHOICES:
-            parser.add_argument(*flags, choices=CHOICES[f.name], default=default)
+            parser.add_argument(*flags, choices=CHOICES[f.name], default=default, help=doc)
         else:
-            parser.add_argument(*flags, type=type(default), default=default)
+            parser.add_argument(*flags, type=type(default), default=default, help=doc)
 
 
 def build_args(ns: argparse.Namespace) -> Any:

@@ -95,3 +95,14 @@ def test_base_package_and_cli_never_import_the_extras():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, capture_output=True)
+
+
+def test_train_flags_carry_their_field_docstrings(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["train", "--help"])
+    assert exit_info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--update-threads UPDATE_THREADS Threads of the update: 2 runs the critic's" in text
+    assert "(default: 2)" in text
+    assert "--workers WORKERS Processes stepping the batched worlds" in text
+    assert ":class:" not in text and "``" not in text
