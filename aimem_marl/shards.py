@@ -167,7 +167,8 @@ def _serve(
             return
         try:
             if command == "step":
-                result = env.step(payload)
+                # The calling process has checked the whole batch's actions.
+                result = env._step(payload)
             elif command == "reset":
                 seeds, options = payload
                 result = env.reset(seed=seeds, options=options)
@@ -391,12 +392,12 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         self._started = True
         return self._merged("reset", local, replies)
 
-    def step(
+    def _step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every world once; as :meth:`RodBearingVecEnv.step` (no world steps on a bad
-        action: the whole batch is checked first)."""
-        self.step_async(actions)
+        """The workers sent their part of the checked actions, then :meth:`step_wait`."""
+        self._no_step_in_flight("step")
+        self._hand_out(actions)
         return self.step_wait()
 
     def _no_step_in_flight(self, call: str) -> None:
@@ -409,14 +410,15 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         """Check the actions and send the workers theirs: they step while the caller goes on
         (the calling process's own shard steps in :meth:`step_wait`). A bad action raises
         here and nothing is sent."""
-        if self._sent is not None:
-            raise RuntimeError(
-                "RodBearingShardedVecEnv.step_async() called twice: call step_wait() first"
-            )
-        actions = self._check_actions(actions)
+        super().step_async(actions)
+        assert self._sent is not None
+        self._hand_out(self._sent)
+
+    def _hand_out(self, actions: np.ndarray) -> None:
+        """Send each worker its slice of the checked ``actions``; keep the first shard's."""
         payloads = [actions[start:stop] for start, stop in self.ranges]
-        self._send("step", payloads)
         self._sent = payloads[0]
+        self._send("step", payloads)
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step the calling process's shard, then gather the workers' results: the step's
@@ -424,7 +426,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         if self._sent is None:
             raise RuntimeError("RodBearingShardedVecEnv.step_wait() called before step_async()")
         mine, self._sent = self._sent, None
-        local, replies = self._gather(lambda: self._local.step(mine))
+        local, replies = self._gather(lambda: self._local._step(mine))
         return self._merged("step", local, replies)
 
     def state(self) -> np.ndarray:

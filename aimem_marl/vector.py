@@ -152,6 +152,13 @@ class _VecEnvBase:
         self._started = False
         self._sent: np.ndarray | None = None
 
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every world once; finished worlds are reset (see the module docstring). Every
+        world's action is checked before any world steps (nothing half-done)."""
+        return self._step(self._check_actions(actions))
+
     def step_async(self, actions: np.ndarray) -> None:
         """Hand over a step's actions; :meth:`step_wait` steps the worlds and returns the
         results, as ``step(actions)`` would (gymnasium's ``VectorEnv`` split). A bad action
@@ -167,7 +174,13 @@ class _VecEnvBase:
         if self._sent is None:
             raise RuntimeError(f"{type(self).__name__}.step_wait() called before step_async()")
         actions, self._sent = self._sent, None
-        return self.step(actions)  # type: ignore[attr-defined]
+        return self._step(actions)
+
+    def _step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """:meth:`step` on actions :meth:`_check_actions` has passed."""
+        raise NotImplementedError
 
     def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
         if seed is None:
@@ -258,13 +271,10 @@ class RodBearingLoopVecEnv(_VecEnvBase):
         self._started = True
         return observations, self._collect(team_infos, finals={})
 
-    def step(
+    def _step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every world once; as :meth:`RodBearingVecEnv.step`."""
-        actions = self._check_actions(actions)
-        # Every world's action is checked before any world steps (nothing half-done).
-        validate_actions(actions, self.discrete, self.config.max_wheel_speed)
+        """Each single env stepped in turn with its checked actions."""
         n, a = self.num_envs, self.n_agents
         observations = np.empty((n, a, self.obs_dim), dtype=np.float32)
         rewards = np.empty((n, a), dtype=np.float64)
@@ -397,12 +407,12 @@ class RodBearingVecEnv(_VecEnvBase):
         self._success[index] = self._dropped[index] = self._hazard[index] = False
 
     # -------------------------------------------------------------------- step
-    def step(
+    def _step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every world once; finished worlds are reset (see the module docstring)."""
+        """Every world driven at once with its checked actions, the finished ones reset."""
         cfg = self.config
-        wheel_speeds = self._wheel_speeds(self._check_actions(actions))
+        wheel_speeds = self._wheel_speeds(actions)
         previous = self._distance
         px, py = self._centre[:, 0], self._centre[:, 1]
         dropped = self.worlds.drive(wheel_speeds)

@@ -2,12 +2,14 @@
 
 import json
 import math
+import threading
 
 import numpy as np
 import pytest
 import torch
 
 from aimem_marl.rod_bearing import OBS_DIM, STATE_DIM, RodBearingEnv
+from controllers.baselines import ppo
 from controllers.baselines.ppo import (
     CURVE_FIELDS,
     Args,
@@ -205,17 +207,29 @@ def test_the_actor_and_critic_updates_apart_equal_one_pass_of_the_summed_loss(ac
     assert not torch.equal(next(iter(apart.actor.parameters())), start)
 
 
-def test_the_curve_and_weights_do_not_depend_on_the_update_threads(tmp_path):
+def test_the_curve_and_weights_do_not_depend_on_the_update_threads(tmp_path, monkeypatch):
     args = {"algo": "mappo", "total_steps": 4 * 16 * 3, "num_envs": 4, "num_steps": 16}
     args |= {"curriculum_steps": 0, "checkpoint_every": 0, "env": {"max_cycles": 12}}
+    # Which thread runs each critic update.
+    critic_threads: list[str] = []
+
+    def recording(*a, **k):
+        critic_threads.append(threading.current_thread().name)
+        return update_critic(*a, **k)
+
+    monkeypatch.setattr(ppo, "update_critic", recording)
     runs = {}
     for threads in (1, 2):
+        critic_threads.clear()
         out = tmp_path / f"threads{threads}"
         result = train(Args(update_threads=threads, **args), out, progress=False)
         runs[threads] = (
             _comparable(result.curve),
             load_checkpoint(out / "checkpoints" / "final.pt"),
         )
+        main = threading.main_thread().name
+        assert len(critic_threads) == 3
+        assert all((name == main) == (threads == 1) for name in critic_threads), critic_threads
     assert runs[1][0] == runs[2][0]
     one, two = runs[1][1][1], runs[2][1][1]
     for net in ("actor", "critic", "value_norm"):

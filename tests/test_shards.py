@@ -123,7 +123,8 @@ def test_step_async_then_step_wait_is_a_step_and_the_order_is_checked():
             actions = team_actions(rng, n)
             for env in (one, sharded):
                 env.step_async(actions)
-            # The calling process can work here while the workers step.
+            # The workers step and reply before step_wait is called.
+            assert sharded._conns[0].poll(10)
             ra, rb = one.step_wait(), sharded.step_wait()
             assert all(np.array_equal(x, y) for x, y in zip(ra[:4], rb[:4], strict=True))
             assert_same_infos(ra[4], rb[4])
@@ -131,7 +132,7 @@ def test_step_async_then_step_wait_is_a_step_and_the_order_is_checked():
             env.step_async(actions)
             with pytest.raises(RuntimeError, match="twice"):
                 env.step_async(actions)
-        for call in (sharded.state, sharded.reset):
+        for call in (sharded.state, sharded.reset, lambda: sharded.step(actions)):
             with pytest.raises(RuntimeError, match="between step_async"):
                 call()
         ra, rb = one.step_wait(), sharded.step_wait()  # what was sent still steps
