@@ -29,9 +29,10 @@ and costs as much again as the physics of one world.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pymunk
@@ -359,6 +360,149 @@ def new_space() -> pymunk.Space:
     return space
 
 
+# Byte offsets of the accumulated impulse ``jAcc`` in chipmunk 7's ``cpPivotJoint`` (a cpVect)
+# and ``cpGearJoint`` (a cpFloat), after the 104-byte ``cpConstraint`` header, on 64-bit
+# platforms; joint_memory_layout checks them before any is used.
+_PIVOT_JACC = 200
+_GEAR_JACC = 144
+# Where a constraint's bodies and user data sit in that header.
+_HEADER_A, _HEADER_B, _HEADER_USER_DATA = 16, 24, 96
+
+
+class _ImpulseIndex(NamedTuple):
+    """Float64 indices into a memory view (see _impulse_view) of each world's ``jAcc``."""
+
+    # (N, 2 joints, 2 components): the rod joints' jAcc.
+    rods: np.ndarray
+    # (N, 10): every joint's jAcc, drive pivots (2 each), gears (1 each) and rod joints.
+    all: np.ndarray
+
+
+def _address(handle: Any) -> int:
+    return int(_ffi.cast("uintptr_t", handle))
+
+
+def _floats_at(address: int, count: int) -> np.ndarray:
+    """``count`` float64 of chipmunk's memory from ``address`` on, as a writable numpy view."""
+    return np.frombuffer(_ffi.buffer(_ffi.cast("char *", address), 8 * count), dtype=np.float64)
+
+
+@functools.cache
+def joint_memory_layout() -> tuple[int, int] | None:
+    """``(pivot jAcc, gear jAcc)`` byte offsets where chipmunk lays its joints out as
+    :class:`WorldBatch` reads them, else ``None`` (WorldBatch then keeps to chipmunk's API).
+
+    Checked on a probe scene against chipmunk's getters: the header's bodies and user data,
+    then ``cpConstraintGetImpulse`` against the impulse computed from the memory read, for
+    the probe's own impulses (read only) and, once those agree, for 256 values written there
+    (bit for bit: a chipmunk built to fuse its ``x*x + y*y`` would fail it).
+    """
+    if _ffi.sizeof("void *") != 8:
+        return None
+    space = new_space()
+    a, b = pymunk.Body(1.0, 1.0), pymunk.Body(2.0, 3.0)
+    b.position, b.velocity, b.angular_velocity = (1.0, 0.0), (0.3, 1.7), 2.0
+    control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+    control.angular_velocity = 0.7
+    pivot = pymunk.PivotJoint(a, b, (0.25, 0.0), (-0.5, 0.125))
+    gear = pymunk.GearJoint(control, a, 0.3, 1.5)
+    space.add(a, b, control, pivot, gear)
+    space.step(0.01)
+    impulse = _lib.cpConstraintGetImpulse
+    for joint, first, second in ((pivot, a, b), (gear, control, a)):
+        start = _address(joint._constraint)
+        header = np.frombuffer(_ffi.buffer(_ffi.cast("char *", start), 104), dtype=np.uint64)
+        found = [int(header[k // 8]) for k in (_HEADER_A, _HEADER_B, _HEADER_USER_DATA)]
+        expected = [
+            _address(first._body),
+            _address(second._body),
+            _address(_lib.cpConstraintGetUserData(joint._constraint)),
+        ]
+        if found != expected:
+            return None
+    pivot_jacc = _floats_at(_address(pivot._constraint) + _PIVOT_JACC, 2)
+    gear_jacc = _floats_at(_address(gear._constraint) + _GEAR_JACC, 1)
+
+    def agrees() -> bool:
+        x, y = pivot_jacc
+        return bool(
+            impulse(pivot._constraint) == np.sqrt(x * x + y * y)
+            and impulse(gear._constraint) == abs(gear_jacc[0])
+        )
+
+    # Read first: the probe's own impulses (non-zero after its step) found where expected.
+    if impulse(pivot._constraint) == 0.0 or impulse(gear._constraint) == 0.0 or not agrees():
+        return None
+    # Then written values, read back through chipmunk.
+    for x, y, g in np.random.default_rng(0).normal(0.0, 10.0, (256, 3)).tolist():
+        pivot_jacc[:], gear_jacc[0] = (x, y), g
+        if not agrees():
+            return None
+    pivot_jacc[:], gear_jacc[0] = 0.0, 0.0
+    if impulse(pivot._constraint) != 0.0 or impulse(gear._constraint) != 0.0:
+        return None
+    return _PIVOT_JACC, _GEAR_JACC
+
+
+def _impulse_view(
+    drive_handles: list[list[Any]], rod_handles: list[list[Any]], layout: tuple[int, int]
+) -> tuple[np.ndarray, _ImpulseIndex]:
+    """A float64 view of the memory that holds the given joints, and where their jAcc are.
+
+    The view spans the lowest joint's address to the highest's end; only the indexed
+    float64s are ever read or written. Joints live as long as their WorldBatch, and so does
+    the view (the batch holds both).
+    """
+    pivot, gear = layout
+    addresses = [
+        _address(h) for handles in (drive_handles, rod_handles) for w in handles for h in w
+    ]
+    low = min(addresses) & ~7
+    span = max(addresses) + pivot + 16 - low
+    memory = _floats_at(low, span // 8 + 1)
+
+    def at(handle: Any, offset: int) -> int:
+        return (_address(handle) + offset - low) // 8
+
+    rods = np.array(
+        [[[at(h, pivot), at(h, pivot) + 1] for h in world] for world in rod_handles],
+        dtype=np.intp,
+    ).reshape(len(rod_handles), 2, 2)
+    every = []
+    for drive, rod in zip(drive_handles, rod_handles, strict=True):
+        pivot_0, gear_0, pivot_1, gear_1 = drive
+        every.append(
+            [at(pivot_0, pivot), at(pivot_0, pivot) + 1, at(gear_0, gear)]
+            + [at(pivot_1, pivot), at(pivot_1, pivot) + 1, at(gear_1, gear)]
+            + [at(h, pivot) + k for h in rod for k in (0, 1)]
+        )
+    return memory, _ImpulseIndex(rods, np.array(every, dtype=np.intp).reshape(-1, 10))
+
+
+def _joint_inits(world: RodBearingWorld) -> list[tuple[Any, ...]]:
+    """``(init, typed joint, args, handle, user data)`` that re-initialise ``world``'s joints
+    as a rebuilt world has them, in a fresh world's order (WorldBatch._renew_joints)."""
+    half = world.config.rod_length / 2.0
+    origin = (0.0, 0.0)
+    inits: list[tuple[Any, ...]] = []
+    for pivot, gear, control, body in zip(
+        world.drive_pivots, world.drive_gears, world.controls, world.robots, strict=True
+    ):
+        pivot_args = (control._body, body._body, origin, origin)
+        inits.append((_lib.cpPivotJointInit, "cpPivotJoint *", pivot_args, pivot._constraint))
+        gear_args = (control._body, body._body, 0.0, 1.0)
+        inits.append((_lib.cpGearJointInit, "cpGearJoint *", gear_args, gear._constraint))
+    for joint, robot, anchor in zip(
+        world.rod_joints, world.robots, ((half, 0.0), (-half, 0.0)), strict=True
+    ):
+        args = (world.rod._body, robot._body, anchor, origin)
+        inits.append((_lib.cpPivotJointInit, "cpPivotJoint *", args, joint._constraint))
+    return [
+        (init, _ffi.cast(typed, handle), args, handle, _lib.cpConstraintGetUserData(handle))
+        for init, typed, args, handle in inits
+    ]
+
+
 # Worlds in one space with the "overlap" layout each take one bit of the collision mask.
 MAX_OVERLAPPING = 32
 LAYOUTS: tuple[str, ...] = ("apart", "overlap")
@@ -393,11 +537,12 @@ class WorldBatch:
     world's and its trajectory agrees with one only to a tolerance (tests/test_vector.py
     states it). ``layout="overlap"`` puts every world at the origin, kept apart by collision
     categories (one bit each, at most :data:`MAX_OVERLAPPING` worlds a space): each world is
-    then bit-identical to a lone :class:`RodBearingWorld`, at about twice the physics cost.
+    then bit-identical to a lone :class:`RodBearingWorld`, at more physics cost (1.2x for
+    64 worlds driving into their walls, 16 a space, in one measurement).
 
-    Both layouts keep each world's joints in the order a fresh world adds them (drive joints,
-    then rod joints), across rod drops and resets, since chipmunk's solver is order-dependent:
-    a reset world gets fresh joints (no warm-started impulses), as a rebuilt world has.
+    Both layouts keep, across rod drops and resets, the order in which a fresh world's
+    joints act on each body, since chipmunk's solver is order-dependent (see _drop), and a
+    reset world gets fresh joints (no warm-started impulses), as a rebuilt world has.
     """
 
     def __init__(
@@ -417,6 +562,7 @@ class WorldBatch:
         self.config = config
         self.num_worlds = num_worlds
         self.layout = layout
+        self._per_space = worlds_per_space
         self.spaces: list[pymunk.Space] = []
         self.worlds: list[RodBearingWorld] = []
         self._groups: list[tuple[int, int]] = []
@@ -453,12 +599,10 @@ class WorldBatch:
         self.overload_time = np.zeros(num_worlds, dtype=np.float64)
         self.wheel_speeds = np.zeros((num_worlds, 2, 2), dtype=np.float64)
         self._anchors = np.zeros((num_worlds, 2, 2), dtype=np.float64)
-        # Each world's rod joints exist for good; pymunk registers them once, and from then on
-        # they (and the drive joints) go in and out of the space through chipmunk itself.
+        # Each world's joints exist for good; pymunk registers them once, and from then on the
+        # rod joints go in and out of the space through chipmunk itself (see _drop, _restart).
         self._drive_handles: list[list[Any]] = []
         self._rod_handles: list[list[Any]] = []
-        # Per space, its worlds in the order their joints lie in chipmunk's array (_relink).
-        self._order: list[list[int]] = [list(range(a, b)) for a, b in self._groups]
         for world in self.worlds:
             world.rod_joints = world._new_rod_joints()
             world.space.add(*world.rod_joints)
@@ -466,6 +610,18 @@ class WorldBatch:
                 _lib.cpSpaceRemoveConstraint(world.space._space, joint._constraint)
             self._drive_handles.append([j._constraint for j in world.constraints()[:4]])
             self._rod_handles.append([j._constraint for j in world.rod_joints])
+        # The joints' accumulated impulses as numpy reads and writes them, where chipmunk's
+        # layout is known; else the re-initialisations that _rebuild_joints runs.
+        self._memory: np.ndarray | None = None
+        self._inits: list[list[tuple[Any, ...]]] = []
+        layout = joint_memory_layout()
+        if layout is None:
+            self._inits = [_joint_inits(world) for world in self.worlds]
+        else:
+            self._memory, self._impulse_index = _impulse_view(
+                self._drive_handles, self._rod_handles, layout
+            )
+        self.read()
 
     @staticmethod
     def _check_body_order(space: pymunk.Space, worlds: list[RodBearingWorld]) -> None:
@@ -499,11 +655,14 @@ class WorldBatch:
         self._rod_xy = rod[:, _X : _Y + 1] - self.offsets
         self._rod_angle = rod[:, _ANGLE]
 
-    def _write(self) -> None:
-        """Write :attr:`bodies` back into the spaces (one bulk write per space)."""
-        for space, buffer, records, (start, stop) in zip(
-            self.spaces, self._buffers, self._records, self._groups, strict=True
+    def _write(self, spaces: set[int] | None = None) -> None:
+        """Write :attr:`bodies` back into the spaces (one bulk write per space; only
+        ``spaces``, their indices, where given)."""
+        for s, (space, buffer, records, (start, stop)) in enumerate(
+            zip(self.spaces, self._buffers, self._records, self._groups, strict=True)
         ):
+            if spaces is not None and s not in spaces:
+                continue
             count = stop - start
             records[: count * _BODIES_PER_WORLD] = self.bodies[start:stop].reshape(-1, 6)
             pymunk.batch.set_space_bodies(space, _FIELDS, buffer)
@@ -522,103 +681,153 @@ class WorldBatch:
 
         As :meth:`RodBearingWorld.place_team` on a rebuilt world: at rest, rod attached,
         fresh joints. :attr:`bodies` is refreshed.
+
+        The bodies are set through the bulk write of the spaces they are in, with the values
+        :meth:`RodBearingWorld._set_pose` gives them (the other worlds' bodies are written
+        back as they are, as at every control step).
         """
+        half = self.config.rod_length / 2.0
+        rows = []
         for i, (x, y, heading) in zip(indices, poses, strict=True):
-            self.worlds[i]._set_pose(x, y, heading)
-        self._relink(fresh=set(indices), dropped=set())
+            ox, oy = self.worlds[i].offset
+            x, y = ox + x, oy + y
+            left = heading + math.pi / 2.0
+            dx, dy = half * math.cos(left), half * math.sin(left)
+            first = (heading, x + dx, y + dy, 0.0, 0.0, 0.0)
+            second = (heading, x - dx, y - dy, 0.0, 0.0, 0.0)
+            rows.append((first, first, second, second, (left, x, y, 0.0, 0.0, 0.0)))
         index = np.asarray(indices, dtype=np.intp)
-        self.attached[index] = True
+        if rows:
+            self.bodies[index] = rows
+        self._write(spaces={self._space_of(i) for i in index.tolist()})
+        self._restart(index)
         self.tension[index] = 0.0
         self.overload_time[index] = 0.0
         self.wheel_speeds[index] = 0.0
         self.read()
 
-    def _relink(self, fresh: set[int], dropped: set[int]) -> None:
-        """Give worlds ``fresh`` new joints and take the rods of ``dropped`` off their robots.
+    def _space_of(self, i: int) -> int:
+        """The index of world ``i``'s space."""
+        return i // self._per_space
 
-        Chipmunk's solver takes a space's joints in the order of its array, and removes a
-        joint by moving the array's last one into its slot. Only the order within a world
-        matters (worlds share no bodies), so each world's joints are kept together, in the
-        order a fresh world adds them; :attr:`_order` lists the worlds as the array holds them.
-        A world's joints are taken out last first where the array ends with another world's
-        as many joints: those then fill its slots, in their order. Where it ends otherwise,
-        the last worlds are taken out (from the end, nothing moves) and added back after.
+    # ------------------------------------------------------------------- joints
+    # Chipmunk's solver takes a space's joints in the order of its array, and removes a joint
+    # by moving the array's last one into its slot. Joints that share no body commute exactly
+    # (each writes only its two bodies' velocities), so what must hold is each world's order
+    # among joints on the same bodies: a robot's drive pivot before its gear, both before the
+    # rod joint on that robot, the rod's first joint before its second. The batched worlds
+    # keep every drive joint where the world added it, at the front of the array, for good,
+    # and the rod joints after them, in pairs: a pair is added at the end, and a pair taken
+    # out (second joint first) has the array's last pair moved into its slots, in order. So
+    # every world solves as a lone world does (tests/test_vector.py checks it bit for bit).
+
+    def _drop(self, worlds: Sequence[int]) -> None:
+        """Take the rods of ``worlds`` off their robots (the rods stay, free)."""
+        remove = _lib.cpSpaceRemoveConstraint
+        for i in worlds:
+            first, second = self._rod_handles[i]
+            handle = self.worlds[i].space._space
+            remove(handle, second)
+            remove(handle, first)
+            self.attached[i] = False
+            self.worlds[i].rod_attached = False
+
+    def _restart(self, index: np.ndarray) -> None:
+        """Give worlds ``index`` joints as a rebuilt world has them, the rod attached.
+
+        A fresh joint has no accumulated impulse (what chipmunk warm-starts the next step
+        from) and its drive pivot is anchored at the control body's centre. Where chipmunk's
+        joint layout is known (:func:`joint_memory_layout`) the impulses are zeroed in place;
+        elsewhere each touched space's joints are taken out, re-initialised and put back.
         """
-        changed = fresh | dropped
-        attached = self.attached
-        remove, add = _lib.cpSpaceRemoveConstraint, _lib.cpSpaceAddConstraint
-        for s, space in enumerate(self.spaces):
-            start, stop = self._groups[s]
-            touched = sorted(i for i in changed if start <= i < stop)
-            if not touched:
-                continue
-            handle = space._space
-            order = self._order[s]
-            out: list[int] = []
-            for i in touched:
-                if i in out:
-                    continue
-                count = len(self._joints_in_space(i))
-                while order[-1] != i and len(self._joints_in_space(order[-1])) != count:
-                    last = order.pop()
-                    for joint in reversed(self._joints_in_space(last)):
-                        remove(handle, joint)
-                    out.append(last)
-                for joint in reversed(self._joints_in_space(i)):
-                    remove(handle, joint)
-                last = order.pop()
-                if last != i:
-                    # The last world's joints now sit in i's slots.
-                    order[order.index(i)] = last
-                out.append(i)
-            for i in touched:
-                if i in fresh:
-                    self._renew_joints(i)
-                    attached[i] = True
-                    self._anchors[i] = 0.0
-                else:
-                    attached[i] = False
-                self.worlds[i].rod_attached = bool(attached[i])
-            for i in out:
-                for joint in self._joints_in_space(i):
-                    add(handle, joint)
-            order.extend(out)
+        worlds = index.tolist()
+        if self._memory is None:
+            self._rebuild_joints(worlds)
+        else:
+            self._memory[self._impulse_index.all[index].ravel()] = 0.0
+            set_anchor, add = _lib.cpPivotJointSetAnchorA, _lib.cpSpaceAddConstraint
+            origin = (0.0, 0.0)
+            for i in worlds:
+                pivot_0, _, pivot_1, _ = self._drive_handles[i]
+                set_anchor(pivot_0, origin)
+                set_anchor(pivot_1, origin)
+                if not self.attached[i]:
+                    handle = self.worlds[i].space._space
+                    for joint in self._rod_handles[i]:
+                        add(handle, joint)
+        self.attached[index] = True
+        self._anchors[index] = 0.0
+        for i in worlds:
+            self.worlds[i].rod_attached = True
 
-    def _joints_in_space(self, i: int) -> list[Any]:
-        """World ``i``'s joint handles in its space, in a fresh world's order."""
-        if self.attached[i]:
-            return self._drive_handles[i] + self._rod_handles[i]
-        return self._drive_handles[i]
+    def _rebuild_joints(self, worlds: list[int]) -> None:
+        """:meth:`_restart` through chipmunk's API alone: every joint of each space that holds
+        one of ``worlds`` is taken out, theirs re-initialised (``cp*JointInit``, then the
+        settings again) and all put back, drive joints first, then the attached rods."""
+        remove, add = _lib.cpSpaceRemoveConstraint, _lib.cpSpaceAddConstraint
+        restarted = set(worlds)
+        for s in sorted({self._space_of(i) for i in worlds}):
+            handle = self.spaces[s]._space
+            start, stop = self._groups[s]
+            members = range(start, stop)
+            held = [i for i in members if self.attached[i] or i in restarted]
+            for i in members:
+                if self.attached[i]:
+                    for joint in reversed(self._rod_handles[i]):
+                        remove(handle, joint)
+            for i in reversed(members):
+                for joint in reversed(self._drive_handles[i]):
+                    remove(handle, joint)
+            for i in sorted(restarted & set(members)):
+                self._renew_joints(i)
+            for i in members:
+                for joint in self._drive_handles[i]:
+                    add(handle, joint)
+            for i in held:
+                for joint in self._rod_handles[i]:
+                    add(handle, joint)
 
     def _renew_joints(self, i: int) -> None:
-        """Re-initialise world ``i``'s joints (out of the space) as a rebuilt world has them.
-
-        ``cp*JointInit`` zeroes the accumulated impulses that chipmunk warm-starts the next
-        step from, as in a freshly built joint; the joints' settings are then set again.
-        """
+        """Re-initialise world ``i``'s joints (out of the space) as a rebuilt world has them:
+        ``cp*JointInit`` (keeping pymunk's user data), then RodBearingWorld._drive_joints's
+        settings again."""
         cfg = self.config
-        world = self.worlds[i]
-        half = cfg.rod_length / 2.0
-        for pivot, gear, control, body in zip(
-            world.drive_pivots, world.drive_gears, world.controls, world.robots, strict=True
-        ):
-            _reinit_pivot(pivot, control, body, (0.0, 0.0))
-            _lib.cpConstraintSetMaxBias(pivot._constraint, 0.0)
-            _lib.cpConstraintSetMaxForce(pivot._constraint, cfg.traction_force)
-            typed = _ffi.cast("cpGearJoint *", gear._constraint)
-            _reinit(gear, _lib.cpGearJointInit, typed, control._body, body._body, 0.0, 1.0)
-            _lib.cpConstraintSetErrorBias(gear._constraint, 0.0)
-            _lib.cpConstraintSetMaxBias(gear._constraint, 0.0)
-            _lib.cpConstraintSetMaxForce(gear._constraint, cfg.turn_torque)
-        first, second = world.rod_joints
-        _reinit_pivot(first, world.rod, world.robots[0], (half, 0.0))
-        _reinit_pivot(second, world.rod, world.robots[1], (-half, 0.0))
+        set_user_data = _lib.cpConstraintSetUserData
+        for init, typed, args, handle, user_data in self._inits[i]:
+            init(typed, *args)
+            set_user_data(handle, user_data)
+        set_max_bias, set_max_force = _lib.cpConstraintSetMaxBias, _lib.cpConstraintSetMaxForce
+        pivot_0, gear_0, pivot_1, gear_1 = self._drive_handles[i]
+        for pivot, gear in ((pivot_0, gear_0), (pivot_1, gear_1)):
+            set_max_bias(pivot, 0.0)
+            set_max_force(pivot, cfg.traction_force)
+            _lib.cpConstraintSetErrorBias(gear, 0.0)
+            set_max_bias(gear, 0.0)
+            set_max_force(gear, cfg.turn_torque)
+
+    def _rod_impulses(self, live: np.ndarray) -> Any:
+        """A function giving the impulses of worlds ``live``'s rod joints now, ``(2 L,)``
+        (each world's first joint, then its second), as ``cpConstraintGetImpulse`` does."""
+        if self._memory is None:
+            impulse = _lib.cpConstraintGetImpulse
+            ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
+            return lambda: np.array(list(map(impulse, ptrs)))
+        memory = self._memory
+        where = self._impulse_index.rods[live].reshape(-1, 2)
+
+        def read() -> np.ndarray:
+            j = memory[where]
+            x, y = j[:, 0], j[:, 1]
+            # cpvlength(jAcc), as chipmunk computes it (joint_memory_layout checks equality).
+            return np.sqrt(x * x + y * y)
+
+        return read
 
     # ------------------------------------------------------------------ driving
     @staticmethod
-    def _peak(rows: list[list[float]], dt: float) -> np.ndarray:
+    def _peak(rows: list[np.ndarray], dt: float) -> np.ndarray:
         """Per world, the peak rod force over ``rows`` (substeps x 2 joints per world)."""
-        impulses = np.array(rows).reshape(len(rows), -1, 2)
+        impulses = np.stack(rows).reshape(len(rows), -1, 2)
         return impulses.max(axis=(0, 2)) / dt
 
     def _command(self, wheel_speeds: np.ndarray) -> None:
@@ -667,16 +876,15 @@ class WorldBatch:
         cfg = self.config
         dt = cfg.substep_dt
         self._command(np.asarray(wheel_speeds, dtype=np.float64))
-        impulse, step = _lib.cpConstraintGetImpulse, _lib.cpSpaceStep
+        step = _lib.cpSpaceStep
         handles = [space._space for space in self.spaces]
-        held = self.attached.copy()
-        live = np.flatnonzero(held)
-        # Compact, per live world: its rod joints' handles, overload time; the joints'
-        # impulses of every substep since the last drop go to ``rows`` (peaks taken later).
-        ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
+        live = np.flatnonzero(self.attached)
+        # Per live world: its overload time; its rod joints' impulses of every substep since
+        # the last drop go to ``rows`` (peaks taken later).
+        impulses_now = self._rod_impulses(live)
         overload = self.overload_time[live]
         overloaded = bool(overload.any())
-        rows: list[list[float]] = []
+        rows: list[np.ndarray] = []
         tension = np.zeros(self.num_worlds)
         peak = np.zeros(live.size)
         overload_time = self.overload_time.copy()
@@ -685,18 +893,18 @@ class WorldBatch:
         for _ in range(cfg.substeps):
             for handle in handles:
                 step(handle, dt)
-            if not ptrs:
+            if not live.size:
                 continue
-            row = list(map(impulse, ptrs))
+            row = impulses_now()
             rows.append(row)
             # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
-            if max(row) / dt <= limit:
+            if row.max() / dt <= limit:
                 if overloaded:
                     overload[:] = 0.0
                     overloaded = False
                 continue
             # Some rod is over the limit: the grip rule, world by world.
-            impulses = np.array(row).reshape(-1, 2)
+            impulses = row.reshape(-1, 2)
             force = np.maximum(impulses[:, 0], impulses[:, 1]) / dt
             over = force > limit
             overload = np.where(over, overload + dt, 0.0)
@@ -709,31 +917,15 @@ class WorldBatch:
                 dropped[gone] = True
                 tension[gone] = peak[drop]
                 overload_time[gone] = overload[drop]
-                self._relink(fresh=set(), dropped=set(gone.tolist()))
+                self._drop(gone.tolist())
                 keep = ~drop
                 live, peak, overload = live[keep], peak[keep], overload[keep]
-                ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
+                impulses_now = self._rod_impulses(live)
         if rows and live.size:
             np.maximum(peak, self._peak(rows, dt), out=peak)
         tension[live] = peak
         overload_time[live] = overload
         self.tension = tension
         self.overload_time = overload_time
-        self.attached &= ~dropped
         self.read()
         return dropped
-
-
-def _reinit(joint: pymunk.Constraint, init: Any, typed: Any, *args: Any) -> None:
-    """Run chipmunk's ``init(typed, *args)`` on ``joint``, keeping pymunk's user data on it."""
-    user_data = _lib.cpConstraintGetUserData(joint._constraint)
-    init(typed, *args)
-    _lib.cpConstraintSetUserData(joint._constraint, user_data)
-
-
-def _reinit_pivot(
-    joint: pymunk.PivotJoint, a: pymunk.Body, b: pymunk.Body, anchor_a: tuple[float, float]
-) -> None:
-    """A pivot joint between ``a`` and ``b`` at ``anchor_a`` on ``a`` and ``b``'s centre, anew."""
-    typed = _ffi.cast("cpPivotJoint *", joint._constraint)
-    _reinit(joint, _lib.cpPivotJointInit, typed, a._body, b._body, anchor_a, (0.0, 0.0))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import aimem_marl
+from aimem_marl import physics
 from aimem_marl.physics import WorldBatch
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
 from aimem_marl.vector import (
@@ -277,8 +278,8 @@ def test_bad_behaviours_and_wheel_speeds_name_the_world_and_the_robot():
 
 
 def test_ten_worlds_in_one_space_stay_exact_through_many_drops_and_resets():
-    # Drops and resets in random worlds move joints around chipmunk's array
-    # (WorldBatch._relink); each world must still be the single env, bit for bit.
+    # Drops move rod joints around chipmunk's array and resets zero the joints' impulses in
+    # place (WorldBatch._drop, _restart); each world must still be the single env, bit for bit.
     seeds = list(range(30, 40))
     vec = RodBearingVecEnv(len(seeds), layout="overlap", max_cycles=15)
     singles = [aimem_marl.parallel_env(max_cycles=15) for _ in seeds]
@@ -299,3 +300,41 @@ def test_ten_worlds_in_one_space_stay_exact_through_many_drops_and_resets():
                 s_obs, _ = env.reset()
             assert np.array_equal(obs[i], np.stack([s_obs[a] for a in AGENTS])), i
     assert drops >= 20 and resets >= 40, (drops, resets)
+
+
+def test_the_joint_memory_layout_is_found_here_and_a_wrong_one_is_refused(monkeypatch):
+    # The pinned pymunk has the layout WorldBatch reads, so the batched env takes that path.
+    assert physics.joint_memory_layout() == (physics._PIVOT_JACC, physics._GEAR_JACC)
+    assert RodBearingVecEnv(2).worlds._memory is not None
+    for name, wrong in (("_PIVOT_JACC", 184), ("_GEAR_JACC", 136), ("_HEADER_USER_DATA", 88)):
+        with monkeypatch.context() as patch:
+            patch.setattr(physics, name, wrong)
+            physics.joint_memory_layout.cache_clear()
+            assert physics.joint_memory_layout() is None, name
+    physics.joint_memory_layout.cache_clear()
+    assert physics.joint_memory_layout() is not None
+
+
+def test_chipmunks_api_alone_gives_the_joint_memory_paths_results(monkeypatch):
+    # Where the layout is not found, WorldBatch re-initialises joints through chipmunk's API:
+    # the same numbers, through many drops and resets, for both layouts.
+    def run(layout):
+        vec = RodBearingVecEnv(20, layout=layout, max_cycles=12)
+        obs, _ = vec.reset(seed=7)
+        rng = np.random.default_rng(8)
+        out = [obs]
+        finished = 0
+        for _ in range(60):
+            obs, reward, terminated, truncated, infos = vec.step(rng.integers(0, 4, (20, 2)))
+            out += [obs, reward, infos["rod_tension"], vec.state()]
+            finished += int((terminated | truncated).sum())
+        return vec.worlds._memory is None, out, finished
+
+    for layout in ("apart", "overlap"):
+        fast_api, fast, finished = run(layout)
+        with monkeypatch.context() as patch:
+            patch.setattr(physics, "joint_memory_layout", lambda: None)
+            slow_api, slow, _ = run(layout)
+        assert (fast_api, slow_api) == (False, True)
+        assert finished >= 60, finished
+        assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True)), layout
