@@ -48,9 +48,9 @@ Representation = Literal["binary", "bipolar"]
 REPRESENTATIONS: tuple[str, ...] = ("binary", "bipolar")
 
 # Quadrant index of heading / 90deg (0 = E, 1 = N, 2 = W, 3 = S) -> team status index (N,E,S,W).
-_QUARTER_TO_TEAM_STATUS = (1, 0, 3, 2)
+TEAM_STATUS_OF_QUARTER = (1, 0, 3, 2)
 # The angles the functions below use, computed once (the env calls them at every step).
-_PI, _TAU, _QUARTER_TURN = math.pi, 2.0 * math.pi, math.pi / 2
+_PI, _TAU, QUARTER_TURN = math.pi, 2.0 * math.pi, math.pi / 2
 
 
 def wrap_angle(angle: float) -> float:
@@ -61,8 +61,8 @@ def wrap_angle(angle: float) -> float:
 
 def team_status(heading: float) -> int:
     """Team status index (0..3 for N, E, S, W) of a world heading in radians."""
-    quarter = round(wrap_angle(heading) / _QUARTER_TURN) % 4
-    return _QUARTER_TO_TEAM_STATUS[quarter]
+    quarter = round(wrap_angle(heading) / QUARTER_TURN) % 4
+    return TEAM_STATUS_OF_QUARTER[quarter]
 
 
 def target_bearing(heading: float, position: Sequence[float], target: Sequence[float]) -> float:
@@ -77,7 +77,7 @@ def target_bearing(heading: float, position: Sequence[float], target: Sequence[f
 
 def target_status(bearing: float) -> int:
     """Target status index (0..3 for Q1 front, Q2 left, Q3 rear, Q4 right) of a bearing."""
-    return round(wrap_angle(bearing) / _QUARTER_TURN) % 4
+    return round(wrap_angle(bearing) / QUARTER_TURN) % 4
 
 
 def one_hot_codewords() -> np.ndarray:

@@ -744,26 +744,32 @@ def team_infos(
     ``poses`` are the robots' ``(x, y, heading)``, ``centre`` the rod's, ``outcome`` the
     step's ``success``/``rod_dropped``/``hazard``.
     """
-    cfg = config
+    tx, ty = config.target
     (x0, y0, a), (x1, y1, b) = poses[0], poses[1]
-    heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
-    bearing = encoding.target_bearing(heading, centre, cfg.target)
+    wrap, atan2 = encoding.wrap_angle, math.atan2
+    quarter, of_quarter = encoding.QUARTER_TURN, encoding.TEAM_STATUS_OF_QUARTER
+    heading = atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+    # encoding.target_bearing, team_status and target_status, written out: this runs at every
+    # step. A bearing is wrapped already, so its status skips target_status's own wrap (the
+    # identity on (-pi, pi]).
+    bearing = wrap(atan2(ty - centre[1], tx - centre[0]) - heading)
     team = encoding.team_status(heading)
-    target = encoding.target_status(bearing)
+    target = round(bearing / quarter) % 4
     binary, bipolar = code.antigens(team, target)
     success, dropped, hazard = outcome["success"], outcome["rod_dropped"], outcome["hazard"]
     # Each robot's own situation, from the true poses (a diagnostic: decentralised
     # controllers compute theirs from their own observation, see controllers.observation):
     # its own heading, and the target seen from the midpoint of the two robots, so that two
     # robots facing the same way share an antigen.
-    midpoint = ((x0 + x1) / 2.0, (y0 + y1) / 2.0)
+    towards = atan2(ty - (y0 + y1) / 2.0, tx - (x0 + x1) / 2.0)
     infos = {}
-    # One dict literal per agent, in INFO_FIELDS order: this runs at every step. ``agents``
-    # may be robot_0 alone (the batched env's per-world infos).
+    # One dict literal per agent, in INFO_FIELDS order. ``agents`` may be robot_0 alone (the
+    # batched env's per-world infos).
     for agent, theta in zip(agents, (a, b), strict=False):
-        robot_bearing = encoding.target_bearing(theta, midpoint, cfg.target)
-        r_team = encoding.team_status(theta)
-        r_target = encoding.target_status(robot_bearing)
+        robot_heading = wrap(theta)
+        robot_bearing = wrap(towards - theta)
+        r_team = of_quarter[round(robot_heading / quarter) % 4]
+        r_target = round(robot_bearing / quarter) % 4
         r_binary, r_bipolar = code.antigens(r_team, r_target)
         infos[agent] = {
             "distance": distance,
@@ -780,7 +786,7 @@ def team_infos(
             "target_status": target,
             "antigen_binary": binary,
             "antigen_bipolar": bipolar,
-            "robot_heading": encoding.wrap_angle(theta),
+            "robot_heading": robot_heading,
             "robot_bearing": robot_bearing,
             "robot_team_status": r_team,
             "robot_target_status": r_target,
