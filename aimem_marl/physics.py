@@ -361,21 +361,33 @@ def new_space() -> pymunk.Space:
 
 
 # Byte offsets of the accumulated impulse ``jAcc`` in chipmunk 7's ``cpPivotJoint`` (a cpVect)
-# and ``cpGearJoint`` (a cpFloat), after the 104-byte ``cpConstraint`` header, on 64-bit
-# platforms; joint_memory_layout checks them before any is used.
+# and ``cpGearJoint`` (a cpFloat), and of the pivot's ``anchorA`` (a cpVect), after the 104-byte
+# ``cpConstraint`` header, on 64-bit platforms; joint_memory_layout checks them before use.
 _PIVOT_JACC = 200
 _GEAR_JACC = 144
+_PIVOT_ANCHOR_A = 104
 # Where a constraint's bodies and user data sit in that header.
 _HEADER_A, _HEADER_B, _HEADER_USER_DATA = 16, 24, 96
 
 
-class _ImpulseIndex(NamedTuple):
-    """Float64 indices into a memory view (see _impulse_view) of each world's ``jAcc``."""
+class JointLayout(NamedTuple):
+    """Byte offsets of the joint fields :class:`WorldBatch` reads and writes in chipmunk's
+    memory (see :func:`joint_memory_layout`)."""
+
+    pivot_jacc: int
+    gear_jacc: int
+    pivot_anchor_a: int
+
+
+class _JointIndex(NamedTuple):
+    """Float64 indices into a memory view (see _joint_view) of each world's joint fields."""
 
     # (N, 2 joints, 2 components): the rod joints' jAcc.
     rods: np.ndarray
     # (N, 10): every joint's jAcc, drive pivots (2 each), gears (1 each) and rod joints.
-    all: np.ndarray
+    impulses: np.ndarray
+    # (N, 2 robots, 2 components): the drive pivots' anchorA.
+    anchors: np.ndarray
 
 
 def _address(handle: Any) -> int:
@@ -388,14 +400,15 @@ def _floats_at(address: int, count: int) -> np.ndarray:
 
 
 @functools.cache
-def joint_memory_layout() -> tuple[int, int] | None:
-    """``(pivot jAcc, gear jAcc)`` byte offsets where chipmunk lays its joints out as
-    :class:`WorldBatch` reads them, else ``None`` (WorldBatch then keeps to chipmunk's API).
+def joint_memory_layout() -> JointLayout | None:
+    """Where chipmunk keeps the joint fields that :class:`WorldBatch` reads and writes with
+    numpy, else ``None`` (WorldBatch then keeps to chipmunk's API).
 
-    Checked on a probe scene against chipmunk's getters: the header's bodies and user data,
-    then ``cpConstraintGetImpulse`` against the impulse computed from the memory read, for
-    the probe's own impulses (read only) and, once those agree, for 256 values written there
-    (bit for bit: a chipmunk built to fuse its ``x*x + y*y`` would fail it).
+    Checked on a probe scene against chipmunk's getters: the header's bodies and user data
+    and the pivot's anchor, then ``cpConstraintGetImpulse`` against the impulse computed from
+    the memory read, for the probe's own impulses (read only) and, once those agree, for 256
+    values written there (bit for bit: a chipmunk built to fuse its ``x*x + y*y`` would fail
+    it), and an anchor written there against ``cpPivotJointGetAnchorA``.
     """
     if _ffi.sizeof("void *") != 8:
         return None
@@ -420,6 +433,9 @@ def joint_memory_layout() -> tuple[int, int] | None:
         ]
         if found != expected:
             return None
+    anchor = _floats_at(_address(pivot._constraint) + _PIVOT_ANCHOR_A, 2)
+    if tuple(anchor) != (0.25, 0.0):
+        return None
     pivot_jacc = _floats_at(_address(pivot._constraint) + _PIVOT_JACC, 2)
     gear_jacc = _floats_at(_address(gear._constraint) + _GEAR_JACC, 1)
 
@@ -441,42 +457,45 @@ def joint_memory_layout() -> tuple[int, int] | None:
     pivot_jacc[:], gear_jacc[0] = 0.0, 0.0
     if impulse(pivot._constraint) != 0.0 or impulse(gear._constraint) != 0.0:
         return None
-    return _PIVOT_JACC, _GEAR_JACC
+    anchor[:] = (-1.5, 0.375)
+    written = _lib.cpPivotJointGetAnchorA(pivot._constraint)
+    if (written.x, written.y) != (-1.5, 0.375):
+        return None
+    return JointLayout(_PIVOT_JACC, _GEAR_JACC, _PIVOT_ANCHOR_A)
 
 
-def _impulse_view(
-    drive_handles: list[list[Any]], rod_handles: list[list[Any]], layout: tuple[int, int]
-) -> tuple[np.ndarray, _ImpulseIndex]:
-    """A float64 view of the memory that holds the given joints, and where their jAcc are.
+def _joint_view(
+    drive_handles: list[list[Any]], rod_handles: list[list[Any]], layout: JointLayout
+) -> tuple[np.ndarray, _JointIndex]:
+    """A float64 view of the memory that holds the given joints, and where their fields are.
 
     The view spans the lowest joint's address to the highest's end; only the indexed
     float64s are ever read or written. Joints live as long as their WorldBatch, and so does
     the view (the batch holds both).
     """
-    pivot, gear = layout
+    jacc, gear, anchor = layout
     addresses = [
         _address(h) for handles in (drive_handles, rod_handles) for w in handles for h in w
     ]
     low = min(addresses) & ~7
-    span = max(addresses) + pivot + 16 - low
+    span = max(addresses) + max(layout) + 16 - low
     memory = _floats_at(low, span // 8 + 1)
 
-    def at(handle: Any, offset: int) -> int:
-        return (_address(handle) + offset - low) // 8
+    def at(handle: Any, offset: int) -> list[int]:
+        first = (_address(handle) + offset - low) // 8
+        return [first, first + 1]
 
-    rods = np.array(
-        [[[at(h, pivot), at(h, pivot) + 1] for h in world] for world in rod_handles],
-        dtype=np.intp,
-    ).reshape(len(rod_handles), 2, 2)
-    every = []
+    rods, impulses, anchors = [], [], []
     for drive, rod in zip(drive_handles, rod_handles, strict=True):
         pivot_0, gear_0, pivot_1, gear_1 = drive
-        every.append(
-            [at(pivot_0, pivot), at(pivot_0, pivot) + 1, at(gear_0, gear)]
-            + [at(pivot_1, pivot), at(pivot_1, pivot) + 1, at(gear_1, gear)]
-            + [at(h, pivot) + k for h in rod for k in (0, 1)]
-        )
-    return memory, _ImpulseIndex(rods, np.array(every, dtype=np.intp).reshape(-1, 10))
+        rods.append([at(h, jacc) for h in rod])
+        impulses.append(
+            at(pivot_0, jacc) + at(gear_0, gear)[:1] + at(pivot_1, jacc) + at(gear_1, gear)[:1]
+            + at(rod[0], jacc) + at(rod[1], jacc)
+        )  # fmt: skip
+        anchors.append([at(pivot_0, anchor), at(pivot_1, anchor)])
+    index = _JointIndex(*(np.array(rows, dtype=np.intp) for rows in (rods, impulses, anchors)))
+    return memory, index
 
 
 def _joint_inits(world: RodBearingWorld) -> list[tuple[Any, ...]]:
@@ -618,7 +637,7 @@ class WorldBatch:
         if layout is None:
             self._inits = [_joint_inits(world) for world in self.worlds]
         else:
-            self._memory, self._impulse_index = _impulse_view(
+            self._memory, self._joint_index = _joint_view(
                 self._drive_handles, self._rod_handles, layout
             )
         self.read()
@@ -744,7 +763,7 @@ class WorldBatch:
         if self._memory is None:
             self._rebuild_joints(worlds)
         else:
-            self._memory[self._impulse_index.all[index].ravel()] = 0.0
+            self._memory[self._joint_index.impulses[index].ravel()] = 0.0
             set_anchor, add = _lib.cpPivotJointSetAnchorA, _lib.cpSpaceAddConstraint
             origin = (0.0, 0.0)
             for i in worlds:
@@ -813,7 +832,7 @@ class WorldBatch:
             ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
             return lambda: np.array(list(map(impulse, ptrs)))
         memory = self._memory
-        where = self._impulse_index.rods[live].reshape(-1, 2)
+        where = self._joint_index.rods[live].reshape(-1, 2)
 
         def read() -> np.ndarray:
             j = memory[where]
@@ -834,7 +853,8 @@ class WorldBatch:
         """Set every control body for its robot's wheel speeds, as RodBearingWorld._command."""
         cfg = self.config
         bodies = self.bodies
-        robots = bodies[:, _ROBOT_ROWS]
+        # Views of the robots' and the control bodies' rows (_ROBOT_ROWS, _CONTROL_ROWS).
+        robots, controls = bodies[:, 0:3:2], bodies[:, 1:4:2]
         x, y, theta = robots[:, :, _X], robots[:, :, _Y], robots[:, :, _ANGLE]
         v_left, v_right = wheel_speeds[:, :, 0], wheel_speeds[:, :, 1]
         omega = (v_right - v_left) / cfg.wheel_base  # eq. (4)
@@ -848,21 +868,24 @@ class WorldBatch:
         radius = cfg.wheel_base / 2.0 * (v_left + v_right) / difference  # eq. (3)
         icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
         icc_y = np.where(straight, y, y + radius * cos_t)
-        controls = bodies[:, _CONTROL_ROWS]
+        anchors = np.stack([x - icc_x, y - icc_y], axis=-1)
+        anchors[straight] = 0.0
         controls[:, :, _X] = icc_x
         controls[:, :, _Y] = icc_y
         controls[:, :, _VX] = np.where(straight, speed * cos_t, 0.0)
         controls[:, :, _VY] = np.where(straight, speed * sin_t, 0.0)
         controls[:, :, _ANGLE] = np.where(straight, controls[:, :, _ANGLE], 0.0)
         controls[:, :, _W] = omega
-        bodies[:, _CONTROL_ROWS] = controls
         self._write()
-        anchors = np.stack([x - icc_x, y - icc_y], axis=-1)
-        anchors[straight] = 0.0
-        changed = np.argwhere((anchors != self._anchors).any(axis=-1))
-        set_anchor = _lib.cpPivotJointSetAnchorA
-        for i, j in changed.tolist():
-            set_anchor(self.worlds[i].drive_pivots[j]._constraint, tuple(anchors[i, j].tolist()))
+        # The drive pivots whose anchor moved (cpPivotJointSetAnchorA, or its field written).
+        changed = (anchors != self._anchors).any(axis=-1)
+        if self._memory is not None:
+            self._memory[self._joint_index.anchors[changed]] = anchors[changed]
+        else:
+            set_anchor = _lib.cpPivotJointSetAnchorA
+            for i, j in np.argwhere(changed).tolist():
+                pivot = self._drive_handles[i][2 * j]
+                set_anchor(pivot, tuple(anchors[i, j].tolist()))
         self._anchors[:] = anchors
         self.wheel_speeds[:] = wheel_speeds
 

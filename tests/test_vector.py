@@ -304,9 +304,19 @@ def test_ten_worlds_in_one_space_stay_exact_through_many_drops_and_resets():
 
 def test_the_joint_memory_layout_is_found_here_and_a_wrong_one_is_refused(monkeypatch):
     # The pinned pymunk has the layout WorldBatch reads, so the batched env takes that path.
-    assert physics.joint_memory_layout() == (physics._PIVOT_JACC, physics._GEAR_JACC)
+    assert physics.joint_memory_layout() == (
+        physics._PIVOT_JACC,
+        physics._GEAR_JACC,
+        physics._PIVOT_ANCHOR_A,
+    )
     assert RodBearingVecEnv(2).worlds._memory is not None
-    for name, wrong in (("_PIVOT_JACC", 184), ("_GEAR_JACC", 136), ("_HEADER_USER_DATA", 88)):
+    wrong_offsets = (
+        ("_PIVOT_JACC", 184),
+        ("_GEAR_JACC", 136),
+        ("_PIVOT_ANCHOR_A", 120),
+        ("_HEADER_USER_DATA", 88),
+    )
+    for name, wrong in wrong_offsets:
         with monkeypatch.context() as patch:
             patch.setattr(physics, name, wrong)
             physics.joint_memory_layout.cache_clear()
