@@ -327,24 +327,31 @@ def test_the_joint_memory_layout_is_found_here_and_a_wrong_one_is_refused(monkey
 
 def test_chipmunks_api_alone_gives_the_joint_memory_paths_results(monkeypatch):
     # Where the layout is not found, WorldBatch re-initialises joints through chipmunk's API:
-    # the same numbers, through many drops and resets, for both layouts.
-    def run(layout):
-        vec = RodBearingVecEnv(20, layout=layout, max_cycles=12)
+    # the same numbers, through many drops and resets, for both layouts and both action
+    # types (continuous actions drive arcs, whose drive pivots' anchors move every step).
+    def run(layout, action_type):
+        vec = RodBearingVecEnv(20, layout=layout, max_cycles=12, action_type=action_type)
         obs, _ = vec.reset(seed=7)
         rng = np.random.default_rng(8)
         out = [obs]
         finished = 0
         for _ in range(60):
-            obs, reward, terminated, truncated, infos = vec.step(rng.integers(0, 4, (20, 2)))
+            if action_type == "discrete":
+                actions = rng.integers(0, 4, (20, 2))
+            else:
+                actions = rng.uniform(-0.5, 0.5, (20, 2, 2)).astype(np.float32)
+            obs, reward, terminated, truncated, infos = vec.step(actions)
             out += [obs, reward, infos["rod_tension"], vec.state()]
             finished += int((terminated | truncated).sum())
         return vec.worlds._memory is None, out, finished
 
     for layout in ("apart", "overlap"):
-        fast_api, fast, finished = run(layout)
-        with monkeypatch.context() as patch:
-            patch.setattr(physics, "joint_memory_layout", lambda: None)
-            slow_api, slow, _ = run(layout)
-        assert (fast_api, slow_api) == (False, True)
-        assert finished >= 60, finished
-        assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True)), layout
+        for action_type in ("discrete", "continuous"):
+            fast_api, fast, finished = run(layout, action_type)
+            with monkeypatch.context() as patch:
+                patch.setattr(physics, "joint_memory_layout", lambda: None)
+                slow_api, slow, _ = run(layout, action_type)
+            assert (fast_api, slow_api) == (False, True)
+            assert finished >= 60, finished
+            same = all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
+            assert same, (layout, action_type)
