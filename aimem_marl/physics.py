@@ -618,6 +618,7 @@ class WorldBatch:
         self.overload_time = np.zeros(num_worlds, dtype=np.float64)
         self.wheel_speeds = np.zeros((num_worlds, 2, 2), dtype=np.float64)
         self._anchors = np.zeros((num_worlds, 2, 2), dtype=np.float64)
+        self._new_anchors = np.zeros_like(self._anchors)  # _command's, swapped with _anchors
         # Each world's joints exist for good; pymunk registers them once, and from then on the
         # rod joints go in and out of the space through chipmunk itself (see _drop, _restart).
         self._drive_handles: list[list[Any]] = []
@@ -844,10 +845,9 @@ class WorldBatch:
 
     # ------------------------------------------------------------------ driving
     @staticmethod
-    def _peak(rows: list[np.ndarray], dt: float) -> np.ndarray:
-        """Per world, the peak rod force over ``rows`` (substeps x 2 joints per world)."""
-        impulses = np.stack(rows).reshape(len(rows), -1, 2)
-        return impulses.max(axis=(0, 2)) / dt
+    def _peak(largest: np.ndarray, dt: float) -> np.ndarray:
+        """Per world, the peak rod force from its joints' ``largest`` impulses (2 per world)."""
+        return largest.reshape(-1, 2).max(axis=1) / dt
 
     def _command(self, wheel_speeds: np.ndarray) -> None:
         """Set every control body for its robot's wheel speeds, as RodBearingWorld._command."""
@@ -857,18 +857,19 @@ class WorldBatch:
         robots, controls = bodies[:, 0:3:2], bodies[:, 1:4:2]
         x, y, theta = robots[:, :, _X], robots[:, :, _Y], robots[:, :, _ANGLE]
         v_left, v_right = wheel_speeds[:, :, 0], wheel_speeds[:, :, 1]
-        omega = (v_right - v_left) / cfg.wheel_base  # eq. (4)
+        difference, total = v_right - v_left, v_left + v_right
+        omega = difference / cfg.wheel_base  # eq. (4)
         straight = np.abs(omega) < _STRAIGHT_OMEGA
-        speed = 0.5 * (v_left + v_right)
+        speed = 0.5 * total
         cos_t, sin_t = np.cos(theta), np.sin(theta)
         # R is infinite for straight motion (eq. 3): those lanes take the straight branch and
         # divide by 1 instead, to stay finite.
-        difference = v_right - v_left
-        difference = np.where(difference == 0.0, 1.0, difference)
-        radius = cfg.wheel_base / 2.0 * (v_left + v_right) / difference  # eq. (3)
+        radius = cfg.wheel_base / 2.0 * total / np.where(difference == 0.0, 1.0, difference)  # (3)
         icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
         icc_y = np.where(straight, y, y + radius * cos_t)
-        anchors = np.stack([x - icc_x, y - icc_y], axis=-1)
+        anchors = self._new_anchors
+        np.subtract(x, icc_x, out=anchors[:, :, 0])
+        np.subtract(y, icc_y, out=anchors[:, :, 1])
         anchors[straight] = 0.0
         controls[:, :, _X] = icc_x
         controls[:, :, _Y] = icc_y
@@ -886,7 +887,7 @@ class WorldBatch:
             for i, j in np.argwhere(changed).tolist():
                 pivot = self._drive_handles[i][2 * j]
                 set_anchor(pivot, tuple(anchors[i, j].tolist()))
-        self._anchors[:] = anchors
+        self._anchors, self._new_anchors = anchors, self._anchors
         self.wheel_speeds[:] = wheel_speeds
 
     def drive(self, wheel_speeds: np.ndarray) -> np.ndarray:
@@ -902,26 +903,27 @@ class WorldBatch:
         step = _lib.cpSpaceStep
         handles = [space._space for space in self.spaces]
         live = np.flatnonzero(self.attached)
-        # Per live world: its overload time; its rod joints' impulses of every substep since
-        # the last drop go to ``rows`` (peaks taken later).
+        # Per live world: its overload time and its peak force; per rod joint, its largest
+        # impulse of the substeps since the last drop (``largest``, the peaks taken from it).
         impulses_now = self._rod_impulses(live)
         overload = self.overload_time[live]
         overloaded = bool(overload.any())
-        rows: list[np.ndarray] = []
+        largest = np.zeros(2 * live.size)
         tension = np.zeros(self.num_worlds)
         peak = np.zeros(live.size)
         overload_time = self.overload_time.copy()
         dropped = np.zeros(self.num_worlds, dtype=bool)
         limit, grip_time = cfg.tension_limit, cfg.grip_time
+        highest = np.maximum.reduce
         for _ in range(cfg.substeps):
             for handle in handles:
                 step(handle, dt)
             if not live.size:
                 continue
             row = impulses_now()
-            rows.append(row)
+            np.maximum(largest, row, out=largest)
             # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
-            if row.max() / dt <= limit:
+            if highest(row) / dt <= limit:
                 if overloaded:
                     overload[:] = 0.0
                     overloaded = False
@@ -934,8 +936,7 @@ class WorldBatch:
             overloaded = True
             drop = over & (overload > grip_time)
             if drop.any():
-                np.maximum(peak, self._peak(rows, dt), out=peak)
-                rows = []
+                np.maximum(peak, self._peak(largest, dt), out=peak)
                 gone = live[drop]
                 dropped[gone] = True
                 tension[gone] = peak[drop]
@@ -943,9 +944,10 @@ class WorldBatch:
                 self._drop(gone.tolist())
                 keep = ~drop
                 live, peak, overload = live[keep], peak[keep], overload[keep]
+                largest = np.zeros(2 * live.size)
                 impulses_now = self._rod_impulses(live)
-        if rows and live.size:
-            np.maximum(peak, self._peak(rows, dt), out=peak)
+        if live.size:
+            np.maximum(peak, self._peak(largest, dt), out=peak)
         tension[live] = peak
         overload_time[live] = overload
         self.tension = tension

@@ -433,8 +433,7 @@ class RodBearingVecEnv(_VecEnvBase):
         terminated = success | dropped | hazard
         truncated = ~terminated & (self._steps >= cfg.max_cycles)
 
-        everyone = np.arange(self.num_envs)
-        observations = self._observe(everyone)
+        observations = self._observe(slice(None))
         rewards = np.repeat(reward[:, None], self.n_agents, axis=1)
         self._returns += reward
         finals: dict[int, tuple[np.ndarray, np.ndarray, dict[str, Any]]] = {}
@@ -470,8 +469,9 @@ class RodBearingVecEnv(_VecEnvBase):
         return inside
 
     # ------------------------------------------------------------ observations
-    def _observe(self, index: np.ndarray) -> np.ndarray:
-        """Observations ``(len(index), A, 15)`` float32 of worlds ``index`` (env docstring)."""
+    def _observe(self, index: np.ndarray | slice) -> np.ndarray:
+        """Observations ``(n, A, 15)`` float32 of the ``n`` worlds ``index`` (env docstring);
+        ``slice(None)``: every world, read through views."""
         cfg = self.config
         robots, angles = self.worlds.robot_poses()
         _, rod_angle = self.worlds.rod_pose()
@@ -482,7 +482,7 @@ class RodBearingVecEnv(_VecEnvBase):
         gdx, gdy = self._target[0] - x, self._target[1] - y
         relative_rod = rod_angle[index, None] - theta
         speeds = self.worlds.wheel_speeds[index]
-        out = np.empty((len(index), self.n_agents, OBS_DIM), dtype=np.float64)
+        out = np.empty((len(theta), self.n_agents, OBS_DIM), dtype=np.float64)
         out[..., 0] = x
         out[..., 1] = y
         out[..., 2] = c
@@ -502,25 +502,26 @@ class RodBearingVecEnv(_VecEnvBase):
         out[..., 14] = np.minimum(self._steps[index] / cfg.max_cycles, 1.0)[:, None]
         obs = out.astype(np.float32)
         if cfg.obs_noise > 0:
-            for k, i in enumerate(index.tolist()):
+            for k, i in enumerate(np.arange(self.num_envs)[index].tolist()):
                 rng = self._rngs[i]
                 for j in range(self.n_agents):
                     obs[k, j, :14] += rng.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
         np.clip(obs, self._obs_low, self._obs_high, out=obs)
         return obs
 
-    def _states(self, index: np.ndarray) -> np.ndarray:
-        """Global states ``(len(index), 23)`` float32 of worlds ``index`` (STATE_FIELDS)."""
+    def _states(self, index: np.ndarray | slice) -> np.ndarray:
+        """Global states ``(n, 23)`` float32 of the ``n`` worlds ``index`` (STATE_FIELDS);
+        ``slice(None)``: every world, read through views."""
         cfg = self.config
         robots, angles = self.worlds.robot_poses()
         centre, rod_angle = self.worlds.rod_pose()
         theta = angles[index]
         sin_sum, cos_sum = np.sin(theta).sum(axis=1), np.cos(theta).sum(axis=1)
         heading = np.fromiter(
-            map(math.atan2, sin_sum.tolist(), cos_sum.tolist()), np.float64, len(index)
+            map(math.atan2, sin_sum.tolist(), cos_sum.tolist()), np.float64, len(theta)
         )
         speeds = self.worlds.wheel_speeds[index]
-        out = np.empty((len(index), STATE_DIM), dtype=np.float64)
+        out = np.empty((len(theta), STATE_DIM), dtype=np.float64)
         for j in range(self.n_agents):
             base = 6 * j
             out[:, base] = robots[index, j, 0]
@@ -544,7 +545,7 @@ class RodBearingVecEnv(_VecEnvBase):
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
-        return self._states(np.arange(self.num_envs))
+        return self._states(slice(None))
 
     def _team_info(self, i: int) -> dict[str, Any]:
         """The single env's ``infos["robot_0"]`` for world ``i`` now (every INFO_FIELDS key)."""
