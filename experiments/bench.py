@@ -41,6 +41,7 @@ import argparse
 import importlib.util
 import json
 import math
+import multiprocessing
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -172,12 +173,13 @@ def vector_env_rate(steps: int, seed: int, num_envs: int, workers: int = 1) -> f
         vec.close()
 
 
-def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
+def batched_physics_rate(steps: int, seed: int, num_envs: int, barrier: Any = None) -> float:
     """env-steps/s of the batched env's physics alone: its spaces stepped, nothing else.
 
     The ceiling of the batched env on this machine (no commands after the first, no tension
     check, no observations): worlds placed at random starts, every robot commanded once to
     drive forward (A3), so the worlds move and meet their walls as in :func:`vector_env_rate`.
+    ``barrier`` (a multiprocessing one): waited on just before the clock starts.
     """
     from pymunk._chipmunk_cffi import lib
 
@@ -193,11 +195,44 @@ def batched_physics_rate(steps: int, seed: int, num_envs: int) -> float:
     handles = [space._space for space in batch.spaces]
     batches = max(1, steps // num_envs)
     dt = config.substep_dt
+    if barrier is not None:
+        barrier.wait(timeout=600)
     start = time.perf_counter()
     for _ in range(batches * config.substeps):
         for handle in handles:
             lib.cpSpaceStep(handle, dt)
     return batches * num_envs / (time.perf_counter() - start)
+
+
+def _physics_worker(steps: int, seed: int, num_envs: int, barrier: Any, queue: Any) -> None:
+    """:func:`concurrent_physics_rates`'s other processes: build, wait for all, time."""
+    queue.put(batched_physics_rate(steps, seed, num_envs, barrier))
+
+
+def concurrent_physics_rates(steps: int, seed: int, num_envs: int, processes: int) -> list[float]:
+    """env-steps/s of :func:`batched_physics_rate` in ``processes`` processes at once (this
+    one first), each timing from the same moment: how much of every core a process gets.
+
+    A machine whose cores are free gives each process its rate alone; a virtual machine
+    whose second core is shared with other work gives less, and the sharded rows with it.
+    """
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    barrier = context.Barrier(processes)
+    queue = context.Queue()
+    others = [
+        context.Process(target=_physics_worker, args=(steps, seed, num_envs, barrier, queue))
+        for _ in range(processes - 1)
+    ]
+    for process in others:
+        process.start()
+    try:
+        mine = batched_physics_rate(steps, seed, num_envs, barrier)
+        theirs = [queue.get(timeout=600) for _ in others]
+    finally:
+        for process in others:
+            process.join(timeout=60)
+    return [mine, *theirs]
 
 
 def mpe2_rate(steps: int, seed: int) -> float | None:
@@ -417,6 +452,26 @@ def env_main(args: argparse.Namespace) -> int:
         f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
         f"({physics / single_ref:5.2f} x the single env: one process's ceiling)"
     )
+    if cores > 1:
+        # The round whose slowest process was fastest, with the physics alone just before it.
+        pairs = [
+            (batched_physics_rate(steps, seed, REFERENCE_N),
+             concurrent_physics_rates(steps, seed, REFERENCE_N, cores))
+            for _ in range(repeats)
+        ]  # fmt: skip
+        alone, together = max(pairs, key=lambda pair: min(pair[1]))
+        results["concurrent_physics"] = {
+            "envs": REFERENCE_N,
+            "processes": cores,
+            "alone": alone,
+            "together": together,
+        }
+        print(
+            f"the same in {cores} processes at once: "
+            + " / ".join(f"{rate:.0f}" for rate in together)
+            + f" env-steps/s ({min(together) / alone:4.2f} x one alone at {alone:.0f}, "
+            "the slowest: how free the cores were)"
+        )
     ref = sharded.get(REFERENCE_N, batched[REFERENCE_N])
     print(
         f"batched N={REFERENCE_N} / single env     : {ref / single[REFERENCE_N]:10.2f} x   "
@@ -559,6 +614,14 @@ def report(r: dict[str, Any]) -> str:
         f"| batched physics alone, N = {p['envs']} | {p['rate']:,.0f} env-steps/s | "
         f"{p['rate'] / p['single']:.2f}x single (the ceiling) |"
     )
+    if "concurrent_physics" in r:
+        c = r["concurrent_physics"]
+        lines.append(
+            f"| the same in {c['processes']} processes at once | "
+            + " / ".join(f"{rate:,.0f}" for rate in c["together"])
+            + f" env-steps/s | the slowest {min(c['together']) / c['alone']:.2f}x one alone "
+            f"({c['alone']:,.0f}): how free the cores were |"
+        )
     t = r["training"]
     lines += [
         f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | "

@@ -30,6 +30,10 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
         assert re.search(
             r"\| batched env, N = 64, \d+ processes \|", (out / "REPORT.md").read_text()
         )
+        concurrent = results["concurrent_physics"]
+        assert len(concurrent["together"]) == concurrent["processes"] == results["cores"]
+        assert concurrent["alone"] > 0 and min(concurrent["together"]) > 0
+        assert "processes at once |" in (out / "REPORT.md").read_text()
     assert results["recall"]["probes"] == 1_000_000
     assert (out / "batched.png").stat().st_size > 0
     assert "| batched env, N = 64 |" in (out / "REPORT.md").read_text()
