@@ -50,6 +50,8 @@ DISTANCE_JITTER = 1e-3
 _TEAM_GROUP = 1
 # Below this |omega| a wheel command is driven as a straight line (eq. 3's R -> infinity).
 _STRAIGHT_OMEGA = 1e-9
+# The most wheel-speed pairs a world keeps the arc of (RodBearingWorld._arc).
+_ARCS_KEPT = 64
 
 
 def rod_ends(x: float, y: float, heading: float, rod_length: float) -> list[tuple[float, float]]:
@@ -118,6 +120,7 @@ class RodBearingWorld:
         self._pivot_handles = [pivot._constraint for pivot in self.drive_pivots]
         self._pose_handles = [body._body for body in (*self.robots, self.rod)]
         self._substep_dt = config.substep_dt
+        self._arcs: dict[tuple[float, float], tuple[float, bool, float, float]] = {}
         # The attached rod joints' handles (set by place_team, emptied by drop_rod).
         self._rod_handles: tuple[Any, ...] = ()
 
@@ -268,35 +271,54 @@ class RodBearingWorld:
             (c.x - ox, c.y - oy, get_angle(rod)),
         ]
 
-    def _command(self, index: int, v_left: float, v_right: float) -> None:
-        """Set robot ``index``'s control body to realise wheel speeds over the next control step.
+    def _arc(self, speeds: tuple[float, float]) -> tuple[float, bool, float, float]:
+        """``(omega, straight, speed, radius)`` of wheel speeds ``(V_l, V_r)``: eqs. (3)–(4).
+
+        Kept per pair (a discrete policy has a few), up to :data:`_ARCS_KEPT` pairs; a pair of
+        zeros is never kept, as ``0.0 == -0.0`` would make the two signs share a result.
+        """
+        arc = self._arcs.get(speeds)
+        if arc is None:
+            v_left, v_right = speeds
+            wheel_base = self.config.wheel_base
+            omega = kinematics.angular_velocity(v_left, v_right, wheel_base)
+            straight = abs(omega) < _STRAIGHT_OMEGA
+            speed = kinematics.linear_velocity(v_left, v_right)
+            radius = math.inf if straight else kinematics.icc_radius(v_left, v_right, wheel_base)
+            arc = (omega, straight, speed, radius)
+            if len(self._arcs) < _ARCS_KEPT and (v_left != 0.0 or v_right != 0.0):
+                self._arcs[speeds] = arc
+        return arc
+
+    def _command(self, wheel_speeds: list[tuple[float, float]]) -> None:
+        """Set each robot's control body to realise its wheel speeds over the next control step.
 
         Through chipmunk's setters directly (what pymunk's properties call, without their
         Python-level checks): this runs for both robots at every control step.
         """
-        wheel_base = self.config.wheel_base
-        body = self._robot_handles[index]
-        control = self._control_handles[index]
-        pivot = self._pivot_handles[index]
-        p = _lib.cpBodyGetPosition(body)
-        x, y = p.x, p.y
-        theta = _lib.cpBodyGetAngle(body)
-        omega = kinematics.angular_velocity(v_left, v_right, wheel_base)
-        if abs(omega) < _STRAIGHT_OMEGA:
-            speed = kinematics.linear_velocity(v_left, v_right)
-            _lib.cpBodySetPosition(control, (x, y))
-            _lib.cpBodySetVelocity(control, (speed * math.cos(theta), speed * math.sin(theta)))
-            _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
-        else:
-            radius = kinematics.icc_radius(v_left, v_right, wheel_base)
-            icc_x, icc_y = kinematics.icc(x, y, theta, radius)
-            _lib.cpBodySetPosition(control, (icc_x, icc_y))
-            _lib.cpBodySetVelocity(control, (0.0, 0.0))
-            # Control body angle 0 at the start of the step: the anchor is in world axes.
-            _lib.cpBodySetAngle(control, 0.0)
-            _lib.cpPivotJointSetAnchorA(pivot, (x - icc_x, y - icc_y))
-        _lib.cpBodySetAngularVelocity(control, omega)
-        self.wheel_speeds[index] = (v_left, v_right)
+        get_position, get_angle = _lib.cpBodyGetPosition, _lib.cpBodyGetAngle
+        set_position, set_velocity = _lib.cpBodySetPosition, _lib.cpBodySetVelocity
+        cos, sin = math.cos, math.sin
+        handles = zip(self._robot_handles, self._control_handles, self._pivot_handles, strict=True)
+        for speeds, (body, control, pivot) in zip(wheel_speeds, handles, strict=True):
+            omega, straight, speed, radius = self._arc(speeds)
+            p = get_position(body)
+            x, y = p.x, p.y
+            theta = get_angle(body)
+            if straight:
+                set_position(control, (x, y))
+                set_velocity(control, (speed * cos(theta), speed * sin(theta)))
+                _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
+            else:
+                # kinematics.icc, written out.
+                icc_x, icc_y = x - radius * sin(theta), y + radius * cos(theta)
+                set_position(control, (icc_x, icc_y))
+                set_velocity(control, (0.0, 0.0))
+                # Control body angle 0 at the start of the step: the anchor is in world axes.
+                _lib.cpBodySetAngle(control, 0.0)
+                _lib.cpPivotJointSetAnchorA(pivot, (x - icc_x, y - icc_y))
+            _lib.cpBodySetAngularVelocity(control, omega)
+        self.wheel_speeds = list(wheel_speeds)
 
     def drive(self, wheel_speeds: list[tuple[float, float]]) -> bool:
         """Run one control step with the given ``(V_l, V_r)`` per robot; True if the rod dropped.
@@ -307,8 +329,7 @@ class RodBearingWorld:
         counts it, across control steps): a brief disagreement between the robots makes the
         wheels slip, a sustained one pulls the rod out of their grips and it is dropped.
         """
-        for index, (v_left, v_right) in enumerate(wheel_speeds):
-            self._command(index, v_left, v_right)
+        self._command(wheel_speeds)
         cfg = self.config
         dt = self._substep_dt
         substeps = cfg.substeps

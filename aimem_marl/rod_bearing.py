@@ -17,6 +17,11 @@ from aimem_marl.behaviours import N_BEHAVIOURS, behaviour_wheel_speeds
 from aimem_marl.config import WALL_RADIUS, RodBearingConfig
 from aimem_marl.physics import RodBearingWorld, rod_ends
 
+try:  # the clip ufunc (numpy 2), without np.clip's dispatch
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - numpy 1.x
+    _clip = np.clip
+
 AGENTS: tuple[str, ...] = ("robot_0", "robot_1")
 
 OBS_FIELDS: tuple[str, ...] = (
@@ -275,6 +280,8 @@ class RodBearingEnv(ParallelEnv):
             dtype=np.float32,
         )
         self._obs_low, self._obs_high = low, high
+        # Both robots' bounds end to end (_observations clips both in one call).
+        self._team_obs_low, self._team_obs_high = np.tile(low, 2), np.tile(high, 2)
         self._observation_spaces = {
             a: gymnasium.spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents
         }
@@ -627,33 +634,29 @@ class RodBearingEnv(ParallelEnv):
         px0, py0, px1, py1 = x1 - x0, y1 - y0, x0 - x1, y0 - y1
         gx0, gy0, gx1, gy1 = tx - x0, ty - y0, tx - x1, ty - y1
         rod0, rod1 = rod_angle - a0, rod_angle - a1
-        # One array for both robots; each gets its row.
+        # One flat array for both robots; each gets its half.
         obs = np.array(
             [
-                [
-                    x0, y0, c0, s0, l0, r0,
-                    c0 * px0 + s0 * py0, -s0 * px0 + c0 * py0,
-                    cos(rod0), sin(rod0), tension,
-                    c0 * gx0 + s0 * gy0, -s0 * gx0 + c0 * gy0,
-                    distance, time_fraction,
-                ],
-                [
-                    x1, y1, c1, s1, l1, r1,
-                    c1 * px1 + s1 * py1, -s1 * px1 + c1 * py1,
-                    cos(rod1), sin(rod1), tension,
-                    c1 * gx1 + s1 * gy1, -s1 * gx1 + c1 * gy1,
-                    distance, time_fraction,
-                ],
+                x0, y0, c0, s0, l0, r0,
+                c0 * px0 + s0 * py0, -s0 * px0 + c0 * py0,
+                cos(rod0), sin(rod0), tension,
+                c0 * gx0 + s0 * gy0, -s0 * gx0 + c0 * gy0,
+                distance, time_fraction,
+                x1, y1, c1, s1, l1, r1,
+                c1 * px1 + s1 * py1, -s1 * px1 + c1 * py1,
+                cos(rod1), sin(rod1), tension,
+                c1 * gx1 + s1 * gy1, -s1 * gx1 + c1 * gy1,
+                distance, time_fraction,
             ],
             dtype=np.float32,
         )  # fmt: skip
         if cfg.obs_noise > 0:
-            for row in obs:
+            for row in (obs[:OBS_DIM], obs[OBS_DIM:]):
                 row[:14] += self.np_random.normal(0.0, cfg.obs_noise, 14).astype(np.float32)
-        # In place: the method costs half of np.clip's dispatch.
-        obs.clip(self._obs_low, self._obs_high, out=obs)
+        # The ufunc itself: np.clip and the array method cost more than the clip.
+        _clip(obs, self._team_obs_low, self._team_obs_high, out=obs)
         first, second = self.agents
-        return {first: obs[0], second: obs[1]}
+        return {first: obs[:OBS_DIM], second: obs[OBS_DIM:]}
 
     def team_heading(self) -> float:
         """The team's heading: the circular mean of the two robots' headings."""
@@ -756,15 +759,31 @@ def team_infos(
     team = encoding.team_status(heading)
     target = round(bearing / quarter) % 4
     binary, bipolar = code.antigens(team, target)
-    success, dropped, hazard = outcome["success"], outcome["rod_dropped"], outcome["hazard"]
     # Each robot's own situation, from the true poses (a diagnostic: decentralised
     # controllers compute theirs from their own observation, see controllers.observation):
     # its own heading, and the target seen from the midpoint of the two robots, so that two
     # robots facing the same way share an antigen.
     towards = atan2(ty - (y0 + y1) / 2.0, tx - (x0 + x1) / 2.0)
-    infos = {}
-    # One dict literal per agent, in INFO_FIELDS order. ``agents`` may be robot_0 alone (the
+    # The fields both robots share, then each robot's own, in INFO_FIELDS order (a copy of
+    # the shared dict costs half of a whole literal). ``agents`` may be robot_0 alone (the
     # batched env's per-world infos).
+    shared = {
+        "distance": distance,
+        "success": outcome["success"],
+        "rod_dropped": outcome["rod_dropped"],
+        "hazard": outcome["hazard"],
+        "rod_tension": tension,
+        "path_length": path_length,
+        "step": steps,
+        "start": start,
+        "heading": heading,
+        "bearing": bearing,
+        "team_status": team,
+        "target_status": target,
+        "antigen_binary": binary,
+        "antigen_bipolar": bipolar,
+    }
+    infos = {}
     for agent, theta in zip(agents, (a, b), strict=False):
         robot_heading = wrap(theta)
         robot_bearing = wrap(towards - theta)
@@ -772,20 +791,7 @@ def team_infos(
         r_target = round(robot_bearing / quarter) % 4
         r_binary, r_bipolar = code.antigens(r_team, r_target)
         infos[agent] = {
-            "distance": distance,
-            "success": success,
-            "rod_dropped": dropped,
-            "hazard": hazard,
-            "rod_tension": tension,
-            "path_length": path_length,
-            "step": steps,
-            "start": start,
-            "heading": heading,
-            "bearing": bearing,
-            "team_status": team,
-            "target_status": target,
-            "antigen_binary": binary,
-            "antigen_bipolar": bipolar,
+            **shared,
             "robot_heading": robot_heading,
             "robot_bearing": robot_bearing,
             "robot_team_status": r_team,
