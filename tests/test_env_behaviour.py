@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import aimem_marl
+from aimem_marl import physics
 from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import INFO_FIELDS, OBS_DIM, START_NAMES, STATE_DIM
@@ -75,6 +76,34 @@ def test_continuous_actions_are_deterministic_too():
         rollout(1, steps=200, action_type="continuous")[0]
         == rollout(1, steps=200, action_type="continuous")[0]
     )
+
+
+def _wheel_rollout(steps=300):
+    """Observations and rewards under random wheel speeds, zeros of either sign among them."""
+    env = aimem_marl.parallel_env(start="random", action_type="continuous")
+    env.reset(seed=4)
+    rng = np.random.default_rng(4)
+    v = env.config.max_wheel_speed
+    pairs = [rng.choice([-v, 0.5 * v, v], 2) for _ in range(6)] + [np.zeros(2), -np.zeros(2)]
+    out = []
+    for _ in range(steps):
+        if not env.agents:
+            env.reset()
+        actions = {a: pairs[rng.integers(len(pairs))] for a in env.agents}
+        obs, rewards, *_ = env.step(actions)
+        out.append((obs["robot_0"].tobytes(), obs["robot_1"].tobytes(), rewards["robot_0"]))
+    return out, env.world
+
+
+def test_kept_arcs_give_the_numbers_of_arcs_computed_afresh(monkeypatch):
+    kept, world = _wheel_rollout()
+    # A pair of zeros is never kept: 0.0 == -0.0 would give both signs one result.
+    assert 0 < len(world._arcs) <= physics._ARCS_KEPT
+    assert all(left != 0.0 or right != 0.0 for left, right in world._arcs)
+    monkeypatch.setattr(physics, "_ARCS_KEPT", 0)
+    fresh, world = _wheel_rollout()
+    assert not world._arcs
+    assert kept == fresh
 
 
 def make(**kwargs):
