@@ -205,6 +205,30 @@ def _above(y_net: np.ndarray, theta: float, tie_policy: TiePolicy) -> np.ndarray
 _PACKED_MAX = 16
 
 
+# A row of k booleans, for these k, is one little-endian word of k bytes (byte b: unit b);
+# times the word's magic number, bit 0 of every byte lands in the top byte, in order:
+# ``sum(b_i 2**(8 i)) * sum(2**i 2**(8 (k-1-i)))`` holds ``sum(b_i 2**i)`` at bit
+# ``8 (k-1)``, with nothing carried into it from below (``tests/test_memory.py`` checks
+# every row of each k against the plain sum).
+_ROW_WORDS: dict[int, tuple[np.dtype, int]] = {
+    k: (np.dtype(f"<u{k}"), sum(1 << (i + 8 * (k - 1 - i)) for i in range(k))) for k in (1, 2, 4, 8)
+}
+
+
+def _row_codes(active: np.ndarray) -> np.ndarray:
+    """Each row of a boolean ``(n, k)`` array as one integer, bit ``b`` set where unit ``b`` is on.
+
+    One multiply per row where a row is one machine word (k = 1, 2, 4, 8), else a product
+    with the powers of two.
+    """
+    k = active.shape[1]
+    if k in _ROW_WORDS:
+        dtype, magic = _ROW_WORDS[k]
+        words = np.ascontiguousarray(active).view(dtype)[:, 0]
+        return (words * dtype.type(magic)) >> dtype.type(8 * (k - 1))
+    return active.view(np.uint8) @ (1 << np.arange(k, dtype=np.uint16))
+
+
 @functools.cache
 def _decode_table(k: int) -> np.ndarray:
     """Behaviour index of each of the ``2**k`` on-unit codes: ``b`` for ``1 << b``, else -1."""
@@ -386,8 +410,7 @@ class HeteroAssociativeMemory:
             return np.where(decoded, active.argmax(axis=1), -1).astype(np.int64)
         # Each row's on units as the bits of one integer: a row decodes where exactly one bit
         # is set, to that bit's index (a table of the 2**k codes).
-        codes = active.view(np.uint8) @ (1 << np.arange(k, dtype=np.uint16))
-        return _decode_table(k)[codes]
+        return np.take(_decode_table(k), _row_codes(active))
 
     # --- persistence -------------------------------------------------------------------------
 

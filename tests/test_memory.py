@@ -13,6 +13,7 @@ from aimem_marl.encoding import DEFAULT_CODE, to_bipolar
 from controllers.memory import (
     HeteroAssociativeMemory,
     MemoryConfig,
+    _row_codes,
     binary_threshold,
     bipolar_threshold,
     connection_matrix,
@@ -159,6 +160,26 @@ def test_recall_batch_equals_per_probe_recall(config: MemoryConfig) -> None:
     single = [memory.recall(x) for x in X]
     np.testing.assert_array_equal(batch, [-1 if r is None else r for r in single])
     assert batch.dtype == np.int64
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5, 8, 12, 16])
+def test_row_codes_are_each_rows_on_units_as_bits_for_every_row(k: int) -> None:
+    rows = (np.arange(1 << k)[:, None] >> np.arange(k) & 1).astype(bool)
+    np.testing.assert_array_equal(_row_codes(rows), np.arange(1 << k))
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 8, 17])
+@pytest.mark.parametrize("readout", ["threshold", "argmax"])
+def test_recall_batch_equals_per_probe_recall_for_any_behaviour_count(k, readout) -> None:
+    memory = HeteroAssociativeMemory(MemoryConfig(n_behaviours=k, readout=readout))
+    rng = np.random.default_rng(k)
+    for behaviour in range(k):
+        memory.memorize(rng.choice(np.array([-1, 1], dtype=np.int8), 8), behaviour)
+    X = rng.choice(np.array([-1, 1], dtype=np.int8), (400, 8))  # noqa: N806
+    single = [memory.recall(x) for x in X]
+    batch = memory.recall_batch(X)
+    np.testing.assert_array_equal(batch, [-1 if r is None else r for r in single])
+    assert (batch >= 0).any()
 
 
 def test_memorizing_a_stored_antigen_with_another_behaviour_replaces_it() -> None:
