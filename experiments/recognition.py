@@ -40,6 +40,7 @@ import os
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
@@ -436,17 +437,24 @@ def count_distribution(
     Trial ``t`` corrupts pattern ``t mod p`` at ``n_flips`` uniformly drawn positions
     (:func:`random_probes`), so the count is a sum of independent
     binomials, one per pattern, whose success probability is that pattern's exhaustive rate.
+    Computed in exact rational arithmetic, each probability then rounded once to the nearest
+    float: the same bits on every CPU (numpy's vector ``power`` differs in the last bit
+    between instruction sets).
     """
     probes, source = exhaustive_probes(patterns, n_flips, memory.config.representation)
     hits = memory.recall_batch(probes) == np.asarray(behaviours)[source]
-    distribution = np.ones(1)
+    distribution = [Fraction(1)]
     for s in range(len(patterns)):
         n_s = len(range(s, trials, len(patterns)))
-        p_s = float(hits[source == s].mean())
-        k = np.arange(n_s + 1)
-        binomial = np.array([math.comb(n_s, j) for j in k]) * p_s**k * (1 - p_s) ** (n_s - k)
-        distribution = np.convolve(distribution, binomial)
-    return distribution
+        mine = source == s
+        p_s = Fraction(int(hits[mine].sum()), int(mine.sum()))
+        binomial = [math.comb(n_s, j) * p_s**j * (1 - p_s) ** (n_s - j) for j in range(n_s + 1)]
+        convolved = [Fraction(0)] * (len(distribution) + n_s)
+        for i, a in enumerate(distribution):
+            for j, b in enumerate(binomial):
+                convolved[i + j] += a * b
+        distribution = convolved
+    return np.array([float(p) for p in distribution])
 
 
 def _rates(results: Mapping[int, RecognitionResult]) -> dict[str, float]:
@@ -648,8 +656,9 @@ def compare_with_paper(recognition: Mapping[str, Any]) -> dict[str, Any]:
                 "binomial_p": p_value,
                 "consistent": bool(p_value >= CONSISTENCY_LEVEL),
                 "paper_protocol": block["detail"]["paper_protocol"][str(k)],
-                "p_at_least_paper_count": float(distribution[paper_count:].sum()),
-                "p_at_most_paper_count": float(distribution[: paper_count + 1].sum()),
+                # Correctly rounded sums: the same bits on every CPU.
+                "p_at_least_paper_count": math.fsum(distribution[paper_count:]),
+                "p_at_most_paper_count": math.fsum(distribution[: paper_count + 1]),
             }
     return table
 
