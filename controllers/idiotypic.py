@@ -245,12 +245,30 @@ class IdiotypicConfig:
 # --- The paper's equations, one function each -------------------------------------------
 
 
+def _exp(x: np.ndarray) -> np.ndarray:
+    """``exp`` of each element through :func:`math.exp` (``inf`` where it overflows).
+
+    numpy's vector ``exp`` rounds the last bit differently on CPUs with AVX-512 than on the
+    rest, and a network's choice can turn on that bit (a rerun of the study on another CPU
+    changed a cell); C's scalar ``exp`` gives the same bits on both.
+    """
+    x = np.asarray(x, dtype=np.float64)
+
+    def one(value: float) -> float:
+        try:
+            return math.exp(value)
+        except OverflowError:
+            return math.inf
+
+    return np.array([one(value) for value in x.ravel().tolist()]).reshape(x.shape)
+
+
 def squash(stimulus: np.ndarray | float) -> np.ndarray:
     """Eq. (9): the concentration ``a = 1 / (1 + exp(0.5 - A))`` of a stimulus ``A``.
 
     Applied to the stimulus, never to its own output (see the module docstring).
     """
-    return 1.0 / (1.0 + np.exp(0.5 - np.asarray(stimulus, dtype=np.float64)))
+    return 1.0 / (1.0 + _exp(0.5 - np.asarray(stimulus, dtype=np.float64)))
 
 
 def idiotypic_rate(
@@ -484,7 +502,7 @@ class IdiotypicNetwork:
         a = squash(self._stimulus)
         if self.config.selection == "roulette":
             logits = a / self.config.temperature
-            p = np.exp(logits - logits.max())
+            p = _exp(logits - logits.max())
             return int(self._rng.choice(a.size, p=p / p.sum()))
         values = a.tolist()  # plain floats: cheaper than numpy for N = 4
         highest = max(values)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -41,6 +42,16 @@ def test_squash_matches_eq_9_values() -> None:
     np.testing.assert_allclose(squash(0.0), 0.3775406687981454)
     np.testing.assert_allclose(squash(1.5), 0.7310585786300049)
     np.testing.assert_allclose(squash(np.array([-10.0, 40.0])), [2.7536e-05, 1.0], rtol=1e-3)
+
+
+def test_squash_is_c_exp_element_by_element_and_keeps_shape_and_extremes() -> None:
+    stimulus = np.random.default_rng(0).normal(0.0, 5.0, (3, 4))
+    expected = [[1.0 / (1.0 + math.exp(0.5 - value)) for value in row] for row in stimulus]
+    got = squash(stimulus)
+    assert got.shape == (3, 4)
+    assert got.tolist() == expected  # bit for bit
+    # exp(0.5 - A) overflows for A far below 0: the concentration is 0, not an error.
+    np.testing.assert_array_equal(squash(np.array([-1e4, 1e4])), [0.0, 1.0])
 
 
 def test_squash_fed_back_on_itself_erases_the_state() -> None:
