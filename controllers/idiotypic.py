@@ -263,6 +263,15 @@ def _exp(x: np.ndarray) -> np.ndarray:
     return np.array([one(value) for value in x.ravel().tolist()]).reshape(x.shape)
 
 
+def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """``matrix @ vector`` summed in index order, the same bits on every CPU.
+
+    numpy hands ``@`` to its BLAS, whose kernel (and so its order of additions) follows the
+    CPU; the networks are small (N = 4), where the products and one ordered sum cost less.
+    """
+    return np.add.reduce(np.asarray(matrix) * vector, axis=-1)
+
+
 def squash(stimulus: np.ndarray | float) -> np.ndarray:
     """Eq. (9): the concentration ``a = 1 / (1 + exp(0.5 - A))`` of a stimulus ``A``.
 
@@ -288,8 +297,8 @@ def idiotypic_rate(
     Perelson (1986, Physica D 22:187), the source of the equation, antibody ``i`` is
     stimulated in proportion to its own concentration times that of ``j`` (``m_ji c_i c_j``).
     """
-    stimulation = m_ij.T @ a  # sum_j m_ji a_j
-    suppression = k3 * (m_ij @ a)  # k3 sum_k m_ik a_k
+    stimulation = _matvec(m_ij.T, a)  # sum_j m_ji a_j
+    suppression = k3 * _matvec(m_ij, a)  # k3 sum_k m_ik a_k
     return (stimulation - suppression + k4 * m - k5) * a
 
 
@@ -302,7 +311,7 @@ def coupling_rate(a: np.ndarray, partner: np.ndarray, m_cross: np.ndarray, k3: f
     The paper switched these off ("neither stimulation nor suppression is allowed to happen
     between" the robots); the per-robot controllers offer them as an option.
     """
-    return (m_cross.T @ partner - k3 * (m_cross @ partner)) * a
+    return (_matvec(m_cross.T, partner) - k3 * _matvec(m_cross, partner)) * a
 
 
 def simplified_rate(a: np.ndarray, m: np.ndarray, k4: float, k5: float) -> np.ndarray:

@@ -54,6 +54,18 @@ def test_squash_is_c_exp_element_by_element_and_keeps_shape_and_extremes() -> No
     np.testing.assert_array_equal(squash(np.array([-1e4, 1e4])), [0.0, 1.0])
 
 
+def test_matvec_sums_each_row_in_index_order() -> None:
+    from controllers.idiotypic import _matvec
+
+    rng = np.random.default_rng(1)
+    matrix, vector = rng.normal(size=(4, 4)), rng.normal(size=4)
+    ordered = [((r[0] * vector[0] + r[1] * vector[1]) + r[2] * vector[2]) + r[3] * vector[3]
+               for r in matrix.tolist()]  # fmt: skip
+    assert _matvec(matrix, vector).tolist() == ordered  # bit for bit
+    assert _matvec(matrix.T, vector).tolist() == _matvec(matrix.T.copy(), vector).tolist()
+    np.testing.assert_allclose(_matvec(matrix.T, vector), matrix.T @ vector, rtol=1e-12)
+
+
 def test_squash_fed_back_on_itself_erases_the_state() -> None:
     # NOTES.md: c <- squash(c) drives every start value to the fixed point 0.5, which is why
     # the network keeps the stimulus A and the concentration a apart.
