@@ -86,6 +86,8 @@ class RodBearingWorld:
         category: int | None = None,
     ) -> None:
         self.config = config
+        # A world with a space of its own empties it when released or deleted.
+        self._owns_space = space is None
         if space is None:
             space = new_space()
         self.space = space
@@ -123,6 +125,24 @@ class RodBearingWorld:
         self._arcs: dict[tuple[float, float], tuple[float, bool, float, float]] = {}
         # The attached rod joints' handles (set by place_team, emptied by drop_rod).
         self._rod_handles: tuple[Any, ...] = ()
+
+    def release(self) -> None:
+        """Take every joint, shape and body out of the world's own space (idempotent).
+
+        pymunk frees a space by walking the objects it still holds, and the cyclic garbage
+        collector, running in the middle of that walk, can free one of them first: a
+        segfault in ``spacefree`` (seen on env resets). An emptied space leaves nothing to
+        walk; each object is then freed on its own. Called when the world is deleted, too.
+        A world in a shared space is released with its :class:`WorldBatch`: here, nothing.
+        """
+        if self._owns_space:
+            release_space(self.space)
+
+    def __del__(self) -> None:
+        try:
+            self.release()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: pymunk may be gone
+            pass
 
     # ----------------------------------------------------------------- building
     def _build_walls(self) -> None:
@@ -371,6 +391,13 @@ class RodBearingWorld:
             for _ in range(substeps - done):
                 step(handle, dt)
         return dropped
+
+
+def release_space(space: pymunk.Space) -> None:
+    """Remove every joint, shape and body from ``space``: see :meth:`RodBearingWorld.release`."""
+    space.remove(*space.constraints)
+    space.remove(*space.shapes)
+    space.remove(*space.bodies)
 
 
 def new_space() -> pymunk.Space:
@@ -678,6 +705,18 @@ class WorldBatch:
             raise RuntimeError("WorldBatch: pymunk.batch does not list bodies in insertion order")
 
     # ----------------------------------------------------------------- bulk I/O
+    def release(self) -> None:
+        """Empty every space of the batch (:meth:`RodBearingWorld.release`; idempotent).
+        Called when the batch is deleted, too."""
+        for space in self.spaces:
+            release_space(space)
+
+    def __del__(self) -> None:
+        try:
+            self.release()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: pymunk may be gone
+            pass
+
     def read(self) -> None:
         """Refresh :attr:`bodies` from the spaces (one bulk read per space)."""
         for space, buffer, records, (start, stop) in zip(

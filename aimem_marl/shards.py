@@ -173,6 +173,7 @@ def _serve(
                 seeds, options = payload
                 result = env.reset(seed=seeds, options=options)
             elif command == "close":
+                env.close()
                 conn.send(("ok", None))
                 return
             else:
@@ -437,5 +438,6 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         return np.concatenate([self._local.state(), self._views["state"][self.ranges[0][1] :]])
 
     def close(self) -> None:
-        """Stop the workers (idempotent)."""
+        """Stop the workers and release this process's shard (idempotent)."""
         self._closer()
+        self._local.close()

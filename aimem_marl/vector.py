@@ -150,6 +150,7 @@ class _VecEnvBase:
         self.discrete = config.action_type == "discrete"
         self._returns = np.zeros(num_envs, dtype=np.float64)
         self._started = False
+        self._closed = False
         self._sent: np.ndarray | None = None
 
     def step(
@@ -198,6 +199,8 @@ class _VecEnvBase:
         return [int(s) for s in seeds]
 
     def _check_actions(self, actions: Any) -> np.ndarray:
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__}.step() called after close()")
         if not self._started:
             raise RuntimeError(f"{type(self).__name__}.step() called before reset()")
         n, a = self.num_envs, self.n_agents
@@ -236,7 +239,7 @@ class _VecEnvBase:
         return infos
 
     def close(self) -> None:
-        """Nothing to release (kept for the gymnasium-like API)."""
+        """Nothing to release here (kept for the gymnasium-like API)."""
 
 
 class RodBearingLoopVecEnv(_VecEnvBase):
@@ -377,6 +380,8 @@ class RodBearingVecEnv(_VecEnvBase):
         passed to every world's start (this reset only, not the autoresets), as to
         :meth:`RodBearingEnv.reset`.
         """
+        if self._closed:
+            raise RuntimeError("RodBearingVecEnv.reset() called after close()")
         for i, world_seed in enumerate(self._seeds(seed)):
             if world_seed is not None:
                 self._rngs[i] = seeding.np_random(world_seed)[0]
@@ -546,6 +551,14 @@ class RodBearingVecEnv(_VecEnvBase):
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
         return self._states(slice(None))
+
+    def close(self) -> None:
+        """Empty the worlds' spaces, so that they are freed object by object
+        (:meth:`~aimem_marl.physics.WorldBatch.release`); idempotent. The env cannot be reset
+        or stepped after it."""
+        if not self._closed:
+            self.worlds.release()
+            self._closed = True
 
     def _team_info(self, i: int) -> dict[str, Any]:
         """The single env's ``infos["robot_0"]`` for world ``i`` now (every INFO_FIELDS key)."""

@@ -407,3 +407,44 @@ def test_torch_can_tensorise_every_info_leaf():
         for key, value in info.items():
             tensor = torch.as_tensor(np.array(value), dtype=torch.float32)
             assert tensor.numel() in (1, 8), key
+
+
+def _holds(space):
+    return len(space.bodies) + len(space.shapes) + len(space.constraints)
+
+
+def test_a_replaced_or_closed_world_leaves_its_space_empty():
+    # pymunk frees a space by walking what it holds; a garbage collection in the middle of
+    # that walk can free one of those objects first (a segfault on reset, seen once). The
+    # env empties a world's space before it lets go of the world.
+    env = aimem_marl.parallel_env(start="random")
+    env.reset(seed=0)
+    old = env.world
+    assert _holds(old.space) > 0
+    env.step({"robot_0": FORWARD, "robot_1": FORWARD})
+    env.reset()
+    assert _holds(old.space) == 0 and _holds(env.world.space) > 0
+    current = env.world.space
+    env.close()
+    assert env.world is None and env.agents == [] and _holds(current) == 0
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({"robot_0": FORWARD, "robot_1": FORWARD})
+    env.reset(seed=1)  # a closed env starts a new episode on reset
+    assert _holds(env.world.space) > 0
+
+
+def test_a_deleted_world_empties_only_a_space_of_its_own():
+    from aimem_marl.physics import RodBearingWorld, WorldBatch
+
+    config = RodBearingConfig()
+    own = RodBearingWorld(config)
+    space = own.space
+    del own
+    assert _holds(space) == 0
+    batch = WorldBatch(config, 2)
+    shared = batch.spaces[0]
+    held = _holds(shared)
+    batch.worlds.pop()  # a world of the batch let go of: the shared space keeps its objects
+    assert _holds(shared) == held
+    batch.release()
+    assert _holds(shared) == 0

@@ -355,3 +355,18 @@ def test_chipmunks_api_alone_gives_the_joint_memory_paths_results(monkeypatch):
             assert finished >= 60, finished
             same = all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
             assert same, (layout, action_type)
+
+
+def test_close_empties_the_spaces_and_refuses_to_step_or_reset():
+    vec = RodBearingVecEnv(4, start="random")
+    vec.reset(seed=0)
+    vec.step(np.zeros((4, 2), dtype=np.int64))
+    spaces = vec.worlds.spaces
+    assert all(len(space.bodies) > 0 for space in spaces)
+    vec.close()
+    vec.close()  # idempotent
+    assert all(not space.bodies and not space.shapes and not space.constraints for space in spaces)
+    with pytest.raises(RuntimeError, match="after close"):
+        vec.step(np.zeros((4, 2), dtype=np.int64))
+    with pytest.raises(RuntimeError, match="after close"):
+        vec.reset(seed=0)
