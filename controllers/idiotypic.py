@@ -248,9 +248,9 @@ class IdiotypicConfig:
 def _exp(x: np.ndarray) -> np.ndarray:
     """``exp`` of each element through :func:`math.exp` (``inf`` where it overflows).
 
-    numpy's vector ``exp`` rounds the last bit differently on CPUs with AVX-512 than on the
-    rest, and a network's choice can turn on that bit (a rerun of the study on another CPU
-    changed a cell); C's scalar ``exp`` gives the same bits on both.
+    numpy's vector ``exp`` has its own code for CPUs with AVX-512, whose last bit can differ
+    from the rest's, and a network's choice can turn on a last bit (the study's coupled cell
+    does, see :func:`_matvec`); C's scalar ``exp`` is the one code on both.
     """
     x = np.asarray(x, dtype=np.float64)
 

@@ -438,8 +438,8 @@ def count_distribution(
     (:func:`random_probes`), so the count is a sum of independent
     binomials, one per pattern, whose success probability is that pattern's exhaustive rate.
     Computed in exact rational arithmetic, each probability then rounded once to the nearest
-    float: the same bits on every CPU (numpy's vector ``power`` differs in the last bit
-    between instruction sets).
+    float: the same bits on every CPU (numpy's vector ``power`` and ``convolve``, whose sums
+    go to a BLAS kernel chosen by the CPU, gave other last bits on another CPU).
     """
     probes, source = exhaustive_probes(patterns, n_flips, memory.config.representation)
     hits = memory.recall_batch(probes) == np.asarray(behaviours)[source]
