@@ -132,8 +132,9 @@ class RodBearingWorld:
         pymunk frees a space by walking the objects it still holds, and the cyclic garbage
         collector, running in the middle of that walk, can free one of them first: a
         segfault in ``spacefree`` (seen on env resets). An emptied space leaves nothing to
-        walk; each object is then freed on its own. Called when the world is deleted, too.
-        A world in a shared space is released with its :class:`WorldBatch`: here, nothing.
+        walk; each object is then freed on its own. Called when the world is deleted (an
+        env lets go of its world on reset and on close). A world in a shared space is
+        released with its :class:`WorldBatch`: here, nothing.
         """
         if self._owns_space:
             release_space(self.space)
@@ -330,8 +331,7 @@ class RodBearingWorld:
                 set_velocity(control, (speed * cos(theta), speed * sin(theta)))
                 _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
             else:
-                # kinematics.icc, written out.
-                icc_x, icc_y = x - radius * sin(theta), y + radius * cos(theta)
+                icc_x, icc_y = kinematics.icc(x, y, theta, radius)
                 set_position(control, (icc_x, icc_y))
                 set_velocity(control, (0.0, 0.0))
                 # Control body angle 0 at the start of the step: the anchor is in world axes.

@@ -343,8 +343,7 @@ class RodBearingEnv(ParallelEnv):
         # The start is chosen (and checked) before the old world is replaced: a refused
         # start leaves the env as it was.
         x, y, heading, name = self._start_pose(options or {})
-        if self.world is not None:
-            self.world.release()
+        # The old world empties its space as it goes (RodBearingWorld.release).
         self.world = RodBearingWorld(self.config)
         self.world.place_team(x, y, heading)
         self._poses_now = self.world.poses()
@@ -724,15 +723,13 @@ class RodBearingEnv(ParallelEnv):
         return self._renderer.draw(self.world, self._trail)
 
     def close(self) -> None:
-        """Close the renderer and release the world (:meth:`RodBearingWorld.release`); the
-        episode ends. ``reset()`` starts a new one."""
+        """Close the renderer and let go of the world (which empties its space as it goes,
+        :meth:`RodBearingWorld.release`); the episode ends. ``reset()`` starts a new one."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        if self.world is not None:
-            self.world.release()
-            self.world = None
-            self.agents = []
+        self.world = None
+        self.agents = []
 
 
 def team_infos(

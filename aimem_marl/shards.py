@@ -438,6 +438,8 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         return np.concatenate([self._local.state(), self._views["state"][self.ranges[0][1] :]])
 
     def close(self) -> None:
-        """Stop the workers and release this process's shard (idempotent)."""
+        """Stop the workers and release this process's shard (idempotent); the env cannot
+        be stepped after it."""
         self._closer()
         self._local.close()
+        self._closed = True

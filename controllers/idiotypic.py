@@ -253,14 +253,14 @@ def _exp(x: np.ndarray) -> np.ndarray:
     does, see :func:`_matvec`); C's scalar ``exp`` is the one code on both.
     """
     x = np.asarray(x, dtype=np.float64)
+    return np.array([_exp_one(value) for value in x.ravel().tolist()]).reshape(x.shape)
 
-    def one(value: float) -> float:
-        try:
-            return math.exp(value)
-        except OverflowError:
-            return math.inf
 
-    return np.array([one(value) for value in x.ravel().tolist()]).reshape(x.shape)
+def _exp_one(value: float) -> float:
+    try:
+        return math.exp(value)
+    except OverflowError:
+        return math.inf
 
 
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:

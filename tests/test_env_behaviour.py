@@ -416,14 +416,14 @@ def _holds(space):
 def test_a_replaced_or_closed_world_leaves_its_space_empty():
     # pymunk frees a space by walking what it holds; a garbage collection in the middle of
     # that walk can free one of those objects first (a segfault on reset, seen once). The
-    # env empties a world's space before it lets go of the world.
+    # world empties its space as the env lets go of it. Only the space is held here.
     env = aimem_marl.parallel_env(start="random")
     env.reset(seed=0)
-    old = env.world
-    assert _holds(old.space) > 0
+    old = env.world.space
+    assert _holds(old) > 0
     env.step({"robot_0": FORWARD, "robot_1": FORWARD})
     env.reset()
-    assert _holds(old.space) == 0 and _holds(env.world.space) > 0
+    assert _holds(old) == 0 and _holds(env.world.space) > 0
     current = env.world.space
     env.close()
     assert env.world is None and env.agents == [] and _holds(current) == 0

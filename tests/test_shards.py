@@ -193,3 +193,16 @@ def test_closing_stops_every_worker():
     assert len(processes) == 2 and all(p.is_alive() for p in processes)
     sharded.close()
     assert not any(p.is_alive() for p in processes)
+
+
+def test_close_stops_the_workers_empties_the_local_shard_and_refuses_to_step():
+    sharded = RodBearingShardedVecEnv(4, workers=2, worlds_per_space=2)
+    sharded.reset(seed=0)
+    sharded.step(np.zeros((4, 2), dtype=np.int64))
+    local = sharded._local.worlds.spaces
+    sharded.close()
+    sharded.close()  # idempotent
+    assert all(not space.bodies for space in local)
+    assert not any(process.is_alive() for process in sharded._processes)
+    with pytest.raises(RuntimeError, match="after close"):
+        sharded.step(np.zeros((4, 2), dtype=np.int64))
