@@ -40,7 +40,7 @@ import pymunk.batch
 from pymunk._chipmunk_cffi import ffi as _ffi
 from pymunk._chipmunk_cffi import lib as _lib
 
-from aimem_marl import kinematics
+from aimem_marl import kinematics, libm
 from aimem_marl.config import ROD_RADIUS, WALL_RADIUS, RodBearingConfig
 
 # A rise of the team's distance D below this (metres) is physics jitter, not a step away
@@ -921,7 +921,7 @@ class WorldBatch:
         omega = difference / cfg.wheel_base  # eq. (4)
         straight = np.abs(omega) < _STRAIGHT_OMEGA
         speed = 0.5 * total
-        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        cos_t, sin_t = libm.cos(theta), libm.sin(theta)
         # R is infinite for straight motion (eq. 3): those lanes take the straight branch and
         # divide by 1 instead, to stay finite.
         radius = cfg.wheel_base / 2.0 * total / np.where(difference == 0.0, 1.0, difference)  # (3)

@@ -50,7 +50,6 @@ its keys) with ``episode_return`` added, or ``None`` for a world that did not fi
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -58,7 +57,7 @@ import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 
-from aimem_marl import encoding
+from aimem_marl import encoding, libm
 from aimem_marl.behaviours import N_BEHAVIOURS, behaviour_wheel_speeds
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.physics import WORLDS_PER_SPACE, WorldBatch
@@ -92,14 +91,6 @@ INFO_DTYPES: dict[str, type] = {
 }
 # ``vector=`` of :func:`vector_env` and ``aimem train --vector``.
 VECTORS: tuple[str, ...] = ("batched", "loop")
-
-
-def _hypot(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-    """Elementwise ``math.hypot``: the single env's distances, bit for bit (``np.hypot`` differs
-    from it in the last bit for about one pair in 200)."""
-    return np.fromiter(
-        map(math.hypot, dx.ravel().tolist(), dy.ravel().tolist()), np.float64, dx.size
-    ).reshape(dx.shape)
 
 
 def validate_actions(actions: np.ndarray, discrete: bool, max_wheel_speed: float) -> None:
@@ -403,7 +394,7 @@ class RodBearingVecEnv(_VecEnvBase):
         self.worlds.place(index.tolist(), [(x, y, heading) for x, y, heading, _ in poses])
         centre, _ = self.worlds.rod_pose()
         self._centre[index] = centre[index]
-        self._distance[index] = _hypot(
+        self._distance[index] = libm.hypot(
             centre[index, 0] - self._target[0], centre[index, 1] - self._target[1]
         )
         self._steps[index] = 0
@@ -425,9 +416,9 @@ class RodBearingVecEnv(_VecEnvBase):
 
         centre, _ = self.worlds.rod_pose()
         cx, cy = centre[:, 0], centre[:, 1]
-        self._path_length += _hypot(cx - px, cy - py)
+        self._path_length += libm.hypot(cx - px, cy - py)
         self._centre = centre
-        self._distance = distance = _hypot(cx - self._target[0], cy - self._target[1])
+        self._distance = distance = libm.hypot(cx - self._target[0], cy - self._target[1])
         success = distance <= cfg.target_radius
         hazard = self._in_hazard()
         self._success, self._dropped, self._hazard = success, dropped, hazard
@@ -469,7 +460,7 @@ class RodBearingVecEnv(_VecEnvBase):
         points = np.concatenate([self._centre[:, None, :], robots], axis=1)  # (N, 3, 2)
         margins = np.array([0.0, cfg.robot_radius, cfg.robot_radius])
         for hx, hy, r in cfg.hazards:
-            near = _hypot(points[..., 0] - hx, points[..., 1] - hy) < r + margins
+            near = libm.hypot(points[..., 0] - hx, points[..., 1] - hy) < r + margins
             inside |= near.any(axis=1)
         return inside
 
@@ -482,7 +473,7 @@ class RodBearingVecEnv(_VecEnvBase):
         _, rod_angle = self.worlds.rod_pose()
         x, y = robots[index, :, 0], robots[index, :, 1]
         theta = angles[index]
-        c, s = np.cos(theta), np.sin(theta)
+        c, s = libm.cos(theta), libm.sin(theta)
         pdx, pdy = x[:, ::-1] - x, y[:, ::-1] - y
         gdx, gdy = self._target[0] - x, self._target[1] - y
         relative_rod = rod_angle[index, None] - theta
@@ -496,8 +487,8 @@ class RodBearingVecEnv(_VecEnvBase):
         out[..., 5] = speeds[..., 1]
         out[..., 6] = c * pdx + s * pdy
         out[..., 7] = -s * pdx + c * pdy
-        out[..., 8] = np.cos(relative_rod)
-        out[..., 9] = np.sin(relative_rod)
+        out[..., 8] = libm.cos(relative_rod)
+        out[..., 9] = libm.sin(relative_rod)
         out[..., 10] = np.minimum(self.worlds.tension[index] / cfg.tension_limit, TENSION_OBS_CAP)[
             :, None
         ]
@@ -521,30 +512,28 @@ class RodBearingVecEnv(_VecEnvBase):
         robots, angles = self.worlds.robot_poses()
         centre, rod_angle = self.worlds.rod_pose()
         theta = angles[index]
-        sin_sum, cos_sum = np.sin(theta).sum(axis=1), np.cos(theta).sum(axis=1)
-        heading = np.fromiter(
-            map(math.atan2, sin_sum.tolist(), cos_sum.tolist()), np.float64, len(theta)
-        )
+        sin_sum, cos_sum = libm.sin(theta).sum(axis=1), libm.cos(theta).sum(axis=1)
+        heading = libm.atan2(sin_sum, cos_sum)
         speeds = self.worlds.wheel_speeds[index]
         out = np.empty((len(theta), STATE_DIM), dtype=np.float64)
         for j in range(self.n_agents):
             base = 6 * j
             out[:, base] = robots[index, j, 0]
             out[:, base + 1] = robots[index, j, 1]
-            out[:, base + 2] = np.cos(theta[:, j])
-            out[:, base + 3] = np.sin(theta[:, j])
+            out[:, base + 2] = libm.cos(theta[:, j])
+            out[:, base + 3] = libm.sin(theta[:, j])
             out[:, base + 4] = speeds[:, j, 0]
             out[:, base + 5] = speeds[:, j, 1]
         out[:, 12] = centre[index, 0]
         out[:, 13] = centre[index, 1]
-        out[:, 14] = np.cos(rod_angle[index])
-        out[:, 15] = np.sin(rod_angle[index])
+        out[:, 14] = libm.cos(rod_angle[index])
+        out[:, 15] = libm.sin(rod_angle[index])
         out[:, 16] = np.minimum(self.worlds.tension[index] / cfg.tension_limit, TENSION_OBS_CAP)
         out[:, 17] = cfg.target[0]
         out[:, 18] = cfg.target[1]
         out[:, 19] = self._distance[index]
-        out[:, 20] = np.cos(heading)
-        out[:, 21] = np.sin(heading)
+        out[:, 20] = libm.cos(heading)
+        out[:, 21] = libm.sin(heading)
         out[:, 22] = np.minimum(self._steps[index] / cfg.max_cycles, 1.0)
         return np.clip(out.astype(np.float32), self.state_space.low, self.state_space.high)
 

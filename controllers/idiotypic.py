@@ -37,6 +37,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from aimem_marl import libm
+
 Mode = Literal["full", "simplified"]
 Selection = Literal["max", "roulette"]
 Persistence = Literal["episode", "antigen"]
@@ -245,24 +247,6 @@ class IdiotypicConfig:
 # --- The paper's equations, one function each -------------------------------------------
 
 
-def _exp(x: np.ndarray) -> np.ndarray:
-    """``exp`` of each element through :func:`math.exp` (``inf`` where it overflows).
-
-    numpy's vector ``exp`` has its own code for CPUs with AVX-512, whose last bit can differ
-    from the rest's, and a network's choice can turn on a last bit (the study's coupled cell
-    does, see :func:`_matvec`); C's scalar ``exp`` is the one code on both.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    return np.array([_exp_one(value) for value in x.ravel().tolist()]).reshape(x.shape)
-
-
-def _exp_one(value: float) -> float:
-    try:
-        return math.exp(value)
-    except OverflowError:
-        return math.inf
-
-
 def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """``matrix @ vector`` summed in index order, the same bits on every CPU.
 
@@ -277,7 +261,7 @@ def squash(stimulus: np.ndarray | float) -> np.ndarray:
 
     Applied to the stimulus, never to its own output (see the module docstring).
     """
-    return 1.0 / (1.0 + _exp(0.5 - np.asarray(stimulus, dtype=np.float64)))
+    return 1.0 / (1.0 + libm.exp(0.5 - np.asarray(stimulus, dtype=np.float64)))
 
 
 def idiotypic_rate(
@@ -511,7 +495,7 @@ class IdiotypicNetwork:
         a = squash(self._stimulus)
         if self.config.selection == "roulette":
             logits = a / self.config.temperature
-            p = _exp(logits - logits.max())
+            p = libm.exp(logits - logits.max())
             return int(self._rng.choice(a.size, p=p / p.sum()))
         values = a.tolist()  # plain floats: cheaper than numpy for N = 4
         highest = max(values)

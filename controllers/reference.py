@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from aimem_marl import libm
 from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
 
 
@@ -127,13 +128,13 @@ class OracleController:
         s1 = np.array([1.0, -1.0])[None, :, None]
         m1 = np.arange(horizon + 1)[None, None, :]
         h1 = k1 * self.turn_angle
-        px = m1 * d * s1 * np.cos(h1)
-        py = m1 * d * s1 * np.sin(h1)
+        px = m1 * d * s1 * libm.cos(h1)
+        py = m1 * d * s1 * libm.sin(h1)
         # Leg 2: k2 more turns, direction s2, then the fewest drives that enter the disc.
         k2 = self._turns
         h2 = h1[..., None, None] + k2[:, None] * self.turn_angle
         s2 = np.array([1.0, -1.0])[None, :]
-        ux, uy = s2 * np.cos(h2), s2 * np.sin(h2)
+        ux, uy = s2 * libm.cos(h2), s2 * libm.sin(h2)
         wx, wy = (px - tx)[..., None, None], (py - ty)[..., None, None]
         along = wx * ux + wy * uy
         discriminant = along**2 - (wx**2 + wy**2) + r**2

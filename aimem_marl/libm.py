@@ -1,0 +1,55 @@
+"""C's math library on arrays, element by element: the same bits on every CPU.
+
+The single env computes with :mod:`math`, which calls C's libm. numpy's own vector code for
+float64 ``sin``, ``cos``, ``exp`` and others is chosen by the CPU: on a CPU with AVX-512 it is
+Intel's SVML, whose last bit differs from libm's for some inputs (numpy issue #23523), and
+``np.hypot`` differs from ``math.hypot`` in the last bit for about one pair in 200 on any CPU.
+A trajectory turns on such a bit, so the batched env and the networks, which must give the
+single env's numbers and the same numbers everywhere, go through these functions instead.
+They cost ~40 ns an element, against ~15 ns for numpy's scalar loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _apply(function: object, *arrays: np.ndarray) -> np.ndarray:
+    """``function`` of each element (of each tuple of elements), float64, in the first's shape."""
+    shape = np.shape(arrays[0])
+    columns = [np.asarray(a, dtype=np.float64).ravel().tolist() for a in arrays]
+    return np.fromiter(map(function, *columns), np.float64, math.prod(shape)).reshape(shape)
+
+
+def cos(x: np.ndarray) -> np.ndarray:
+    """``math.cos`` of each element."""
+    return _apply(math.cos, x)
+
+
+def sin(x: np.ndarray) -> np.ndarray:
+    """``math.sin`` of each element."""
+    return _apply(math.sin, x)
+
+
+def hypot(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """``math.hypot`` of each pair of elements (``dx`` and ``dy`` of one shape)."""
+    return _apply(math.hypot, dx, dy)
+
+
+def atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``math.atan2`` of each pair of elements (``y`` and ``x`` of one shape)."""
+    return _apply(math.atan2, y, x)
+
+
+def exp(x: np.ndarray) -> np.ndarray:
+    """``math.exp`` of each element, ``inf`` where it overflows (as numpy's ``exp``)."""
+    return _apply(_exp_one, x)
+
+
+def _exp_one(value: float) -> float:
+    try:
+        return math.exp(value)
+    except OverflowError:
+        return math.inf

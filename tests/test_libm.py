@@ -1,0 +1,56 @@
+"""aimem_marl.libm: C's math library element by element, which the batched env and the
+networks use instead of numpy's CPU-chosen vector code."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aimem_marl import libm
+from aimem_marl.vector import RodBearingVecEnv
+
+UNARY = [(libm.cos, math.cos), (libm.sin, math.sin), (libm.exp, math.exp)]
+BINARY = [(libm.hypot, math.hypot), (libm.atan2, math.atan2)]
+
+
+@pytest.mark.parametrize(("ours", "theirs"), UNARY, ids=["cos", "sin", "exp"])
+def test_unary_functions_are_math_element_by_element_in_the_input_shape(ours, theirs):
+    x = np.random.default_rng(0).uniform(-30.0, 30.0, (7, 3, 2))
+    out = ours(x)
+    assert out.shape == x.shape and out.dtype == np.float64
+    assert out.ravel().tolist() == [theirs(v) for v in x.ravel().tolist()]
+    # A strided view and a 0-d input keep their shapes too.
+    view = x[:, ::2, 1]
+    assert ours(view).tolist() == [[theirs(v) for v in row] for row in view.tolist()]
+    assert ours(np.float64(0.25)).shape == ()
+
+
+@pytest.mark.parametrize(("ours", "theirs"), BINARY, ids=["hypot", "atan2"])
+def test_binary_functions_are_math_pair_by_pair(ours, theirs):
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(0.0, 5.0, (2, 40, 2))
+    out = ours(a, b)
+    assert out.shape == a.shape
+    assert out.ravel().tolist() == list(map(theirs, a.ravel().tolist(), b.ravel().tolist()))
+
+
+def test_exp_overflows_to_infinity_as_numpy_does():
+    assert libm.exp(np.array([1000.0, -1000.0, 0.0])).tolist() == [math.inf, 0.0, 1.0]
+
+
+def test_the_batched_env_steps_without_numpys_vector_trigonometry(monkeypatch):
+    """numpy's float64 sin and cos are Intel's SVML on CPUs with AVX-512, a last bit apart from
+    the single env's libm for some angles: the batched env must not call them."""
+    vec = RodBearingVecEnv(4, start="random", max_cycles=5)
+    vec.reset(seed=3)
+    actions = np.random.default_rng(3).integers(0, 4, (12, 4, 2))
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("numpy's vector sin/cos called")
+
+    monkeypatch.setattr(np, "cos", refuse)
+    monkeypatch.setattr(np, "sin", refuse)
+    for batch in actions:  # with autoresets (max_cycles=5)
+        vec.step(batch)
+    vec.state()
+    vec.close()
