@@ -6,7 +6,9 @@ Intel's SVML, whose last bit differs from libm's for some inputs (numpy issue #2
 ``np.hypot`` differs from ``math.hypot`` in the last bit for about one pair in 200 on any CPU.
 A trajectory turns on such a bit, so the batched env and the networks, which must give the
 single env's numbers and the same numbers everywhere, go through these functions instead.
-They cost ~40 ns an element, against ~15 ns for numpy's scalar loop.
+Element by element costs ~40 ns an element, against ~15 ns for numpy's loop: :func:`cos` and
+:func:`sin` hand their arrays to numpy where numpy's are libm's here
+(:data:`NUMPY_TRIG_IS_LIBM`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,30 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+def _numpy_trig_is_libm() -> bool:
+    """Whether numpy's float64 ``sin`` and ``cos`` are libm's on this CPU.
+
+    numpy (2.4, pinned in constraints.txt) has vector code for them only for CPUs with
+    AVX-512 (SVML); elsewhere it loops over libm. Where numpy does not say which features
+    the CPU has, or a probe of 4,097 angles in [-20, 20] finds a last bit apart, no.
+    """
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:
+        return False
+    if features.get("AVX512F", True):
+        return False
+    probe = np.linspace(-20.0, 20.0, 4097)
+    values = probe.tolist()
+    return np.cos(probe).tolist() == list(map(math.cos, values)) and np.sin(probe).tolist() == list(
+        map(math.sin, values)
+    )
+
+
+# Read once, at import; the tests set it to False to run the element-by-element path.
+NUMPY_TRIG_IS_LIBM: bool = _numpy_trig_is_libm()
 
 
 def _apply(function: object, *arrays: np.ndarray) -> np.ndarray:
@@ -24,12 +50,16 @@ def _apply(function: object, *arrays: np.ndarray) -> np.ndarray:
 
 
 def cos(x: np.ndarray) -> np.ndarray:
-    """``math.cos`` of each element."""
+    """``math.cos`` of each element (through numpy's ``cos`` where it is libm's)."""
+    if NUMPY_TRIG_IS_LIBM:
+        return np.cos(np.asarray(x, dtype=np.float64))
     return _apply(math.cos, x)
 
 
 def sin(x: np.ndarray) -> np.ndarray:
-    """``math.sin`` of each element."""
+    """``math.sin`` of each element (through numpy's ``sin`` where it is libm's)."""
+    if NUMPY_TRIG_IS_LIBM:
+        return np.sin(np.asarray(x, dtype=np.float64))
     return _apply(math.sin, x)
 
 

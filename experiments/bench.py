@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 import aimem_marl
+from aimem_marl import libm
 from aimem_marl.behaviours import behaviour_wheel_speeds
 from aimem_marl.physics import WORLDS_PER_SPACE, RodBearingWorld
 from aimem_marl.shards import available_cores, shard_ranges
@@ -396,6 +397,7 @@ def env_main(args: argparse.Namespace) -> int:
         f"best of {repeats}; figures from one process, one after the other"
     )
     results: dict[str, Any] = {"steps": steps, "repeats": repeats, "seed": seed}
+    results["cpu"] = cpu_facts()
     env, raw, wrapped = _interleaved(
         [
             lambda: env_rate(steps, seed),
@@ -578,8 +580,34 @@ def _best_pair(fn: Callable[[], tuple[float, float]], repeats: int) -> tuple[flo
     return max(p[0] for p in pairs), max(p[1] for p in pairs)
 
 
+def cpu_facts() -> dict[str, Any]:
+    """What of the CPU the figures (and some numbers) depend on: its instruction set as torch
+    and numpy see it, and whether the batched env's sin/cos are numpy's (:mod:`aimem_marl.libm`)."""
+    import torch
+
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:
+        features = {}
+    return {
+        "torch_capability": torch.backends.cpu.get_cpu_capability(),
+        "avx512f": bool(features.get("AVX512F", False)),
+        "numpy_trig_is_libm": libm.NUMPY_TRIG_IS_LIBM,
+    }
+
+
 def report(r: dict[str, Any]) -> str:
     env = r["env"]
+    cpu = r.get("cpu")
+    machine = []
+    if cpu:  # bench.json files written before these fields have none
+        trig = "numpy's (libm's here)" if cpu["numpy_trig_is_libm"] else "libm's, one by one"
+        avx512 = "yes" if cpu["avx512f"] else "no"
+        machine = [
+            f"CPU: torch's capability {cpu['torch_capability']}, AVX-512 {avx512}; the "
+            f"batched env's sin and cos {trig} (`aimem_marl.libm`).",
+            "",
+        ]
     lines = [
         "# Benchmark",
         "",
@@ -588,6 +616,7 @@ def report(r: dict[str, Any]) -> str:
         f"{r['repeats']} runs of {r['steps']} steps. On a shared machine the ratios hold better",
         "than the absolute rates.",
         "",
+        *machine,
         "| what | rate | ratio |",
         "| --- | --- | --- |",
         f"| RodBearing-v0 parallel step | {env:,.0f} steps/s | {r['floor'] / env:.2f}x its floor "

@@ -35,5 +35,9 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
         assert concurrent["alone"] > 0 and min(concurrent["together"]) > 0
         assert "processes at once |" in (out / "REPORT.md").read_text()
     assert results["recall"]["probes"] == 1_000_000
+    from aimem_marl import libm
+
+    assert results["cpu"]["numpy_trig_is_libm"] == libm.NUMPY_TRIG_IS_LIBM
+    assert results["cpu"]["torch_capability"] in (out / "REPORT.md").read_text()
     assert (out / "batched.png").stat().st_size > 0
     assert "| batched env, N = 64 |" in (out / "REPORT.md").read_text()

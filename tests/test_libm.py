@@ -1,5 +1,6 @@
 """aimem_marl.libm: C's math library element by element, which the batched env and the
-networks use instead of numpy's CPU-chosen vector code."""
+networks use instead of numpy's CPU-chosen vector code (numpy's own sin and cos only where
+they are libm's)."""
 
 import math
 
@@ -13,8 +14,18 @@ UNARY = [(libm.cos, math.cos), (libm.sin, math.sin), (libm.exp, math.exp)]
 BINARY = [(libm.hypot, math.hypot), (libm.atan2, math.atan2)]
 
 
+@pytest.fixture(params=["element-by-element", "numpy-where-libm"])
+def trig_path(request, monkeypatch):
+    """Each test below on both of cos's and sin's paths (numpy's only where it is libm's)."""
+    if request.param == "element-by-element":
+        monkeypatch.setattr(libm, "NUMPY_TRIG_IS_LIBM", False)
+    elif not libm.NUMPY_TRIG_IS_LIBM:
+        pytest.skip("numpy's sin and cos are not libm's on this CPU")
+    return request.param
+
+
 @pytest.mark.parametrize(("ours", "theirs"), UNARY, ids=["cos", "sin", "exp"])
-def test_unary_functions_are_math_element_by_element_in_the_input_shape(ours, theirs):
+def test_unary_functions_are_math_element_by_element_in_the_input_shape(ours, theirs, trig_path):
     x = np.random.default_rng(0).uniform(-30.0, 30.0, (7, 3, 2))
     out = ours(x)
     assert out.shape == x.shape and out.dtype == np.float64
@@ -38,9 +49,21 @@ def test_exp_overflows_to_infinity_as_numpy_does():
     assert libm.exp(np.array([1000.0, -1000.0, 0.0])).tolist() == [math.inf, 0.0, 1.0]
 
 
-def test_the_batched_env_steps_without_numpys_vector_trigonometry(monkeypatch):
+def test_numpy_trig_counts_as_libm_only_without_avx512():
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    if __cpu_features__["AVX512F"]:
+        assert not libm.NUMPY_TRIG_IS_LIBM
+    else:  # numpy loops over libm here: the import-time probe agreed
+        assert libm.NUMPY_TRIG_IS_LIBM
+
+
+def test_the_batched_env_steps_without_numpys_vector_trigonometry_where_it_is_not_libm(
+    monkeypatch,
+):
     """numpy's float64 sin and cos are Intel's SVML on CPUs with AVX-512, a last bit apart from
-    the single env's libm for some angles: the batched env must not call them."""
+    the single env's libm for some angles: there the batched env must not call them."""
+    monkeypatch.setattr(libm, "NUMPY_TRIG_IS_LIBM", False)
     vec = RodBearingVecEnv(4, start="random", max_cycles=5)
     vec.reset(seed=3)
     actions = np.random.default_rng(3).integers(0, 4, (12, 4, 2))
@@ -54,3 +77,22 @@ def test_the_batched_env_steps_without_numpys_vector_trigonometry(monkeypatch):
         vec.step(batch)
     vec.state()
     vec.close()
+
+
+def run_batched(steps: int) -> list[np.ndarray]:
+    vec = RodBearingVecEnv(6, start="random", max_cycles=25, layout="overlap")
+    out = [vec.reset(seed=11)[0]]
+    for batch in np.random.default_rng(11).integers(0, 4, (steps, 6, 2)):
+        obs, rewards, *_ = vec.step(batch)
+        out += [obs, rewards, vec.state()]
+    vec.close()
+    return out
+
+
+def test_both_trig_paths_give_the_batched_env_the_same_bits(monkeypatch):
+    if not libm.NUMPY_TRIG_IS_LIBM:
+        pytest.skip("numpy's sin and cos are not libm's on this CPU")
+    fast = run_batched(120)
+    monkeypatch.setattr(libm, "NUMPY_TRIG_IS_LIBM", False)
+    slow = run_batched(120)
+    assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
