@@ -79,6 +79,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_backend_arguments(parser)
 
 
+# The shipped spec's source name and its report's title.
+SHIPPED_SOURCE = "experiments/specs/study.toml"
+SHIPPED_TITLE = "Study: joint vs per-robot control, shared vs private memory"
+
+
 def shipped_spec_text() -> str:
     """The text of the study spec shipped in the package."""
     return importlib.resources.files("experiments").joinpath("specs/study.toml").read_text("utf-8")
@@ -254,13 +259,18 @@ def plot_intervals(path: Path, analysis: dict[str, Any]) -> Path:
 def report(analysis: dict[str, Any], spec: Spec, wall_s: float | None, workers: int) -> str:
     cells, scenarios = analysis["cells"], analysis["scenarios"]
     episodes = ", ".join(str(k) for k in analysis["episodes"])
+    if spec.source == SHIPPED_SOURCE:
+        title, command = SHIPPED_TITLE, "aimem study --out DIR"
+    else:
+        title = f"Study `{spec.name}`" + (f": {spec.description}" if spec.description else "")
+        command = f"aimem study --spec {spec.source} --out DIR"
     lines = [
-        "# Study: joint vs per-robot control, shared vs private memory",
+        f"# {title}",
         "",
         f"{len(cells)} cells x {len(scenarios)} scenarios x {analysis['seeds']} seeds = "
         f"{analysis['trials']} trials; each seed plays {episodes} episodes in order (episode 0 "
         "the primary response, the rest secondary responses with the memory carried). "
-        "Regenerate with `aimem study --out DIR` (spec: `experiments/specs/study.toml`).",
+        f"Regenerate with `{command}` (spec: `{spec.source}`).",
     ]
     if wall_s is not None:
         cpu = analysis.get("cpu_s")
@@ -417,7 +427,7 @@ def main(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"--spec: not found: {args.spec}")
         text, source = args.spec.read_text(encoding="utf-8"), str(args.spec)
     else:
-        text, source = shipped_spec_text(), "experiments/specs/study.toml"
+        text, source = shipped_spec_text(), SHIPPED_SOURCE
     spec, pairs = load_study(text, source)
     if args.seeds is not None:
         if args.seeds < 1:

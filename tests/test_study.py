@@ -76,7 +76,38 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
     report = (out / "REPORT.md").read_text()
     assert "| oracle | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in report
     assert "joint vs private" in report
+    # The report names its own spec, not the shipped study's.
+    assert report.startswith("# Study `small study`\n")
+    assert f"`aimem study --spec {spec} --out DIR` (spec: `{spec}`)" in report
     # A second run finds every trial done and rewrites the same figures.
     assert cli.main(argv) == 0
     again = json.loads((out / "study.json").read_text())
     assert again["overall"] == analysis["overall"] and again["pairs"] == analysis["pairs"]
+
+
+def test_the_tuning_set_shares_no_episode_with_any_reported_result():
+    """experiments/specs/tuning.toml, where a default is checked, against the study's
+    episodes and the reproduction's (base seed 0: Fig. 7 and the cardinal rows draw from
+    0..999, the held-out rows are seeded 500,000 + k)."""
+    from importlib.resources import files
+
+    from experiments import ablations, fig7
+    from experiments.evaluate import episode_seeds
+
+    def seeds_of(spec):
+        episodes = spec.fixed.get("episodes") or 1
+        trial_seeds = set(spec.seeds)
+        resets = {s for seed in spec.seeds for s in episode_seeds(seed, episodes)}
+        return trial_seeds, resets
+
+    tuning_text = files("experiments").joinpath("specs/tuning.toml").read_text("utf-8")
+    tuning, pairs = load_study(tuning_text, "tuning.toml")
+    assert pairs and all(pair[1].endswith("literal") for pair in pairs)
+    study, _ = load_study(shipped_spec_text(), "study.toml")
+    tuning_trials, tuning_resets = seeds_of(tuning)
+    study_trials, study_resets = seeds_of(study)
+    reproduction = set(range(fig7.SEEDS_PER_BASE))
+    reproduction |= {ablations.HELDOUT_PAIR_SEED + k for k in range(ablations.N_HELDOUT)}
+    used = study_trials | study_resets | reproduction
+    assert len(tuning_resets) == len(tuning.seeds) * tuning.fixed["episodes"]
+    assert not (tuning_trials | tuning_resets) & used
