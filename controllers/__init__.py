@@ -5,7 +5,10 @@ Every controller, immune, scripted or learned, is driven the same way by every e
 
 * ``reset()`` at the start of each episode (a learner keeps what it learned);
 * ``controller(observations, infos) -> actions``, the parallel env's dicts keyed by agent;
-* optionally ``observe(actions, rewards, infos)`` after each step, where it learns.
+* optionally ``observe(actions, rewards, infos)`` after each step, where it learns;
+* optionally ``finish(observations, infos)`` once an episode has ended, with its last
+  observations (a controller that learns a step from the next observation learns the
+  final step there).
 
 :data:`REGISTRY` maps each name to a :class:`ControllerSpec`: how to build it, what it is,
 and the options it takes. :func:`make_controller` is the one door; experiments never keep
@@ -22,7 +25,8 @@ from typing import Any, Protocol, runtime_checkable
 
 @runtime_checkable
 class Controller(Protocol):
-    """What every controller offers (``observe`` is optional: see :func:`observer`)."""
+    """What every controller offers (``observe`` and ``finish`` are optional: see
+    :func:`observer` and :func:`finisher`)."""
 
     def reset(self) -> None: ...
 
@@ -34,6 +38,11 @@ class Controller(Protocol):
 def observer(controller: Any) -> Callable[..., None] | None:
     """The controller's ``observe(actions, rewards, infos)``, or None if it learns nothing."""
     return getattr(controller, "observe", None)
+
+
+def finisher(controller: Any) -> Callable[..., None] | None:
+    """The controller's ``finish(observations, infos)``, or None if it has none."""
+    return getattr(controller, "finish", None)
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ import numpy as np
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.physics import DISTANCE_JITTER
+from controllers import finisher
 from controllers.idiotypic import (
     IdiotypicConfig,
     IdiotypicNetwork,
@@ -100,6 +101,10 @@ class ImmuneConfig:
             was learned into the next episode.
         coupling: strength of the inter-B-cell coupling between the two robots' networks
             (per-robot only), >= 0. 0 (default) is the paper's choice.
+        learn_last_step: per-robot only: each robot also learns the step that ends an
+            episode, from its final observation (:meth:`PerRobotController.finish`). False
+            (default): a robot learns a step at its next decision, so that step goes
+            unlearned; the joint controller learns every step, from ``infos``.
     """
 
     network: IdiotypicConfig = field(default_factory=IdiotypicConfig)
@@ -116,6 +121,7 @@ class ImmuneConfig:
     prime_from_memory: bool = True
     keep_network: bool = False
     coupling: float = 0.0
+    learn_last_step: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, IdiotypicConfig):
@@ -157,6 +163,7 @@ class ImmuneConfig:
             "learn_from_memory",
             "prime_from_memory",
             "keep_network",
+            "learn_last_step",
         ):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(
@@ -518,7 +525,8 @@ class PerRobotController(_ImmuneController):
     computes from the true poses): the controller works with every ``infos[agent]`` empty,
     and a robot's decision does not depend on its partner's observation. Each robot learns
     the effect of its last behaviour at its next decision, from the new observation; the
-    step that ends an episode is therefore not learned from.
+    step that ends an episode is learned from only with ``config.learn_last_step``, in
+    :meth:`finish`.
 
     With ``memory="shared"`` both B-cells read and write one memory, an instant noiseless
     channel: a rule memorised from one robot's experience is recalled for the other at once.
@@ -577,11 +585,7 @@ class PerRobotController(_ImmuneController):
     def __call__(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
     ) -> dict[str, int]:
-        views = {agent: robot_view(observations[agent]) for agent in observations}
-        # Each robot learns its last behaviour's effect from what it sees now (steps 12-16).
-        for agent, cell in zip(self.agents, self.cells, strict=True):
-            if agent in views:
-                cell.learn(views[agent].distance, views[agent].bearing)
+        views = self._learn(observations)
         if self.config.coupling > 0:
             self._couple()
         actions = {}
@@ -592,6 +596,21 @@ class PerRobotController(_ImmuneController):
             decision = cell.respond(view.antigen(self.representation), view.distance, view.bearing)
             actions[agent] = decision.behaviour
         return actions
+
+    def _learn(self, observations: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Each robot learns its last behaviour's effect from what it sees now (steps 12-16);
+        returns the robots' views."""
+        views = {agent: robot_view(observations[agent]) for agent in observations}
+        for agent, cell in zip(self.agents, self.cells, strict=True):
+            if agent in views:
+                cell.learn(views[agent].distance, views[agent].bearing)
+        return views
+
+    def finish(self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]) -> None:
+        """The episode has ended, ``observations`` its last: with ``config.learn_last_step``
+        each robot learns the final step from its own (``infos`` unread), else nothing."""
+        if self.config.learn_last_step:
+            self._learn(observations)
 
     def _couple(self) -> None:
         """Eq. (7)'s inter-B-cell terms: each robot's antibodies act on its partner's stimuli."""
@@ -640,5 +659,9 @@ def primary_immune_memory_response(
         controller.observe(actions, rewards, infos)
         # Steps 17-18: check the environment and the robot-team's state (the new infos).
         trace.append(infos[env.possible_agents[0]])
-    # Step 19: end while.
+    # Step 19: end while. A controller that learns a step at its next decision may learn
+    # the last one now (PerRobotController.finish).
+    finish = finisher(controller)
+    if finish is not None:
+        finish(observations, infos)
     return trace

@@ -432,10 +432,12 @@ def run_episode(
     on_step: Callable[[dict[str, Any], dict[str, float], dict[str, dict[str, Any]]], None]
     | None = None,
     title: str | None = None,
+    on_end: Callable[[dict[str, np.ndarray], dict[str, dict[str, Any]]], None] | None = None,
 ) -> tuple[EpisodeResult, list[np.ndarray]]:
     """Roll one episode of a parallel env with ``policy(observations, infos) -> actions``.
 
-    ``on_step(actions, rewards, infos)`` is called after every step (controllers learn there).
+    ``on_step(actions, rewards, infos)`` is called after every step (controllers learn there),
+    ``on_end(observations, infos)`` once with the episode's last (a controller's ``finish``).
     With ``record`` the env must have ``render_mode="rgb_array"``; the frames are returned,
     captioned with ``title``, the step, ``D`` and the behaviours executed when ``title`` is
     given (:func:`aimem_marl.render.frame_caption`).
@@ -467,6 +469,8 @@ def run_episode(
         distances.append(float(last["distance"]))
         if record:
             frames.append(frame(last, actions))
+    if on_end is not None:
+        on_end(observations, infos)
     result = EpisodeResult(
         success=bool(last["success"]),
         rod_dropped=bool(last["rod_dropped"]),

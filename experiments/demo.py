@@ -21,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 import aimem_marl
-from controllers import REGISTRY, controller_names, make_controller
+from controllers import REGISTRY, controller_names, finisher, make_controller
 from experiments.common import (
     EpisodeResult,
     add_immune_argument,
@@ -84,7 +84,15 @@ def _episode(env: Any, policy: Any, seed: int, label: str) -> tuple[EpisodeResul
 
     if hasattr(policy, "reset"):
         policy.reset()
-    result, frames = run_episode(env, policy, seed=seed, record=True, on_step=on_step, title=label)
+    result, frames = run_episode(
+        env,
+        policy,
+        seed=seed,
+        record=True,
+        on_step=on_step,
+        title=label,
+        on_end=finisher(policy),
+    )
     result.extra["disagreement_steps"] = disagreements
     bar.close()
     return result, frames

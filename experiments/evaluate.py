@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +38,7 @@ from tqdm import tqdm
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.rod_bearing import RodBearingEnv
-from controllers import REGISTRY, controller_names
+from controllers import REGISTRY, controller_names, finisher, observer
 from controllers import make_controller as registry_make
 from experiments.aggregate import run_scores
 from experiments.common import (
@@ -198,13 +197,13 @@ def evaluate(
     """Play ``controller`` on the episodes of ``seeds`` in order; ``(rows, distance traces)``."""
     env = RodBearingEnv(config=config)
     reference = oracle_steps(config, seeds)
-    on_step: Callable[..., None] | None = getattr(controller, "observe", None)
+    on_step, on_end = observer(controller), finisher(controller)
     rows: list[dict[str, Any]] = []
     traces: list[list[float]] = []
     for index, seed in enumerate(tqdm(seeds, desc=desc, unit="episode", disable=not progress)):
         if hasattr(controller, "reset"):
             controller.reset()
-        result, _ = run_episode(env, controller, seed=seed, on_step=on_step)
+        result, _ = run_episode(env, controller, seed=seed, on_step=on_step, on_end=on_end)
         best = reference[index]
         efficiency = (
             (best / result.steps if best is not None else math.nan) if result.success else 0.0

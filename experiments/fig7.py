@@ -38,6 +38,7 @@ from aimem_marl.encoding import (
     TEAM_STATUS_NAMES,
     Representation,
 )
+from controllers import finisher
 from controllers.teams import ImmuneConfig, JointTeamController
 from experiments.common import EpisodeResult, run_episode, save_figure
 from experiments.recognition import PatternPair
@@ -123,6 +124,7 @@ def _episode(
         record=record,
         on_step=controller.observe,
         title=title,
+        on_end=finisher(controller),
     )
     counts = controller.counts()
     result.extra.update(

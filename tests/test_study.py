@@ -37,6 +37,7 @@ def test_the_shipped_study_has_every_cell_scenario_and_at_least_20_seeds():
     cells = {label for label, _ in next(a for a in spec.axes if a.name == "cell").choices()}
     assert {"joint", "per-robot", "per-robot common-seed", "per-robot private"} <= cells
     assert {"per-robot coupled", "per-robot lossy", "joint no-network", "random", "oracle"} <= cells
+    assert "per-robot last-step" in cells
     assert len(spec.seeds) >= 20
     trials = spec.trials()
     assert {t.fields.get("env.start") for t in trials} == {"cardinal", "random"}

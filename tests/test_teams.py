@@ -247,3 +247,33 @@ def test_with_overrides_replaces_nested_fields_and_names_unknown_ones():
         with_overrides(ImmuneConfig(), {"bogus": 1})
     with pytest.raises(ValueError, match="k4"):
         with_overrides(ImmuneConfig(), {"network.k4": -1.0})
+
+
+def test_per_robot_robots_learn_the_episodes_last_step_only_with_learn_last_step():
+    """A robot learns a step at its next decision; the step that ends an episode has none, and
+    only ``learn_last_step`` learns it, in ``finish``, from the final observations."""
+    from controllers.teams import primary_immune_memory_response
+    from experiments.evaluate import evaluate
+
+    env = aimem_marl.parallel_env(start="random")
+    traces, controllers = [], []
+    for learn in (False, True):
+        controller = PerRobotController(env, ImmuneConfig(learn_last_step=learn), seed=4)
+        traces.append(primary_immune_memory_response(env, controller, seed=4))
+        controllers.append(controller)
+    # The same episode (the last step is learned after it), then an unlearned last decision
+    # without the option and none left with it.
+    assert traces[0] == traces[1]
+    assert all(cell.decision is not None for cell in controllers[0].cells)
+    assert all(cell.decision is None for cell in controllers[1].cells)
+    # evaluate (run_episode's on_end) calls finish too; the learned last steps change what
+    # later episodes do.
+    rows = []
+    for learn in (False, True):
+        controller = PerRobotController(env, ImmuneConfig(learn_last_step=learn), seed=0)
+        episodes, _ = evaluate(controller, env.config, list(range(100, 112)))
+        assert all(cell.decision is None for cell in controller.cells) == learn
+        rows.append([(r["steps"], r["success"]) for r in episodes])
+    assert rows[0][0] == rows[1][0] and rows[0] != rows[1]
+    with pytest.raises(ValueError, match="learn_last_step: expected a bool"):
+        ImmuneConfig(learn_last_step=1)
