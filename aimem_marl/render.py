@@ -42,6 +42,9 @@ class Renderer:
         self.mode = mode
         self.fps = fps
         self.scale = SIZE / config.arena_size
+        # SDL installs its own SIGTERM handler (turning the signal into a quit event nobody
+        # reads here), so a process that has rendered would ignore SIGTERM; not unless asked.
+        os.environ.setdefault("SDL_NO_SIGNAL_HANDLERS", "1")
         pygame.init()
         if mode == "human":
             pygame.display.init()

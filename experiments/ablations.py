@@ -377,10 +377,15 @@ def run_study(
                 on_task(task)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            for task, result in zip(tasks, pool.map(run_task, tasks), strict=True):
-                results.append(result)
-                if on_task is not None:
-                    on_task(task)
+            try:
+                for task, result in zip(tasks, pool.map(run_task, tasks), strict=True):
+                    results.append(result)
+                    if on_task is not None:
+                        on_task(task)
+            except BaseException:
+                # Ctrl-C or SIGTERM: the tasks not started are dropped, not waited for.
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     study: dict[str, dict[str, dict[str, Any]]] = {}
     digests: dict[tuple[str, str, str], list[str]] = {}
     for task, (row, digest) in zip(tasks, results, strict=True):

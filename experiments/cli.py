@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import importlib
 import importlib.util
 import os
+import signal
 import sys
+from collections.abc import Iterator
+from typing import Any
 
 SUBCOMMANDS: dict[str, str] = {
     "demo": "experiments.demo",
@@ -96,6 +100,34 @@ def top_parser(available: dict[str, str]) -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the command like Ctrl-C's KeyboardInterrupt, so that it unwinds
+    (run folders staged for writing are removed, process pools stop) instead of dying."""
+
+
+@contextlib.contextmanager
+def _terminated_as_exception() -> Iterator[None]:
+    """SIGTERM raises :class:`Terminated` while the block runs (where SIGTERM has no handler
+    of its own: a command may install one, as ``aimem train`` does)."""
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise Terminated(signum)
+
+    previous = signal.getsignal(signal.SIGTERM)
+    installed = False
+    if previous == signal.SIG_DFL:
+        try:
+            signal.signal(signal.SIGTERM, terminate)
+            installed = True
+        except ValueError:  # not the main thread: SIGTERM keeps its default
+            pass
+    try:
+        yield
+    finally:
+        if installed:
+            signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``aimem SUBCOMMAND ...``; returns the process exit code."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -121,7 +153,12 @@ def main(argv: list[str] | None = None) -> int:
     show_defaults(sub)
     args = sub.parse_args(argv[1:])
     try:
-        return int(module.main(args) or 0)
+        with _terminated_as_exception():
+            return int(module.main(args) or 0)
+    except Terminated:
+        # Raised where the command was: its staged folders are removed on the way out.
+        print(f"aimem {name}: stopped by SIGTERM", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except (FileNotFoundError, ValueError) as error:
         # Bad input (a missing file, a malformed checkpoint or memory, a bad config field):
         # one clear line, not a traceback.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import time
 import tracemalloc
@@ -216,6 +217,75 @@ def test_reproduce_interrupted_while_writing_leaves_the_old_folder_whole(tmp_pat
         cli.main(["reproduce", "--quick", "--out", str(out)])
     assert (out / "metrics.json").read_text() == '{"from": "the old run"}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]  # no partial folder left
+
+
+def _sigterm_caught() -> bool:
+    """Whether this process has a handler for SIGTERM (Linux: /proc/self/status)."""
+    import signal
+
+    mask = next(line for line in open("/proc/self/status") if line.startswith("SigCgt"))
+    return bool(int(mask.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")
+def test_rendering_leaves_sigterm_to_the_process():
+    """SDL (pygame.init) installs its own SIGTERM handler, which only queues a quit event:
+    a process that had rendered a frame then ignored SIGTERM."""
+    import subprocess
+    import sys
+
+    code = (
+        "import aimem_marl, tests.test_robustness as t\n"
+        "env = aimem_marl.parallel_env(render_mode='rgb_array'); env.reset(seed=0)\n"
+        "before = t._sigterm_caught(); env.render(); print(before, t._sigterm_caught())\n"
+    )
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    env.pop("SDL_NO_SIGNAL_HANDLERS", None)
+    root = Path(__file__).resolve().parent.parent
+    run = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.skipif(not Path("/proc").exists(), reason="finds the workers through /proc (Linux)")
+def test_sigterm_stops_reproduce_at_once_and_leaves_no_folder(tmp_path):
+    """SIGTERM in the middle of the sensitivity rows (its process pool running, after Fig. 7's
+    GIFs were rendered): exit 128 + 15 within seconds, one line, nothing written, no worker
+    left; the whole run takes ~30 s."""
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "R"
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    command = [sys.executable, "-m", "experiments.cli", "reproduce", "--out", str(out)]
+    root = Path(__file__).resolve().parent.parent
+    process = subprocess.Popen(command, cwd=root, env=env, stderr=subprocess.PIPE, text=True)
+    children = Path(f"/proc/{process.pid}/task/{process.pid}/children")
+    deadline = time.monotonic() + 120
+    while not children.read_text().split():  # the pool's workers: the rows have begun
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    # Past the pool's start: a signal handled inside an at-fork hook (or a __del__) raises
+    # where Python prints and ignores exceptions, as it does with Ctrl-C's.
+    time.sleep(1.0)
+    workers = [int(pid) for pid in children.read_text().split()]
+    assert workers and process.poll() is None
+    process.send_signal(signal.SIGTERM)
+    started = time.monotonic()
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 128 + signal.SIGTERM, stderr
+    assert time.monotonic() - started < 15
+    assert stderr.strip().splitlines()[-1] == "aimem reproduce: stopped by SIGTERM"
+    assert list(tmp_path.iterdir()) == []  # neither R nor a .R.partial-* sibling
+    for pid in workers:
+        for _ in range(100):
+            if not Path(f"/proc/{pid}").exists():
+                break
+            time.sleep(0.1)
+        assert not Path(f"/proc/{pid}").exists(), f"worker {pid} outlived the run"
 
 
 # -------------------------------------------------------- 5./6. one line, exit 2
