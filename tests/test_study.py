@@ -88,11 +88,11 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
 
 def test_the_tuning_set_shares_no_episode_with_any_reported_result():
     """experiments/specs/tuning.toml, where a default is checked, against the study's
-    episodes and the reproduction's (base seed 0: Fig. 7 and the cardinal rows draw from
-    0..999, the held-out rows are seeded 500,000 + k)."""
+    episodes, the reproduction's (base seed 0: Fig. 7 and the cardinal rows draw from
+    0..999, the held-out rows are seeded 500,000 + k) and the comparison's."""
     from importlib.resources import files
 
-    from experiments import ablations, fig7
+    from experiments import ablations, fig7, learning
     from experiments.evaluate import episode_seeds
 
     def seeds_of(spec):
@@ -109,6 +109,10 @@ def test_the_tuning_set_shares_no_episode_with_any_reported_result():
     study_trials, study_resets = seeds_of(study)
     reproduction = set(range(fig7.SEEDS_PER_BASE))
     reproduction |= {ablations.HELDOUT_PAIR_SEED + k for k in range(ablations.N_HELDOUT)}
-    used = study_trials | study_resets | reproduction
+    # docs/comparison: evaluations of seeds 0..4 of up to 60 episodes, and the learners'
+    # held-out starts of training seeds 0..4.
+    comparison = {s for seed in range(20) for s in episode_seeds(seed, 60)}
+    comparison |= {s for seed in range(20) for s in learning.heldout_seeds(seed)}
+    used = study_trials | study_resets | reproduction | comparison
     assert len(tuning_resets) == len(tuning.seeds) * tuning.fixed["episodes"]
     assert not (tuning_trials | tuning_resets) & used
