@@ -249,7 +249,10 @@ def test_rendering_leaves_sigterm_to_the_process():
     assert run.stdout.split() == ["False", "False"]
 
 
-@pytest.mark.skipif(not Path("/proc").exists(), reason="finds the workers through /proc (Linux)")
+@pytest.mark.skipif(
+    not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists(),
+    reason="finds the workers through /proc/PID/task/PID/children (Linux)",
+)
 def test_sigterm_stops_reproduce_at_once_and_leaves_no_folder(tmp_path):
     """SIGTERM in the middle of the sensitivity rows (its process pool running, after Fig. 7's
     GIFs were rendered): exit 128 + 15 within seconds, one line, nothing written, no worker
