@@ -6,9 +6,8 @@ Intel's SVML, whose last bit differs from libm's for some inputs (numpy issue #2
 ``np.hypot`` differs from ``math.hypot`` in the last bit for about one pair in 200 on any CPU.
 A trajectory turns on such a bit, so the batched env and the networks, which must give the
 single env's numbers and the same numbers everywhere, go through these functions instead.
-Element by element costs ~40 ns an element, against ~15 ns for numpy's loop: :func:`cos` and
-:func:`sin` hand their arrays to numpy where numpy's are libm's here
-(:data:`NUMPY_TRIG_IS_LIBM`).
+Element by element is slower than numpy's loop, so :func:`cos` and :func:`sin` hand their
+arrays to numpy where numpy's are libm's here (:data:`NUMPY_TRIG_IS_LIBM`).
 """
 
 from __future__ import annotations
@@ -18,6 +17,15 @@ import math
 import numpy as np
 
 
+def cpu_has_avx512() -> bool | None:
+    """Whether numpy finds AVX-512 (AVX512F) on this CPU; None where numpy does not say."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:
+        return None
+    return bool(features["AVX512F"]) if "AVX512F" in features else None
+
+
 def _numpy_trig_is_libm() -> bool:
     """Whether numpy's float64 ``sin`` and ``cos`` are libm's on this CPU.
 
@@ -25,11 +33,7 @@ def _numpy_trig_is_libm() -> bool:
     AVX-512 (SVML); elsewhere it loops over libm. Where numpy does not say which features
     the CPU has, or a probe of 4,097 angles in [-20, 20] finds a last bit apart, no.
     """
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as features
-    except ImportError:
-        return False
-    if features.get("AVX512F", True):
+    if cpu_has_avx512() is not False:
         return False
     probe = np.linspace(-20.0, 20.0, 4097)
     values = probe.tolist()

@@ -585,29 +585,23 @@ def cpu_facts() -> dict[str, Any]:
     and numpy see it, and whether the batched env's sin/cos are numpy's (:mod:`aimem_marl.libm`)."""
     import torch
 
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as features
-    except ImportError:
-        features = {}
     return {
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
-        "avx512f": bool(features.get("AVX512F", False)),
+        "avx512f": libm.cpu_has_avx512(),
         "numpy_trig_is_libm": libm.NUMPY_TRIG_IS_LIBM,
     }
 
 
 def report(r: dict[str, Any]) -> str:
     env = r["env"]
-    cpu = r.get("cpu")
-    machine = []
-    if cpu:  # bench.json files written before these fields have none
-        trig = "numpy's (libm's here)" if cpu["numpy_trig_is_libm"] else "libm's, one by one"
-        avx512 = "yes" if cpu["avx512f"] else "no"
-        machine = [
-            f"CPU: torch's capability {cpu['torch_capability']}, AVX-512 {avx512}; the "
-            f"batched env's sin and cos {trig} (`aimem_marl.libm`).",
-            "",
-        ]
+    cpu = r["cpu"]
+    trig = "numpy's (libm's here)" if cpu["numpy_trig_is_libm"] else "libm's, one by one"
+    avx512 = {True: "yes", False: "no", None: "unknown"}[cpu["avx512f"]]
+    machine = [
+        f"CPU: torch's capability {cpu['torch_capability']}, AVX-512 {avx512}; the "
+        f"batched env's sin and cos {trig} (`aimem_marl.libm`).",
+        "",
+    ]
     lines = [
         "# Benchmark",
         "",
