@@ -649,6 +649,7 @@ class WorldBatch:
             self.spaces.append(space)
             self._groups.append((start, stop))
         self.offsets = np.array([w.offset for w in self.worlds], dtype=np.float64)
+        self._handles = [space._space for space in self.spaces]  # chipmunk's cpSpace *
         self._buffers: list[pymunk.batch.Buffer] = []
         self._records: list[np.ndarray] = []
         for space, (start, stop) in zip(self.spaces, self._groups, strict=True):
@@ -907,7 +908,7 @@ class WorldBatch:
     @staticmethod
     def _peak(largest: np.ndarray, dt: float) -> np.ndarray:
         """Per world, the peak rod force from its joints' ``largest`` impulses (2 per world)."""
-        return largest.reshape(-1, 2).max(axis=1) / dt
+        return np.maximum(largest[0::2], largest[1::2]) / dt
 
     def _command(self, wheel_speeds: np.ndarray) -> None:
         """Set every control body for its robot's wheel speeds, as RodBearingWorld._command."""
@@ -950,67 +951,194 @@ class WorldBatch:
         self._anchors, self._new_anchors = anchors, self._anchors
         self.wheel_speeds[:] = wheel_speeds
 
+    def _rod_recorder(self, live: np.ndarray) -> tuple[Any, Any]:
+        """``(record, squares)`` for a control step in which no rod can drop: ``record()``
+        keeps the rod joints of worlds ``live`` as they are after a substep, ``squares()``
+        gives, per recorded substep, the squared impulses ``(substeps, 2 L)`` whose square
+        roots :meth:`_rod_impulses`'s function would have read then, bit for bit."""
+        seen: list[Any] = []
+        if self._memory is None:
+            impulse = _lib.cpConstraintGetImpulse
+            ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
+
+            def record_api() -> None:
+                seen.append(list(map(impulse, ptrs)))
+
+            def squares_api() -> np.ndarray:
+                impulses = np.array(seen)
+                return impulses * impulses
+
+            return record_api, squares_api
+        memory = self._memory
+        flat = self._joint_index.rods[live].reshape(-1)
+
+        def record() -> None:
+            seen.append(memory[flat])
+
+        def squares() -> np.ndarray:
+            components = np.array(seen)
+            x, y = components[:, 0::2], components[:, 1::2]
+            return x * x + y * y
+
+        return record, squares
+
+    def _may_drop(self, overload: np.ndarray) -> np.ndarray:
+        """Which of the rods with ``overload`` seconds of overload can be dropped in this
+        control step. A rod's overload grows by ``substep_dt`` in each substep over the limit
+        and goes back to 0 in each under it, and a drop needs more than ``grip_time``;
+        floating-point addition is monotonic, so its overload plus ``dt`` at every substep,
+        added as the grip rule adds it, bounds it (the largest one's bounds them all)."""
+        cfg = self.config
+        dt = cfg.substep_dt
+        worst = float(overload.max()) if overload.size else 0.0
+        for _ in range(cfg.substeps):
+            worst += dt
+        if worst <= cfg.grip_time:
+            return np.zeros(overload.size, dtype=bool)
+        each = overload.copy()
+        for _ in range(cfg.substeps):
+            each += dt
+        return ~(each <= cfg.grip_time)
+
     def drive(self, wheel_speeds: np.ndarray) -> np.ndarray:
         """One control step of every world, ``wheel_speeds`` ``(N, 2, 2)``; which rods dropped.
 
         :meth:`RodBearingWorld.drive` for all worlds at once: the tension check runs after
         every substep on every attached rod, and a rod dropped mid-step leaves the rest of
         the step free, as in a lone world. :attr:`bodies` is refreshed.
+
+        Only the rods that can be dropped in this step (:meth:`_may_drop`: those close enough
+        to ``grip_time`` of overload, in most steps none) are checked after each substep
+        (:class:`_GripRule`). The others' impulses are kept after each substep and the grip
+        rule runs on them after the last, with the same operations in the same order: the
+        same numbers, in a few numpy calls per step instead of a few per substep.
         """
         cfg = self.config
-        dt = cfg.substep_dt
+        dt, substeps = cfg.substep_dt, cfg.substeps
         self._command(np.asarray(wheel_speeds, dtype=np.float64))
-        step = _lib.cpSpaceStep
-        handles = [space._space for space in self.spaces]
         live = np.flatnonzero(self.attached)
-        # Per live world: its overload time and its peak force; per rod joint, its largest
-        # impulse of the substeps since the last drop (``largest``, the peaks taken from it).
-        impulses_now = self._rod_impulses(live)
         overload = self.overload_time[live]
-        overloaded = bool(overload.any())
-        largest = np.zeros(2 * live.size)
+        risky = self._may_drop(overload)
         tension = np.zeros(self.num_worlds)
-        peak = np.zeros(live.size)
         overload_time = self.overload_time.copy()
         dropped = np.zeros(self.num_worlds, dtype=bool)
-        limit, grip_time = cfg.tension_limit, cfg.grip_time
-        highest = np.maximum.reduce
-        for _ in range(cfg.substeps):
+        safe, safe_overload = live[~risky], overload[~risky]
+        record, squares = self._rod_recorder(safe)
+        checked = None
+        if risky.any():
+            checked = _GripRule(self, live[risky], overload[risky], tension, overload_time, dropped)
+        step, handles = _lib.cpSpaceStep, self._handles
+        for _ in range(substeps):
             for handle in handles:
                 step(handle, dt)
-            if not live.size:
-                continue
-            row = impulses_now()
-            np.maximum(largest, row, out=largest)
-            # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
-            if highest(row) / dt <= limit:
-                if overloaded:
-                    overload[:] = 0.0
-                    overloaded = False
-                continue
-            # Some rod is over the limit: the grip rule, world by world.
-            impulses = row.reshape(-1, 2)
-            force = np.maximum(impulses[:, 0], impulses[:, 1]) / dt
-            over = force > limit
-            overload = np.where(over, overload + dt, 0.0)
-            overloaded = True
-            drop = over & (overload > grip_time)
-            if drop.any():
-                np.maximum(peak, self._peak(largest, dt), out=peak)
-                gone = live[drop]
-                dropped[gone] = True
-                tension[gone] = peak[drop]
-                overload_time[gone] = overload[drop]
-                self._drop(gone.tolist())
-                keep = ~drop
-                live, peak, overload = live[keep], peak[keep], overload[keep]
-                largest = np.zeros(2 * live.size)
-                impulses_now = self._rod_impulses(live)
-        if live.size:
-            np.maximum(peak, self._peak(largest, dt), out=peak)
-        tension[live] = peak
-        overload_time[live] = overload
+            if safe.size:
+                record()
+            if checked is not None:
+                checked.substep()
+        if checked is not None:
+            checked.finish()
+        if safe.size:
+            peak, safe_overload = self._grip_rule_after(squares(), safe_overload)
+            tension[safe] = peak
+            overload_time[safe] = safe_overload
         self.tension = tension
         self.overload_time = overload_time
         self.read()
         return dropped
+
+    def _grip_rule_after(
+        self, squared: np.ndarray, overload: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The grip rule of :class:`_GripRule` run after the step's last substep for rods
+        that cannot drop in it: from their joints' squared impulses at each substep
+        ``(substeps, 2 L)`` and their overload times before the step, their peak forces and
+        overload times after it."""
+        cfg = self.config
+        dt, limit = cfg.substep_dt, cfg.tension_limit
+        # Square roots are correctly rounded, so monotonic: the root of the largest square is
+        # the largest impulse, and the roots of the squares are the impulses read at each
+        # substep (what _GripRule takes its maxima of).
+        if math.sqrt(squared.max()) / dt <= limit:
+            overload = np.zeros_like(overload)
+        else:
+            # Substep by substep: a rod's overload grows by dt in each substep over the limit
+            # and is 0 after one under it.
+            impulses = np.sqrt(squared)
+            over = np.maximum(impulses[:, 0::2], impulses[:, 1::2]) / dt > limit
+            for row in over:
+                overload = np.where(row, overload + dt, 0.0)
+        peak = np.maximum(np.zeros(overload.size), self._peak(np.sqrt(squared.max(axis=0)), dt))
+        return peak, overload
+
+
+class _GripRule:
+    """The grip rule checked after every substep, for the rods of worlds ``live`` of ``batch``
+    that can be dropped in this control step (:meth:`WorldBatch.drive`).
+
+    Per live world: its overload time and its peak force; per rod joint, its largest impulse
+    of the substeps since the last drop (``largest``, the peaks taken from it). A dropped
+    rod's ``tension``, ``overload_time`` and ``dropped`` (every world's) are written when it
+    drops, the others' by :meth:`finish`.
+    """
+
+    def __init__(
+        self,
+        batch: WorldBatch,
+        live: np.ndarray,
+        overload: np.ndarray,
+        tension: np.ndarray,
+        overload_time: np.ndarray,
+        dropped: np.ndarray,
+    ) -> None:
+        self.batch = batch
+        self.live, self.overload = live, overload
+        self.tension, self.overload_time, self.dropped = tension, overload_time, dropped
+        self.overloaded = bool(overload.any())
+        self.largest = np.zeros(2 * live.size)
+        self.peak = np.zeros(live.size)
+        self.impulses_now = batch._rod_impulses(live)
+
+    def substep(self) -> None:
+        """The rule after one substep."""
+        if not self.live.size:
+            return
+        cfg, batch = self.batch.config, self.batch
+        dt, limit = cfg.substep_dt, cfg.tension_limit
+        row = self.impulses_now()
+        np.maximum(self.largest, row, out=self.largest)
+        # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
+        if np.maximum.reduce(row) / dt <= limit:
+            if self.overloaded:
+                self.overload[:] = 0.0
+                self.overloaded = False
+            return
+        # Some rod is over the limit: the grip rule, world by world.
+        impulses = row.reshape(-1, 2)
+        force = np.maximum(impulses[:, 0], impulses[:, 1]) / dt
+        over = force > limit
+        overload = np.where(over, self.overload + dt, 0.0)
+        self.overload, self.overloaded = overload, True
+        drop = over & (overload > cfg.grip_time)
+        if drop.any():
+            live, peak = self.live, self.peak
+            np.maximum(peak, batch._peak(self.largest, dt), out=peak)
+            gone = live[drop]
+            self.dropped[gone] = True
+            self.tension[gone] = peak[drop]
+            self.overload_time[gone] = overload[drop]
+            batch._drop(gone.tolist())
+            keep = ~drop
+            self.live, self.peak, self.overload = live[keep], peak[keep], overload[keep]
+            self.largest = np.zeros(2 * self.live.size)
+            self.impulses_now = batch._rod_impulses(self.live)
+
+    def finish(self) -> None:
+        """After the last substep: the peak forces and overload times of the rods still held."""
+        if self.live.size:
+            np.maximum(
+                self.peak,
+                self.batch._peak(self.largest, self.batch.config.substep_dt),
+                out=self.peak,
+            )
+        self.tension[self.live] = self.peak
+        self.overload_time[self.live] = self.overload

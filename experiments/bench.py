@@ -16,7 +16,8 @@ What each figure is:
   wrapper is printed too.
 * **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
   for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
-  ceiling, the physics of its spaces alone at N = 64.
+  ceiling, the physics of its spaces alone at N = 64 (the same worlds and actions, only
+  chipmunk's steps timed), in one process and in one per core at once.
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
   same arguments, ``--vector loop``, ``--vector batched --workers 1`` and ``--vector batched``
   (one process per core), each with the share of its time spent stepping the worlds, and the
@@ -175,34 +176,43 @@ def vector_env_rate(steps: int, seed: int, num_envs: int, workers: int = 1) -> f
 
 
 def batched_physics_rate(steps: int, seed: int, num_envs: int, barrier: Any = None) -> float:
-    """env-steps/s of the batched env's physics alone: its spaces stepped, nothing else.
+    """env-steps/s of the batched env's physics alone: its spaces' steps, nothing else timed.
 
-    The ceiling of the batched env on this machine (no commands after the first, no tension
-    check, no observations): worlds placed at random starts, every robot commanded once to
-    drive forward (A3), so the worlds move and meet their walls as in :func:`vector_env_rate`.
-    ``barrier`` (a multiprocessing one): waited on just before the clock starts.
+    The ceiling of the batched env on this machine: the worlds of :func:`vector_env_rate`
+    with its seed, started as it starts them and commanded with its actions at every control
+    step, but only chipmunk's stepping of the spaces on the clock (no tension check, no
+    observations, no rewards; the commands and the bulk read that the next command needs run
+    off it, and no world is reset). ``barrier`` (a multiprocessing one): waited on just
+    before the first step.
     """
     from pymunk._chipmunk_cffi import lib
 
-    from aimem_marl.physics import WorldBatch
+    from aimem_marl.vector import vector_env
 
-    config = aimem_marl.parallel_env().config
-    batch = WorldBatch(config, num_envs)
-    rng = np.random.default_rng(seed)
-    poses = [(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)) for _ in range(num_envs)]
-    batch.place(list(range(num_envs)), poses)
-    forward = np.array(behaviour_wheel_speeds(config)[2], dtype=np.float64)
-    batch._command(np.broadcast_to(forward, (num_envs, 2, 2)).copy())
-    handles = [space._space for space in batch.spaces]
-    batches = max(1, steps // num_envs)
-    dt = config.substep_dt
-    if barrier is not None:
-        barrier.wait(timeout=600)
-    start = time.perf_counter()
-    for _ in range(batches * config.substeps):
-        for handle in handles:
-            lib.cpSpaceStep(handle, dt)
-    return batches * num_envs / (time.perf_counter() - start)
+    vec = vector_env(num_envs, workers=1, start="random", max_cycles=10**9)
+    try:
+        vec.reset(seed=seed)
+        batch = vec.worlds
+        speeds = np.array(behaviour_wheel_speeds(vec.config), dtype=np.float64)
+        batches = max(1, steps // num_envs)
+        shape = (batches, num_envs, 1)
+        actions = np.random.default_rng(seed).integers(0, 4, shape).repeat(2, axis=2)
+        handles = [space._space for space in batch.spaces]
+        dt, substeps = vec.config.substep_dt, vec.config.substeps
+        clock, elapsed = time.perf_counter, 0.0
+        if barrier is not None:
+            barrier.wait(timeout=600)
+        for step_actions in actions:
+            batch._command(speeds[step_actions])
+            start = clock()
+            for _ in range(substeps):
+                for handle in handles:
+                    lib.cpSpaceStep(handle, dt)
+            elapsed += clock() - start
+            batch.read()
+        return batches * num_envs / elapsed
+    finally:
+        vec.close()
 
 
 def _physics_worker(steps: int, seed: int, num_envs: int, barrier: Any, queue: Any) -> None:

@@ -302,6 +302,49 @@ def test_ten_worlds_in_one_space_stay_exact_through_many_drops_and_resets():
     assert drops >= 20 and resets >= 40, (drops, resets)
 
 
+def test_both_paths_of_the_grip_rule_give_the_single_envs_numbers(monkeypatch):
+    # WorldBatch.drive checks after every substep only the rods that can drop in the step
+    # (_GripRule); the others' grip rule runs after the last substep (_grip_rule_after), on
+    # rods under the limit throughout or over it for some substeps. Each must give the
+    # single env's tension, rewards and observations bit for bit, and each must have run.
+    seen = {"checked": 0, "after_under": 0, "after_over": 0}
+    checked_init, after = physics._GripRule.__init__, WorldBatch._grip_rule_after
+
+    def counting_init(self, *args):
+        seen["checked"] += 1
+        checked_init(self, *args)
+
+    def counting_after(self, squared, overload):
+        over = np.sqrt(squared.max()) / self.config.substep_dt > self.config.tension_limit
+        seen["after_over" if over else "after_under"] += 1
+        return after(self, squared, overload)
+
+    monkeypatch.setattr(physics._GripRule, "__init__", counting_init)
+    monkeypatch.setattr(WorldBatch, "_grip_rule_after", counting_after)
+    seeds = list(range(50, 62))
+    kwargs = {"max_cycles": 40}
+    vec = RodBearingVecEnv(len(seeds), layout="overlap", **kwargs)
+    singles = [aimem_marl.parallel_env(**kwargs) for _ in seeds]
+    vec.reset(seed=seeds)
+    for env, seed in zip(singles, seeds, strict=True):
+        env.reset(seed=seed)
+    rng = np.random.default_rng(9)
+    drops = 0
+    for _ in range(150):
+        actions = team_actions(rng, len(seeds))
+        obs, reward, terminated, truncated, infos = vec.step(actions)
+        drops += sum(f is not None and f["rod_dropped"] for f in infos["final_info"])
+        for i, env in enumerate(singles):
+            s_obs, s_reward, *_, s_infos = single_step(env, actions[i], True)
+            if not (terminated[i] or truncated[i]):
+                assert infos["rod_tension"][i] == s_infos["robot_0"]["rod_tension"], i
+            assert reward[i, 0] == s_reward["robot_0"], i
+            if terminated[i] or truncated[i]:
+                s_obs, _ = env.reset()
+            assert np.array_equal(obs[i], np.stack([s_obs[a] for a in AGENTS])), i
+    assert drops >= 10 and min(seen.values()) >= 10, (drops, seen)
+
+
 def test_the_joint_memory_layout_is_found_here_and_a_wrong_one_is_refused(monkeypatch):
     # The pinned pymunk has the layout WorldBatch reads, so the batched env takes that path.
     assert physics.joint_memory_layout() == (
