@@ -6,8 +6,11 @@ spaces (``worlds_per_space`` worlds each), so every space holds the same worlds 
 places as in one process, and each world draws from its own random stream
 (tests/test_shards.py pins the equality). The first shard is stepped in the calling process
 while the others are stepped at the same time in worker processes; actions go out and
-every array of the results comes back through one block of shared memory (each worker writes
-its worlds' rows), only the finished episodes' ``final_info`` through the pipe.
+every array of the results comes back through one block of shared memory (each worker reads
+and writes its worlds' rows), the pipe carrying a one-byte word to step and, back, the
+finished episodes' ``final_info``. A worker computes its worlds' global state after a step
+once the env's :meth:`~RodBearingShardedVecEnv.state` has been called (MAPPO calls it every
+step); until then a call asks for it on its own.
 
 Most of a batched step is chipmunk's solver (``aimem bench env`` prints the batched env beside
 its physics alone): what is left to gain in one process is small, while a second core shares
@@ -23,6 +26,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import pickle
 import time
 import traceback
 import weakref
@@ -39,6 +43,9 @@ from aimem_marl.vector import BATCHED_INFO_FIELDS, INFO_DTYPES, RodBearingVecEnv
 
 # How long a process polls for the next message before it blocks (see _wait).
 SPIN_S = 0.005
+# The words that ask a worker to step on the actions in its rows of the block, computing
+# its worlds' global state after it or not (other commands are pickled: b"\x80..." first).
+STEP, STEP_WITH_STATE = b"s", b"S"
 
 
 def available_cores() -> int:
@@ -66,9 +73,11 @@ def default_workers(num_envs: int, worlds_per_space: int = WORLDS_PER_SPACE) -> 
     return len(shard_ranges(num_envs, available_cores(), worlds_per_space))
 
 
-def _result_slots() -> list[tuple[str, np.dtype, tuple[int, ...]]]:
+def _result_slots(discrete: bool) -> list[tuple[str, np.dtype, tuple[int, ...]]]:
     """``(name, dtype, shape of one world's rows)`` of every array a reset or a step hands back
-    (:class:`RodBearingVecEnv`'s), the global state included; the infos in their order."""
+    (:class:`RodBearingVecEnv`'s), the global state included; the infos in their order; then
+    the step's actions (behaviours as int64, wheel speeds as float64: either holds every
+    checked action exactly)."""
     robots = (len(AGENTS), OBS_DIM)
     slots: list[tuple[str, Any, tuple[int, ...]]] = [
         ("observations", np.float32, robots),
@@ -83,6 +92,7 @@ def _result_slots() -> list[tuple[str, np.dtype, tuple[int, ...]]]:
         ("_final", np.bool_, ()),
         ("final_observation", np.float32, robots),
         ("final_state", np.float32, (STATE_DIM,)),
+        ("actions", *((np.int64, robots[:1]) if discrete else (np.float64, (len(AGENTS), 2)))),
     ]
     return [(name, np.dtype(dtype), shape) for name, dtype, shape in slots]
 
@@ -91,12 +101,14 @@ def _result_slots() -> list[tuple[str, np.dtype, tuple[int, ...]]]:
 _RESULT_ARRAYS = frozenset({"observations", "rewards", "terminated", "truncated", "state"})
 
 
-def _result_layout(num_envs: int) -> tuple[list[tuple[str, np.dtype, tuple, int, int]], int]:
+def _result_layout(
+    num_envs: int, discrete: bool
+) -> tuple[list[tuple[str, np.dtype, tuple, int, int]], int]:
     """Where each slot lies in the block: ``(name, dtype, shape, byte offset, bytes)`` for the
     whole batch, each 8-byte aligned, and the block's size."""
     layout = []
     end = 0
-    for name, dtype, shape in _result_slots():
+    for name, dtype, shape in _result_slots(discrete):
         offset = -(-end // 8) * 8
         size = num_envs * math.prod(shape) * dtype.itemsize
         layout.append((name, dtype, (num_envs, *shape), offset, size))
@@ -104,10 +116,11 @@ def _result_layout(num_envs: int) -> tuple[list[tuple[str, np.dtype, tuple, int,
     return layout, end
 
 
-def _result_views(block: Any, num_envs: int) -> dict[str, np.ndarray]:
-    """The whole batch's result arrays as views into ``block`` (shared memory), by name."""
+def _result_views(block: Any, num_envs: int, discrete: bool) -> dict[str, np.ndarray]:
+    """The whole batch's result arrays (and actions) as views into ``block`` (shared memory),
+    by name."""
     memory = np.frombuffer(block, dtype=np.uint8)
-    layout, _ = _result_layout(num_envs)
+    layout, _ = _result_layout(num_envs, discrete)
     return {
         name: memory[offset : offset + size].view(dtype).reshape(shape)
         for name, dtype, shape, offset, size in layout
@@ -144,9 +157,11 @@ def _serve(
     """A worker: one :class:`RodBearingVecEnv` shard (worlds ``rows`` of ``total``), stepped on
     the calling process's word.
 
-    After a reset or a step it writes the results' arrays and the shard's global state
-    (MAPPO reads it every step) into its rows of ``block`` and replies ``("ok",
-    final_info)``; otherwise ``("ok", None)`` or ``("error", exception)``.
+    A step (:data:`STEP`, :data:`STEP_WITH_STATE`) reads the actions from its rows of
+    ``block``. After a reset or a step it writes the results' arrays, and after a reset or a
+    step that asks for it the shard's global state, into its rows of ``block`` and replies
+    ``("ok", final_info)``; ``"state"`` writes the state alone; otherwise it replies ``("ok",
+    None)`` or ``("error", exception)``.
     """
     if hasattr(os, "setpgrp"):
         os.setpgrp()
@@ -155,31 +170,38 @@ def _serve(
         env = RodBearingVecEnv(
             stop - start, config=config, layout=layout, worlds_per_space=worlds_per_space
         )
-        views = _result_views(block, total)
+        views = _result_views(block, total, env.discrete)
     except Exception as exc:
         _reply_error(conn, exc)
         return
     conn.send(("ok", None))
     while True:
         try:
-            command, payload = _wait(conn, spin_s)
+            message = _wait(conn, spin_s, raw=True)
         except (EOFError, OSError):
             return
         try:
-            if command == "step":
+            if message in (STEP, STEP_WITH_STATE):
                 # The calling process has checked the whole batch's actions.
-                result = env._step(payload)
-            elif command == "reset":
+                command, with_state = "step", message == STEP_WITH_STATE
+                result = env._step(views["actions"][start:stop].copy())
+            else:
+                (command, payload), with_state = pickle.loads(message), True
+                if command == "state":
+                    views["state"][start:stop] = env.state()
+                    conn.send(("ok", None))
+                    continue
+                if command == "close":
+                    env.close()
+                    conn.send(("ok", None))
+                    return
+                if command != "reset":
+                    raise ValueError(f"unknown command {command!r}")
                 seeds, options = payload
                 result = env.reset(seed=seeds, options=options)
-            elif command == "close":
-                env.close()
-                conn.send(("ok", None))
-                return
-            else:
-                raise ValueError(f"unknown command {command!r}")
             arrays, final_info = _arrays_of(command, result)
-            arrays["state"] = env.state()
+            if with_state:
+                arrays["state"] = env.state()
             for name, array in arrays.items():
                 views[name][start:stop] = array
             conn.send(("ok", final_info))
@@ -187,8 +209,9 @@ def _serve(
             _reply_error(conn, exc)
 
 
-def _wait(conn: Connection, spin_s: float) -> Any:
-    """``conn.recv()``, polling for up to ``spin_s`` seconds before blocking.
+def _wait(conn: Connection, spin_s: float, raw: bool = False) -> Any:
+    """``conn.recv()`` (with ``raw``, ``conn.recv_bytes()``), polling for up to ``spin_s``
+    seconds before blocking.
 
     A process that blocks between steps lets its core idle for a fraction of a millisecond;
     on the virtual machines measured, it then runs the next step's physics ~20% slower, and
@@ -200,7 +223,7 @@ def _wait(conn: Connection, spin_s: float) -> Any:
         while not conn.poll(0):
             if time.perf_counter() > end:
                 break
-    return conn.recv()
+    return conn.recv_bytes() if raw else conn.recv()
 
 
 def _reply_error(conn: Connection, exc: Exception) -> None:
@@ -266,8 +289,13 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             start_method = "fork" if "fork" in methods else "spawn"
         context = multiprocessing.get_context(start_method)
         # The workers' results, every world's rows of every array (the first shard's unused).
-        self._block = context.RawArray("B", _result_layout(num_envs)[1])
-        self._views = _result_views(self._block, num_envs)
+        self._block = context.RawArray("B", _result_layout(num_envs, self.discrete)[1])
+        self._views = _result_views(self._block, num_envs, self.discrete)
+        # Whether the workers write their state after each step (from the first state()
+        # call on), and whether the block holds the state of the worlds as they are now.
+        self._state_wanted = False
+        self._state_current = False
+        self._state_pending = False
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
         self._closer = weakref.finalize(self, _close_workers, self._conns, self._processes)
@@ -391,6 +419,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         ]
         local, replies = self._all("reset", payloads, lambda: self._local.reset(*payloads[0]))
         self._started = True
+        self._state_current = True
         return self._merged("reset", local, replies)
 
     def _step(
@@ -416,10 +445,20 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         self._hand_out(self._sent)
 
     def _hand_out(self, actions: np.ndarray) -> None:
-        """Send each worker its slice of the checked ``actions``; keep the first shard's."""
-        payloads = [actions[start:stop] for start, stop in self.ranges]
-        self._sent = payloads[0]
-        self._send("step", payloads)
+        """Write the workers' rows of the checked ``actions`` into the block and tell each to
+        step (with its state after it once state() has been called); keep the first
+        shard's."""
+        split = self.ranges[0][1]
+        self._sent = actions[:split]
+        self._views["actions"][split:] = actions[split:]
+        self._state_current = False
+        self._state_pending = self._state_wanted
+        word = STEP_WITH_STATE if self._state_wanted else STEP
+        for k, conn in enumerate(self._conns, 1):
+            try:
+                conn.send_bytes(word)
+            except (OSError, ValueError):
+                raise self._ended(k) from None
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step the calling process's shard, then gather the workers' results: the step's
@@ -428,6 +467,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             raise RuntimeError("RodBearingShardedVecEnv.step_wait() called before step_async()")
         mine, self._sent = self._sent, None
         local, replies = self._gather(lambda: self._local._step(mine))
+        self._state_current = self._state_pending
         return self._merged("step", local, replies)
 
     def state(self) -> np.ndarray:
@@ -435,6 +475,10 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         if not self._started:
             raise RuntimeError("RodBearingShardedVecEnv.state() called before reset()")
         self._no_step_in_flight("state")
+        self._state_wanted = True
+        if not self._state_current:
+            self._all("state", [None] * self.workers, lambda: None)
+            self._state_current = True
         return np.concatenate([self._local.state(), self._views["state"][self.ranges[0][1] :]])
 
     def close(self) -> None:

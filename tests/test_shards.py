@@ -63,23 +63,27 @@ def test_every_world_matches_the_one_process_batched_env_bit_for_bit(kwargs):
         b, ib = sharded.reset(seed=5)
         assert np.array_equal(a, b)
         assert_same_infos(ia, ib)
-        assert np.array_equal(one.state(), sharded.state())
         discrete = kwargs.get("action_type", "discrete") == "discrete"
         rng = np.random.default_rng(0)
         finished = 0
-        for _ in range(120):
+        for step in range(120):
             actions = team_actions(rng, n, discrete)
             ra, rb = one.step(actions), sharded.step(actions)
             for x, y in zip(ra[:4], rb[:4], strict=True):
                 assert np.array_equal(x, y) and x.dtype == y.dtype
             assert_same_infos(ra[4], rb[4])
-            sa, sb = one.state(), sharded.state()
-            assert np.array_equal(sa, sb) and sa.dtype == sb.dtype
+            # The workers write no state until state() is first called (at step 40: they
+            # are asked for it then); from then on they write it after every step.
+            assert sharded._state_wanted == (step > 40)
+            if step >= 40:
+                sa, sb = one.state(), sharded.state()
+                assert np.array_equal(sa, sb) and sa.dtype == sb.dtype
             finished += int(ra[4]["_final"].sum())
         assert finished >= 20  # autoresets happened in every shard's worlds
         # A reset without a seed carries every world's stream on; options reach every world.
         ra, rb = one.reset(), sharded.reset()
         assert np.array_equal(ra[0], rb[0])
+        assert np.array_equal(one.state(), sharded.state())
         options = {"start": "N"}
         ra = one.reset(seed=[3] * n, options=options)
         rb = sharded.reset(seed=[3] * n, options=options)
