@@ -479,12 +479,10 @@ class RodBearingVecEnv(_VecEnvBase):
         relative_rod = rod_angle[index, None] - theta
         speeds = self.worlds.wheel_speeds[index]
         out = np.empty((len(theta), self.n_agents, OBS_DIM), dtype=np.float64)
-        out[..., 0] = x
-        out[..., 1] = y
+        out[..., 0:2] = robots[index]
         out[..., 2] = c
         out[..., 3] = s
-        out[..., 4] = speeds[..., 0]
-        out[..., 5] = speeds[..., 1]
+        out[..., 4:6] = speeds
         out[..., 6] = c * pdx + s * pdy
         out[..., 7] = -s * pdx + c * pdy
         out[..., 8] = libm.cos(relative_rod)
@@ -512,25 +510,21 @@ class RodBearingVecEnv(_VecEnvBase):
         robots, angles = self.worlds.robot_poses()
         centre, rod_angle = self.worlds.rod_pose()
         theta = angles[index]
-        sin_sum, cos_sum = libm.sin(theta).sum(axis=1), libm.cos(theta).sum(axis=1)
-        heading = libm.atan2(sin_sum, cos_sum)
-        speeds = self.worlds.wheel_speeds[index]
+        cos, sin = libm.cos(theta), libm.sin(theta)
+        heading = libm.atan2(sin[:, 0] + sin[:, 1], cos[:, 0] + cos[:, 1])
+        rod = rod_angle[index]
         out = np.empty((len(theta), STATE_DIM), dtype=np.float64)
-        for j in range(self.n_agents):
-            base = 6 * j
-            out[:, base] = robots[index, j, 0]
-            out[:, base + 1] = robots[index, j, 1]
-            out[:, base + 2] = libm.cos(theta[:, j])
-            out[:, base + 3] = libm.sin(theta[:, j])
-            out[:, base + 4] = speeds[:, j, 0]
-            out[:, base + 5] = speeds[:, j, 1]
-        out[:, 12] = centre[index, 0]
-        out[:, 13] = centre[index, 1]
-        out[:, 14] = libm.cos(rod_angle[index])
-        out[:, 15] = libm.sin(rod_angle[index])
+        # Each robot's six fields (STATE_FIELDS), both robots at once.
+        per_robot = out[:, :12].reshape(-1, self.n_agents, 6)
+        per_robot[..., 0:2] = robots[index]
+        per_robot[..., 2] = cos
+        per_robot[..., 3] = sin
+        per_robot[..., 4:6] = self.worlds.wheel_speeds[index]
+        out[:, 12:14] = centre[index]
+        out[:, 14] = libm.cos(rod)
+        out[:, 15] = libm.sin(rod)
         out[:, 16] = np.minimum(self.worlds.tension[index] / cfg.tension_limit, TENSION_OBS_CAP)
-        out[:, 17] = cfg.target[0]
-        out[:, 18] = cfg.target[1]
+        out[:, 17:19] = cfg.target
         out[:, 19] = self._distance[index]
         out[:, 20] = libm.cos(heading)
         out[:, 21] = libm.sin(heading)
