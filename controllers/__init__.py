@@ -139,10 +139,16 @@ def _ppo(algo: str) -> Callable[..., Any]:
     def build(
         env: Any, seed: int, immune: Any, checkpoint: Any = None, stochastic: bool = False
     ) -> Any:
+        from controllers.baselines.benchmarl import run_folder
         from controllers.baselines.ppo import PPOController, load_checkpoint
 
         if checkpoint is None:
             raise ValueError(f"controller {algo}: needs a checkpoint (a .pt file or a run folder)")
+        if run_folder(checkpoint) is not None:
+            raise ValueError(
+                f"controller {algo}: {checkpoint} is a BenchMARL run's policy: "
+                "use --controller benchmarl"
+            )
         args, nets, _ = load_checkpoint(checkpoint)
         if args.algo != algo:
             raise ValueError(f"controller {algo}: the checkpoint {checkpoint} is {args.algo}")
@@ -223,6 +229,37 @@ for _algo in ("ippo", "mappo", "joint-ppo"):
             options={"checkpoint": None, "stochastic": False},
         )
     )
+
+
+def _benchmarl(env: Any, seed: int, immune: Any, checkpoint: Any = None) -> Any:
+    from aimem_marl.integrations.benchmarl import PolicyController
+    from controllers.baselines.benchmarl import load_policy, run_folder
+
+    folder = run_folder(checkpoint) if checkpoint is not None else None
+    if folder is None:
+        raise ValueError(
+            f"controller benchmarl: needs the folder of an `aimem train --trainer benchmarl` "
+            f"run (or its checkpoints/policy.pt), got {checkpoint}"
+        )
+    args, policy = load_policy(folder)
+    trained_for = args.env_config().action_type
+    if trained_for != env.config.action_type:
+        raise ValueError(
+            f"controller benchmarl: the policy of {folder} acts {trained_for}, "
+            f"the env {env.config.action_type}"
+        )
+    return PolicyController(policy, trained_for == "continuous")
+
+
+register(
+    ControllerSpec(
+        "benchmarl",
+        "a BenchMARL MAPPO/IPPO policy from its run folder (aimem train --trainer benchmarl)",
+        "learner",
+        _benchmarl,
+        options={"checkpoint": None},
+    )
+)
 
 
 # --- the ablations: what the memory, the abstraction and the shaping each give -------------

@@ -4,9 +4,11 @@ The same run folder as our own trainer (:mod:`experiments.train`), so ``aimem co
 both: ``config.json`` (``"trainer": "benchmarl"``, the arguments, the BenchMARL settings they
 became), ``curve.csv`` (one row per BenchMARL iteration, the same columns; a loss BenchMARL
 does not report is empty), ``curve.png``, ``checkpoints/policy.pt`` (the policy's
-``state_dict``), ``summary.json`` and ``REPORT.md`` with a greedy evaluation through the
-evaluation harness in the default scenario. The flags are :class:`controllers.baselines.ppo.Args`'
-and map onto BenchMARL's (:func:`benchmarl_settings`); the curriculum is
+``state_dict``; ``aimem evaluate --controller benchmarl --checkpoint OUT`` loads it back,
+:func:`controllers.baselines.benchmarl.load_policy`), ``summary.json`` and ``REPORT.md`` with a
+greedy evaluation through the evaluation harness in the default scenario. The flags are
+:class:`controllers.baselines.ppo.Args`' and map onto BenchMARL's
+(:func:`controllers.baselines.benchmarl.benchmarl_settings`); the curriculum is
 :class:`aimem_marl.integrations.benchmarl.CurriculumRodBearingEnv`'s: every env copy switches to
 the default world at its first reset after its share of ``--curriculum-steps``.
 
@@ -27,96 +29,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from controllers.baselines.benchmarl import (
+    POLICY_FILE,
+    benchmarl_settings,
+    build_experiment,
+    require_benchmarl,
+)
 from experiments.common import atomic_write_text, claim_run_folder, write_json
-
-BENCHMARL_ALGOS = ("mappo", "ippo")
-
-
-def require_benchmarl() -> None:
-    """Raise ``ValueError`` (one line, exit 2) when the ``benchmarl`` extra is absent."""
-    import importlib.util
-
-    if importlib.util.find_spec("benchmarl") is None:
-        raise ValueError(
-            "--trainer benchmarl: BenchMARL is not installed; "
-            "pip install -c constraints.txt '.[benchmarl]'"
-        )
-
-
-def benchmarl_settings(args: Any) -> dict[str, Any]:
-    """What ``args`` (:class:`controllers.baselines.ppo.Args`) becomes in BenchMARL."""
-    if args.algo not in BENCHMARL_ALGOS:
-        raise ValueError(f"--algo: expected one of {BENCHMARL_ALGOS} with --trainer benchmarl")
-    frames = args.num_envs * args.num_steps
-    iterations = math.ceil(args.total_steps / frames)
-    return {
-        "experiment": {
-            "sampling_device": "cpu",
-            "train_device": "cpu",
-            "buffer_device": "cpu",
-            "prefer_continuous_actions": args.env_config().action_type == "continuous",
-            "gamma": args.gamma,
-            "lr": args.lr,
-            "adam_eps": args.adam_eps,
-            "clip_grad_norm": True,
-            "clip_grad_val": args.max_grad_norm,
-            "max_n_iters": iterations,
-            "max_n_frames": iterations * frames,
-            "on_policy_collected_frames_per_batch": frames,
-            "on_policy_n_envs_per_worker": args.num_envs,
-            "on_policy_n_minibatch_iters": args.update_epochs,
-            "on_policy_minibatch_size": max(1, frames // args.num_minibatches),
-            "evaluation": False,
-            "render": False,
-            "loggers": [],
-            "create_json": False,
-            "checkpoint_at_end": False,
-        },
-        "algorithm": {
-            "clip_epsilon": args.clip_coef,
-            "entropy_coef": args.ent_coef,
-            "critic_coef": args.vf_coef,
-            "lmbda": args.gae_lambda,
-        },
-        "model": {"num_cells": [args.hidden, args.hidden]},
-        "task": {
-            **args.env,
-            "curriculum_steps": args.curriculum_steps,
-            "curriculum_env": dict(args.curriculum_env),
-        },
-    }
-
-
-def build_experiment(args: Any, save_folder: Path, callbacks: list[Any]) -> Any:
-    """The BenchMARL ``Experiment`` of ``args`` (see :func:`benchmarl_settings`)."""
-    from benchmarl.algorithms import IppoConfig, MappoConfig
-    from benchmarl.experiment import Experiment, ExperimentConfig
-    from benchmarl.models.mlp import MlpConfig
-
-    from aimem_marl.integrations.benchmarl import RodBearingTask
-
-    settings = benchmarl_settings(args)
-    config = ExperimentConfig.get_from_yaml()
-    for key, value in settings["experiment"].items():
-        setattr(config, key, value)
-    save_folder.mkdir(parents=True, exist_ok=True)
-    config.save_folder = str(save_folder)
-    algorithm = (MappoConfig if args.algo == "mappo" else IppoConfig).get_from_yaml()
-    for key, value in settings["algorithm"].items():
-        setattr(algorithm, key, value)
-    model = MlpConfig.get_from_yaml()
-    critic = MlpConfig.get_from_yaml()
-    for m in (model, critic):
-        m.num_cells = settings["model"]["num_cells"]
-    return Experiment(
-        task=RodBearingTask.RODBEARING.get_task(settings["task"]),
-        algorithm_config=algorithm,
-        model_config=model,
-        critic_model_config=critic,
-        seed=args.seed,
-        config=config,
-        callbacks=callbacks,
-    )
 
 
 def main(ns: argparse.Namespace) -> int:
@@ -181,7 +100,7 @@ def main(ns: argparse.Namespace) -> int:
     torch.save(experiment.policy.state_dict(), buffer)
     from aimem_marl.io import atomic_write_bytes
 
-    checkpoint = atomic_write_bytes(out / "checkpoints" / "policy.pt", buffer.getvalue())
+    checkpoint = atomic_write_bytes(out / POLICY_FILE, buffer.getvalue())
     greedy: dict[str, Any] | None = None
     if ns.eval_episodes > 0:
         continuous = settings["experiment"]["prefer_continuous_actions"]

@@ -55,7 +55,9 @@ from experiments.common import (
     write_json,
 )
 
-HELP = "Evaluate a controller (random, oracle, immune, IPPO, MAPPO) on seeded start states."
+HELP = (
+    "Evaluate a controller (random, oracle, immune, IPPO, MAPPO, BenchMARL) on seeded start states."
+)
 
 CONTROLLERS: tuple[str, ...] = controller_names()
 IMMUNE: tuple[str, ...] = controller_names("immune")
@@ -87,7 +89,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--checkpoint",
         type=Path,
-        help="IPPO/MAPPO: a checkpoint (.pt) or a training run folder (uses checkpoints/final.pt)",
+        help="IPPO/MAPPO: a checkpoint (.pt) or a training run folder (uses checkpoints/final.pt); "
+        "benchmarl: an `aimem train --trainer benchmarl` run folder",
     )
     parser.add_argument("--episodes", type=int, default=20, help="episodes (primary + secondary)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the start states and controller")
@@ -124,10 +127,13 @@ def parse_env_overrides(items: list[str]) -> dict[str, Any]:
 
 # ---------------------------------------------------------------- controllers
 def resolve_checkpoint(path: Path) -> Path:
-    """A ``.pt`` file as given, or a training run folder's ``checkpoints/final.pt``."""
+    """A ``.pt`` file as given, or a training run folder's ``checkpoints/final.pt`` (a
+    ``--trainer benchmarl`` run's: ``checkpoints/policy.pt``)."""
+    from controllers.baselines.benchmarl import POLICY_FILE, run_folder
+
     path = Path(path)
     if path.is_dir():
-        path = path / "checkpoints" / "final.pt"
+        path = path / (POLICY_FILE if run_folder(path) else Path("checkpoints") / "final.pt")
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     return path
@@ -135,8 +141,12 @@ def resolve_checkpoint(path: Path) -> Path:
 
 def learner_config(checkpoint: Path) -> RodBearingConfig:
     """The world a checkpoint was trained for (after any curriculum)."""
+    from controllers.baselines.benchmarl import run_args, run_folder
     from controllers.baselines.ppo import load_checkpoint
 
+    folder = run_folder(checkpoint)
+    if folder is not None:
+        return run_args(folder).env_config()
     args, _, _ = load_checkpoint(checkpoint)
     return args.env_config()
 
@@ -158,7 +168,9 @@ def make_controller(
             raise ValueError(
                 f"--controller {name}: needs --checkpoint (a .pt file or a run folder)"
             )
-        options = {"checkpoint": resolve_checkpoint(checkpoint), "stochastic": stochastic}
+        options = {"checkpoint": resolve_checkpoint(checkpoint)}
+        if "stochastic" in REGISTRY[name].options:
+            options["stochastic"] = stochastic
     return registry_make(name, env, seed=seed, immune=immune, **options)
 
 
@@ -265,13 +277,18 @@ def sample_cost(name: str, rows: list[dict[str, Any]], checkpoint: Path | None) 
     every episode of the evaluation, since they learn on each (the same count as
     ``aimem compare``'s learning steps; its sample cost to 90% success is in
     :mod:`experiments.learning`). IPPO/MAPPO: the env steps their checkpoint was trained
-    for. Random and oracle learn nothing.
+    for; a BenchMARL policy: those of its run (its ``summary.json``). Random and oracle learn
+    nothing.
     """
     if name in REGISTRY and REGISTRY[name].learns_online:
         return int(sum(r["steps"] for r in rows)), "env steps of every episode (online learner)"
     if name in LEARNERS and checkpoint is not None:
+        from controllers.baselines.benchmarl import run_env_steps, run_folder
         from controllers.baselines.ppo import load_checkpoint
 
+        folder = run_folder(checkpoint)
+        if folder is not None:
+            return run_env_steps(folder), "training env steps of the run"
         return load_checkpoint(checkpoint)[2], "training env steps of the checkpoint"
     return 0, "none (scripted or random)"
 

@@ -184,3 +184,43 @@ def test_aimem_train_benchmarl_mappo_writes_a_curve_compare_reads(tmp_path, caps
     assert training.label == "BenchMARL MAPPO"
     assert [row["phase"] for row in training.curve] == ["curriculum"]
     assert training.curve[-1]["env_steps"] == 256
+
+
+def test_aimem_evaluate_loads_a_benchmarl_run_and_acts_as_its_training_evaluation(tmp_path, capsys):
+    # The policy rebuilt from config.json and checkpoints/policy.pt must be the trained one:
+    # its evaluation on the training run's evaluation seeds gives the training's figures.
+    from experiments.cli import main
+
+    run = tmp_path / "ippo"
+    argv = ["train", "--trainer", "benchmarl", "--algo", "ippo", "--out", str(run), "--seed", "3"]
+    argv += ["--total-steps", "256", "--num-envs", "2", "--num-steps", "128"]
+    argv += ["--update-epochs", "1", "--eval-episodes", "3", "--curriculum-steps", "0"]
+    assert main(argv) == 0
+    trained = json.loads((run / "summary.json").read_text())["greedy_evaluation"]
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--controller", "benchmarl", "--checkpoint", str(run)]
+    assert main([*argv, "--episodes", "3", "--seed", "3", "--out", str(out)]) == 0
+    evaluated = json.loads((out / "summary.json").read_text())
+    assert evaluated["sample_cost"] == 256
+    assert {k: evaluated[k] for k in trained} == trained
+    config = json.loads((out / "config.json").read_text())
+    assert config["checkpoint"] == str(run / "checkpoints" / "policy.pt")
+    capsys.readouterr()
+    # The wrong controller for the run, a mode it lacks, and a damaged policy: one line each.
+    wrong = [
+        (["--controller", "mappo", "--checkpoint", str(run)], "use --controller benchmarl"),
+        ([*argv[1:], "--stochastic"], "--stochastic: controller 'benchmarl' has no stochastic"),
+        (
+            ["--controller", "benchmarl", "--checkpoint", str(tmp_path)],
+            "checkpoint not found",
+        ),
+    ]
+    for args, message in wrong:
+        assert main(["evaluate", *args, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+    (run / "checkpoints" / "policy.pt").write_bytes(b"not a torch file")
+    assert main([*argv, "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "policy.pt: not a readable BenchMARL policy" in err, err
+    assert not (tmp_path / "bad").exists()
