@@ -129,14 +129,10 @@ def run_folder(path: str | os.PathLike[str]) -> Path | None:
 
 def run_args(folder: Path) -> Args:
     """The training arguments of the run in ``folder`` (its ``config.json``'s ``args``)."""
+    from controllers.baselines.ppo import _args_from
+
     path = folder / "config.json"
-    config = json.loads(path.read_text())
-    if not isinstance(config.get("args"), dict):
-        raise ValueError(f"{path}: 'args' is not a dict of training arguments")
-    try:
-        return Args.from_dict(config["args"])
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{path}: invalid training arguments: {error}") from error
+    return _args_from(json.loads(path.read_text()), path)
 
 
 def run_env_steps(folder: Path) -> int:
@@ -156,7 +152,7 @@ def load_policy(folder: Path) -> tuple[Args, Any]:
     its ``config.json`` rebuilt (in a scratch folder) and :data:`POLICY_FILE` loaded into its
     policy, read with ``weights_only=True`` and checked key by key, shape by shape (a file
     that does not fit raises one line naming it)."""
-    from controllers.baselines.ppo import _torch_load
+    from controllers.baselines.ppo import _load_module_state, _torch_load
 
     require_benchmarl("--controller benchmarl")
     args = run_args(folder)
@@ -165,35 +161,6 @@ def load_policy(folder: Path) -> tuple[Args, Any]:
     with tempfile.TemporaryDirectory(prefix="aimem-benchmarl-") as scratch:
         experiment = build_experiment(args, Path(scratch), [])
     policy = experiment.policy
-    _check_state(policy.state_dict(), state, path)
-    policy.load_state_dict(state)
+    _load_module_state(policy, state, path, "policy")
     policy.eval()
     return args, policy
-
-
-def _check_state(expected: dict[str, Any], state: dict[str, Any], path: Path) -> None:
-    """``state`` fits a policy whose own ``state_dict()`` is ``expected``: the same keys, a
-    finite tensor of the same shape for each tensor, the same value for each other entry
-    (TensorDict keeps its parameters' batch size and device there); else one line."""
-    import torch
-
-    missing = sorted(set(expected) - set(state))
-    unexpected = sorted(set(state) - set(expected))
-    if missing or unexpected:
-        raise ValueError(
-            f"{path}: the policy does not fit its run's experiment (missing {missing}, "
-            f"unexpected {unexpected})"
-        )
-    for key, want in expected.items():
-        value = state[key]
-        if isinstance(want, torch.Tensor):
-            if not isinstance(value, torch.Tensor) or value.shape != want.shape:
-                found = tuple(value.shape) if isinstance(value, torch.Tensor) else value
-                raise ValueError(
-                    f"{path}: policy {key} is {found!r}, expected a tensor of shape "
-                    f"{tuple(want.shape)}"
-                )
-            if value.is_floating_point() and not torch.isfinite(value).all():
-                raise ValueError(f"{path}: policy {key} holds NaN or infinite values")
-        elif value != want:
-            raise ValueError(f"{path}: policy {key} is {value!r}, expected {want!r}")

@@ -710,7 +710,10 @@ def _require_keys(payload: dict[str, Any], keys: tuple[str, ...], path: Path, wh
 
 
 def _load_module_state(module: nn.Module, state: Any, path: Path, name: str) -> None:
-    """Load ``state`` into ``module`` after checking every key, shape and value (one line)."""
+    """Load ``state`` into ``module`` after checking every key, shape and value (one line).
+
+    Used for our networks and for BenchMARL's policy (:mod:`controllers.baselines.benchmarl`).
+    """
     expected = module.state_dict()
     if not isinstance(state, dict):
         raise ValueError(f"{path}: {name} is a {type(state).__name__}, expected a state_dict")
@@ -723,6 +726,11 @@ def _load_module_state(module: nn.Module, state: Any, path: Path, name: str) -> 
         )
     for key, tensor in expected.items():
         value = state[key]
+        if not isinstance(tensor, torch.Tensor):
+            # A module's non-tensor state (a TensorDict's batch size or device) must match.
+            if value != tensor:
+                raise ValueError(f"{path}: {name}.{key} is {value!r}, expected {tensor!r}")
+            continue
         if not isinstance(value, torch.Tensor):
             raise ValueError(f"{path}: {name}.{key} is a {type(value).__name__}, not a tensor")
         if value.shape != tensor.shape:
