@@ -121,6 +121,10 @@ class RodBearingWorld:
         self._control_handles = [body._body for body in self.controls]
         self._pivot_handles = [pivot._constraint for pivot in self.drive_pivots]
         self._pose_handles = [body._body for body in (*self.robots, self.rod)]
+        # Per robot: its body's, its control body's and its drive pivot's handles.
+        self._drive_handles = tuple(
+            zip(self._robot_handles, self._control_handles, self._pivot_handles, strict=True)
+        )
         self._substep_dt = config.substep_dt
         self._arcs: dict[tuple[float, float], tuple[float, bool, float, float]] = {}
         # The attached rod joints' handles (set by place_team, emptied by drop_rod).
@@ -311,21 +315,31 @@ class RodBearingWorld:
                 self._arcs[speeds] = arc
         return arc
 
-    def _command(self, wheel_speeds: list[tuple[float, float]]) -> None:
+    def _command(
+        self,
+        wheel_speeds: list[tuple[float, float]],
+        poses: list[tuple[float, float, float]] | None = None,
+    ) -> None:
         """Set each robot's control body to realise its wheel speeds over the next control step.
 
         Through chipmunk's setters directly (what pymunk's properties call, without their
-        Python-level checks): this runs for both robots at every control step.
+        Python-level checks): this runs for both robots at every control step. ``poses``:
+        the robots' poses as :meth:`poses` gave them since the bodies last moved (a world at
+        offset ``(0, 0)`` only), read from chipmunk where not given.
         """
-        get_position, get_angle = _lib.cpBodyGetPosition, _lib.cpBodyGetAngle
         set_position, set_velocity = _lib.cpBodySetPosition, _lib.cpBodySetVelocity
         cos, sin = math.cos, math.sin
-        handles = zip(self._robot_handles, self._control_handles, self._pivot_handles, strict=True)
-        for speeds, (body, control, pivot) in zip(wheel_speeds, handles, strict=True):
+        if poses is None or self.offset != (0.0, 0.0):
+            get_position, get_angle = _lib.cpBodyGetPosition, _lib.cpBodyGetAngle
+            poses = []
+            for body, _, _ in self._drive_handles:
+                p = get_position(body)
+                poses.append((p.x, p.y, get_angle(body)))
+        # poses may go on with the rod's (poses() gives it third): the robots' come first.
+        for speeds, (x, y, theta), (_, control, pivot) in zip(
+            wheel_speeds, poses, self._drive_handles, strict=False
+        ):
             omega, straight, speed, radius = self._arc(speeds)
-            p = get_position(body)
-            x, y = p.x, p.y
-            theta = get_angle(body)
             if straight:
                 set_position(control, (x, y))
                 set_velocity(control, (speed * cos(theta), speed * sin(theta)))
@@ -340,7 +354,11 @@ class RodBearingWorld:
             _lib.cpBodySetAngularVelocity(control, omega)
         self.wheel_speeds = list(wheel_speeds)
 
-    def drive(self, wheel_speeds: list[tuple[float, float]]) -> bool:
+    def drive(
+        self,
+        wheel_speeds: list[tuple[float, float]],
+        poses: list[tuple[float, float, float]] | None = None,
+    ) -> bool:
         """Run one control step with the given ``(V_l, V_r)`` per robot; True if the rod dropped.
 
         The rod's tension is the larger of its two joints' forces (``impulse / dt``, NOTES.md
@@ -348,8 +366,9 @@ class RodBearingWorld:
         above ``tension_limit`` for at most ``grip_time`` seconds in a row (:attr:`overload_time`
         counts it, across control steps): a brief disagreement between the robots makes the
         wheels slip, a sustained one pulls the rod out of their grips and it is dropped.
+        ``poses``: see :meth:`_command`.
         """
-        self._command(wheel_speeds)
+        self._command(wheel_speeds, poses)
         cfg = self.config
         dt = self._substep_dt
         substeps = cfg.substeps

@@ -496,7 +496,8 @@ class RodBearingEnv(ParallelEnv):
         wheel_speeds = self._wheel_speeds(actions)
         previous = self._distance
         px, py = self._trail[-1]
-        dropped = world.drive(wheel_speeds)
+        # The poses read after the last step (or the reset) are the bodies' still.
+        dropped = world.drive(wheel_speeds, self._poses_now)
         self._poses_now = world.poses()
         self._steps += 1
         if self._debug:

@@ -106,6 +106,18 @@ def test_kept_arcs_give_the_numbers_of_arcs_computed_afresh(monkeypatch):
     assert kept == fresh
 
 
+def test_commands_from_the_env_s_poses_give_the_numbers_of_poses_read_afresh(monkeypatch):
+    # The env hands drive() the poses it read after the last step; a world that reads them
+    # from chipmunk itself must give the same episodes, rod drops and resets included.
+    handed, _ = _wheel_rollout(600)
+    drive = physics.RodBearingWorld.drive
+    monkeypatch.setattr(
+        physics.RodBearingWorld, "drive", lambda self, speeds, poses=None: drive(self, speeds)
+    )
+    read, _ = _wheel_rollout(600)
+    assert handed == read
+
+
 def make(**kwargs):
     env = aimem_marl.parallel_env(**{"start": "N", **kwargs})
     env.reset(seed=0)
