@@ -324,8 +324,9 @@ class RodBearingWorld:
 
         Through chipmunk's setters directly (what pymunk's properties call, without their
         Python-level checks): this runs for both robots at every control step. ``poses``:
-        the robots' poses as :meth:`poses` gave them since the bodies last moved (a world at
-        offset ``(0, 0)`` only), read from chipmunk where not given.
+        the robots' poses as :meth:`poses` gave them, the bodies not moved since (the env
+        hands over those it read after the last step); read from chipmunk where not given
+        and in a world at another offset than ``(0, 0)`` (whose poses are in its own frame).
         """
         set_position, set_velocity = _lib.cpBodySetPosition, _lib.cpBodySetVelocity
         cos, sin = math.cos, math.sin
