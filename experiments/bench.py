@@ -215,6 +215,14 @@ def batched_physics_rate(steps: int, seed: int, num_envs: int, barrier: Any = No
         vec.close()
 
 
+def own_work(batched: float, physics: float, num_envs: int) -> tuple[float, float]:
+    """``(ms, share)``: what the batched env does besides chipmunk's stepping, per step of
+    ``num_envs`` worlds, from its rate and its physics' alone (env-steps/s), and that time's
+    share of its step."""
+    step, stepping = num_envs / batched, num_envs / physics
+    return 1e3 * (step - stepping), 1.0 - stepping / step
+
+
 def _physics_worker(steps: int, seed: int, num_envs: int, barrier: Any, queue: Any) -> None:
     """:func:`concurrent_physics_rates`'s other processes: build, wait for all, time."""
     queue.put(batched_physics_rate(steps, seed, num_envs, barrier))
@@ -464,6 +472,11 @@ def env_main(args: argparse.Namespace) -> int:
         f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
         f"({physics / single_ref:5.2f} x the single env: one process's ceiling)"
     )
+    own_ms, own_share = own_work(batched[REFERENCE_N], physics, REFERENCE_N)
+    print(
+        f"the batched env's own work  : {own_ms:10.2f} ms a step at N={REFERENCE_N}, one process "
+        f"({own_share:.0%} of its step)"
+    )
     if cores > 1:
         # The round whose slowest process was fastest, with the physics alone just before it.
         pairs = [
@@ -482,7 +495,8 @@ def env_main(args: argparse.Namespace) -> int:
             f"the same in {cores} processes at once: "
             + " / ".join(f"{rate:.0f}" for rate in together)
             + f" env-steps/s ({min(together) / alone:4.2f} x one alone at {alone:.0f}, "
-            "the slowest: how free the cores were)"
+            f"the slowest: how free the cores were; together {sum(together) / single_ref:.2f} x "
+            "the single env)"
         )
     ref = sharded.get(REFERENCE_N, batched[REFERENCE_N])
     print(
@@ -643,17 +657,21 @@ def report(r: dict[str, Any]) -> str:
                 f"{rate / single:.2f}x |"
             )
     p = r["batched_physics"]
-    lines.append(
+    own_ms, own_share = own_work(r["batched"][p["envs"]], p["rate"], p["envs"])
+    lines += [
         f"| batched physics alone, N = {p['envs']} | {p['rate']:,.0f} env-steps/s | "
-        f"{p['rate'] / p['single']:.2f}x single (the ceiling) |"
-    )
+        f"{p['rate'] / p['single']:.2f}x single (the ceiling) |",
+        f"| the batched env's own work, N = {p['envs']}, one process | {own_ms:.2f} ms a step | "
+        f"{own_share:.0%} of its step |",
+    ]
     if "concurrent_physics" in r:
         c = r["concurrent_physics"]
         lines.append(
-            f"| the same in {c['processes']} processes at once | "
+            f"| the same physics in {c['processes']} processes at once | "
             + " / ".join(f"{rate:,.0f}" for rate in c["together"])
             + f" env-steps/s | the slowest {min(c['together']) / c['alone']:.2f}x one alone "
-            f"({c['alone']:,.0f}): how free the cores were |"
+            f"({c['alone']:,.0f}): how free the cores were; together "
+            f"{sum(c['together']) / p['single']:.2f}x single |"
         )
     t = r["training"]
     lines += [
