@@ -41,3 +41,12 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
     assert results["cpu"]["torch_capability"] in (out / "REPORT.md").read_text()
     assert (out / "batched.png").stat().st_size > 0
     assert "| batched env, N = 64 |" in (out / "REPORT.md").read_text()
+    assert "| the batched env's own work, N = 64, one process |" in (out / "REPORT.md").read_text()
+
+
+def test_the_batched_envs_own_work_is_its_step_less_its_physics():
+    from experiments.bench import own_work
+
+    # 64 worlds at 32,000 env-steps/s: 2 ms a step; their physics alone at 48,000: 1.333 ms.
+    ms, share = own_work(32_000.0, 48_000.0, 64)
+    assert ms == pytest.approx(2.0 - 4.0 / 3.0) and share == pytest.approx(1.0 / 3.0)
