@@ -972,10 +972,10 @@ class WorldBatch:
         self.wheel_speeds[:] = wheel_speeds
 
     def _rod_recorder(self, live: np.ndarray) -> tuple[Any, Any]:
-        """``(record, squares)`` for a control step in which no rod can drop: ``record()``
-        keeps the rod joints of worlds ``live`` as they are after a substep, ``squares()``
-        gives, per recorded substep, the squared impulses ``(substeps, 2 L)`` whose square
-        roots :meth:`_rod_impulses`'s function would have read then, bit for bit."""
+        """``(record, impulses)`` for a control step in which no rod can drop: ``record()``
+        keeps the rod joints of worlds ``live`` as they are after a substep, ``impulses()``
+        gives, per recorded substep, the impulses ``(substeps, 2 L)`` that
+        :meth:`_rod_impulses`'s function would have read then, bit for bit."""
         seen: list[Any] = []
         if self._memory is None:
             impulse = _lib.cpConstraintGetImpulse
@@ -984,23 +984,20 @@ class WorldBatch:
             def record_api() -> None:
                 seen.append(list(map(impulse, ptrs)))
 
-            def squares_api() -> np.ndarray:
-                impulses = np.array(seen)
-                return impulses * impulses
-
-            return record_api, squares_api
+            return record_api, lambda: np.array(seen)
         memory = self._memory
         flat = self._joint_index.rods[live].reshape(-1)
 
         def record() -> None:
             seen.append(memory[flat])
 
-        def squares() -> np.ndarray:
+        def impulses() -> np.ndarray:
+            # cpvlength(jAcc) of every joint at every substep, as _rod_impulses reads it.
             components = np.array(seen)
             x, y = components[:, 0::2], components[:, 1::2]
-            return x * x + y * y
+            return np.sqrt(x * x + y * y)
 
-        return record, squares
+        return record, impulses
 
     def _may_drop(self, overload: np.ndarray) -> np.ndarray:
         """Which of the rods with ``overload`` seconds of overload can be dropped in this
@@ -1043,7 +1040,7 @@ class WorldBatch:
         overload_time = self.overload_time.copy()
         dropped = np.zeros(self.num_worlds, dtype=bool)
         safe, safe_overload = live[~risky], overload[~risky]
-        record, squares = self._rod_recorder(safe)
+        record, impulses = self._rod_recorder(safe)
         checked = None
         if risky.any():
             checked = _GripRule(self, live[risky], overload[risky], tension, overload_time, dropped)
@@ -1058,7 +1055,7 @@ class WorldBatch:
         if checked is not None:
             checked.finish()
         if safe.size:
-            peak, safe_overload = self._grip_rule_after(squares(), safe_overload)
+            peak, safe_overload = self._grip_rule_after(impulses(), safe_overload)
             tension[safe] = peak
             overload_time[safe] = safe_overload
         self.tension = tension
@@ -1067,27 +1064,24 @@ class WorldBatch:
         return dropped
 
     def _grip_rule_after(
-        self, squared: np.ndarray, overload: np.ndarray
+        self, impulses: np.ndarray, overload: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """The grip rule of :class:`_GripRule` run after the step's last substep for rods
-        that cannot drop in it: from their joints' squared impulses at each substep
+        that cannot drop in it: from their joints' impulses at each substep
         ``(substeps, 2 L)`` and their overload times before the step, their peak forces and
         overload times after it."""
         cfg = self.config
         dt, limit = cfg.substep_dt, cfg.tension_limit
-        # Square roots are correctly rounded, so monotonic: the root of the largest square is
-        # the largest impulse, and the roots of the squares are the impulses read at each
-        # substep (what _GripRule takes its maxima of).
-        if math.sqrt(squared.max()) / dt <= limit:
+        # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
+        if impulses.max() / dt <= limit:
             overload = np.zeros_like(overload)
         else:
             # Substep by substep: a rod's overload grows by dt in each substep over the limit
             # and is 0 after one under it.
-            impulses = np.sqrt(squared)
             over = np.maximum(impulses[:, 0::2], impulses[:, 1::2]) / dt > limit
             for row in over:
                 overload = np.where(row, overload + dt, 0.0)
-        peak = np.maximum(np.zeros(overload.size), self._peak(np.sqrt(squared.max(axis=0)), dt))
+        peak = np.maximum(np.zeros(overload.size), self._peak(impulses.max(axis=0), dt))
         return peak, overload
 
 

@@ -314,10 +314,10 @@ def test_both_paths_of_the_grip_rule_give_the_single_envs_numbers(monkeypatch):
         seen["checked"] += 1
         checked_init(self, *args)
 
-    def counting_after(self, squared, overload):
-        over = np.sqrt(squared.max()) / self.config.substep_dt > self.config.tension_limit
+    def counting_after(self, impulses, overload):
+        over = impulses.max() / self.config.substep_dt > self.config.tension_limit
         seen["after_over" if over else "after_under"] += 1
-        return after(self, squared, overload)
+        return after(self, impulses, overload)
 
     monkeypatch.setattr(physics._GripRule, "__init__", counting_init)
     monkeypatch.setattr(WorldBatch, "_grip_rule_after", counting_after)
