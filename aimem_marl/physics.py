@@ -92,6 +92,8 @@ class RodBearingWorld:
             space = new_space()
         self.space = space
         self.offset = offset
+        # Only a world at the origin takes poses handed to it in its own frame (_command).
+        self._at_origin = tuple(offset) == (0.0, 0.0)
         if category is None:
             self._static_filter = pymunk.ShapeFilter()
             self._team_filter = pymunk.ShapeFilter(group=_TEAM_GROUP)
@@ -330,7 +332,7 @@ class RodBearingWorld:
         """
         set_position, set_velocity = _lib.cpBodySetPosition, _lib.cpBodySetVelocity
         cos, sin = math.cos, math.sin
-        if poses is None or self.offset != (0.0, 0.0):
+        if poses is None or not self._at_origin:
             get_position, get_angle = _lib.cpBodyGetPosition, _lib.cpBodyGetAngle
             poses = []
             for body, _, _ in self._drive_handles:
@@ -906,23 +908,25 @@ class WorldBatch:
             set_max_bias(gear, 0.0)
             set_max_force(gear, cfg.turn_torque)
 
-    def _rod_impulses(self, live: np.ndarray) -> Any:
-        """A function giving the impulses of worlds ``live``'s rod joints now, ``(2 L,)``
-        (each world's first joint, then its second), as ``cpConstraintGetImpulse`` does."""
+    def _rod_reader(self, live: np.ndarray) -> tuple[Any, Any]:
+        """``(read, impulses)`` for the rod joints of worlds ``live``: ``read()`` takes what
+        chipmunk holds for them now, and ``impulses(taken)`` turns one read ``(..., R)``, or
+        several stacked ``(k, ..., R)``, into the impulses ``(..., 2 L)`` (each world's first
+        joint, then its second) that ``cpConstraintGetImpulse`` gives."""
         if self._memory is None:
             impulse = _lib.cpConstraintGetImpulse
             ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
-            return lambda: np.array(list(map(impulse, ptrs)))
+            return lambda: list(map(impulse, ptrs)), np.asarray
         memory = self._memory
-        where = self._joint_index.rods[live].reshape(-1, 2)
+        flat = self._joint_index.rods[live].reshape(-1)
 
-        def read() -> np.ndarray:
-            j = memory[where]
-            x, y = j[:, 0], j[:, 1]
+        def impulses(taken: Any) -> np.ndarray:
             # cpvlength(jAcc), as chipmunk computes it (joint_memory_layout checks equality).
+            components = np.asarray(taken)
+            x, y = components[..., 0::2], components[..., 1::2]
             return np.sqrt(x * x + y * y)
 
-        return read
+        return lambda: memory[flat], impulses
 
     # ------------------------------------------------------------------ driving
     @staticmethod
@@ -971,34 +975,6 @@ class WorldBatch:
         self._anchors, self._new_anchors = anchors, self._anchors
         self.wheel_speeds[:] = wheel_speeds
 
-    def _rod_recorder(self, live: np.ndarray) -> tuple[Any, Any]:
-        """``(record, impulses)`` for a control step in which no rod can drop: ``record()``
-        keeps the rod joints of worlds ``live`` as they are after a substep, ``impulses()``
-        gives, per recorded substep, the impulses ``(substeps, 2 L)`` that
-        :meth:`_rod_impulses`'s function would have read then, bit for bit."""
-        seen: list[Any] = []
-        if self._memory is None:
-            impulse = _lib.cpConstraintGetImpulse
-            ptrs = [p for i in live.tolist() for p in self._rod_handles[i]]
-
-            def record_api() -> None:
-                seen.append(list(map(impulse, ptrs)))
-
-            return record_api, lambda: np.array(seen)
-        memory = self._memory
-        flat = self._joint_index.rods[live].reshape(-1)
-
-        def record() -> None:
-            seen.append(memory[flat])
-
-        def impulses() -> np.ndarray:
-            # cpvlength(jAcc) of every joint at every substep, as _rod_impulses reads it.
-            components = np.array(seen)
-            x, y = components[:, 0::2], components[:, 1::2]
-            return np.sqrt(x * x + y * y)
-
-        return record, impulses
-
     def _may_drop(self, overload: np.ndarray) -> np.ndarray:
         """Which of the rods with ``overload`` seconds of overload can be dropped in this
         control step. A rod's overload grows by ``substep_dt`` in each substep over the limit
@@ -1040,7 +1016,9 @@ class WorldBatch:
         overload_time = self.overload_time.copy()
         dropped = np.zeros(self.num_worlds, dtype=bool)
         safe, safe_overload = live[~risky], overload[~risky]
-        record, impulses = self._rod_recorder(safe)
+        # The safe rods' joints are read after each substep, their impulses taken after the last.
+        read, impulses = self._rod_reader(safe)
+        seen: list[Any] = []
         checked = None
         if risky.any():
             checked = _GripRule(self, live[risky], overload[risky], tension, overload_time, dropped)
@@ -1049,13 +1027,13 @@ class WorldBatch:
             for handle in handles:
                 step(handle, dt)
             if safe.size:
-                record()
+                seen.append(read())
             if checked is not None:
                 checked.substep()
         if checked is not None:
             checked.finish()
         if safe.size:
-            peak, safe_overload = self._grip_rule_after(impulses(), safe_overload)
+            peak, safe_overload = self._grip_rule_after(impulses(seen), safe_overload)
             tension[safe] = peak
             overload_time[safe] = safe_overload
         self.tension = tension
@@ -1110,7 +1088,7 @@ class _GripRule:
         self.overloaded = bool(overload.any())
         self.largest = np.zeros(2 * live.size)
         self.peak = np.zeros(live.size)
-        self.impulses_now = batch._rod_impulses(live)
+        self._reader = batch._rod_reader(live)
 
     def substep(self) -> None:
         """The rule after one substep."""
@@ -1118,7 +1096,8 @@ class _GripRule:
             return
         cfg, batch = self.batch.config, self.batch
         dt, limit = cfg.substep_dt, cfg.tension_limit
-        row = self.impulses_now()
+        read, impulses = self._reader
+        row = impulses(read())
         np.maximum(self.largest, row, out=self.largest)
         # Division by dt > 0 is monotonic, so max(force) > limit iff max(impulse)/dt is.
         if np.maximum.reduce(row) / dt <= limit:
@@ -1144,7 +1123,7 @@ class _GripRule:
             keep = ~drop
             self.live, self.peak, self.overload = live[keep], peak[keep], overload[keep]
             self.largest = np.zeros(2 * self.live.size)
-            self.impulses_now = batch._rod_impulses(self.live)
+            self._reader = batch._rod_reader(self.live)
 
     def finish(self) -> None:
         """After the last substep: the peak forces and overload times of the rods still held."""

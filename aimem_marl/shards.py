@@ -295,7 +295,6 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         # call on), and whether the block holds the state of the worlds as they are now.
         self._state_wanted = False
         self._state_current = False
-        self._state_pending = False
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
         self._closer = weakref.finalize(self, _close_workers, self._conns, self._processes)
@@ -452,7 +451,6 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         self._sent = actions[:split]
         self._views["actions"][split:] = actions[split:]
         self._state_current = False
-        self._state_pending = self._state_wanted
         word = STEP_WITH_STATE if self._state_wanted else STEP
         for k, conn in enumerate(self._conns, 1):
             try:
@@ -467,7 +465,8 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             raise RuntimeError("RodBearingShardedVecEnv.step_wait() called before step_async()")
         mine, self._sent = self._sent, None
         local, replies = self._gather(lambda: self._local._step(mine))
-        self._state_current = self._state_pending
+        # state() is refused between step_async and step_wait: the wish is the one sent.
+        self._state_current = self._state_wanted
         return self._merged("step", local, replies)
 
     def state(self) -> np.ndarray:
