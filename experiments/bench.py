@@ -17,7 +17,11 @@ What each figure is:
 * **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
   for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
   ceiling, the physics of its spaces alone at N = 64 (the same worlds and actions, only
-  chipmunk's steps timed), in one process and in one per core at once.
+  chipmunk's steps timed), in one process and in one per core at once; and what a step of
+  N = 64 may take at the target (:data:`BATCHED_TARGET` times the single env), less that
+  physics in one process per core: the time left for everything else.
+* **the machine's load**: the spread of the single env's rate over the rounds of the batched
+  rows, and the floor once more at the end of the run against the first.
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
   same arguments, ``--vector loop``, ``--vector batched --workers 1`` and ``--vector batched``
   (one process per core), each with the share of its time spent stepping the worlds, and the
@@ -61,6 +65,8 @@ HELP = "Benchmark the env, the batched env, training, controllers and memory (ra
 BATCH_SIZES: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
 # The N at which the batched env is compared with the references and its targets are set.
 REFERENCE_N = 64
+# The batched env's target at REFERENCE_N: this many times the single env's steps/s.
+BATCHED_TARGET = 4.5
 RECALL_PROBES = 1_000_000
 # mpe2 steps ~10x slower than our env: fewer steps keep the run short.
 MPE2_STEPS = 2000
@@ -221,6 +227,26 @@ def own_work(batched: float, physics: float, num_envs: int) -> tuple[float, floa
     share of its step."""
     step, stepping = num_envs / batched, num_envs / physics
     return 1e3 * (step - stepping), 1.0 - stepping / step
+
+
+def budget_at(
+    ratio: float, single: float, together: float, batched: float, num_envs: int
+) -> dict[str, float]:
+    """What a step of ``num_envs`` worlds may take (ms) for the batched env to run ``ratio``
+    times the ``single`` env's steps/s, against the physics alone of its processes at once
+    (``together``: their env-steps/s summed) and the batched env's step now (``batched``
+    env-steps/s): ``step_ms``, ``physics_ms``, ``left_ms`` (the first less the second: all
+    the time there is for everything but chipmunk's stepping) and ``now_ms`` (what everything
+    but chipmunk's stepping takes now)."""
+    step, physics = 1e3 * num_envs / (ratio * single), 1e3 * num_envs / together
+    now = 1e3 * num_envs / batched - physics
+    return {
+        "ratio": ratio,
+        "step_ms": step,
+        "physics_ms": physics,
+        "left_ms": step - physics,
+        "now_ms": now,
+    }
 
 
 def _physics_worker(steps: int, seed: int, num_envs: int, barrier: Any, queue: Any) -> None:
@@ -456,6 +482,11 @@ def env_main(args: argparse.Namespace) -> int:
             sharded[n] = rates[2]
             line += f"; {shards} processes {sharded[n]:8.0f} ({sharded[n] / single[n]:5.2f} x)"
         print(line)
+    low, high = min(single.values()), max(single.values())
+    print(
+        f"the single env in those rounds: {low:.0f} to {high:.0f} steps/s ({high / low:4.2f} x "
+        "apart: how the machine's load changed)"
+    )
     results["cores"] = cores
     results["batched"] = batched
     results["batched_sharded"] = sharded
@@ -501,8 +532,18 @@ def env_main(args: argparse.Namespace) -> int:
     ref = sharded.get(REFERENCE_N, batched[REFERENCE_N])
     print(
         f"batched N={REFERENCE_N} / single env     : {ref / single[REFERENCE_N]:10.2f} x   "
-        f"(target >= 4.5; {ref:.0f} env-steps/s, target >= 30k)"
+        f"(target >= {BATCHED_TARGET:g}; {ref:.0f} env-steps/s, target >= 30k)"
     )
+    if "concurrent_physics" in results:
+        together = sum(results["concurrent_physics"]["together"])
+        budget = budget_at(BATCHED_TARGET, single[REFERENCE_N], together, ref, REFERENCE_N)
+        results["target_budget"] = budget
+        print(
+            f"  at {BATCHED_TARGET:g} x a step of N={REFERENCE_N} may take "
+            f"{budget['step_ms']:.3f} ms; the physics alone in {cores} processes at once takes "
+            f"{budget['physics_ms']:.3f} ms: {budget['left_ms']:.3f} ms left for everything else "
+            f"(it takes {budget['now_ms']:.3f} ms now)"
+        )
 
     frames = args.train_frames if args.train_frames is not None else 2 * steps
     envs = args.train_envs
@@ -589,6 +630,14 @@ def env_main(args: argparse.Namespace) -> int:
     else:
         print(f"VMAS balance                 :  not installed ({INSTALL_BENCH})")
     results["vmas_balance"] = vmas or None
+    # The floor once more: a machine whose load changed during the run shows it here, and
+    # then the figures measured apart (own work, the budget) compare unlike rounds.
+    floor_end = _best(lambda: raw_pymunk_rate(steps, seed), repeats)
+    results["floor_end"] = floor_end
+    print(
+        f"floor (cpSpaceStep) at the end: {floor_end:10.0f} steps/s ({floor_end / raw:4.2f} x the "
+        f"first: how the machine's load changed over the run)"
+    )
 
     out: Path | None = args.out
     if out is not None:
@@ -656,6 +705,11 @@ def report(r: dict[str, Any]) -> str:
                 f"| batched env, N = {n}, {shards} processes | {rate:,.0f} env-steps/s | "
                 f"{rate / single:.2f}x |"
             )
+    low, high = min(r["batched_single"].values()), max(r["batched_single"].values())
+    lines.append(
+        f"| the single env in the rounds of those rows | {low:,.0f} to {high:,.0f} steps/s | "
+        f"{high / low:.2f}x apart: how the machine's load changed |"
+    )
     p = r["batched_physics"]
     own_ms, own_share = own_work(r["batched"][p["envs"]], p["rate"], p["envs"])
     lines += [
@@ -672,6 +726,17 @@ def report(r: dict[str, Any]) -> str:
             + f" env-steps/s | the slowest {min(c['together']) / c['alone']:.2f}x one alone "
             f"({c['alone']:,.0f}): how free the cores were; together "
             f"{sum(c['together']) / p['single']:.2f}x single |"
+        )
+    if "concurrent_physics" in r:
+        n = p["envs"]
+        now = r["batched_sharded"].get(n, r["batched"][n])
+        together = sum(r["concurrent_physics"]["together"])
+        b = budget_at(BATCHED_TARGET, r["batched_single"][n], together, now, n)
+        lines.append(
+            f"| a step of N = {p['envs']} at {b['ratio']:g}x the single env | "
+            f"{b['step_ms']:.3f} ms | the physics alone in {r['concurrent_physics']['processes']} "
+            f"processes at once {b['physics_ms']:.3f} ms: {b['left_ms']:.3f} ms left for "
+            f"everything else, which takes {b['now_ms']:.3f} ms now |"
         )
     t = r["training"]
     lines += [
@@ -707,6 +772,11 @@ def report(r: dict[str, Any]) -> str:
         lines.append(
             f"| VMAS balance (CPU), N = {n} | {rate:,.0f} env-steps/s | batched "
             f"RodBearing {r['batched'][int(n)] / rate:.2f}x |"
+        )
+    if "floor_end" in r:
+        lines.append(
+            f"| floor again, at the end of the run | {r['floor_end']:,.0f} steps/s | "
+            f"{r['floor_end'] / r['floor']:.2f}x the first: how the machine's load changed |"
         )
     lines += ["", "![env-steps/s against N](batched.png)", ""]
     return "\n".join(lines)

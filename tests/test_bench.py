@@ -34,6 +34,12 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
         assert len(concurrent["together"]) == concurrent["processes"] == results["cores"]
         assert concurrent["alone"] > 0 and min(concurrent["together"]) > 0
         assert "processes at once |" in (out / "REPORT.md").read_text()
+        budget = results["target_budget"]
+        assert budget["ratio"] == 4.5 and budget["step_ms"] > 0 and budget["physics_ms"] > 0
+        assert "| a step of N = 64 at 4.5x the single env |" in (out / "REPORT.md").read_text()
+    assert results["floor_end"] > 0
+    assert "| the single env in the rounds of those rows |" in (out / "REPORT.md").read_text()
+    assert "| floor again, at the end of the run |" in (out / "REPORT.md").read_text()
     assert results["recall"]["probes"] == 1_000_000
     from aimem_marl import libm
 
@@ -50,3 +56,17 @@ def test_the_batched_envs_own_work_is_its_step_less_its_physics():
     # 64 worlds at 32,000 env-steps/s: 2 ms a step; their physics alone at 48,000: 1.333 ms.
     ms, share = own_work(32_000.0, 48_000.0, 64)
     assert ms == pytest.approx(2.0 - 4.0 / 3.0) and share == pytest.approx(1.0 / 3.0)
+
+
+def test_the_targets_budget_is_its_step_less_the_physics_of_all_processes():
+    from experiments.bench import budget_at
+
+    # 4.5x a single env at 20,000 steps/s is 90,000 env-steps/s: 64 worlds in 0.7111 ms. Their
+    # physics at 96,000 env-steps/s (both processes together) takes 0.6667 ms, and the batched
+    # env at 48,000 takes 1.3333 ms a step, 0.6667 ms of it beside the physics.
+    budget = budget_at(4.5, 20_000.0, 96_000.0, 48_000.0, 64)
+    assert budget["step_ms"] == pytest.approx(64_000.0 / 90_000.0)
+    assert budget["physics_ms"] == pytest.approx(64_000.0 / 96_000.0)
+    assert budget["left_ms"] == pytest.approx(64_000.0 / 90_000.0 - 64_000.0 / 96_000.0)
+    assert budget["now_ms"] == pytest.approx(64_000.0 / 48_000.0 - 64_000.0 / 96_000.0)
+    assert budget["ratio"] == 4.5
