@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import json
 import math
 import multiprocessing
 import time
@@ -783,6 +782,27 @@ def report(r: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------ learning
+def _training_facts(run: Path) -> tuple[str, int, float]:
+    """``(vector, seed, frames/s)`` of an ``aimem train`` run folder; a folder that is not
+    one, or whose config.json or summary.json lacks them, raises naming the file."""
+    from experiments.common import read_json
+
+    config_path, summary_path = run / "config.json", run / "summary.json"
+    if not config_path.is_file():
+        raise FileNotFoundError(f"{run}: no config.json (not an aimem train run folder)")
+    config = read_json(config_path)
+    if not isinstance(config, dict) or config.get("kind") != "training":
+        raise ValueError(f"{config_path}: not an aimem train run's config (kind 'training')")
+    args = config.get("args")
+    if not isinstance(args, dict) or not isinstance(args.get("seed"), int):
+        raise ValueError(f"{config_path}: expected args with an integer seed")
+    summary = read_json(summary_path)
+    frames_per_s = summary.get("frames_per_s") if isinstance(summary, dict) else None
+    if not isinstance(frames_per_s, int | float) or isinstance(frames_per_s, bool):
+        raise ValueError(f"{summary_path}: expected a number frames_per_s")
+    return str(args.get("vector", "loop")), args["seed"], float(frames_per_s)
+
+
 def learning_table(runs: list[Path], points: int = 8) -> dict[str, Any]:
     """Success of ``--vector loop`` and ``batched`` training runs at the same frame counts.
 
@@ -796,13 +816,9 @@ def learning_table(runs: list[Path], points: int = 8) -> dict[str, Any]:
 
     paths: dict[str, list[tuple[int, list[dict[str, Any]], float]]] = {}
     for run in runs:
-        config = json.loads((run / "config.json").read_text())
-        summary = json.loads((run / "summary.json").read_text())
+        vector, seed, frames_per_s = _training_facts(run)
         curve = read_curve_csv(run / "curve.csv")
-        vector = config["args"].get("vector", "loop")
-        paths.setdefault(vector, []).append(
-            (config["args"]["seed"], curve, summary["frames_per_s"])
-        )
+        paths.setdefault(vector, []).append((seed, curve, frames_per_s))
     if set(paths) != {"loop", "batched"}:
         raise ValueError(
             f"bench learning: expected runs of both --vector loop and batched, got {sorted(paths)}"

@@ -70,3 +70,52 @@ def test_the_targets_budget_is_its_step_less_the_physics_of_all_processes():
     assert budget["left_ms"] == pytest.approx(64_000.0 / 90_000.0 - 64_000.0 / 96_000.0)
     assert budget["now_ms"] == pytest.approx(64_000.0 / 48_000.0 - 64_000.0 / 96_000.0)
     assert budget["ratio"] == 4.5
+
+
+def _tiny_training(out, vector):
+    argv = ["train", "--algo", "mappo", "--out", str(out), "--vector", vector]
+    argv += ["--total-steps", "512", "--num-envs", "2", "--num-steps", "8"]
+    argv += ["--update-epochs", "1", "--curriculum-steps", "0", "--checkpoint-every", "0"]
+    argv += ["--eval-episodes", "0", "--no-progress", "--workers", "1"]
+    assert main(argv) == 0
+
+
+def test_bench_learning_pools_each_paths_episodes_by_frame_count(tmp_path, capsys):
+    from experiments.train import read_curve_csv
+
+    runs = {vector: tmp_path / vector for vector in ("loop", "batched")}
+    for vector, run in runs.items():
+        _tiny_training(run, vector)
+    out = tmp_path / "bench"
+    assert main(["bench", "learning", *map(str, runs.values()), "--out", str(out)]) == 0
+    table = json.loads((out / "learning.json").read_text())
+    assert len(table["frames"]) == 8 and table["frames"][-1] == 512
+    for vector, run in runs.items():
+        assert table[vector]["seeds"] == [0]
+        summary = json.loads((run / "summary.json").read_text())
+        assert table[vector]["frames_per_s"] == summary["frames_per_s"]
+        # At each frame count, the episodes that ended in the window before it.
+        curve = read_curve_csv(run / "curve.csv")
+        for frames, cell in zip(table["frames"], table[vector]["success"], strict=True):
+            rows = [r for r in curve if frames - table["window"] < r["env_steps"] <= frames]
+            rows = [r for r in rows if r["episodes"] > 0]
+            assert cell["episodes"] == round(sum(r["episodes"] for r in rows))
+            if rows:
+                wins = round(sum(r["episodes"] * r["success_rate"] for r in rows))
+                assert cell["rate"] == wins / cell["episodes"]
+                assert cell["low"] <= cell["rate"] <= cell["high"]
+    assert sum(cell["episodes"] for cell in table["loop"]["success"]) > 0
+    assert "| frames/s (mean over seeds) |" in (out / "LEARNING.md").read_text()
+    capsys.readouterr()
+
+    # Not a run folder, or one path only: one line each, exit 2, nothing written.
+    (tmp_path / "empty").mkdir()
+    elsewhere = tmp_path / "none"
+    for argv, line in [
+        ([str(tmp_path / "empty")], "no config.json (not an aimem train run folder)"),
+        ([str(runs["loop"])], "expected runs of both --vector loop and batched, got ['loop']"),
+    ]:
+        assert main(["bench", "learning", *argv, "--out", str(elsewhere)]) == 2
+        error = capsys.readouterr().err
+        assert line in error and len(error.strip().splitlines()) == 1
+        assert not elsewhere.exists()
