@@ -203,6 +203,45 @@ def test_the_local_pool_and_ray_write_the_same_lines(tmp_path):
     assert lines(tmp_path / "one") == lines(tmp_path / "ray")
 
 
+@pytest.mark.slow
+def test_a_sweep_joins_the_ray_cluster_in_ray_address_and_runs_on_its_other_node(tmp_path):
+    """A cluster of two nodes (two raylets on this machine): the head, where the driver
+    joins, has no CPU, so every trial runs on the other node; `aimem sweep --backend ray`
+    with RAY_ADDRESS set, as on a real cluster, writes the local pool's lines."""
+    try:
+        from ray.cluster_utils import Cluster
+    except ImportError:
+        pytest.skip("ray is not installed (pip install -c constraints.txt -e '.[ray]')")
+    spec_path = write_spec(tmp_path)
+    run_sweep(load_spec(spec_path), tmp_path / "one", workers=1, progress=False)
+    cluster = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": 0, "include_dashboard": False}
+    )
+    try:
+        cluster.add_node(num_cpus=2)
+        cluster.wait_for_nodes()
+        out = tmp_path / "cluster"
+        command = [sys.executable, "-m", "experiments.cli", "sweep", str(spec_path)]
+        command += ["--out", str(out), "--backend", "ray", "--no-progress"]
+        env = {**os.environ, "RAY_ADDRESS": cluster.address, "SDL_VIDEODRIVER": "dummy"}
+        sweep = subprocess.Popen(command, env=env, stderr=subprocess.PIPE, text=True)
+        _, errors = sweep.communicate(timeout=300)
+        assert sweep.returncode == 0, errors[-2000:]
+        assert lines(out) == lines(tmp_path / "one")
+        # The sweep was a driver of this cluster (its job table; ray is pinned in
+        # constraints.txt), not of a Ray of its own.
+        import ray
+
+        ray.init(address=cluster.address, log_to_driver=False)
+        try:
+            drivers = [job["DriverPid"] for job in ray._private.state.jobs()]
+        finally:
+            ray.shutdown()
+        assert sweep.pid in drivers
+    finally:
+        cluster.shutdown()
+
+
 def test_more_seeds_grow_a_sweep_in_place_and_fewer_are_refused(tmp_path):
     text = 'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "per-robot-shared"\n'
     out = tmp_path / "out"
