@@ -664,7 +664,15 @@ def cpu_facts() -> dict[str, Any]:
     }
 
 
+def _by_n(rates: dict[Any, float] | None) -> dict[int, float]:
+    """``{N: rate}`` in increasing N, from the results or from bench.json (string keys)."""
+    return {int(n): rate for n, rate in sorted((rates or {}).items(), key=lambda kv: int(kv[0]))}
+
+
 def report(r: dict[str, Any]) -> str:
+    """REPORT.md from the results of :func:`env_main`, or from the bench.json it wrote."""
+    by_n = ("batched", "batched_sharded", "batched_single", "vmas_balance")
+    r = {**r, **{key: _by_n(r[key]) for key in by_n}}
     env = r["env"]
     cpu = r["cpu"]
     trig = "numpy's (libm's here)" if cpu["numpy_trig_is_libm"] else "libm's, one by one"
@@ -767,10 +775,10 @@ def report(r: dict[str, Any]) -> str:
             f"| mpe2 simple_spread_v3 (one env) | {r['mpe2_simple_spread']:,.0f} steps/s | "
             f"single RodBearing {env / r['mpe2_simple_spread']:.2f}x |"
         )
-    for n, rate in (r["vmas_balance"] or {}).items():
+    for n, rate in r["vmas_balance"].items():
         lines.append(
             f"| VMAS balance (CPU), N = {n} | {rate:,.0f} env-steps/s | batched "
-            f"RodBearing {r['batched'][int(n)] / rate:.2f}x |"
+            f"RodBearing {r['batched'][n] / rate:.2f}x |"
         )
     if "floor_end" in r:
         lines.append(

@@ -119,3 +119,13 @@ def test_bench_learning_pools_each_paths_episodes_by_frame_count(tmp_path, capsy
         error = capsys.readouterr().err
         assert line in error and len(error.strip().splitlines()) == 1
         assert not elsewhere.exists()
+
+
+def test_docs_bench_report_is_what_its_bench_json_renders():
+    from pathlib import Path
+
+    from experiments.bench import report
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    results = json.loads((docs / "bench.json").read_text())
+    assert report(results) == (docs / "REPORT.md").read_text()
