@@ -129,3 +129,65 @@ def test_docs_bench_report_is_what_its_bench_json_renders():
     docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
     results = json.loads((docs / "bench.json").read_text())
     assert report(results) == (docs / "REPORT.md").read_text()
+
+
+def test_the_readme_speed_table_quotes_docs_bench():
+    """Every figure of the README's speed table is docs/bench/bench.json's, as it prints."""
+    from pathlib import Path
+
+    from experiments.bench import BATCHED_TARGET, budget_at, own_work
+
+    root = Path(__file__).resolve().parents[1]
+    r = json.loads((root / "docs" / "bench" / "bench.json").read_text())
+    readme = (root / "README.md").read_text()
+    table = readme[readme.index("## Speed") : readme.index("![env-steps/s against N]")]
+
+    def rate(value):
+        return f"{value:,.0f}"
+
+    env, floor, t = r["env"], r["floor"], r["training"]
+    one, two, single = r["batched"], r["batched_sharded"], r["batched_single"]
+    big = ("64", "128", "256")
+    physics, concurrent = r["batched_physics"], r["concurrent_physics"]
+    together = concurrent["together"]
+    budget = budget_at(BATCHED_TARGET, single["64"], sum(together), two["64"], 64)
+    own_ms, own_share = own_work(one["64"], physics["rate"], 64)
+    recall = r["recall"]
+    vmas = r["vmas_balance"]
+    expected = [
+        f"| {rate(env)} steps/s | {floor / env:.2f}x its floor",
+        f"| {rate(floor)} steps/s |",
+        f"| {rate(r['floor_space_step'])} steps/s | env = {r['floor_space_step'] / env:.2f}x",
+        " / ".join(rate(one[n]) for n in big)
+        + " env-steps/s | "
+        + " / ".join(f"{one[n] / single[n]:.2f}x" for n in big),
+        " / ".join(rate(two[n]) for n in big)
+        + " env-steps/s | "
+        + " / ".join(f"{two[n] / single[n]:.2f}x" for n in big),
+        f"| {rate(physics['rate'])} env-steps/s | {physics['rate'] / physics['single']:.2f}x",
+        f"| {own_ms:.2f} ms a step | {own_share:.0%} of its step |",
+        " / ".join(rate(x) for x in together) + " env-steps/s | the slowest "
+        f"{min(together) / concurrent['alone']:.2f}x one alone ({rate(concurrent['alone'])})",
+        f"together {sum(together) / physics['single']:.2f}x the single env",
+        f"| {budget['step_ms']:.3f} ms | the physics alone in 2 processes at once takes "
+        f"{budget['physics_ms']:.3f} ms of it: {budget['left_ms']:.3f} ms left for everything "
+        f"else, which takes {budget['now_ms']:.3f} ms now |",
+        f"| {rate(t['loop'])} / {rate(t['batched_one_process'])} / {rate(t['batched'])} "
+        f"frames/s | {t['batched_one_process'] / t['loop']:.2f}x / "
+        f"{t['batched'] / t['loop']:.2f}x the loop",
+        " / ".join(f"{t['env_share'][k]:.0%}" for k in ("loop", "batched_one_process", "batched"))
+        + f" of the time | with an env that cost nothing: at most {t['ratio_bound']:.2f}x",
+        f"| {rate(t['batched_serial_update'])} frames/s | "
+        f"{t['batched_serial_update'] / t['loop']:.2f}x the loop",
+        f"| {rate(t['batched_torch_threads']['rate'])} frames/s | "
+        f"{t['batched_torch_threads']['rate'] / t['loop']:.2f}x the 1-thread loop",
+        f"| {rate(r['immune_decisions'])} team decisions/s |",
+        f"| {recall['recall_batch'] / 1e6:.1f}M / {recall['bare_matmul'] / 1e6:.1f}M probes/s | "
+        f"{recall['bare_matmul'] / recall['recall_batch']:.2f}x the matmul's time",
+        f"| {rate(r['mpe2_simple_spread'])} steps/s | ours {env / r['mpe2_simple_spread']:.2f}x",
+        " / ".join(rate(vmas[n]) for n in ("1", "64", "256")) + " env-steps/s | batched ours "
+        f"(one process) {one['1'] / vmas['1']:.0f}x / {one['64'] / vmas['64']:.2f}x / "
+        f"{one['256'] / vmas['256']:.2f}x",
+    ]
+    missing = [figure for figure in expected if figure not in table]
+    assert not missing, missing
