@@ -206,3 +206,43 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     report = (out / "REPORT.md").read_text()
     for heading in ("## 6. Sensitivity", "## 7. Ablations", "## 8. What the robots'", "held-out"):
         assert heading in report
+
+
+def test_the_readme_fig7_table_is_docs_reproduce() -> None:
+    """The README's primary-vs-secondary table quotes docs/reproduce/metrics.json."""
+    import json
+
+    root = Path(__file__).resolve().parents[1]
+    fig7 = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["fig7"]
+    readme = (root / "README.md").read_text()
+
+    def interval(cell: dict) -> str:
+        text = f"{cell['mean']:.2f} [{cell['ci_low']:.2f}, {cell['ci_high']:.2f}]"
+        return text.replace("-", "\N{MINUS SIGN}")
+
+    def percent(value: float) -> str:
+        return f"{100 * value:.1f}".rstrip("0").rstrip(".")
+
+    def rate(cell: dict) -> str:
+        low, high = percent(cell["ci_low"]), percent(cell["ci_high"])
+        return f"{percent(cell['rate'])}% [{low}, {high}]"
+
+    primary, secondary, difference = fig7["primary"], fig7["secondary"], fig7["difference"]
+    rows = {
+        "steps to target": "steps",
+        "steps on which D rose > 1 mm": "distance_increases",
+        "path length (m)": "path_length",
+    }
+    expected = [
+        f"| {label} | {interval(primary[key])} | {interval(secondary[key])} | "
+        f"{interval(difference[key])} |"
+        for label, key in rows.items()
+    ]
+    expected += [
+        f"| success | {primary['success']['successes']}/{primary['success']['n']} | "
+        f"{secondary['success']['successes']}/{secondary['success']['n']} | |",
+        f"| episodes on which D never rose | {rate(primary['monotone'])} | "
+        f"{rate(secondary['monotone'])} | |",
+    ]
+    missing = [row for row in expected if row not in readme]
+    assert not missing, missing
