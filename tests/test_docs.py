@@ -1,0 +1,115 @@
+"""The README's result tables quote the committed result files (docs/), cell for cell."""
+
+import csv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _rows(path: Path) -> dict[str, dict[str, str]]:
+    with open(path, newline="") as handle:
+        return {row["controller"]: row for row in csv.DictReader(handle)}
+
+
+def _readme_rows(header: str) -> dict[str, list[str]]:
+    """The README table under the header line ``header``: its cells by first-column name."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    start = lines.index(header) + 2
+    rows = {}
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        rows[cells[0].strip("`")] = cells
+    return rows
+
+
+def test_the_readme_sample_cost_table_is_docs_comparison():
+    header = (
+        "| learner | what it learns from | seeds | reached 90% | sample cost (env steps) "
+        "| learning steps before that window | log AUC | last success |"
+    )
+    readme = _readme_rows(header)
+    committed = _rows(ROOT / "docs" / "comparison" / "sample_cost.csv")
+    assert set(readme) == set(committed)
+    for name, cells in readme.items():
+        row = committed[name]
+        expected = [
+            row["seeds"],
+            row["reached_90"],
+            row["sample_cost_iqm_ci"].replace(">=", "\N{GREATER-THAN OR EQUAL TO}"),
+            row["before_window_iqm_ci"].replace(">=", "\N{GREATER-THAN OR EQUAL TO}"),
+        ]
+        assert cells[2:6] == expected, name
+        assert cells[7] == row["final_success"], name
+
+
+def test_the_readme_final_performance_table_is_docs_comparison():
+    header = (
+        "| controller | seeds | success (mean [95% CI]) | steps to target (IQM) "
+        "| path efficiency (IQM) | rod drops / episode |"
+    )
+    readme = _readme_rows(header)
+    committed = _rows(ROOT / "docs" / "comparison" / "comparison.csv")
+    assert set(readme) == set(committed)
+    for name, cells in readme.items():
+        row = committed[name]
+        point = row["steps_to_target_iqm_ci"].split(" [")[0]
+        expected = [
+            row["seeds"],
+            row["success_mean_ci"],
+            point,
+            row["path_efficiency_iqm_ci"].split(" [")[0],
+            row["rod_drops_per_episode"],
+        ]
+        assert cells[1:] == expected, name
+
+
+def test_the_readme_study_tables_are_docs_study():
+    import json
+
+    study = json.loads((ROOT / "docs" / "study" / "study.json").read_text())
+
+    def interval(cell: dict, digits: int = 2) -> str:
+        point, low, high = (f"{cell[key]:.{digits}f}" for key in ("point", "ci_low", "ci_high"))
+        return f"{point} [{low}, {high}]"
+
+    header = (
+        "| cell | cardinal | held-out random | obstacle | held-out random, noisy "
+        "| path efficiency (IQM) | episodes until memory stops growing (IQM) |"
+    )
+    readme = _readme_rows(header)
+    assert list(readme) == study["cells"]
+    assert study["scenarios"] == [
+        "cardinal",
+        "held-out random",
+        "obstacle",
+        "held-out random, noisy",
+    ]
+    for name, cells in readme.items():
+        overall = study["overall"][name]
+        memory = overall.get("memory_episodes", {}).get("iqm")
+        expected = [
+            interval(study["by_scenario"][f"{name} | {scenario}"]["success"]["pooled"])
+            for scenario in study["scenarios"]
+        ]
+        expected += [
+            interval(overall["path_efficiency"]["iqm"]),
+            interval(memory, 1) if memory else "n/a",
+        ]
+        assert cells[1:] == expected, name
+
+    pairs = _readme_rows(
+        "| A vs B | P(A better on success) [95% CI] | success A - B "
+        "| smallest detectable difference |"
+    )
+    committed = {f"{p['a']} vs {p['b']}": p["success"] for p in study["pairs"]}
+    assert set(pairs) == set(committed)
+    for name, cells in pairs.items():
+        success = committed[name]
+        expected = [
+            interval(success["probability_of_improvement"]),
+            f"{success['difference']:+.2f}",
+            f"{success['minimum_detectable_difference']:.2f}",
+        ]
+        assert cells[1:] == expected, name
