@@ -113,3 +113,12 @@ def test_the_readme_study_tables_are_docs_study():
             f"{success['minimum_detectable_difference']:.2f}",
         ]
         assert cells[1:] == expected, name
+
+
+def test_the_readme_learning_table_is_docs_bench_learning():
+    learning = (ROOT / "docs" / "bench" / "LEARNING.md").read_text().splitlines()
+    rows = [line for line in learning if line.startswith("| ") and not line.startswith("| ---")]
+    assert len(rows) == 10  # the header, 8 frame counts, frames/s
+    readme = (ROOT / "README.md").read_text().splitlines()
+    start = readme.index(rows[0])
+    assert readme[start + 2 : start + 2 + len(rows) - 1] == rows[1:]
