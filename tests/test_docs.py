@@ -3,6 +3,8 @@
 import csv
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -24,45 +26,56 @@ def _readme_rows(header: str) -> dict[str, list[str]]:
     return rows
 
 
-def test_the_readme_sample_cost_table_is_docs_comparison():
-    header = (
+def _at_least(text: str) -> str:
+    return text.replace(">=", "\N{GREATER-THAN OR EQUAL TO}")
+
+
+def _point(text: str) -> str:
+    return text.split(" [")[0]
+
+
+# Per README table of the comparison: its header line, the docs/comparison CSV it quotes, and
+# a row's expected cells after the first (None: a column the CSV does not hold).
+COMPARISON_TABLES = {
+    "sample cost": (
         "| learner | what it learns from | seeds | reached 90% | sample cost (env steps) "
-        "| learning steps before that window | log AUC | last success |"
-    )
-    readme = _readme_rows(header)
-    committed = _rows(ROOT / "docs" / "comparison" / "sample_cost.csv")
-    assert set(readme) == set(committed)
-    for name, cells in readme.items():
-        row = committed[name]
-        expected = [
+        "| learning steps before that window | log AUC | last success |",
+        "sample_cost.csv",
+        lambda row: [
+            None,
             row["seeds"],
             row["reached_90"],
-            row["sample_cost_iqm_ci"].replace(">=", "\N{GREATER-THAN OR EQUAL TO}"),
-            row["before_window_iqm_ci"].replace(">=", "\N{GREATER-THAN OR EQUAL TO}"),
-        ]
-        assert cells[2:6] == expected, name
-        assert cells[7] == row["final_success"], name
-
-
-def test_the_readme_final_performance_table_is_docs_comparison():
-    header = (
+            _at_least(row["sample_cost_iqm_ci"]),
+            _at_least(row["before_window_iqm_ci"]),
+            None,
+            row["final_success"],
+        ],
+    ),
+    "final performance": (
         "| controller | seeds | success (mean [95% CI]) | steps to target (IQM) "
-        "| path efficiency (IQM) | rod drops / episode |"
-    )
-    readme = _readme_rows(header)
-    committed = _rows(ROOT / "docs" / "comparison" / "comparison.csv")
-    assert set(readme) == set(committed)
-    for name, cells in readme.items():
-        row = committed[name]
-        point = row["steps_to_target_iqm_ci"].split(" [")[0]
-        expected = [
+        "| path efficiency (IQM) | rod drops / episode |",
+        "comparison.csv",
+        lambda row: [
             row["seeds"],
             row["success_mean_ci"],
-            point,
-            row["path_efficiency_iqm_ci"].split(" [")[0],
+            _point(row["steps_to_target_iqm_ci"]),
+            _point(row["path_efficiency_iqm_ci"]),
             row["rod_drops_per_episode"],
-        ]
-        assert cells[1:] == expected, name
+        ],
+    ),
+}
+
+
+@pytest.mark.parametrize("table", list(COMPARISON_TABLES))
+def test_the_readme_comparison_tables_are_docs_comparison(table):
+    header, name, expected_cells = COMPARISON_TABLES[table]
+    readme = _readme_rows(header)
+    committed = _rows(ROOT / "docs" / "comparison" / name)
+    assert set(readme) == set(committed)
+    for controller, cells in readme.items():
+        expected = expected_cells(committed[controller])
+        quoted = [c for c, e in zip(cells[1:], expected, strict=True) if e is not None]
+        assert quoted == [e for e in expected if e is not None], controller
 
 
 def test_the_readme_study_tables_are_docs_study():
