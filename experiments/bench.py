@@ -734,16 +734,14 @@ def report(r: dict[str, Any]) -> str:
             f"({c['alone']:,.0f}): how free the cores were; together "
             f"{sum(c['together']) / p['single']:.2f}x single |"
         )
-    if "concurrent_physics" in r:
         n = p["envs"]
         now = r["batched_sharded"].get(n, r["batched"][n])
-        together = sum(r["concurrent_physics"]["together"])
-        b = budget_at(BATCHED_TARGET, r["batched_single"][n], together, now, n)
+        b = budget_at(BATCHED_TARGET, r["batched_single"][n], sum(c["together"]), now, n)
         lines.append(
-            f"| a step of N = {p['envs']} at {b['ratio']:g}x the single env | "
-            f"{b['step_ms']:.3f} ms | the physics alone in {r['concurrent_physics']['processes']} "
-            f"processes at once {b['physics_ms']:.3f} ms: {b['left_ms']:.3f} ms left for "
-            f"everything else, which takes {b['now_ms']:.3f} ms now |"
+            f"| a step of N = {n} at {b['ratio']:g}x the single env | {b['step_ms']:.3f} ms | "
+            f"the physics alone in {c['processes']} processes at once {b['physics_ms']:.3f} ms: "
+            f"{b['left_ms']:.3f} ms left for everything else, which takes {b['now_ms']:.3f} ms "
+            "now |"
         )
     t = r["training"]
     lines += [
