@@ -396,14 +396,10 @@ def recall_rates(probes: int, seed: int) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------- main
-def plot_batched(
-    path: Path,
-    rates: dict[int, float],
-    sharded: dict[int, float],
-    cores: int,
-    single: float,
-    vmas: dict[int, float],
-):
+def plot_batched(path: Path, r: dict[str, Any]) -> Path:
+    """``batched.png``: env-steps/s against N from the results of :func:`env_main` (or its
+    bench.json), with the single env, the target at :data:`REFERENCE_N` and, where measured,
+    the physics alone there in one process per core at once."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -411,6 +407,12 @@ def plot_batched(
 
     from experiments.common import save_figure
 
+    rates, sharded, vmas = (
+        _by_n(r["batched"]),
+        _by_n(r["batched_sharded"]),
+        _by_n(r["vmas_balance"]),
+    )
+    cores = r["cores"]
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ns = sorted(rates)
     ax.plot(ns, [rates[n] for n in ns], "o-", label="RodBearingVecEnv (batched, one process)")
@@ -418,9 +420,23 @@ def plot_batched(
         ms = sorted(sharded)
         label = f"batched, up to {cores} processes (shards)"
         ax.plot(ms, [sharded[n] for n in ms], "^-", label=label)
-    ax.axhline(single, color="grey", ls="--", label="single env")
+    ax.axhline(r["env"], color="grey", ls="--", label="single env")
     if vmas:
         ax.plot(sorted(vmas), [vmas[n] for n in sorted(vmas)], "s:", label="VMAS balance (CPU)")
+    n = REFERENCE_N
+    target = BATCHED_TARGET * _by_n(r["batched_single"])[n]
+    ax.plot(
+        [n],
+        [target],
+        "*",
+        color="crimson",
+        ms=12,
+        label=f"target: {BATCHED_TARGET:g}x the single env",
+    )
+    if "concurrent_physics" in r:
+        c = r["concurrent_physics"]
+        label = f"physics alone, {c['processes']} processes at once"
+        ax.plot([n], [sum(c["together"])], "x", color="black", ms=9, mew=2, label=label)
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("worlds N")
@@ -641,7 +657,7 @@ def env_main(args: argparse.Namespace) -> int:
     out: Path | None = args.out
     if out is not None:
         write_json(out / "bench.json", results)
-        plot_batched(out / "batched.png", batched, sharded, cores, env, vmas)
+        plot_batched(out / "batched.png", results)
         atomic_write_text(out / "REPORT.md", report(results))
         print(f"wrote {out}/")
     return 0
