@@ -166,7 +166,11 @@ def test_a_sweep_killed_with_sigkill_and_rerun_has_every_trial_exactly_once(tmp_
         "1",
         "--no-progress",
     ]
-    process = subprocess.Popen(command, env={**os.environ, "SDL_VIDEODRIVER": "dummy"})
+    # The killed trial's scratch folder stays behind: in this test's folder, not in /tmp.
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "TMPDIR": str(scratch)}
+    process = subprocess.Popen(command, env=env)
     results = out / "results.jsonl"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and process.poll() is None:
@@ -181,7 +185,7 @@ def test_a_sweep_killed_with_sigkill_and_rerun_has_every_trial_exactly_once(tmp_
     # A torn last line, as a kill in the middle of a write would leave.
     with open(results, "ab") as handle:
         handle.write(b'{"key": "0123')
-    assert subprocess.run(command, env={**os.environ, "SDL_VIDEODRIVER": "dummy"}).returncode == 0
+    assert subprocess.run(command, env=env).returncode == 0
     records = read_jsonl(results)
     keys = [r["key"] for r in records]
     expected = {t.key for t in load_spec(spec_path).trials()}
