@@ -17,9 +17,10 @@ What each figure is:
 * **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
   for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
   ceiling, the physics of its spaces alone at N = 64 (the same worlds and actions, only
-  chipmunk's steps timed), in one process and in one per core at once; and what a step of
-  N = 64 may take at the target (:data:`BATCHED_TARGET` times the single env), less that
-  physics in one process per core: the time left for everything else.
+  chipmunk's steps timed), in one process and in one per core at once (:func:`ceiling`: their
+  sum against one alone in the same round, times one alone against the single env); and what
+  a step of N = 64 may take at the target (:data:`BATCHED_TARGET` times the single env), less
+  that physics in one process per core: the time left for everything else.
 * **the machine's load**: the spread of the single env's rate over the rounds of the batched
   rows, and the floor once more at the end of the run against the first.
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
@@ -228,16 +229,25 @@ def own_work(batched: float, physics: float, num_envs: int) -> tuple[float, floa
     return 1e3 * (step - stepping), 1.0 - stepping / step
 
 
+def ceiling(physics: dict[str, float], concurrent: dict[str, Any]) -> float:
+    """The batched physics alone in one process per core at once, against the single env:
+    their sum against one process alone in the same round, times one process alone against
+    the single env in its own rounds (each ratio from rounds run together, so a load that
+    changes between the rounds does not enter it)."""
+    together = sum(concurrent["together"]) / concurrent["alone"]
+    return together * physics["rate"] / physics["single"]
+
+
 def budget_at(
-    ratio: float, single: float, together: float, batched: float, num_envs: int
+    ratio: float, single: float, ceiling: float, batched: float, num_envs: int
 ) -> dict[str, float]:
     """What a step of ``num_envs`` worlds may take (ms) for the batched env to run ``ratio``
-    times the ``single`` env's steps/s, against the physics alone of its processes at once
-    (``together``: their env-steps/s summed) and the batched env's step now (``batched``
-    env-steps/s): ``step_ms``, ``physics_ms``, ``left_ms`` (the first less the second: all
-    the time there is for everything but chipmunk's stepping) and ``now_ms`` (what everything
-    but chipmunk's stepping takes now)."""
-    step, physics = 1e3 * num_envs / (ratio * single), 1e3 * num_envs / together
+    times the ``single`` env's steps/s, against the physics alone of one process per core at
+    once (``ceiling`` times the single env's rate, :func:`ceiling`) and the batched env's step
+    now (``batched`` env-steps/s): ``step_ms``, ``physics_ms``, ``left_ms`` (the first less the
+    second: all the time there is for everything but chipmunk's stepping) and ``now_ms``
+    (what everything but chipmunk's stepping takes now)."""
+    step, physics = 1e3 * num_envs / (ratio * single), 1e3 * num_envs / (ceiling * single)
     now = 1e3 * num_envs / batched - physics
     return {
         "ratio": ratio,
@@ -436,7 +446,8 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     if "concurrent_physics" in r:
         c = r["concurrent_physics"]
         label = f"physics alone, {c['processes']} processes at once"
-        ax.plot([n], [sum(c["together"])], "x", color="black", ms=9, mew=2, label=label)
+        top = ceiling(r["batched_physics"], c) * _by_n(r["batched_single"])[n]
+        ax.plot([n], [top], "x", color="black", ms=9, mew=2, label=label)
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("worlds N")
@@ -541,7 +552,8 @@ def env_main(args: argparse.Namespace) -> int:
             f"the same in {cores} processes at once: "
             + " / ".join(f"{rate:.0f}" for rate in together)
             + f" env-steps/s ({min(together) / alone:4.2f} x one alone at {alone:.0f}, "
-            f"the slowest: how free the cores were; together {sum(together) / single_ref:.2f} x "
+            f"the slowest: how free the cores were; together {sum(together) / alone:4.2f} x one "
+            f"alone, {ceiling(results['batched_physics'], results['concurrent_physics']):.2f} x "
             "the single env)"
         )
     ref = sharded.get(REFERENCE_N, batched[REFERENCE_N])
@@ -550,8 +562,8 @@ def env_main(args: argparse.Namespace) -> int:
         f"(target >= {BATCHED_TARGET:g}; {ref:.0f} env-steps/s, target >= 30k)"
     )
     if "concurrent_physics" in results:
-        together = sum(results["concurrent_physics"]["together"])
-        budget = budget_at(BATCHED_TARGET, single[REFERENCE_N], together, ref, REFERENCE_N)
+        top = ceiling(results["batched_physics"], results["concurrent_physics"])
+        budget = budget_at(BATCHED_TARGET, single[REFERENCE_N], top, ref, REFERENCE_N)
         results["target_budget"] = budget
         print(
             f"  at {BATCHED_TARGET:g} x a step of N={REFERENCE_N} may take "
@@ -748,11 +760,11 @@ def report(r: dict[str, Any]) -> str:
             + " / ".join(f"{rate:,.0f}" for rate in c["together"])
             + f" env-steps/s | the slowest {min(c['together']) / c['alone']:.2f}x one alone "
             f"({c['alone']:,.0f}): how free the cores were; together "
-            f"{sum(c['together']) / p['single']:.2f}x single |"
+            f"{sum(c['together']) / c['alone']:.2f}x one alone, {ceiling(p, c):.2f}x single |"
         )
         n = p["envs"]
         now = r["batched_sharded"].get(n, r["batched"][n])
-        b = budget_at(BATCHED_TARGET, r["batched_single"][n], sum(c["together"]), now, n)
+        b = budget_at(BATCHED_TARGET, r["batched_single"][n], ceiling(p, c), now, n)
         lines.append(
             f"| a step of N = {n} at {b['ratio']:g}x the single env | {b['step_ms']:.3f} ms | "
             f"the physics alone in {c['processes']} processes at once {b['physics_ms']:.3f} ms: "

@@ -59,12 +59,18 @@ def test_the_batched_envs_own_work_is_its_step_less_its_physics():
 
 
 def test_the_targets_budget_is_its_step_less_the_physics_of_all_processes():
-    from experiments.bench import budget_at
+    from experiments.bench import budget_at, ceiling
 
+    # Two processes at once sum to 1.95x one alone, and one alone is 2.5x the single env:
+    # the ceiling is 4.875x, whatever the rates in between rounds.
+    physics = {"rate": 50_000.0, "single": 20_000.0}
+    assert ceiling(physics, {"alone": 40_000.0, "together": [39_000.0, 39_000.0]}) == (
+        pytest.approx(1.95 * 2.5)
+    )
     # 4.5x a single env at 20,000 steps/s is 90,000 env-steps/s: 64 worlds in 0.7111 ms. Their
-    # physics at 96,000 env-steps/s (both processes together) takes 0.6667 ms, and the batched
-    # env at 48,000 takes 1.3333 ms a step, 0.6667 ms of it beside the physics.
-    budget = budget_at(4.5, 20_000.0, 96_000.0, 48_000.0, 64)
+    # physics at 4.8x (96,000 env-steps/s) takes 0.6667 ms, and the batched env at 48,000
+    # takes 1.3333 ms a step, 0.6667 ms of it beside the physics.
+    budget = budget_at(4.5, 20_000.0, 4.8, 48_000.0, 64)
     assert budget["step_ms"] == pytest.approx(64_000.0 / 90_000.0)
     assert budget["physics_ms"] == pytest.approx(64_000.0 / 96_000.0)
     assert budget["left_ms"] == pytest.approx(64_000.0 / 90_000.0 - 64_000.0 / 96_000.0)
@@ -135,7 +141,7 @@ def test_the_readme_speed_table_quotes_docs_bench():
     """Every figure of the README's speed table is docs/bench/bench.json's, as it prints."""
     from pathlib import Path
 
-    from experiments.bench import BATCHED_TARGET, budget_at, own_work
+    from experiments.bench import BATCHED_TARGET, budget_at, ceiling, own_work
 
     root = Path(__file__).resolve().parents[1]
     r = json.loads((root / "docs" / "bench" / "bench.json").read_text())
@@ -150,7 +156,8 @@ def test_the_readme_speed_table_quotes_docs_bench():
     big = ("64", "128", "256")
     physics, concurrent = r["batched_physics"], r["concurrent_physics"]
     together = concurrent["together"]
-    budget = budget_at(BATCHED_TARGET, single["64"], sum(together), two["64"], 64)
+    top = ceiling(physics, concurrent)
+    budget = budget_at(BATCHED_TARGET, single["64"], top, two["64"], 64)
     own_ms, own_share = own_work(one["64"], physics["rate"], 64)
     recall = r["recall"]
     vmas = r["vmas_balance"]
@@ -168,7 +175,7 @@ def test_the_readme_speed_table_quotes_docs_bench():
         f"| {own_ms:.2f} ms a step | {own_share:.0%} of its step |",
         " / ".join(rate(x) for x in together) + " env-steps/s | the slowest "
         f"{min(together) / concurrent['alone']:.2f}x one alone ({rate(concurrent['alone'])})",
-        f"together {sum(together) / physics['single']:.2f}x the single env",
+        f"together {sum(together) / concurrent['alone']:.2f}x one alone, {top:.2f}x the single env",
         f"| {budget['step_ms']:.3f} ms | the physics alone in 2 processes at once takes "
         f"{budget['physics_ms']:.3f} ms of it: {budget['left_ms']:.3f} ms left for everything "
         f"else, which takes {budget['now_ms']:.3f} ms now |",
