@@ -246,3 +246,26 @@ def test_the_readme_fig7_table_is_docs_reproduce() -> None:
     ]
     missing = [row for row in expected if row not in readme]
     assert not missing, missing
+
+
+def test_the_readme_rises_paragraph_is_docs_reproduce() -> None:
+    """The counts under Fig. 7 (rises of D by size and behaviour) are metrics.json's."""
+    import json
+
+    root = Path(__file__).resolve().parents[1]
+    fig7 = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["fig7"]
+    readme = " ".join((root / "README.md").read_text().split())
+    primary, secondary = fig7["primary"]["rises"], fig7["secondary"]["rises"]
+    one, five, ten = primary["1"], primary["5"], primary["10"]
+    turns = one["by_behaviour"]["A1"] + one["by_behaviour"]["A2"]
+    late = secondary["1"]
+    expected = (
+        f"of its {one['total']} rises above 1 mm, {one['total'] - five['total']} are 1–5 mm and "
+        f"{ten['total']} exceed 1 cm, and {one['by_behaviour']['A3']} of the {one['total']} come "
+        f"on a forward step (A3), {one['by_behaviour']['A4']} backing up (A4), {turns} turning "
+        f"in place (A1/A2). The secondary response rises {late['total']} times in "
+        f"{late['n_episodes']} episodes ({late['by_behaviour']['A3']} of them forward), in "
+        f"{late['episodes_with_rise']} episodes; the other "
+        f"{late['n_episodes'] - late['episodes_with_rise']} are monotone."
+    )
+    assert expected in readme
