@@ -269,3 +269,43 @@ def test_the_readme_rises_paragraph_is_docs_reproduce() -> None:
         f"{late['n_episodes'] - late['episodes_with_rise']} are monotone."
     )
     assert expected in readme
+
+
+def test_the_readme_network_against_table_is_docs_reproduce() -> None:
+    """The README's network / table rows (three scenarios) are metrics.json's ablations."""
+    import json
+
+    root = Path(__file__).resolve().parents[1]
+    ablations = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["ablations"]
+    readme = (root / "README.md").read_text()
+    network, table = ablations["default"], ablations["table (no network)"]
+
+    def percent(value: float) -> str:
+        return f"{100 * value:.0f}"
+
+    def rate(cell: dict, interval: bool) -> str:
+        text = f"{percent(cell['rate'])}%"
+        if interval:
+            text += f" [{percent(cell['ci_low'])}, {percent(cell['ci_high'])}]"
+        return text
+
+    def pair(key: str, scenario: str, show) -> str:
+        return f"{show(network[scenario][key])} / {show(table[scenario][key])}"
+
+    def mean(cell: dict) -> str:
+        return f"{cell['mean']:.1f}"
+
+    scenarios = ("cardinal", "heldout", "obstacles")
+    rows = {
+        "primary success": [pair("primary_success", "cardinal", lambda c: rate(c, False))]
+        + [pair("primary_success", s, lambda c: rate(c, True)) for s in scenarios[1:]],
+        "primary steps": [pair("primary_steps", s, mean) for s in scenarios],
+        "primary rises > 1 mm": [pair("primary_rises_1mm", s, mean) for s in scenarios],
+        "secondary steps": [pair("secondary_steps", s, mean) for s in scenarios],
+        "secondary monotone": [
+            pair("secondary_monotone", s, lambda c: rate(c, False)) for s in scenarios
+        ],
+    }
+    for label, cells in rows.items():
+        line = f"| {label} | " + " | ".join(cells) + " |"
+        assert line in readme, line
