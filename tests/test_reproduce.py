@@ -309,3 +309,36 @@ def test_the_readme_network_against_table_is_docs_reproduce() -> None:
     for label, cells in rows.items():
         line = f"| {label} | " + " | ".join(cells) + " |"
         assert line in readme, line
+
+
+def test_the_readme_recognition_table_is_docs_reproduce() -> None:
+    """The README's recognition table (Figs. 8-9) quotes metrics.json: counts, exact rates,
+    the test's verdict, and each p-value to the digits shown."""
+    import json
+
+    root = Path(__file__).resolve().parents[1]
+    paper = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["paper"]
+    lines = (root / "README.md").read_text().splitlines()
+    start = lines.index(
+        "| memory | flipped bits | paper (of 16) | ours, exact | binomial p "
+        "| paper consistent with ours? | ours, 16 trials |"
+    )
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[start + 2 :][:6]]
+    assert [row[0].split(" ")[0] for row in rows[::3]] == ["binary", "bipolar"]
+    for k, row in enumerate(rows):
+        cell = paper[("binary", "bipolar")[k // 3]][str(k % 3)]
+        ours = cell["exhaustive"]
+        rate = "100%" if ours["rate"] == 1 else f"{100 * ours['rate']:.1f}%"
+        assert row[1:4] == [
+            str(k % 3),
+            f"{cell['paper_count']}/{cell['paper_trials']}",
+            f"{ours['correct']}/{ours['n']} = {rate}",
+        ], row
+        assert row[5:] == [
+            "yes" if cell["consistent"] else "no",
+            f"{cell['paper_protocol']['correct']}/{cell['paper_protocol']['n']}",
+        ], row
+        shown = row[4]
+        digits = shown.split("e")[0].split(".")[-1] if "." in shown else ""
+        exponent = int(shown.split("e")[1]) if "e" in shown else 0
+        assert abs(float(shown) - cell["binomial_p"]) <= 0.5 * 10.0 ** (exponent - len(digits))
