@@ -239,15 +239,16 @@ def ceiling(physics: dict[str, float], concurrent: dict[str, Any]) -> float:
 
 
 def budget_at(
-    ratio: float, single: float, ceiling: float, batched: float, num_envs: int
+    ratio: float, single: float, physics_ratio: float, batched: float, num_envs: int
 ) -> dict[str, float]:
     """What a step of ``num_envs`` worlds may take (ms) for the batched env to run ``ratio``
     times the ``single`` env's steps/s, against the physics alone of one process per core at
-    once (``ceiling`` times the single env's rate, :func:`ceiling`) and the batched env's step
-    now (``batched`` env-steps/s): ``step_ms``, ``physics_ms``, ``left_ms`` (the first less the
-    second: all the time there is for everything but chipmunk's stepping) and ``now_ms``
+    once (``physics_ratio`` times the single env's rate, :func:`ceiling`) and the batched env's
+    step now (``batched`` env-steps/s): ``step_ms``, ``physics_ms``, ``left_ms`` (the first less
+    the second: all the time there is for everything but chipmunk's stepping) and ``now_ms``
     (what everything but chipmunk's stepping takes now)."""
-    step, physics = 1e3 * num_envs / (ratio * single), 1e3 * num_envs / (ceiling * single)
+    step = 1e3 * num_envs / (ratio * single)
+    physics = 1e3 * num_envs / (physics_ratio * single)
     now = 1e3 * num_envs / batched - physics
     return {
         "ratio": ratio,

@@ -339,6 +339,9 @@ def test_the_readme_recognition_table_is_docs_reproduce() -> None:
             f"{cell['paper_protocol']['correct']}/{cell['paper_protocol']['n']}",
         ], row
         shown = row[4]
-        digits = shown.split("e")[0].split(".")[-1] if "." in shown else ""
+        if shown in ("0", "1"):  # an exact p (a count the memory can never or always give)
+            assert cell["binomial_p"] == float(shown), row
+            continue
+        digits = shown.split("e")[0].split(".")[-1]
         exponent = int(shown.split("e")[1]) if "e" in shown else 0
         assert abs(float(shown) - cell["binomial_p"]) <= 0.5 * 10.0 ** (exponent - len(digits))
