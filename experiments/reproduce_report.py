@@ -81,7 +81,8 @@ def fig7_section(metrics: Mapping[str, Any]) -> list[str]:
     lines += [
         "",
         "Distance rises at three thresholds (a rise = one control step on which D grew by "
-        "more than the threshold; sizes in mm over all such steps):",
+        "more than the threshold; rises per episode: mean with a 95% Student t interval over "
+        "the episodes, not over seeds as above, so narrower; sizes in mm over all such steps):",
         "",
         "| threshold | response | rises per episode | total | episodes with a rise | "
         "size mean / median / max (mm) |",
