@@ -20,7 +20,8 @@ What each figure is:
   chipmunk's steps timed), in one process and in one per core at once (:func:`ceiling`: their
   sum against one alone in the same round, times one alone against the single env); and what
   a step of N = 64 may take at the target (:data:`BATCHED_TARGET` times the single env), less
-  that physics in one process per core: the time left for everything else.
+  that physics in one process per core: the time left for everything else; and that physics
+  with the commands and the bulk read every step makes (:func:`least_step`), against it.
 * **the machine's load**: the spread of the single env's rate over the rounds of the batched
   rows, and the floor once more at the end of the run against the first.
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
@@ -181,7 +182,9 @@ def vector_env_rate(steps: int, seed: int, num_envs: int, workers: int = 1) -> f
         vec.close()
 
 
-def batched_physics_rate(steps: int, seed: int, num_envs: int, barrier: Any = None) -> float:
+def batched_physics_rate(
+    steps: int, seed: int, num_envs: int, barrier: Any = None, with_io: bool = False
+) -> float:
     """env-steps/s of the batched env's physics alone: its spaces' steps, nothing else timed.
 
     The ceiling of the batched env on this machine: the worlds of :func:`vector_env_rate`
@@ -190,6 +193,11 @@ def batched_physics_rate(steps: int, seed: int, num_envs: int, barrier: Any = No
     observations, no rewards; the commands and the bulk read that the next command needs run
     off it, and no world is reset). ``barrier`` (a multiprocessing one): waited on just
     before the first step.
+
+    ``with_io``: the commands (eqs. 3-5 and the bulk write of the control bodies and drive
+    pivots, ``WorldBatch._command``) and the bulk read of the bodies after the last substep
+    on the clock too: what every step of the batched env does besides the stepping, with no
+    tension check, observations, rewards, resets or step call around it.
     """
     from pymunk._chipmunk_cffi import lib
 
@@ -209,13 +217,21 @@ def batched_physics_rate(steps: int, seed: int, num_envs: int, barrier: Any = No
         if barrier is not None:
             barrier.wait(timeout=600)
         for step_actions in actions:
-            batch._command(speeds[step_actions])
-            start = clock()
+            if with_io:
+                start = clock()
+                batch._command(speeds[step_actions])
+            else:
+                batch._command(speeds[step_actions])
+                start = clock()
             for _ in range(substeps):
                 for handle in handles:
                     lib.cpSpaceStep(handle, dt)
-            elapsed += clock() - start
-            batch.read()
+            if with_io:
+                batch.read()
+                elapsed += clock() - start
+            else:
+                elapsed += clock() - start
+                batch.read()
         return batches * num_envs / elapsed
     finally:
         vec.close()
@@ -256,6 +272,24 @@ def budget_at(
         "physics_ms": physics,
         "left_ms": step - physics,
         "now_ms": now,
+    }
+
+
+def least_step(budget: dict[str, float], physics: dict[str, float]) -> dict[str, float]:
+    """The least a step of this batched env takes in one process per core at once: the physics
+    alone of :func:`budget_at`'s ``budget`` times what the commands and the bulk read add to
+    it in one process (``physics["rate"]`` against ``physics["with_io"]`` in the same rounds,
+    :func:`batched_physics_rate`): ``io_factor``, ``least_ms``, ``over_ms`` (``least_ms``
+    less the target's ``step_ms``; over 0, the target is missed with nothing else in the
+    step) and ``ratio`` (the single env's rate that such a step would run at: the most any
+    step with these commands and reads could reach)."""
+    factor = physics["rate"] / physics["with_io"]
+    least = budget["physics_ms"] * factor
+    return {
+        "io_factor": factor,
+        "least_ms": least,
+        "over_ms": least - budget["step_ms"],
+        "ratio": budget["ratio"] * budget["step_ms"] / least,
     }
 
 
@@ -410,7 +444,10 @@ def recall_rates(probes: int, seed: int) -> tuple[float, float]:
 def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     """``batched.png``: env-steps/s against N from the results of :func:`env_main` (or its
     bench.json), with the single env, the target at :data:`REFERENCE_N` and, where measured,
-    the physics alone there in one process per core at once."""
+    the physics alone there in one process per core at once; and, where that was measured, a
+    second panel of what a step of :data:`REFERENCE_N` worlds takes against the target's
+    step: the physics alone of every process, with the commands and the bulk read
+    (:func:`least_step`), and the batched env's whole step now."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -424,7 +461,14 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
         _by_n(r["vmas_balance"]),
     )
     cores = r["cores"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    physics = r["batched_physics"]
+    budget = "concurrent_physics" in r and "with_io" in physics
+    if budget:
+        fig, (ax, bars) = plt.subplots(
+            1, 2, figsize=(11.6, 4.2), gridspec_kw={"width_ratios": [1.35, 1.0]}
+        )
+    else:
+        fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ns = sorted(rates)
     ax.plot(ns, [rates[n] for n in ns], "o-", label="RodBearingVecEnv (batched, one process)")
     if sharded:
@@ -435,7 +479,8 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     if vmas:
         ax.plot(sorted(vmas), [vmas[n] for n in sorted(vmas)], "s:", label="VMAS balance (CPU)")
     n = REFERENCE_N
-    target = BATCHED_TARGET * _by_n(r["batched_single"])[n]
+    single = _by_n(r["batched_single"])[n]
+    target = BATCHED_TARGET * single
     ax.plot(
         [n],
         [target],
@@ -447,7 +492,7 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     if "concurrent_physics" in r:
         c = r["concurrent_physics"]
         label = f"physics alone, {c['processes']} processes at once"
-        top = ceiling(r["batched_physics"], c) * _by_n(r["batched_single"])[n]
+        top = ceiling(physics, c) * single
         ax.plot([n], [top], "x", color="black", ms=9, mew=2, label=label)
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
@@ -456,6 +501,34 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     ax.set_title(f"Env-steps/s against N ({cores} cores, this machine)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
+    if budget:
+        c = r["concurrent_physics"]
+        now = sharded.get(n, rates[n])
+        b = budget_at(BATCHED_TARGET, single, ceiling(physics, c), now, n)
+        least = least_step(b, physics)
+        rows = [
+            (f"the batched env's step now ({now / single:.2f}x)", b["physics_ms"] + b["now_ms"]),
+            (
+                f"physics + commands + bulk read ({least['ratio']:.2f}x)",
+                least["least_ms"],
+            ),
+            (f"physics alone ({ceiling(physics, c):.2f}x)", b["physics_ms"]),
+        ]
+        y = range(len(rows))
+        colours = ["tab:orange", "dimgrey", "black"]
+        bars.barh(list(y), [ms for _, ms in rows], height=0.45, color=colours)
+        bars.set_yticks([])
+        bars.set_ylim(-0.5, len(rows) - 0.2)
+        bars.axvline(b["step_ms"], color="crimson", ls="--", label="the target's step")
+        for k, (name, ms) in enumerate(rows):
+            clear = {"facecolor": "white", "edgecolor": "none", "pad": 1.0}
+            bars.text(ms, k, f" {ms:.3f}", va="center", fontsize=8, bbox=clear)
+            bars.text(0.0, k + 0.27, name, va="bottom", fontsize=8, bbox=clear)
+        bars.set_xlim(0, 1.18 * max(ms for _, ms in rows))
+        bars.set_xlabel(f"ms a step of N = {n}, {c['processes']} processes at once")
+        bars.set_title(f"Against {BATCHED_TARGET:g}x the single env ({b['step_ms']:.3f} ms)")
+        bars.legend(fontsize=8, loc="lower right")
+        bars.grid(alpha=0.3, axis="x")
     return save_figure(fig, path)
 
 
@@ -518,17 +591,27 @@ def env_main(args: argparse.Namespace) -> int:
     results["batched"] = batched
     results["batched_sharded"] = sharded
     results["batched_single"] = single
-    single_ref, physics = _interleaved(
+    single_ref, physics, with_io = _interleaved(
         [
             lambda: env_rate(max(1, steps // 2), seed),
             lambda: batched_physics_rate(steps, seed, REFERENCE_N),
+            lambda: batched_physics_rate(steps, seed, REFERENCE_N, with_io=True),
         ],
         repeats,
     )
-    results["batched_physics"] = {"envs": REFERENCE_N, "rate": physics, "single": single_ref}
+    results["batched_physics"] = {
+        "envs": REFERENCE_N,
+        "rate": physics,
+        "single": single_ref,
+        "with_io": with_io,
+    }
     print(
         f"batched physics only, N={REFERENCE_N}  : {physics:10.0f} env-steps/s "
         f"({physics / single_ref:5.2f} x the single env: one process's ceiling)"
+    )
+    print(
+        f"  with its commands and bulk read: {with_io:10.0f} env-steps/s "
+        f"({physics / with_io:4.2f} x the physics alone's time)"
     )
     own_ms, own_share = own_work(batched[REFERENCE_N], physics, REFERENCE_N)
     print(
@@ -571,6 +654,13 @@ def env_main(args: argparse.Namespace) -> int:
             f"{budget['step_ms']:.3f} ms; the physics alone in {cores} processes at once takes "
             f"{budget['physics_ms']:.3f} ms: {budget['left_ms']:.3f} ms left for everything else "
             f"(it takes {budget['now_ms']:.3f} ms now)"
+        )
+        least = least_step(budget, results["batched_physics"])
+        results["least_step"] = least
+        print(
+            f"  with its commands and bulk read ({least['io_factor']:.2f} x): "
+            f"{least['least_ms']:.3f} ms, {least['over_ms']:+.3f} ms against the target's step "
+            f"(at most {least['ratio']:.2f} x the single env)"
         )
 
     frames = args.train_frames if args.train_frames is not None else 2 * steps
@@ -772,6 +862,15 @@ def report(r: dict[str, Any]) -> str:
             f"{b['left_ms']:.3f} ms left for everything else, which takes {b['now_ms']:.3f} ms "
             "now |"
         )
+        if "with_io" in p:
+            least = least_step(b, p)
+            lines.append(
+                f"| the same physics with its commands and bulk read, {c['processes']} processes "
+                f"at once | {least['least_ms']:.3f} ms | {least['io_factor']:.2f}x the physics "
+                f"alone (one process, N = {n}): {least['over_ms']:+.3f} ms against the "
+                f"target's step, at most {least['ratio']:.2f}x single with no tension check, "
+                "observations, rewards or resets |"
+            )
     t = r["training"]
     lines += [
         f"| MAPPO training, --envs {t['envs']}, loop | {t['loop']:,.0f} frames/s | "

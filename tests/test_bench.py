@@ -37,6 +37,10 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
         budget = results["target_budget"]
         assert budget["ratio"] == 4.5 and budget["step_ms"] > 0 and budget["physics_ms"] > 0
         assert "| a step of N = 64 at 4.5x the single env |" in (out / "REPORT.md").read_text()
+        assert results["batched_physics"]["with_io"] > 0
+        assert results["least_step"]["least_ms"] > budget["physics_ms"] * 0.5
+        row = r"\| the same physics with its commands and bulk read, \d+ processes at once \|"
+        assert re.search(row, (out / "REPORT.md").read_text())
     assert results["floor_end"] > 0
     assert "| the single env in the rounds of those rows |" in (out / "REPORT.md").read_text()
     assert "| floor again, at the end of the run |" in (out / "REPORT.md").read_text()
@@ -76,6 +80,23 @@ def test_the_targets_budget_is_its_step_less_the_physics_of_all_processes():
     assert budget["left_ms"] == pytest.approx(64_000.0 / 90_000.0 - 64_000.0 / 96_000.0)
     assert budget["now_ms"] == pytest.approx(64_000.0 / 48_000.0 - 64_000.0 / 96_000.0)
     assert budget["ratio"] == 4.5
+
+
+def test_the_least_step_is_the_physics_of_all_processes_with_its_commands_and_reads():
+    from experiments.bench import budget_at, least_step
+
+    # The physics alone at 50,000 env-steps/s, with its commands and bulk read at 44,000: those
+    # make its time 50/44 = 1.136x. The 0.6667 ms of 64 worlds' physics at 4.8x a single env
+    # of 20,000 steps/s becomes 0.7576 ms, 0.0465 ms over the 0.7111 ms that 4.5x allows.
+    budget = budget_at(4.5, 20_000.0, 4.8, 48_000.0, 64)
+    least = least_step(budget, {"rate": 50_000.0, "with_io": 44_000.0})
+    assert least["io_factor"] == pytest.approx(50.0 / 44.0)
+    assert least["least_ms"] == pytest.approx(64_000.0 / 96_000.0 * 50.0 / 44.0)
+    assert least["over_ms"] == pytest.approx(
+        64_000.0 / 96_000.0 * 50.0 / 44.0 - 64_000.0 / 90_000.0
+    )
+    # 64 worlds in 0.7576 ms are 84,480 env-steps/s: 4.224x the single env.
+    assert least["ratio"] == pytest.approx(4.8 * 44.0 / 50.0)
 
 
 def _tiny_training(out, vector):
@@ -141,7 +162,7 @@ def test_the_readme_speed_table_quotes_docs_bench():
     """Every figure of the README's speed table is docs/bench/bench.json's, as it prints."""
     from pathlib import Path
 
-    from experiments.bench import BATCHED_TARGET, budget_at, ceiling, own_work
+    from experiments.bench import BATCHED_TARGET, budget_at, ceiling, least_step, own_work
 
     root = Path(__file__).resolve().parents[1]
     r = json.loads((root / "docs" / "bench" / "bench.json").read_text())
@@ -158,6 +179,7 @@ def test_the_readme_speed_table_quotes_docs_bench():
     together = concurrent["together"]
     top = ceiling(physics, concurrent)
     budget = budget_at(BATCHED_TARGET, single["64"], top, two["64"], 64)
+    least = least_step(budget, physics)
     own_ms, own_share = own_work(one["64"], physics["rate"], 64)
     recall = r["recall"]
     vmas = r["vmas_balance"]
@@ -179,6 +201,8 @@ def test_the_readme_speed_table_quotes_docs_bench():
         f"| {budget['step_ms']:.3f} ms | the physics alone in 2 processes at once takes "
         f"{budget['physics_ms']:.3f} ms of it: {budget['left_ms']:.3f} ms left for everything "
         f"else, which takes {budget['now_ms']:.3f} ms now |",
+        f"| {least['least_ms']:.3f} ms | {least['io_factor']:.2f}x the physics alone's time: "
+        f"{least['over_ms']:+.3f} ms against the target's step, at most {least['ratio']:.2f}x",
         f"| {rate(t['loop'])} / {rate(t['batched_one_process'])} / {rate(t['batched'])} "
         f"frames/s | {t['batched_one_process'] / t['loop']:.2f}x / "
         f"{t['batched'] / t['loop']:.2f}x the loop",
