@@ -309,8 +309,9 @@ def report(analysis: dict[str, Any], spec: Spec, wall_s: float | None, workers: 
         row = [cell]
         for measure, _, digits in REPORTED:
             entry = analysis["overall"][cell][measure]
-            text = _fmt_dict(entry["iqm"], digits)
-            if entry["iqm"] is not None and entry["seeds"] < analysis["seeds"]:
+            text = _fmt_dict(entry["iqm"], digits)  # one seed left: says so itself
+            iqm = entry["iqm"]
+            if iqm is not None and not iqm["degenerate"] and entry["seeds"] < analysis["seeds"]:
                 text += f" ({entry['seeds']} seeds)"
             row.append(text)
         lines.append("| " + " | ".join(row) + " |")

@@ -116,3 +116,28 @@ def test_the_tuning_set_shares_no_episode_with_any_reported_result():
     used = study_trials | study_resets | reproduction | comparison
     assert len(tuning_resets) == len(tuning.seeds) * tuning.fixed["episodes"]
     assert not (tuning_trials | tuning_resets) & used
+
+
+def test_a_measure_left_with_one_seed_says_so_once():
+    """The overall table names how many seeds a measure kept, once: "(k seeds)" where some
+    were left out, or "(1 seed: degenerate)" where one was, not both."""
+    from pathlib import Path
+
+    from experiments.study import report
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "study"
+    analysis = json.loads((docs / "study.json").read_text())
+    spec, _ = load_study(shipped_spec_text(), "study.toml")
+    steps = {cell: analysis["overall"][cell]["steps_to_target"] for cell in analysis["cells"]}
+    one = [cell for cell, entry in steps.items() if entry["seeds"] == 1]
+    some = [cell for cell, entry in steps.items() if 1 < entry["seeds"] < analysis["seeds"]]
+    assert one and some  # the shipped study has both kinds
+    rows = {
+        line.split(" | ")[0][2:]: line.split(" | ")[2]
+        for line in report(analysis, spec, None, 2).split("\n## Pairs")[0].splitlines()
+        if line.startswith("| ") and " | " in line
+    }
+    for cell in one:
+        assert rows[cell].endswith("] (1 seed: degenerate)"), rows[cell]
+    for cell in some:
+        assert rows[cell].endswith(f"] ({steps[cell]['seeds']} seeds)"), rows[cell]
