@@ -9,12 +9,17 @@ divides by ``V_r - V_l``: for equal wheel speeds (straight motion) R is infinite
 that limit explicitly with the straight-line displacement ``v dt`` along the heading (the
 limit of eq. 6 as ``omega -> 0``), and use the arc for every other case.
 
-Plain ``math`` floats, not numpy: these run once per robot per physics substep.
+Floats with :mod:`math` for one robot (the single env); eqs. (3)-(5) also take numpy arrays,
+element by element, for every robot of a batch at once (:meth:`aimem_marl.physics.WorldBatch.
+_command`), with the same operations in the same order, so the same bits.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
+
+import numpy as np
 
 # Below this |omega * dt| the arc of eq. (6) is replaced by its straight-line limit; the
 # two agree to ~1e-13 m there, while the arc formula loses precision as R grows.
@@ -29,29 +34,42 @@ def wheel_speeds_from_arc(omega: float, radius: float, wheel_base: float) -> tup
     return omega * (radius - wheel_base / 2.0), omega * (radius + wheel_base / 2.0)
 
 
-def icc_radius(v_left: float, v_right: float, wheel_base: float) -> float:
+def icc_radius(v_left: Any, v_right: Any, wheel_base: float) -> Any:
     """Eq. (3): signed distance ``R`` from the ICC to the wheel-axle midpoint.
 
     ``R = l/2 (V_l + V_r) / (V_r - V_l)``; ``math.inf`` for straight motion (``V_l == V_r``).
+    Floats, or numpy arrays of one shape (``inf`` where ``V_l == V_r``).
     """
+    if isinstance(v_left, np.ndarray) or isinstance(v_right, np.ndarray):
+        difference = v_right - v_left
+        radius = np.full(difference.shape, math.inf)
+        return np.divide(
+            wheel_base / 2.0 * (v_left + v_right), difference, out=radius, where=difference != 0.0
+        )
     if v_right == v_left:
         return math.inf
     return wheel_base / 2.0 * (v_left + v_right) / (v_right - v_left)
 
 
-def angular_velocity(v_left: float, v_right: float, wheel_base: float) -> float:
-    """Eq. (4): ``omega = (V_r - V_l) / l``."""
+def angular_velocity(v_left: Any, v_right: Any, wheel_base: float) -> Any:
+    """Eq. (4): ``omega = (V_r - V_l) / l`` (floats, or numpy arrays element by element)."""
     return (v_right - v_left) / wheel_base
 
 
-def linear_velocity(v_left: float, v_right: float) -> float:
+def linear_velocity(v_left: Any, v_right: Any) -> Any:
     """Forward speed of the axle midpoint, ``v = (V_l + V_r) / 2`` (``omega R``, eqs. 1-4)."""
     return 0.5 * (v_left + v_right)
 
 
 def icc(x: float, y: float, theta: float, radius: float) -> tuple[float, float]:
-    """Eq. (5): ``ICC = [x - R sin(theta), y + R cos(theta)]``."""
-    return x - radius * math.sin(theta), y + radius * math.cos(theta)
+    """Eq. (5) for a heading ``theta`` (floats): :func:`icc_of` its ``math`` sine and cosine."""
+    return icc_of(x, y, math.sin(theta), math.cos(theta), radius)
+
+
+def icc_of(x: Any, y: Any, sin_theta: Any, cos_theta: Any, radius: Any) -> tuple[Any, Any]:
+    """Eq. (5): ``ICC = [x - R sin(theta), y + R cos(theta)]``, from the heading's sine and
+    cosine (floats, or numpy arrays element by element)."""
+    return x - radius * sin_theta, y + radius * cos_theta
 
 
 def integrate_pose(

@@ -348,7 +348,7 @@ class RodBearingWorld:
                 set_velocity(control, (speed * cos(theta), speed * sin(theta)))
                 _lib.cpPivotJointSetAnchorA(pivot, (0.0, 0.0))
             else:
-                icc_x, icc_y = kinematics.icc(x, y, theta, radius)
+                icc_x, icc_y = kinematics.icc_of(x, y, sin(theta), cos(theta), radius)
                 set_position(control, (icc_x, icc_y))
                 set_velocity(control, (0.0, 0.0))
                 # Control body angle 0 at the start of the step: the anchor is in world axes.
@@ -942,16 +942,16 @@ class WorldBatch:
         robots, controls = bodies[:, 0:3:2], bodies[:, 1:4:2]
         x, y, theta = robots[:, :, _X], robots[:, :, _Y], robots[:, :, _ANGLE]
         v_left, v_right = wheel_speeds[:, :, 0], wheel_speeds[:, :, 1]
-        difference, total = v_right - v_left, v_left + v_right
-        omega = difference / cfg.wheel_base  # eq. (4)
+        omega = kinematics.angular_velocity(v_left, v_right, cfg.wheel_base)
         straight = np.abs(omega) < _STRAIGHT_OMEGA
-        speed = 0.5 * total
+        speed = kinematics.linear_velocity(v_left, v_right)
         cos_t, sin_t = libm.cos(theta), libm.sin(theta)
-        # R is infinite for straight motion (eq. 3): those lanes take the straight branch and
-        # divide by 1 instead, to stay finite.
-        radius = cfg.wheel_base / 2.0 * total / np.where(difference == 0.0, 1.0, difference)  # (3)
-        icc_x = np.where(straight, x, x - radius * sin_t)  # eq. (5)
-        icc_y = np.where(straight, y, y + radius * cos_t)
+        # The straight lanes' R (infinite where V_l == V_r) is not used: they take the
+        # straight branch, as RodBearingWorld._command does.
+        radius = np.where(straight, 0.0, kinematics.icc_radius(v_left, v_right, cfg.wheel_base))
+        arc_x, arc_y = kinematics.icc_of(x, y, sin_t, cos_t, radius)
+        icc_x = np.where(straight, x, arc_x)
+        icc_y = np.where(straight, y, arc_y)
         anchors = self._new_anchors
         np.subtract(x, icc_x, out=anchors[:, :, 0])
         np.subtract(y, icc_y, out=anchors[:, :, 1])

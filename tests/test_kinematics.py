@@ -47,3 +47,33 @@ def test_arc_keeps_distance_to_icc_and_matches_closed_form(v_left, v_right, thet
         # Closed form of the unicycle: x' = x + v/omega (sin(theta + omega dt) - sin theta).
         assert nx == pytest.approx(x + v / omega * (math.sin(ntheta) - math.sin(theta)), abs=1e-9)
         assert ny == pytest.approx(y - v / omega * (math.cos(ntheta) - math.cos(theta)), abs=1e-9)
+
+
+def test_eqs_3_to_5_on_arrays_give_each_elements_float_result_bit_for_bit():
+    """The batched env's commands (numpy arrays) and the single env's (floats) go through the
+    same functions: element by element, the same bits, inf where V_l == V_r (eq. 3)."""
+    import numpy as np
+
+    from aimem_marl import libm
+
+    rng = np.random.default_rng(7)
+    v_left = rng.choice([-0.4, -0.1, 0.0, 0.1, 0.4], size=(50, 2)) + rng.normal(0, 1e-3, (50, 2))
+    v_right = v_left.copy()
+    v_right[::3] += rng.normal(0, 0.2, v_right[::3].shape)  # the rest: V_l == V_r
+    x, y, theta = (rng.normal(0, 3, (50, 2)) for _ in range(3))
+    radius = kinematics.icc_radius(v_left, v_right, 0.3)
+    omega = kinematics.angular_velocity(v_left, v_right, 0.3)
+    speed = kinematics.linear_velocity(v_left, v_right)
+    finite = np.isfinite(radius)
+    sin, cos = libm.sin(theta), libm.cos(theta)  # math's, element by element
+    arc_x, arc_y = kinematics.icc_of(x, y, sin, cos, np.where(finite, radius, 0.0))
+    assert not finite.all() and finite.any()
+    for i, j in np.ndindex(v_left.shape):
+        vl, vr = float(v_left[i, j]), float(v_right[i, j])
+        assert radius[i, j] == kinematics.icc_radius(vl, vr, 0.3)
+        assert omega[i, j] == kinematics.angular_velocity(vl, vr, 0.3)
+        assert speed[i, j] == kinematics.linear_velocity(vl, vr)
+        if finite[i, j]:
+            r, t = float(radius[i, j]), float(theta[i, j])
+            expected = kinematics.icc(float(x[i, j]), float(y[i, j]), t, r)
+            assert (arc_x[i, j], arc_y[i, j]) == expected
