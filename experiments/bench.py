@@ -23,7 +23,9 @@ What each figure is:
   that physics in one process per core: the time left for everything else; and that physics
   with the commands and the bulk read every step makes (:func:`least_step`), against it.
 * **the machine's load**: the spread of the single env's rate over the rounds of the batched
-  rows, and the floor once more at the end of the run against the first.
+  rows, and the floor once more at the end of the run against the first; and whether the run
+  may be reported (:func:`load_checks`: the processes at once got the cores, and the load held
+  still over the batched rows).
 * **training**: MAPPO frames/s (rollout and update) over a short run of ``aimem train`` with the
   same arguments, ``--vector loop``, ``--vector batched --workers 1`` and ``--vector batched``
   (one process per core), each with the share of its time spent stepping the worlds, and the
@@ -68,6 +70,12 @@ BATCH_SIZES: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
 REFERENCE_N = 64
 # The batched env's target at REFERENCE_N: this many times the single env's steps/s.
 BATCHED_TARGET = 4.5
+# A run's ratios are reported (docs/bench, the README) only where the cores were free and the
+# load held still (:func:`load_checks`): the slowest of the processes at once at this much of
+# one alone or more, and the single env's rates over the batched rows' rounds within this
+# spread (highest against lowest).
+KEEP_SLOWEST = 0.9
+KEEP_SPREAD = 1.10
 RECALL_PROBES = 1_000_000
 # mpe2 steps ~10x slower than our env: fewer steps keep the run short.
 MPE2_STEPS = 2000
@@ -291,6 +299,45 @@ def least_step(budget: dict[str, float], physics: dict[str, float]) -> dict[str,
         "over_ms": least - budget["step_ms"],
         "ratio": budget["ratio"] * budget["step_ms"] / least,
     }
+
+
+def load_checks(r: dict[str, Any]) -> dict[str, Any]:
+    """Whether a run's ratios may be reported, from the results of :func:`env_main` (or its
+    bench.json): ``slowest`` (the slowest of the processes at once against one alone; None
+    where one core ran), ``spread`` (the single env's rates over the batched rows' rounds,
+    highest against lowest) and ``failed`` (each rule of :data:`KEEP_SLOWEST` and
+    :data:`KEEP_SPREAD` the run breaks, in words; empty for a run to keep)."""
+    rates = _by_n(r["batched_single"]).values()
+    spread = max(rates) / min(rates)
+    failed = []
+    slowest = None
+    if "concurrent_physics" in r:
+        c = r["concurrent_physics"]
+        slowest = min(c["together"]) / c["alone"]
+        if slowest < KEEP_SLOWEST:
+            failed.append(
+                f"the slowest process at once ran at {slowest:.2f}x one alone "
+                f"(below {KEEP_SLOWEST:g}x: a core was busy)"
+            )
+    if spread > KEEP_SPREAD:
+        failed.append(
+            f"the single env's rate spread {spread:.2f}x over the batched rows' rounds "
+            f"(above {KEEP_SPREAD:.2f}x: the load changed)"
+        )
+    return {"slowest": slowest, "spread": spread, "failed": failed}
+
+
+def _load_verdict(checks: dict[str, Any]) -> str:
+    """:func:`load_checks` in words: "kept (...)" or "not to be reported: ..."."""
+    if checks["failed"]:
+        return "not to be reported: " + "; ".join(checks["failed"])
+    parts = []
+    if checks["slowest"] is not None:
+        parts.append(
+            f"the slowest process {checks['slowest']:.2f}x one alone (>= {KEEP_SLOWEST:g}x)"
+        )
+    parts.append(f"the single env's spread {checks['spread']:.2f}x (<= {KEEP_SPREAD:.2f}x)")
+    return "kept: " + ", ".join(parts)
 
 
 def _physics_worker(steps: int, seed: int, num_envs: int, barrier: Any, queue: Any) -> None:
@@ -756,6 +803,7 @@ def env_main(args: argparse.Namespace) -> int:
         f"floor (cpSpaceStep) at the end: {floor_end:10.0f} steps/s ({floor_end / raw:4.2f} x the "
         f"first: how the machine's load changed over the run)"
     )
+    print(f"the machine's load           : {_load_verdict(load_checks(results))}")
 
     out: Path | None = args.out
     if out is not None:
@@ -911,6 +959,8 @@ def report(r: dict[str, Any]) -> str:
             f"| floor again, at the end of the run | {r['floor_end']:,.0f} steps/s | "
             f"{r['floor_end'] / r['floor']:.2f}x the first: how the machine's load changed |"
         )
+    verdict = _load_verdict(load_checks(r))
+    lines.append(f"| the machine's load, by the rules for a reported run | | {verdict} |")
     lines += ["", "![env-steps/s against N](batched.png)", ""]
     return "\n".join(lines)
 

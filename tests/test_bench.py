@@ -44,6 +44,11 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
     assert results["floor_end"] > 0
     assert "| the single env in the rounds of those rows |" in (out / "REPORT.md").read_text()
     assert "| floor again, at the end of the run |" in (out / "REPORT.md").read_text()
+    assert (
+        "| the machine's load, by the rules for a reported run | |"
+        in (out / "REPORT.md").read_text()
+    )
+    assert "the machine's load           : " in printed
     assert results["recall"]["probes"] == 1_000_000
     from aimem_marl import libm
 
@@ -97,6 +102,41 @@ def test_the_least_step_is_the_physics_of_all_processes_with_its_commands_and_re
     )
     # 64 worlds in 0.7576 ms are 84,480 env-steps/s: 4.224x the single env.
     assert least["ratio"] == pytest.approx(4.8 * 44.0 / 50.0)
+
+
+def test_a_run_is_kept_only_where_the_cores_were_free_and_the_load_held_still():
+    from experiments.bench import KEEP_SLOWEST, KEEP_SPREAD, load_checks
+
+    def run(slowest, spread):
+        return {
+            "batched_single": {"1": 20_000.0, "64": 20_000.0 * spread},
+            "concurrent_physics": {"alone": 50_000.0, "together": [50_000.0, 50_000.0 * slowest]},
+        }
+
+    assert load_checks(run(0.95, 1.05))["failed"] == []
+    assert load_checks(run(KEEP_SLOWEST, KEEP_SPREAD))["failed"] == []  # the bounds are kept
+    (busy,) = load_checks(run(0.72, 1.02))["failed"]
+    assert "slowest process at once ran at 0.72x" in busy
+    (moving,) = load_checks(run(0.98, 1.14))["failed"]
+    assert "spread 1.14x" in moving
+    assert len(load_checks(run(0.5, 1.5))["failed"]) == 2
+    one_core = run(1.0, 1.02)
+    del one_core["concurrent_physics"]
+    assert load_checks(one_core) == {"slowest": None, "spread": 1.02, "failed": []}
+
+
+def test_the_shipped_bench_run_is_one_its_rules_keep():
+    from pathlib import Path
+
+    from experiments.bench import load_checks
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    checks = load_checks(json.loads((docs / "bench.json").read_text()))
+    assert checks["failed"] == []
+    assert (
+        "| the machine's load, by the rules for a reported run | | kept: "
+        in (docs / "REPORT.md").read_text()
+    )
 
 
 def _tiny_training(out, vector):
