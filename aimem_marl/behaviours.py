@@ -16,6 +16,7 @@ A1/A2 rotate the robot in place by ``turn_angle`` over one control step (eqs. 1-
 from __future__ import annotations
 
 from aimem_marl.config import RodBearingConfig
+from aimem_marl.kinematics import wheel_speeds_from_arc
 
 BEHAVIOUR_NAMES: tuple[str, ...] = ("turn_left", "turn_right", "forward", "backward")
 BEHAVIOUR_LABELS: tuple[str, ...] = ("A1", "A2", "A3", "A4")
@@ -26,6 +27,7 @@ N_BEHAVIOURS = len(BEHAVIOUR_NAMES)
 def behaviour_wheel_speeds(config: RodBearingConfig) -> tuple[tuple[float, float], ...]:
     """``(V_l, V_r)`` of each behaviour, indexed by action, for ``config``."""
     omega = config.turn_angle / config.control_dt
-    turn = omega * config.wheel_base / 2.0
+    left = wheel_speeds_from_arc(omega, 0.0, config.wheel_base)  # eqs. (1)-(2), R = 0
+    right = wheel_speeds_from_arc(-omega, 0.0, config.wheel_base)
     v = config.drive_speed
-    return ((-turn, turn), (turn, -turn), (v, v), (-v, -v))
+    return (left, right, (v, v), (-v, -v))

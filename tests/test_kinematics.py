@@ -77,3 +77,22 @@ def test_eqs_3_to_5_on_arrays_give_each_elements_float_result_bit_for_bit():
             r, t = float(radius[i, j]), float(theta[i, j])
             expected = kinematics.icc(float(x[i, j]), float(y[i, j]), t, r)
             assert (arc_x[i, j], arc_y[i, j]) == expected
+
+
+@pytest.mark.parametrize(
+    "fields", [{}, {"turn_angle": 0.3, "wheel_base": 0.37, "control_dt": 0.7}, {"wheel_base": 0.1}]
+)
+def test_the_turn_behaviours_are_eqs_1_and_2_about_the_axle_midpoint(fields):
+    """A1/A2 (Table I) turn in place: eqs. (1)-(2) at R = 0, ``-/+ omega l / 2``, to the bit."""
+    from aimem_marl.behaviours import TURN_LEFT, TURN_RIGHT, behaviour_wheel_speeds
+    from aimem_marl.config import RodBearingConfig
+
+    config = RodBearingConfig.from_kwargs(**fields)
+    omega = config.turn_angle / config.control_dt
+    turn = omega * config.wheel_base / 2.0
+    speeds = behaviour_wheel_speeds(config)
+    assert speeds[TURN_LEFT] == (-turn, turn)
+    assert speeds[TURN_RIGHT] == (turn, -turn)
+    assert kinematics.angular_velocity(*speeds[TURN_LEFT], config.wheel_base) == pytest.approx(
+        omega
+    )
