@@ -328,7 +328,8 @@ def load_checks(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def _load_verdict(checks: dict[str, Any]) -> str:
-    """:func:`load_checks` in words: "kept (...)" or "not to be reported: ..."."""
+    """:func:`load_checks` in words: "kept: ..." (the figures against the rules) or "not to
+    be reported: ..." (each rule broken)."""
     if checks["failed"]:
         return "not to be reported: " + "; ".join(checks["failed"])
     parts = []
@@ -879,10 +880,11 @@ def report(r: dict[str, Any]) -> str:
                 f"| batched env, N = {n}, {shards} processes | {rate:,.0f} env-steps/s | "
                 f"{rate / single:.2f}x |"
             )
+    checks = load_checks(r)
     low, high = min(r["batched_single"].values()), max(r["batched_single"].values())
     lines.append(
         f"| the single env in the rounds of those rows | {low:,.0f} to {high:,.0f} steps/s | "
-        f"{high / low:.2f}x apart: how the machine's load changed |"
+        f"{checks['spread']:.2f}x apart: how the machine's load changed |"
     )
     p = r["batched_physics"]
     own_ms, own_share = own_work(r["batched"][p["envs"]], p["rate"], p["envs"])
@@ -897,7 +899,7 @@ def report(r: dict[str, Any]) -> str:
         lines.append(
             f"| the same physics in {c['processes']} processes at once | "
             + " / ".join(f"{rate:,.0f}" for rate in c["together"])
-            + f" env-steps/s | the slowest {min(c['together']) / c['alone']:.2f}x one alone "
+            + f" env-steps/s | the slowest {checks['slowest']:.2f}x one alone "
             f"({c['alone']:,.0f}): how free the cores were; together "
             f"{sum(c['together']) / c['alone']:.2f}x one alone, {ceiling(p, c):.2f}x single |"
         )
@@ -959,7 +961,7 @@ def report(r: dict[str, Any]) -> str:
             f"| floor again, at the end of the run | {r['floor_end']:,.0f} steps/s | "
             f"{r['floor_end'] / r['floor']:.2f}x the first: how the machine's load changed |"
         )
-    verdict = _load_verdict(load_checks(r))
+    verdict = _load_verdict(checks)
     lines.append(f"| the machine's load, by the rules for a reported run | | {verdict} |")
     lines += ["", "![env-steps/s against N](batched.png)", ""]
     return "\n".join(lines)

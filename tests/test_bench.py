@@ -104,6 +104,28 @@ def test_the_least_step_is_the_physics_of_all_processes_with_its_commands_and_re
     assert least["ratio"] == pytest.approx(4.8 * 44.0 / 50.0)
 
 
+@pytest.mark.parametrize("part", ["_command", "read"])
+def test_the_physics_with_io_times_the_commands_and_read_and_the_physics_alone_does_not(
+    monkeypatch, part
+):
+    """The command or the bulk read made to take 10 ms: on the clock with ``with_io`` (at
+    most 64 worlds per 10 ms), off it without (the physics alone, ~1 ms a step of 64 worlds)."""
+    import time
+
+    from aimem_marl.physics import WorldBatch
+    from experiments.bench import batched_physics_rate
+
+    original = getattr(WorldBatch, part)
+
+    def slow(self, *args):
+        time.sleep(0.01)
+        return original(self, *args)
+
+    monkeypatch.setattr(WorldBatch, part, slow)
+    assert batched_physics_rate(640, 0, 64, with_io=True) < 64 / 0.01
+    assert batched_physics_rate(640, 0, 64) > 64 / 0.01
+
+
 def test_a_run_is_kept_only_where_the_cores_were_free_and_the_load_held_still():
     from experiments.bench import KEEP_SLOWEST, KEEP_SPREAD, load_checks
 
