@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from aimem_marl.kinematics import wheel_speeds_from_arc
+
 START_CHOICES: tuple[str, ...] = ("N", "E", "S", "W", "cardinal", "random")
 ACTION_TYPES: tuple[str, ...] = ("discrete", "continuous")
 # Half-thickness (segment radius) of the arena walls and of the rod, metres (physics.py).
@@ -182,7 +184,10 @@ class RodBearingConfig:
             f"<= max_wheel_speed ({self.max_wheel_speed})",
             self.drive_speed,
         )
-        turn_wheel_speed = self.turn_angle / self.control_dt * self.wheel_base / 2.0
+        # Table I's turn in place: eqs. (1)-(2) at R = 0 (aimem_marl.behaviours).
+        _, turn_wheel_speed = wheel_speeds_from_arc(
+            self.turn_angle / self.control_dt, 0.0, self.wheel_base
+        )
         _require(
             turn_wheel_speed <= self.max_wheel_speed,
             "turn_angle",

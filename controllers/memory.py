@@ -56,6 +56,8 @@ TIE_POLICIES: tuple[str, ...] = ("high", "low")
 
 FILE_FORMAT = "aimem_marl.hetero_associative_memory"
 FILE_VERSION = 1
+# Config fields a version-1 file may lack (written before they existed): read as the default.
+_ADDED_FIELDS = frozenset({"one_per_antigen"})
 # The most bytes any one array of a memory file may declare: far above a real memory (W is
 # n_inputs x n_behaviours, X at most one row per antigen), far below a memory bomb.
 MAX_FILE_ARRAY_BYTES = 16 * 2**20
@@ -86,6 +88,10 @@ class MemoryConfig:
             undecodable; the literal reading is one switch away.
         n_behaviours: number of output units (the paper's Table I: 4).
         n_inputs: length of an antigen (the paper's Fig. 5: 4 + 4 = 8).
+        one_per_antigen: one association per antigen, True (default): memorising an
+            antigen already stored with another behaviour replaces the old pair. False is
+            eq. (10) read literally: ``W`` sums every distinct pair memorised, so an antigen
+            may hold several behaviours, whose outputs then compete in the recall.
     """
 
     representation: Representation = "bipolar"
@@ -96,6 +102,7 @@ class MemoryConfig:
     tie_policy: TiePolicy = "low"
     n_behaviours: int = N_STATUS
     n_inputs: int = ANTIGEN_SIZE
+    one_per_antigen: bool = True
 
     def __post_init__(self) -> None:
         if self.representation not in REPRESENTATIONS:
@@ -128,6 +135,11 @@ class MemoryConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"MemoryConfig.{name}: expected an integer >= 1, got {value!r}")
+        if not isinstance(self.one_per_antigen, bool | np.bool_):
+            raise ValueError(
+                "MemoryConfig.one_per_antigen: expected True or False, "
+                f"got {self.one_per_antigen!r}"
+            )
 
     @property
     def low_value(self) -> int:
@@ -180,7 +192,7 @@ def bipolar_threshold(
 
     ``tie_policy="low"`` reads ``y_net == theta`` as -1 (on only where ``y_net > theta``).
     """
-    on = _above(y_net, theta, tie_policy)
+    on = threshold_on(y_net, theta, tie_policy)
     return np.where(on, 1, -1).astype(np.int8)
 
 
@@ -189,10 +201,16 @@ def binary_threshold(y_net: np.ndarray, theta: float, tie_policy: TiePolicy = "h
 
     ``tie_policy="low"`` reads ``y_net == theta`` as 0 (on only where ``y_net > theta``).
     """
-    return _above(y_net, theta, tie_policy).astype(np.int8)
+    return threshold_on(y_net, theta, tie_policy).astype(np.int8)
 
 
-def _above(y_net: np.ndarray, theta: float, tie_policy: TiePolicy) -> np.ndarray:
+def threshold_on(y_net: np.ndarray, theta: float, tie_policy: TiePolicy = "high") -> np.ndarray:
+    """Eqs. (13)-(14)'s condition: where an output unit is on, ``y_net >= theta`` (booleans).
+
+    The one comparison both thresholds make; they differ only in the value written for
+    "off" (-1 or 0). ``tie_policy="low"`` reads ``y_net == theta`` as off. The batch recall
+    (:meth:`HeteroAssociativeMemory.recall_batch`) decodes these booleans directly.
+    """
     y_net = np.asarray(y_net)
     if tie_policy == "high":
         return y_net >= theta
@@ -244,22 +262,22 @@ def _decode_table(k: int) -> np.ndarray:
 class HeteroAssociativeMemory:
     """A hetero-associative memory of (antigen, behaviour) pairs (eqs. 10-14).
 
-    One association per antigen: memorising an antigen that is already stored with another
-    behaviour replaces the old association (its correlation matrix is taken out of ``W`` and
-    the new one added), and memorising a stored pair again changes nothing. The immune
-    memory should hold the latest behaviour that fulfilled the objective in a situation, not
-    a vote among all that ever did.
+    One association per antigen (``MemoryConfig.one_per_antigen``, the default): memorising
+    an antigen that is already stored with another behaviour replaces the old association,
+    and memorising a stored pair again changes nothing. The immune memory should hold the
+    latest behaviour that fulfilled the objective in a situation, not a vote among all that
+    ever did. With ``one_per_antigen=False`` every distinct pair is kept (eq. 10 literally).
 
-    ``W`` is kept incrementally: an integer sum of the stored correlation matrices, scaled by
-    ``alpha``, so it always equals :func:`connection_matrix` of :attr:`pairs` exactly.
+    ``W`` is :func:`connection_matrix` (eq. 10) of the stored pairs, each term
+    :func:`correlation_matrix` (eq. 11), computed again whenever the pairs change.
     """
 
     def __init__(self, config: MemoryConfig | None = None) -> None:
         self.config = config if config is not None else MemoryConfig()
-        # antigen bytes -> (antigen int8 copy, behaviour index); insertion-ordered.
-        self._store: dict[bytes, tuple[np.ndarray, int]] = {}
-        self._sum = np.zeros((self.config.n_inputs, self.config.n_behaviours), dtype=np.int64)
-        self._W = np.zeros(self._sum.shape, dtype=np.float64)
+        # key -> (antigen int8 copy, behaviour index); insertion-ordered. The key is the
+        # antigen's bytes, or with one_per_antigen=False the antigen's bytes and behaviour.
+        self._store: dict[bytes | tuple[bytes, int], tuple[np.ndarray, int]] = {}
+        self._W = np.zeros((self.config.n_inputs, self.config.n_behaviours), dtype=np.float64)
 
     # --- encoding of patterns ------------------------------------------------------------
 
@@ -305,32 +323,38 @@ class HeteroAssociativeMemory:
     # --- memorisation (eqs. 10-11) -------------------------------------------------------
 
     def memorize(self, x: np.ndarray, behaviour: int) -> int | None:
-        """Store the association antigen ``x`` -> ``behaviour``.
+        """Store the association antigen ``x`` -> ``behaviour`` (eqs. 10-11 give the new ``W``).
 
-        Returns the behaviour it replaced, or None when ``x`` was not stored with another one.
+        Returns the behaviour it replaced, or None when ``x`` was not stored with another one
+        (always None with ``one_per_antigen=False``, which keeps both).
         """
+        changed, replaced = self._store_pair(x, behaviour)
+        if changed:
+            self._W = self._connection()
+        return replaced
+
+    def _store_pair(self, x: np.ndarray, behaviour: int) -> tuple[bool, int | None]:
+        """Add the pair to the store: whether the store changed, and the behaviour replaced."""
         x = self._check_antigens(x, "x", batch=False)
         behaviour = self._check_behaviour(behaviour)
-        key = x.tobytes()
+        key: bytes | tuple[bytes, int] = x.tobytes()
+        if not self.config.one_per_antigen:
+            key = (x.tobytes(), behaviour)
         previous = self._store.get(key)
         if previous is not None and previous[1] == behaviour:
-            return None
-        if previous is not None:
-            self._sum -= self._outer(x, previous[1])
-        self._sum += self._outer(x, behaviour)
+            return False, None
         self._store[key] = (x, behaviour)
-        self._W = self.config.alpha * self._sum.astype(np.float64)
-        return None if previous is None else previous[1]
+        return True, None if previous is None else previous[1]
 
-    def _outer(self, x: np.ndarray, behaviour: int) -> np.ndarray:
-        xs, ys = self._stored_form(x, self.behaviour_vector(behaviour))
-        return np.outer(xs, ys)
+    def _connection(self) -> np.ndarray:
+        """Eq. (10) of the stored pairs, in the form they enter ``W``."""
+        pairs = (self._stored_form(x, self.behaviour_vector(b)) for x, b in self._store.values())
+        return connection_matrix(pairs, self.config.alpha, self._W.shape)
 
     def clear(self) -> None:
         """Forget every association."""
         self._store.clear()
-        self._sum[:] = 0
-        self._W = np.zeros(self._sum.shape, dtype=np.float64)
+        self._W = np.zeros(self._W.shape, dtype=np.float64)
 
     def __len__(self) -> int:
         return len(self._store)
@@ -376,7 +400,7 @@ class HeteroAssociativeMemory:
         """Where :meth:`_output` is +1, as booleans (eq. 13 or 14's on-set for the threshold)."""
         c = self.config
         if c.readout == "threshold":
-            return _above(y_net, c.theta, c.tie_policy)
+            return threshold_on(y_net, c.theta, c.tie_policy)
         return self._winners(y_net)
 
     def recall_output(self, x: np.ndarray) -> np.ndarray:
@@ -466,7 +490,8 @@ class HeteroAssociativeMemory:
     def _set_pairs(self, pairs: Sequence[tuple[np.ndarray, int]]) -> None:
         self.clear()
         for x, behaviour in pairs:
-            self.memorize(x, behaviour)
+            self._store_pair(x, behaviour)
+        self._W = self._connection()
 
 
 def _read_npz_arrays(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
@@ -542,6 +567,8 @@ def _read_memory_file(path: Path) -> tuple[MemoryConfig, list[tuple[np.ndarray, 
 
     fields: dict[str, object] = {}
     for field in dataclasses.fields(MemoryConfig):
+        if field.name in _ADDED_FIELDS and f"config.{field.name}" not in arrays:
+            continue  # a file written before the field existed: its default
         value = need(f"config.{field.name}")
         if value.shape != ():
             raise ValueError(f"{path}: config.{field.name} must be a scalar, got {value.shape}")
@@ -554,6 +581,10 @@ def _read_memory_file(path: Path) -> tuple[MemoryConfig, list[tuple[np.ndarray, 
             if kind not in "fiu":
                 raise ValueError(f"{path}: config.{field.name} must be a number")
             fields[field.name] = float(value)
+        elif field.name == "one_per_antigen":
+            if kind != "b":
+                raise ValueError(f"{path}: config.{field.name} must be a boolean")
+            fields[field.name] = bool(value)
         else:
             if kind != "U":
                 raise ValueError(f"{path}: config.{field.name} must be a string")
@@ -586,13 +617,14 @@ def _read_memory_file(path: Path) -> tuple[MemoryConfig, list[tuple[np.ndarray, 
             )
     if X.shape[0] and not ((Y == 1).sum(axis=1) == 1).all():
         raise ValueError(f"{path}: every row of Y must be one-hot (one behaviour)")
-    if len({row.tobytes() for row in X.astype(np.int8)}) != X.shape[0]:
-        raise ValueError(f"{path}: X holds the same antigen twice")
-
     pairs = [(x.astype(np.int8), int(np.argmax(y == 1))) for x, y in zip(X, Y, strict=True)]
+    if config.one_per_antigen:
+        if len({x.tobytes() for x, _ in pairs}) != len(pairs):
+            raise ValueError(f"{path}: X holds the same antigen twice (one_per_antigen)")
+    elif len({(x.tobytes(), b) for x, b in pairs}) != len(pairs):
+        raise ValueError(f"{path}: X and Y hold the same pair twice")
     check = HeteroAssociativeMemory(config)
-    for x, behaviour in pairs:
-        check.memorize(x, behaviour)
+    check._set_pairs(pairs)
     if not np.array_equal(check._W, W):
         raise ValueError(f"{path}: W does not equal the connection matrix (eq. 10) of X and Y")
     return config, pairs

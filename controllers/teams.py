@@ -54,6 +54,7 @@ MEMORY_MODES: tuple[str, ...] = ("shared", "private", "lossy")
 SEEDINGS: tuple[str, ...] = ("independent", "common")
 PRIMARIES: tuple[str, ...] = ("network", "table")
 FAILURE_REINFORCEMENTS: tuple[str, ...] = ("minus_one", "proportional")
+UPDATE_ORDERS: tuple[str, ...] = ("before_selection", "after_selection")
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,18 @@ class ImmuneConfig:
             no constant of the network takes part.
         memorize: add fulfilling behaviours to the memory (the algorithm's step 15).
         fulfil_threshold: the objective is "fulfilled" when ``J`` fell by more than this
-            fraction of a forward step and ``D`` did not rise (beyond physics jitter).
-            Default 0.05.
+            fraction of a forward step and ``D`` did not rise by more than
+            ``aimem_marl.physics.DISTANCE_JITTER`` (1 mm; a turn in place moves the rod's
+            centre by ~0.1 mm). Default 0.05; 0 is the paper's "fulfilled" (any fall).
+        update_order: when the network's concentrations are integrated (eqs. 7-8).
+            ``"before_selection"`` (default): at every control step, whoever decides, under
+            the current antigen, before the memory is consulted and the network selects.
+            ``"after_selection"``: the paper's order, in network steps only: select on the
+            concentrations as they stand (steps 7-8), then update them (step 12).
+        failed_recall_unsuitable: a recalled behaviour that fails to fulfil the objective
+            is not a "suitable response" (step 3) for that antigen again in the episode,
+            so the network decides there. Default True; False is the paper's literal
+            algorithm: the memory answers whenever it decodes.
         memorize_threshold: the least gain (in forward steps) that makes a fulfilling
             behaviour worth memorising, >= 0. Default 0.0 (the paper: every fulfilling
             behaviour); 0.6 would keep turns towards the target (gain cos(45 deg) ~ 0.71)
@@ -122,6 +133,8 @@ class ImmuneConfig:
     keep_network: bool = False
     coupling: float = 0.0
     learn_last_step: bool = False
+    update_order: str = "before_selection"
+    failed_recall_unsuitable: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, IdiotypicConfig):
@@ -164,11 +177,17 @@ class ImmuneConfig:
             "prime_from_memory",
             "keep_network",
             "learn_last_step",
+            "failed_recall_unsuitable",
         ):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(
                     f"ImmuneConfig.{name}: expected a bool, got {getattr(self, name)!r}"
                 )
+        if self.update_order not in UPDATE_ORDERS:
+            raise ValueError(
+                f"ImmuneConfig.update_order: expected one of {UPDATE_ORDERS}, "
+                f"got {self.update_order!r}"
+            )
         if not (math.isfinite(self.coupling) and self.coupling >= 0):
             raise ValueError(
                 f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}"
@@ -291,13 +310,15 @@ class BCell:
             # persistence="antigen": a new antigen is a new encounter, the stimuli restart.
             if self.network.config.persistence == "antigen":
                 self.network.reset_stimulus()
-        # Step 7 (update the concentrations): the network runs at every control step under
-        # the current antigen, whoever decides; its stimuli carry over within the episode.
-        if config.primary == "network":
+        # Update the concentrations (eqs. 7-8): by default at every control step under the
+        # current antigen, whoever decides, before the selection; its stimuli carry over
+        # within the episode. update_order="after_selection" is the paper's step 12 instead.
+        dynamics = config.primary == "network"
+        if dynamics and config.update_order == "before_selection":
             self.network.step(antigen)
         # Step 2: check the immune memory for a response.
         recalled = None
-        if self.config.use_memory and len(self.memory) and key not in self._unsuitable:
+        if config.use_memory and len(self.memory) and key not in self._unsuitable:
             recalled = self.memory.recall(antigen)
             # Steps 3-5: a suitable response is executed (the secondary response). A recall
             # that failed to fulfil the objective earlier in this episode is not suitable.
@@ -312,6 +333,10 @@ class BCell:
             behaviour = self.network.greedy(antigen)
         else:
             behaviour = self.network.select()
+        # Step 12 in the paper's order: the concentrations are updated after the selection
+        # (the behaviour's execution, step 11, does not touch them).
+        if dynamics and config.update_order == "after_selection":
+            self.network.step(antigen)
         self.counts["network"] += 1
         # Step 11: the caller executes the behaviour.
         self.decision = Decision(antigen, behaviour, "network", before, distance)
@@ -330,7 +355,8 @@ class BCell:
             improvement > self.config.fulfil_threshold
             and distance <= decision.distance_before + DISTANCE_JITTER
         )
-        # Step 12: update the concentrations: the antigen stimulates the antibody whose
+        # The antigen's stimulation m_i of the behaviour is learned (the paper does not say
+        # how m_i is set; IdiotypicNetwork.reinforce): it stimulates the antibody whose
         # behaviour fulfilled the objective, in proportion to the gain, and suppresses one
         # that did not (fully, or in proportion to the loss: failure_reinforcement).
         config = self.config
@@ -346,7 +372,7 @@ class BCell:
         memorised = False
         if fulfilled:
             self.counts["fulfilled"] += 1
-        elif decision.source == "memory":
+        elif decision.source == "memory" and config.failed_recall_unsuitable:
             self._unsuitable.add(antigen_key(decision.antigen))
         # Step 15: add the behaviour to the memory, if its gain is at least
         # memorize_threshold forward steps and (memorize_only_best) it is the network's best

@@ -136,6 +136,16 @@ SENSITIVITY: tuple[Setting, ...] = (
     Setting("dt=1", "Euler step dt = 1 (2 time units per control step)", {"network.dt": 1.0}),
     Setting("A0=-2", "initial stimulus -2", {"network.initial_stimulus": -2.0}),
     Setting("A0=2", "initial stimulus 2", {"network.initial_stimulus": 2.0}),
+    Setting(
+        "m_i rate 0.25",
+        "the running average that learns m_i at rate 0.25 (default 0.5)",
+        {"network.learning_rate": 0.25},
+    ),
+    Setting(
+        "m_i rate 1",
+        "m_i is the latest outcome alone (learning rate 1)",
+        {"network.learning_rate": 1.0},
+    ),
     Setting("full, m_ij=0", "eq. 7 with m_ij = 0 (equals eq. 8)", {"network.mode": "full"}),
     Setting(
         "full, m_ij random",
@@ -181,10 +191,15 @@ PAPER_LITERAL: dict[str, Any] = {
     "learn_from_memory": False,
     "failure_reinforcement": "proportional",
     "memorize_threshold": 0.0,
+    "fulfil_threshold": 0.0,
+    "update_order": "after_selection",
+    "failed_recall_unsuitable": False,
+    "memory.one_per_antigen": False,
 }
 """Every heuristic at the paper's literal choice (the objective D alone, no priming, every
 fulfilling behaviour memorised, a memory response ends the step, failures suppressed in
-proportion to the loss)."""
+proportion to the loss, any fall of the objective fulfils it, the concentrations updated
+after the selection, the memory answering whenever it decodes, eq. 10 over every pair)."""
 
 ABLATIONS: tuple[Setting, ...] = (
     Setting("default", "the defaults: persistent idiotypic network and every heuristic on"),
@@ -215,6 +230,31 @@ ABLATIONS: tuple[Setting, ...] = (
         "memorize_threshold=0.6",
         "memorise gains of 0.6 forward steps or more",
         {"memorize_threshold": 0.6},
+    ),
+    Setting(
+        "fulfil: any fall",
+        "J falling at all fulfils the objective (fulfil_threshold = 0, default 0.05)",
+        {"fulfil_threshold": 0.0},
+    ),
+    Setting(
+        "update after selection",
+        "the paper's order: select, then integrate eqs. 7-8, in network steps only",
+        {"update_order": "after_selection"},
+    ),
+    Setting(
+        "failed recall retried",
+        "a recall that failed stays suitable (the paper's step 3, read literally)",
+        {"failed_recall_unsuitable": False},
+    ),
+    Setting(
+        "eq. 10 over every pair",
+        "an antigen keeps every behaviour memorised for it, not only the latest",
+        {"memory.one_per_antigen": False},
+    ),
+    Setting(
+        "network kept",
+        "the network keeps its learned m_i across episodes (keep_network)",
+        {"keep_network": True},
     ),
     Setting("paper literal", "every heuristic at the paper's choice", PAPER_LITERAL),
     Setting(

@@ -96,3 +96,40 @@ def test_the_turn_behaviours_are_eqs_1_and_2_about_the_axle_midpoint(fields):
     assert kinematics.angular_velocity(*speeds[TURN_LEFT], config.wheel_base) == pytest.approx(
         omega
     )
+
+
+def test_the_physics_follows_eq_6_while_a_behaviour_repeats_and_lags_a_substep_at_a_change():
+    """The robots' poses after each control step against eq. (6) from the poses before it.
+
+    A repeated behaviour (forward, or a turn in place) is eq. 6 to 1 mm (the rod pulls a
+    turning robot by ~0.35 mm) and 1e-9 rad; the
+    first step of a new behaviour lags it by about one substep of ten, as the robot is
+    dragged up to speed through its joints.
+    """
+    import aimem_marl
+    from aimem_marl.behaviours import FORWARD, TURN_LEFT, behaviour_wheel_speeds
+
+    env = aimem_marl.parallel_env(start="N")
+    env.reset(seed=0)
+    cfg = env.config
+    speeds = behaviour_wheel_speeds(cfg)
+    last = None
+    for behaviour in (FORWARD,) * 4 + (TURN_LEFT,) * 4 + (FORWARD,) * 3:
+        before = env.world.poses()
+        env.step({agent: behaviour for agent in env.agents})
+        after = env.world.poses()
+        for robot in range(2):
+            x, y, theta = before[robot]
+            ex, ey, etheta = kinematics.integrate_pose(
+                x, y, theta, *speeds[behaviour], cfg.wheel_base, cfg.control_dt
+            )
+            off = math.hypot(after[robot][0] - ex, after[robot][1] - ey)
+            turn = abs(math.remainder(after[robot][2] - etheta, 2 * math.pi))
+            if behaviour == last:
+                assert off < 1e-3 and turn < 1e-9
+            else:
+                step = math.hypot(ex - x, ey - y)
+                assert off <= 0.11 * max(step, cfg.drive_speed * cfg.control_dt)
+                assert turn <= 0.11 * cfg.turn_angle
+                assert off > 1e-3 or turn > 1e-3  # the lag is there: not eq. 6 exactly
+        last = behaviour

@@ -197,6 +197,48 @@ def test_memorizing_a_stored_antigen_with_another_behaviour_replaces_it() -> Non
     assert behaviour == 2
 
 
+def test_eq_10_over_every_pair_keeps_each_behaviour_of_an_antigen(tmp_path: Path) -> None:
+    literal = MemoryConfig(one_per_antigen=False)
+    memory = HeteroAssociativeMemory(literal)
+    x, other = DEFAULT_CODE.encode(2, 1, "bipolar"), DEFAULT_CODE.encode(0, 3, "bipolar")
+    assert memory.memorize(x, 0) is None
+    assert memory.memorize(x, 2) is None  # kept beside the first, not replacing it
+    assert memory.memorize(x, 2) is None  # a stored pair again: no double weight
+    memory.memorize(other, 1)
+    assert [b for _, b in memory.pairs] == [0, 2, 1]
+    y = memory.behaviour_vector
+    np.testing.assert_array_equal(
+        memory.W,
+        correlation_matrix(x, y(0)) + correlation_matrix(x, y(2)) + correlation_matrix(other, y(1)),
+    )
+    np.testing.assert_array_equal(
+        memory.W, connection_matrix([(x, y(0)), (x, y(2)), (other, y(1))], alpha=1.0)
+    )
+    assert memory.recall(x) is None  # its two behaviours tie: no suitable response
+    path = tmp_path / "literal.npz"
+    memory.save(path)
+    loaded = HeteroAssociativeMemory.load(path)
+    assert loaded.config == literal and len(loaded) == 3
+    np.testing.assert_array_equal(loaded.W, memory.W)
+    # The same file read as one association per antigen is refused, naming the rule.
+    rewrite(path, tmp_path / "one.npz", **{"config.one_per_antigen": np.array(True)})
+    with pytest.raises(ValueError, match="same antigen twice"):
+        HeteroAssociativeMemory.load(tmp_path / "one.npz")
+
+
+def test_a_file_without_one_per_antigen_reads_as_one_association_per_antigen(
+    tmp_path: Path,
+) -> None:
+    memory = filled(BIPOLAR)
+    memory.save(tmp_path / "new.npz")
+    rewrite(tmp_path / "new.npz", tmp_path / "old.npz", **{"config.one_per_antigen": None})
+    loaded = HeteroAssociativeMemory.load(tmp_path / "old.npz")
+    assert loaded.config.one_per_antigen is True
+    np.testing.assert_array_equal(loaded.W, memory.W)
+    with pytest.raises(ValueError, match="MemoryConfig.one_per_antigen"):
+        MemoryConfig(one_per_antigen="no")  # type: ignore[arg-type]
+
+
 def test_pairs_and_W_are_copies_and_clear_forgets() -> None:  # noqa: N802
     memory = filled(BIPOLAR)
     W = memory.W  # noqa: N806

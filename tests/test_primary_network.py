@@ -177,6 +177,47 @@ def test_memorise_only_the_best_or_any_fulfilling_behaviour():
         assert len(cell.memory) == stored
 
 
+def test_a_failed_recall_is_unsuitable_again_only_when_switched_on():
+    for unsuitable, second in ((True, "network"), (False, "memory")):
+        cell = _cell(failed_recall_unsuitable=unsuitable, prime_from_memory=False)
+        cell.memory.memorize(ANTIGEN, FORWARD)
+        assert cell.respond(ANTIGEN, 2.0, 0.0).source == "memory"
+        cell.learn(2.05, 0.0)  # D rose: the recall failed
+        assert cell.respond(ANTIGEN, 2.05, 0.0).source == second
+
+
+def test_update_order_selects_before_or_after_integrating_the_new_antigen():
+    """Before selection, a learned antigen's stimulation wins at once; after it, the first
+    choice is made on the level stimuli (a seeded tie-break), and the network integrates
+    the same step either way, in network decisions only."""
+    first = {}
+    for order in ("before_selection", "after_selection"):
+        picks = []
+        for seed in range(12):
+            env = aimem_marl.parallel_env()
+            config = with_overrides(
+                ImmuneConfig(), {"update_order": order, "prime_from_memory": False}
+            )
+            cell = JointTeamController(env, config=config, seed=seed).cells[0]
+            cell.network.reinforce(ANTIGEN, TURN_LEFT, 1.0)
+            picks.append(cell.respond(ANTIGEN, 2.0, 0.0).behaviour)
+            first[order, seed] = cell.network.stimulus.copy()
+        if order == "before_selection":
+            assert set(picks) == {TURN_LEFT}
+        else:
+            assert set(picks) != {TURN_LEFT}
+    assert all(
+        np.array_equal(first["before_selection", k], first["after_selection", k]) for k in range(12)
+    )
+    for order, integrated in (("before_selection", True), ("after_selection", False)):
+        cell = _cell(update_order=order, prime_from_memory=False)
+        cell.network.reinforce(ANTIGEN, TURN_LEFT, 1.0)
+        cell.memory.memorize(ANTIGEN, FORWARD)
+        level = cell.network.stimulus.copy()
+        assert cell.respond(ANTIGEN, 2.0, 0.0).source == "memory"
+        assert (not np.array_equal(cell.network.stimulus, level)) is integrated
+
+
 def test_memorize_threshold_default_is_zero_as_documented():
     assert ImmuneConfig().memorize_threshold == 0.0
     assert "Default 0.0" in ImmuneConfig.__doc__
@@ -189,6 +230,10 @@ def test_immune_config_rejects_unknown_modes_naming_the_field():
         ImmuneConfig(failure_reinforcement="zero")
     with pytest.raises(ValueError, match="ImmuneConfig.learn_from_memory"):
         ImmuneConfig(learn_from_memory="yes")
+    with pytest.raises(ValueError, match="ImmuneConfig.update_order"):
+        ImmuneConfig(update_order="paper")
+    with pytest.raises(ValueError, match="ImmuneConfig.failed_recall_unsuitable"):
+        ImmuneConfig(failed_recall_unsuitable=1)
 
 
 # --- --immune ------------------------------------------------------------------------------
