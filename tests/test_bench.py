@@ -108,22 +108,33 @@ def test_the_least_step_is_the_physics_of_all_processes_with_its_commands_and_re
 def test_the_physics_with_io_times_the_commands_and_read_and_the_physics_alone_does_not(
     monkeypatch, part
 ):
-    """The command or the bulk read made to take 10 ms: on the clock with ``with_io`` (at
-    most 64 worlds per 10 ms), off it without (the physics alone, ~1 ms a step of 64 worlds)."""
-    import time
+    """The command or the bulk read made to take 10 ms of the bench's clock: on the clock
+    with ``with_io`` (64 worlds per 10 ms and a tick), off it without (the ticks alone).
+
+    The clock is a fake that moves 1 us a reading and 10 ms in the slowed part, so the test
+    reads no real time."""
+    import types
 
     from aimem_marl.physics import WorldBatch
-    from experiments.bench import batched_physics_rate
+    from experiments import bench
+
+    now = [0.0]
+
+    def clock():
+        now[0] += 1e-6
+        return now[0]
 
     original = getattr(WorldBatch, part)
 
     def slow(self, *args):
-        time.sleep(0.01)
+        now[0] += 0.01
         return original(self, *args)
 
+    monkeypatch.setattr(bench, "time", types.SimpleNamespace(perf_counter=clock))
     monkeypatch.setattr(WorldBatch, part, slow)
-    assert batched_physics_rate(640, 0, 64, with_io=True) < 64 / 0.01
-    assert batched_physics_rate(640, 0, 64) > 64 / 0.01
+    # 10 steps of 64 worlds: 10 x (10 ms + 1 us) with the I/O on the clock, 10 x 1 us without.
+    assert bench.batched_physics_rate(640, 0, 64, with_io=True) == pytest.approx(640 / 0.10001)
+    assert bench.batched_physics_rate(640, 0, 64) == pytest.approx(640 / 1e-5)
 
 
 def test_a_run_is_kept_only_where_the_cores_were_free_and_the_load_held_still():

@@ -117,6 +117,25 @@ def test_cli_writes_a_run_folder_that_reads_back(tmp_path):
     assert config["kind"] == "evaluation" and config["episode_seeds"] == episode_seeds(1, 4)
 
 
+def test_cli_seed_seeds_the_controller_as_well_as_the_start_states(tmp_path):
+    """``aimem evaluate --seed S`` plays the controller built with seed S on
+    ``episode_seeds(S, K)``: the same rows as that controller in process, other rows than the
+    same episodes played by a controller of another seed."""
+    out = tmp_path / "joint"
+    argv = ["evaluate", "--controller", "joint-immune", "--episodes", "3", "--seed", "3"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    rows = read_episodes_csv(out / "episodes.csv")
+    env = RodBearingEnv(config=DEFAULT)
+    seeds = episode_seeds(3, 3)
+
+    def played(seed):
+        episodes, _ = evaluate(make_controller("joint-immune", env, seed=seed), DEFAULT, seeds)
+        return [(r["steps"], r["distance_increases"]) for r in episodes]
+
+    assert [(r["steps"], r["distance_increases"]) for r in rows] == played(3)
+    assert played(0) != played(3)
+
+
 def test_compare_reports_iqm_with_intervals_per_controller_and_learning_curves(tmp_path):
     from experiments.compare import compare
 

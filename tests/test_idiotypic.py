@@ -207,13 +207,16 @@ def test_get_and_set_state_replay_the_same_choices() -> None:
 
 
 def test_roulette_follows_the_softmax_of_concentrations() -> None:
-    config = IdiotypicConfig(selection="roulette", temperature=0.05, learning_rate=1.0)
-    net = trained_network(config, [1.0, -1.0, -1.0, -1.0], seed=0)
+    # A temperature at which every behaviour keeps a share: argmax, or another temperature
+    # (a / T**2 is a / 0.25 here), is 0.1 or more away from the softmax on some behaviour.
+    config = IdiotypicConfig(selection="roulette", temperature=0.5, learning_rate=1.0)
+    net = trained_network(config, [1.0, 0.0, -0.5, -1.0], seed=0)
     for _ in range(3):
         net.step(ANTIGEN)
     a = net.concentration
-    p = np.exp(a / 0.05) / np.exp(a / 0.05).sum()
-    picks = np.array([net.select() for _ in range(4000)])
+    p = np.exp(a / 0.5) / np.exp(a / 0.5).sum()
+    assert p.max() < 0.6 and p.min() > 0.1
+    picks = np.array([net.select() for _ in range(4000)])  # seeded: the same picks every run
     np.testing.assert_allclose(np.bincount(picks, minlength=4) / 4000, p, atol=0.03)
 
 

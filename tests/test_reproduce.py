@@ -6,11 +6,16 @@ import argparse
 import csv
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from experiments import fig7, reproduce
+
+ROOT = Path(__file__).resolve().parents[1]
 
 EXPECTED_FILES = (
     "metrics.json",
@@ -137,12 +142,24 @@ def test_csv_files_hold_one_row_per_episode_and_rule(quick_run: tuple[Path, dict
     assert {row["behaviour"] for row in rules} <= {"A1", "A2", "A3", "A4"}
 
 
-def test_same_seed_gives_byte_identical_metrics(
+def test_same_seed_gives_byte_identical_metrics_in_a_new_process_and_another_seed_others(
     quick_run: tuple[Path, dict], tmp_path: Path
 ) -> None:
-    out, _ = quick_run
-    _run_quick(tmp_path)
-    assert (tmp_path / "metrics.json").read_bytes() == (out / "metrics.json").read_bytes()
+    """The same --seed in a new process (another hash seed, one worker instead of the
+    fixture's default) gives the same bytes; --seed 1 gives other results."""
+    out, metrics = quick_run
+    again = tmp_path / "again"
+    command = [sys.executable, "-c", "from experiments.cli import main; raise SystemExit(main())"]
+    command += ["reproduce", "--out", str(again), "--quick", "--seed", "0", "--workers", "1"]
+    command += ["--immune", "network.k5=0.1"]
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    subprocess.run(command, cwd=ROOT, env=env, check=True, capture_output=True)
+    assert (again / "metrics.json").read_bytes() == (out / "metrics.json").read_bytes()
+    other = _run_quick(tmp_path / "seed1", seed=1)
+    assert other["fig7"] != metrics["fig7"]
+    assert other["sensitivity"] != metrics["sensitivity"]
+    # The 16-trial protocol draws its probes from the seed; the exhaustive rates do not.
+    assert other["recognition"]["bipolar"] != metrics["recognition"]["bipolar"]
 
 
 # --- the pieces --------------------------------------------------------------------------

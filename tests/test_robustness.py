@@ -85,11 +85,10 @@ def test_a_pose_outside_the_arena_is_refused_and_the_env_is_unchanged():
 
 # ------------------------------------------------------------------ 2. hangs, bad starts
 def test_a_random_start_that_cannot_be_found_gives_up_naming_the_blocker():
+    # It gives up after a bounded number of draws (the message counts them), not a time.
     env = aimem_marl.parallel_env(start="random", hazards=((0, 0, 10),))
-    began = time.perf_counter()
     with pytest.raises(ValueError, match=r"start='random'.*1000 tries.*hazards\[0\]"):
         env.reset()
-    assert time.perf_counter() - began < 5
 
 
 def test_a_hopeless_random_start_through_evaluate_is_one_line(capsys, tmp_path):

@@ -112,6 +112,9 @@ def test_a_trial_is_a_pure_function_of_its_fields():
     assert first["line"]["key"] == trial_key(fields)
     assert [r["episode"] for r in first["rows"]] == [0, 1, 2]
     assert first["line"]["scores"]["success"] == first["line"]["summary"]["success_rate"]
+    # The seed is one of those fields: another seed plays other episodes.
+    other = run_trial({**fields, "seed": 5})
+    assert [r["steps"] for r in other["rows"]] != [r["steps"] for r in first["rows"]]
 
 
 def test_dry_run_lists_every_trial_and_writes_nothing(tmp_path, capsys):

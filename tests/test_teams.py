@@ -165,19 +165,20 @@ def test_immune_controllers_need_discrete_actions_and_valid_config():
 
 
 def test_same_seed_same_decisions():
-    def trace(seed):
+    def trace(seed, episode_seed=5):
         env = aimem_marl.parallel_env(start="cardinal")
         controller = PerRobotController(env, seed=seed, memory="private")
         out = []
         for episode in range(2):
             controller.reset()
             result, _ = run_episode(
-                env, controller, seed=seed + episode, on_step=controller.observe
+                env, controller, seed=episode_seed + episode, on_step=controller.observe
             )
             out.append((result.steps, tuple(result.distances)))
         return out
 
     assert trace(5) == trace(5)
+    assert trace(6) != trace(5)  # the same episodes, decided by another controller seed
 
 
 def test_algorithm_loop_matches_the_episode_runner():
