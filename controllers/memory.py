@@ -119,6 +119,10 @@ class MemoryConfig:
                 "MemoryConfig.storage: 'hybrid' stores bipolar versions of binary patterns and "
                 "needs representation='binary' (for bipolar patterns it is the 'hebbian' rule)"
             )
+        for name in ("alpha", "theta"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise ValueError(f"MemoryConfig.{name}: expected a number, got {value!r}")
         if not (np.isfinite(self.alpha) and self.alpha > 0):
             raise ValueError(f"MemoryConfig.alpha: expected a finite value > 0, got {self.alpha}")
         if not np.isfinite(self.theta):

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from aimem_marl.config import RodBearingConfig
+from aimem_marl.encoding import ANTIGEN_SIZE
 from aimem_marl.physics import DISTANCE_JITTER
 from controllers import finisher
 from controllers.idiotypic import (
@@ -143,6 +144,12 @@ class ImmuneConfig:
             )
         if not isinstance(self.memory, MemoryConfig):
             raise ValueError(f"ImmuneConfig.memory: expected a MemoryConfig, got {self.memory!r}")
+        for name in ("bearing_weight", "fulfil_threshold", "memorize_threshold", "coupling"):
+            value = getattr(self, name)
+            if value is None and name == "bearing_weight":
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise ValueError(f"ImmuneConfig.{name}: expected a number, got {value!r}")
         if self.bearing_weight is not None and not (
             math.isfinite(self.bearing_weight) and self.bearing_weight >= 0
         ):
@@ -415,6 +422,14 @@ class _ImmuneController:
         self.config = config if config is not None else ImmuneConfig()
         if self.config.network.n_antibodies != 4:
             raise ValueError("ImmuneConfig.network.n_antibodies: expected 4 (Table I's behaviours)")
+        memory = self.config.memory
+        if memory.n_behaviours != 4:
+            raise ValueError("ImmuneConfig.memory.n_behaviours: expected 4 (Table I's behaviours)")
+        if memory.n_inputs != ANTIGEN_SIZE:
+            raise ValueError(
+                f"ImmuneConfig.memory.n_inputs: expected {ANTIGEN_SIZE} (the antigen's length, "
+                f"Fig. 5), got {memory.n_inputs}"
+            )
         self.seed = int(seed)
         self.representation = self.config.memory.representation
         weight = self.config.bearing_weight

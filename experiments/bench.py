@@ -580,9 +580,25 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     return save_figure(fig, path)
 
 
+def check_bench_out(out: Path | None, written: tuple[str, ...]) -> None:
+    """Refuse, before any measurement, an ``--out`` that cannot take the bench's files or
+    that holds files but none of them (another run's folder, which they would mix into)."""
+    from experiments.common import check_writable_folder
+
+    if out is None:
+        return
+    check_writable_folder(out)
+    if out.is_dir() and any(out.iterdir()) and not any((out / n).is_file() for n in written):
+        raise ValueError(
+            f"--out {out}: holds files but no {' or '.join(written)} (not a bench folder); "
+            "expected an empty or new folder, or one a bench wrote"
+        )
+
+
 def env_main(args: argparse.Namespace) -> int:
     from experiments.common import atomic_write_text, write_json
 
+    check_bench_out(args.out, ("bench.json",))
     steps, seed, repeats = args.steps, args.seed, args.repeats
     print(
         f"benchmark: {steps} steps per measurement, 10 physics substeps each, no render, "
@@ -1048,6 +1064,7 @@ def learning_table(runs: list[Path], points: int = 8) -> dict[str, Any]:
 def learning_main(args: argparse.Namespace) -> int:
     from experiments.common import atomic_write_text, write_json
 
+    check_bench_out(args.out, ("learning.json",))
     table = learning_table(list(args.runs))
     lines = [
         "# Training on the two vector envs",

@@ -219,7 +219,15 @@ def check_writable_folder(out: Path, flag: str = "--out", staged: bool = False) 
     """Refuse ``out`` when it is a file, lies under a file, or cannot be written, before any
     work is done. ``staged``: the run is written beside ``out`` first, so its parent must
     take new files."""
+    if str(out) == "":
+        raise ValueError(f"{flag}: empty; expected a folder")
     out = Path(out)
+    here = Path.cwd().resolve()
+    if out.resolve() == here or out.resolve() in here.parents:
+        # A run replaces its folder whole: never the folder the command runs in, or above.
+        raise ValueError(
+            f"{flag} {out}: the current folder or one above it; expected a folder of its own"
+        )
 
     def nearest_existing(path: Path) -> Path:
         while not path.exists() and path.parent != path:

@@ -669,6 +669,13 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--heldout-episodes: expected an integer >= 1, got {args.heldout_episodes}"
         )
+    if not 1 <= args.reps <= 10_000_000:
+        raise ValueError(f"--reps: expected an integer in [1, 10000000], got {args.reps}")
+    if args.seed < 0:
+        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
+    duplicates = sorted({str(p) for p in args.runs if args.runs.count(p) > 1})
+    if duplicates:
+        raise ValueError(f"runs: {duplicates[0]} is given twice (each run is one seed)")
     config = {
         "kind": "comparison",
         "runs": [str(p) for p in args.runs],

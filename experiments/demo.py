@@ -25,9 +25,11 @@ from controllers import REGISTRY, controller_names, finisher, make_controller
 from experiments.common import (
     EpisodeResult,
     add_immune_argument,
+    add_overwrite_argument,
     immune_config,
     parse_overrides,
     run_episode,
+    staged_run_folder,
     write_gif,
     write_json,
 )
@@ -58,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-cycles", type=int, default=300)
     parser.add_argument("--out", type=Path, default=Path("runs/demo"))
+    add_overwrite_argument(parser)
 
 
 def resolve_name(controller: str, memory: str) -> str:
@@ -147,13 +150,42 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"--seeding: --controller {name} takes no seeding")
         options["seeding"] = args.seeding
     policy = make_controller(name, env, seed=args.seed, immune=immune, **options)
+    run_config = {
+        "kind": "demo",
+        "controller": name,
+        "options": {**spec.options, **options},
+        "seed": args.seed,
+        "start": args.start,
+        "env": env.config.to_dict(),
+        "immune_overrides": parse_overrides(args.immune, "--immune"),
+        "immune": dataclasses.asdict(policy.config) if spec.kind == "immune" else None,
+    }
+    # Written whole into a hidden sibling, then renamed into place (refused first where
+    # --out holds another run), as evaluate's folders are.
+    with staged_run_folder(args.out, "demo", run_config, args.overwrite) as folder:
+        path = _play(args, env, policy, name, spec, options, folder)
+        write_json(folder / "config.json", run_config)
+    print(f"wrote {args.out}/{name}_*.gif, config.json and {args.out / path.name}")
+    return 0
+
+
+def _play(
+    args: argparse.Namespace,
+    env: Any,
+    policy: Any,
+    name: str,
+    spec: Any,
+    options: dict[str, Any],
+    folder: Path,
+) -> Path:
+    """The demo's episodes, their GIFs and metrics written into ``folder``; the metrics' path."""
     phases = ("primary", "secondary") if spec.learns_online else ("episode",)
     summary: dict[str, Any] = {"controller": name, "seed": args.seed, "start": args.start}
     for phase in phases:
         title = f"{name} controller" + (f", {phase} response" if phase != "episode" else "")
         result, frames = _episode(env, policy, args.seed, title)
         disagreements = result.extra.pop("disagreement_steps")
-        gif = write_gif(args.out / f"{name}_{phase}.gif", frames, fps=env.metadata["render_fps"])
+        gif = write_gif(folder / f"{name}_{phase}.gif", frames, fps=env.metadata["render_fps"])
         metrics = result.summary()
         line = (
             f"{name} {phase:9s} start={result.start} success={result.success} "
@@ -182,19 +214,4 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {name} {phase} failed: {reason}")
     env.close()
     summary["config"] = env.config.to_dict()
-    path = write_json(args.out / f"{name}_metrics.json", summary)
-    write_json(
-        args.out / "config.json",
-        {
-            "kind": "demo",
-            "controller": name,
-            "options": {**spec.options, **options},
-            "seed": args.seed,
-            "start": args.start,
-            "env": env.config.to_dict(),
-            "immune_overrides": parse_overrides(args.immune, "--immune"),
-            "immune": dataclasses.asdict(policy.config) if spec.kind == "immune" else None,
-        },
-    )
-    print(f"wrote {args.out}/{name}_*.gif, config.json and {path}")
-    return 0
+    return write_json(folder / f"{name}_metrics.json", summary)

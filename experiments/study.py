@@ -430,6 +430,8 @@ def main(args: argparse.Namespace) -> int:
     else:
         text, source = shipped_spec_text(), SHIPPED_SOURCE
     spec, pairs = load_study(text, source)
+    if args.reps < 1:  # checked before the trials run, not after
+        raise ValueError(f"--reps: expected an integer >= 1, got {args.reps}")
     if args.seeds is not None:
         if args.seeds < 1:
             raise ValueError(f"--seeds: expected an integer >= 1, got {args.seeds}")

@@ -72,6 +72,7 @@ from tqdm import tqdm
 from experiments.common import (
     append_jsonl,
     atomic_write_text,
+    check_writable_folder,
     read_jsonl,
     write_csv,
     write_json,
@@ -459,6 +460,8 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
     meta = out / "sweep.json"
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
+    if write:
+        check_writable_folder(out)
     grows = False
     if meta.is_file():
         held = json.loads(meta.read_text())
@@ -498,6 +501,21 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
         if key in done:
             raise ValueError(f"{out}/results.jsonl: trial {key} appears twice")
         done[key] = line
+    # A finished trial is its line and its folder: one whose folder is gone runs again.
+    lost = [key for key in done if not (out / "trials" / key).is_dir()]
+    if lost:
+        print(
+            f"aimem sweep: {len(lost)} trial(s) in {out}/results.jsonl have no folder in "
+            f"{out}/trials (e.g. {lost[0]}): they run again",
+            file=sys.stderr,
+        )
+        for key in lost:
+            del done[key]
+        if write:
+            lines = "".join(
+                json.dumps(line, sort_keys=True, allow_nan=False) + "\n" for line in done.values()
+            )
+            atomic_write_text(out / "results.jsonl", lines)
     return SweepState(out, done)
 
 

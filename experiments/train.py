@@ -343,6 +343,10 @@ def _run_config(args: Any, torch_version: str, label: str) -> dict[str, Any]:
 
 
 def main(ns: argparse.Namespace) -> int:
+    if not 0 <= ns.eval_episodes <= 100_000:
+        raise ValueError(
+            f"--eval-episodes: expected an integer in [0, 100000], got {ns.eval_episodes}"
+        )
     if ns.trainer == "benchmarl":
         from experiments.benchmarl_train import main as benchmarl_main
 

@@ -234,6 +234,18 @@ def test_immune_config_rejects_unknown_modes_naming_the_field():
         ImmuneConfig(update_order="paper")
     with pytest.raises(ValueError, match="ImmuneConfig.failed_recall_unsuitable"):
         ImmuneConfig(failed_recall_unsuitable=1)
+    # Numbers must be numbers: --immune's JSON values could be a bool or a list.
+    for overrides, field in (
+        ({"coupling": True}, "ImmuneConfig.coupling"),
+        ({"bearing_weight": [1]}, "ImmuneConfig.bearing_weight"),
+        ({"memory.theta": True}, "MemoryConfig.theta"),
+        ({"memory.alpha": [2]}, "MemoryConfig.alpha"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            with_overrides(ImmuneConfig(), overrides)
+    env = aimem_marl.parallel_env()
+    with pytest.raises(ValueError, match="ImmuneConfig.memory.n_inputs: expected 8"):
+        JointTeamController(env, config=with_overrides(ImmuneConfig(), {"memory.n_inputs": 3}))
 
 
 # --- --immune ------------------------------------------------------------------------------

@@ -399,6 +399,7 @@ def test_compare_on_a_training_run_with_a_damaged_curve_is_one_line(capsys, trai
 def _bad_checkpoints(trained: Path, folder: Path) -> dict[str, tuple[Path, str]]:
     good = trained / "checkpoints" / "final.pt"
     payload = torch.load(good, weights_only=True)
+    digest = payload.pop("tensor_digest")  # the variants below are files without one
     made = {}
 
     def write(name: str, data: object, needle: str) -> None:
@@ -419,6 +420,26 @@ def _bad_checkpoints(trained: Path, folder: Path) -> dict[str, tuple[Path, str]]
     nan["head.weight"] = torch.full_like(nan["head.weight"], math.nan)
     write("nan", {**payload, "actor": nan}, "NaN")
     write("list", [1, 2, 3], "holds a list")
+    # A weight changed under the digest saved with it, and bytes flipped inside a tensor of
+    # the file itself (the zip stores them unchecked): both refused as damaged.
+    rotted = dict(payload["actor"])
+    rotted["head.bias"] = rotted["head.bias"] + 1e-3
+    write("rotted", {**payload, "actor": rotted, "tensor_digest": digest}, "damaged")
+    data = bytearray(good.read_bytes())
+    with zipfile.ZipFile(good) as archive:
+        member = max(
+            (i for i in archive.infolist() if "/data/" in i.filename), key=lambda i: i.file_size
+        )
+    # The member's data follows its local header: 30 bytes, then its name and extra field.
+    header = member.header_offset
+    name_length = int.from_bytes(data[header + 26 : header + 28], "little")
+    extra_length = int.from_bytes(data[header + 28 : header + 30], "little")
+    start = header + 30 + name_length + extra_length
+    for k in range(8):
+        data[start + member.file_size // 2 + k] ^= 0xFF
+    flipped = folder / "flipped.pt"
+    flipped.write_bytes(bytes(data))
+    made["flipped"] = (flipped, "damaged")
     return made
 
 
@@ -531,3 +552,72 @@ def test_a_stopped_training_run_saves_its_state_and_says_how_to_resume(tmp_path)
     result = train(args, out_dir=tmp_path, progress=False, stop=lambda: True)
     assert result.interrupted and len(result.curve) == 1 and result.checkpoint is None
     assert result.state_path is not None and result.state_path.is_file()
+
+
+def test_an_out_that_is_the_current_folder_or_above_is_refused_and_nothing_goes(
+    capsys, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    keep = tmp_path / "keep.txt"
+    keep.write_text("mine")
+    for out in ("", ".", ".."):
+        for argv in (
+            "train --algo ippo --total-steps 64 --no-progress --overwrite --out",
+            "evaluate --controller random --episodes 1 --overwrite --out",
+            "demo --controller random --max-cycles 2 --overwrite --out",
+        ):
+            assert_one_line_error(capsys, [*argv.split(), out], "--out", "current folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+    assert keep.read_text() == "mine"
+
+
+def test_demo_refuses_another_run_s_folder_and_writes_whole_or_not_at_all(capsys, tmp_path):
+    run = tmp_path / "eval"
+    assert run_cli(capsys, f"evaluate --controller random --episodes 1 --out {run}")[0] == 0
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    assert_one_line_error(
+        capsys, f"demo --controller random --max-cycles 2 --out {run}", "--overwrite"
+    )
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+    demo = tmp_path / "demo"
+    assert run_cli(capsys, f"demo --controller random --max-cycles 2 --out {demo}")[0] == 0
+    assert json.loads((demo / "config.json").read_text())["kind"] == "demo"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_bench_refuses_a_folder_it_did_not_write_before_measuring(capsys, tmp_path):
+    run = tmp_path / "eval"
+    assert run_cli(capsys, f"evaluate --controller random --episodes 1 --out {run}")[0] == 0
+    report = (run / "REPORT.md").read_bytes()
+    assert_one_line_error(
+        capsys, f"bench env --steps 10 --repeats 1 --out {run}", "not a bench folder"
+    )
+    assert (run / "REPORT.md").read_bytes() == report
+
+
+def test_a_sweep_trial_whose_folder_is_gone_runs_again(capsys, tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text('seeds = 2\n[fixed]\nepisodes = 1\ncontroller = "random"\n')
+    out = tmp_path / "sweep"
+    assert run_cli(capsys, f"sweep {spec} --out {out} --no-progress")[0] == 0
+    lines = (out / "results.jsonl").read_text().splitlines()
+    lost = json.loads(lines[0])["key"]
+    shutil.rmtree(out / "trials" / lost)
+    code, err = run_cli(capsys, f"sweep {spec} --out {out} --no-progress")
+    assert code == 0 and any("run again" in line for line in err)
+    again = (out / "results.jsonl").read_text().splitlines()
+    assert sorted(again) == sorted(lines) and (out / "trials" / lost).is_dir()
+
+
+def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
+    from experiments import evaluate
+
+    def refused(*_args, **_kwargs):
+        raise PermissionError(13, "Permission denied", str(tmp_path / "locked"))
+
+    monkeypatch.setattr(evaluate, "evaluate", refused)
+    out = tmp_path / "e"
+    assert_one_line_error(
+        capsys, f"evaluate --controller random --episodes 1 --out {out}", "Permission denied"
+    )
+    assert sorted(tmp_path.iterdir()) == []  # the staged folder went with the error

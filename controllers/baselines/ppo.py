@@ -63,6 +63,7 @@ Measured figures (frames/s, learning curves, sample costs) are not kept here: th
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 import os
 import tempfile
@@ -204,6 +205,8 @@ class Args:
         require(self.joint_action in JOINT_ACTIONS, "joint_action", f"one of {JOINT_ACTIONS}")
         require(isinstance(self.antigen, bool), "antigen", "a bool")
         integer("seed", 0)
+        # torch's generators take a seed of at most 64 bits.
+        require(self.seed < 2**63, "seed", "an integer in [0, 2**63)")
         for name in ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches"):
             integer(name, 1)
         integer("hidden", 1)
@@ -671,7 +674,32 @@ def save_checkpoint(
     return _atomic_torch_save(payload, path)
 
 
+def _tensor_digest(payload: Any) -> str:
+    """SHA-256 of every tensor in ``payload`` (dicts walked in key order), with its place.
+
+    Saved with each torch file we write and checked when it is read: a zip member's bytes
+    damaged inside a tensor load without complaint otherwise.
+    """
+    digest = hashlib.sha256()
+
+    def walk(where: str, value: Any) -> None:
+        if isinstance(value, torch.Tensor):
+            flat = value.detach().cpu().contiguous().reshape(-1)
+            digest.update(f"{where}:{value.dtype}:{tuple(value.shape)};".encode())
+            digest.update(flat.view(torch.uint8).numpy().tobytes())
+        elif isinstance(value, dict):
+            for key in sorted(value, key=str):
+                walk(f"{where}/{key}", value[key])
+        elif isinstance(value, list | tuple):
+            for index, item in enumerate(value):
+                walk(f"{where}[{index}]", item)
+
+    walk("", payload)
+    return digest.hexdigest()
+
+
 def _atomic_torch_save(payload: dict[str, Any], path: Path) -> Path:
+    payload = {**payload, "tensor_digest": _tensor_digest(payload)}
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
@@ -694,12 +722,20 @@ def _torch_load(path: Path, what: str) -> dict[str, Any]:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many kinds for a damaged zip or pickle
-        detail = str(error).strip().splitlines()[0] if str(error).strip() else ""
-        raise ValueError(
-            f"{path}: not a readable {what} ({type(error).__name__}: {detail[:200]})"
-        ) from error
+        text = str(error).strip()
+        if "weights_only" in text:
+            # torch's own text goes on to suggest weights_only=False: never for such a file.
+            detail = "it holds objects other than tensors and plain values, refused unread"
+        else:
+            detail = f"{type(error).__name__}: {text.splitlines()[0][:200] if text else ''}"
+        raise ValueError(f"{path}: not a readable {what} ({detail})") from error
     if not isinstance(payload, dict):
         raise ValueError(f"{path}: not a {what}: it holds a {type(payload).__name__}")
+    saved = payload.pop("tensor_digest", None)
+    if saved is not None and saved != _tensor_digest(payload):
+        raise ValueError(
+            f"{path}: a damaged {what}: its tensors do not match the digest saved with them"
+        )
     return payload
 
 
