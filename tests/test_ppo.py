@@ -369,3 +369,18 @@ def test_cli_train_writes_config_curve_checkpoints_and_report(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env_steps"] == 128 and summary["frames_per_s"] > 0
     assert "frames/s" in capsys.readouterr().out
+
+
+def test_options_a_trainer_cannot_apply_are_refused_naming_them():
+    from controllers.baselines.benchmarl import benchmarl_settings
+
+    with pytest.raises(ValueError, match="Args.joint_action: expected 'shared' unless algo"):
+        ppo.Args(algo="mappo", joint_action="product")
+    for change, flag in (
+        ({"antigen": True}, "--antigen"),
+        ({"reward": "objective"}, "--reward objective"),
+        ({"vector": "loop"}, "--vector loop"),
+    ):
+        with pytest.raises(ValueError, match=f"{flag}: not available with --trainer benchmarl"):
+            benchmarl_settings(ppo.Args(algo="mappo", **change))
+    assert benchmarl_settings(ppo.Args(algo="mappo"))["task"]["curriculum_steps"] == 100_000

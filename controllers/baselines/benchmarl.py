@@ -39,6 +39,16 @@ def benchmarl_settings(args: Any) -> dict[str, Any]:
     """What ``args`` (:class:`controllers.baselines.ppo.Args`) becomes in BenchMARL."""
     if args.algo not in BENCHMARL_ALGOS:
         raise ValueError(f"--algo: expected one of {BENCHMARL_ALGOS} with --trainer benchmarl")
+    # Options of our trainer that BenchMARL's has no counterpart for: refused, not recorded
+    # as if they had been applied.
+    for flag, used in (
+        ("--antigen", args.antigen),
+        ("--reward objective", args.reward != "env"),
+        ("--vector loop", args.vector != "batched"),
+        ("--joint-action", args.joint_action != "shared"),
+    ):
+        if used:
+            raise ValueError(f"{flag}: not available with --trainer benchmarl")
     frames = args.num_envs * args.num_steps
     iterations = math.ceil(args.total_steps / frames)
     return {

@@ -203,6 +203,11 @@ class Args:
         require(self.vector in VECTORS, "vector", f"one of {VECTORS}")
         require(self.reward in REWARDS, "reward", f"one of {REWARDS}")
         require(self.joint_action in JOINT_ACTIONS, "joint_action", f"one of {JOINT_ACTIONS}")
+        require(
+            self.joint_action == "shared" or self.algo == "joint-ppo",
+            "joint_action",
+            "'shared' unless algo is 'joint-ppo' (only joint PPO has a joint action)",
+        )
         require(isinstance(self.antigen, bool), "antigen", "a bool")
         integer("seed", 0)
         # torch's generators take a seed of at most 64 bits.
