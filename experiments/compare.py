@@ -113,6 +113,16 @@ def _seed(config: dict[str, Any], path: Path, *keys: str) -> int:
     return value
 
 
+def _text(config: dict[str, Any], path: Path, key: str, required: bool = True) -> str | None:
+    """``config[key]`` as a string (None where optional and absent), else a ValueError."""
+    value = config.get(key)
+    if value is None and not required:
+        return None
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{path}: {key} is {value!r}, expected a non-empty string")
+    return value
+
+
 def _summary(path: Path) -> dict[str, Any]:
     if not path.is_file():
         return {}
@@ -141,8 +151,13 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             )
         kind = config.get("kind")
         if kind == "evaluation":
-            controller = _config_value(config, config_path, "controller")
-            name = config.get("label") or controller
+            _config_value(config, config_path, "controller")
+            controller = _text(config, config_path, "controller")
+            if controller not in REGISTRY:
+                raise ValueError(
+                    f"{config_path}: controller {controller!r} is not one of the registry's"
+                )
+            name = _text(config, config_path, "label", required=False) or controller
             name += " (stochastic)" if config.get("stochastic") else ""
             episodes = _seed(config, config_path, "episodes")
             rows = read_episodes_csv(path / "episodes.csv", expected=episodes)
@@ -158,13 +173,16 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                 )
             )
         elif kind == "training":
-            algo = _config_value(config, config_path, "algo")
+            _config_value(config, config_path, "algo")
+            algo = _text(config, config_path, "algo")
             seed = _seed(config, config_path, "args", "seed")
             args = _config_value(config, config_path, "args")
+            if not isinstance(args, dict):
+                raise ValueError(f"{config_path}: args is {args!r}, expected a JSON object")
             curve = read_curve_csv(path / "curve.csv")
             # A --label given to aimem train names the run; the default (the algorithm in
             # capitals) gives way to the algorithm and its options, as evaluations are named.
-            label = config.get("label")
+            label = _text(config, config_path, "label", required=False)
             if not label or label == str(algo).upper():
                 label = training_label(args)
             trainings.append(

@@ -339,6 +339,16 @@ def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str,
                 raise ValueError(
                     f"{path}: line {line}, column {key}: {value!r} is not a valid value"
                 ) from None
+            bad = (key in ints and row[key] is not None and row[key] < 0) or (
+                key in floats - {"episode_return"}
+                and row[key] is not None
+                and not (math.isfinite(row[key]) and row[key] >= 0)
+            )
+            if bad or (key == "episode_return" and not math.isfinite(row[key])):
+                raise ValueError(
+                    f"{path}: line {line}, column {key}: {value!r} is out of range "
+                    "(counts and lengths are finite and >= 0)"
+                )
         rows.append(row)
     if expected is not None and len(rows) != expected:
         raise ValueError(

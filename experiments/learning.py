@@ -144,11 +144,31 @@ def heldout_seeds(seed: int, episodes: int = WINDOW) -> list[int]:
 
 
 def read_heldout(path: Path) -> list[dict[str, Any]]:
+    """The rows of a ``heldout.csv``; a missing column, a cell that is not a number or a
+    count outside ``[0, episodes]`` raises a ValueError naming the file and line."""
+    rows = []
     with open(path, newline="") as handle:
-        return [
-            {k: (v if k == "checkpoint" else float(v)) for k, v in row.items()}
-            for row in csv.DictReader(handle)
-        ]
+        reader = csv.DictReader(handle)
+        missing = [f for f in HELDOUT_FIELDS if f not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: lacks the column(s) {', '.join(missing)}")
+        for line, raw in enumerate(reader, start=2):
+            try:
+                row = {k: (v if k == "checkpoint" else float(v)) for k, v in raw.items()}
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"{path}: line {line}: not a number ({error})") from error
+            if not (
+                all(math.isfinite(row[k]) for k in HELDOUT_FIELDS if k != "checkpoint")
+                and row["episodes"] >= 1
+                and 0 <= row["successes"] <= row["episodes"]
+                and row["env_steps"] >= 0
+            ):
+                raise ValueError(
+                    f"{path}: line {line}: expected env_steps >= 0 and 0 <= successes <= "
+                    f"episodes, got {raw}"
+                )
+            rows.append(row)
+    return rows
 
 
 def heldout_curve(

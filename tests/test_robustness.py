@@ -380,6 +380,11 @@ def _copy(evaluation: Path, tmp_path: Path) -> Path:
             ),
             ("episodes.csv", "header only"),
         ),
+        (lambda run: _edit_config(run, label=5), ("config.json", "label is 5")),
+        (lambda run: _edit_config(run, controller=[1]), ("config.json", "controller is [1]")),
+        (lambda run: _edit_config(run, controller="bogus"), ("'bogus'", "registry")),
+        (lambda run: _edit_episodes(run, "steps", "-3"), ("episodes.csv", "steps", "range")),
+        (lambda run: _edit_episodes(run, "path_length", "nan"), ("path_length", "range")),
     ],
 )
 def test_compare_on_damaged_runs_is_one_line(capsys, evaluation, tmp_path, damage, needles):
@@ -389,11 +394,50 @@ def test_compare_on_damaged_runs_is_one_line(capsys, evaluation, tmp_path, damag
     assert not (tmp_path / "cmp").exists()
 
 
+def _edit_config(run: Path, **changes) -> None:
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, **changes}))
+
+
+def _edit_episodes(run: Path, column: str, value: str) -> None:
+    import csv
+
+    with open(run / "episodes.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    rows[1][column] = value
+    with open(run / "episodes.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_compare_refuses_a_run_given_twice(capsys, evaluation, tmp_path):
+    assert_one_line_error(
+        capsys, f"compare {evaluation} {evaluation} --out {tmp_path / 'c'}", "given twice"
+    )
+
+
 def test_compare_on_a_training_run_with_a_damaged_curve_is_one_line(capsys, trained, tmp_path):
     run = tmp_path / "train"
     shutil.copytree(trained, run)
     (run / "curve.csv").write_text("iteration,env_steps\n1,64\n")
     assert_one_line_error(capsys, f"compare {run} --out {tmp_path / 'c'}", "curve.csv", "phase")
+
+
+@pytest.mark.parametrize(
+    "rows, needle",
+    [
+        ("10240,step_1.pt,2,5,2.5,0\n", "0 <= successes <= episodes"),
+        ("10240,step_1.pt,2,1\n", "not a number"),
+    ],
+)
+def test_compare_on_a_damaged_heldout_cache_is_one_line(capsys, trained, tmp_path, rows, needle):
+    run = tmp_path / "train"
+    shutil.copytree(trained, run)
+    shutil.rmtree(run / "checkpoints")  # the cache is all there is
+    header = "env_steps,checkpoint,episodes,successes,success_rate,seed\n"
+    (run / "heldout.csv").write_text(header + rows)
+    assert_one_line_error(capsys, f"compare {run} --out {tmp_path / 'c'}", "heldout.csv", needle)
 
 
 def _bad_checkpoints(trained: Path, folder: Path) -> dict[str, tuple[Path, str]]:
