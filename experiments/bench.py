@@ -1119,4 +1119,10 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps: expected an integer >= 1, got {args.steps}")
     if args.repeats < 1:
         raise ValueError(f"--repeats: expected an integer >= 1, got {args.repeats}")
+    if args.train_envs < 1:
+        raise ValueError(f"--train-envs: expected an integer >= 1, got {args.train_envs}")
+    if args.train_frames is not None and args.train_frames < 1:
+        raise ValueError(f"--train-frames: expected an integer >= 1, got {args.train_frames}")
+    if args.seed < 0:
+        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
     return BENCHES[args.target](args)

@@ -136,6 +136,10 @@ def failure_reason(
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.seed < 0:
+        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if args.max_cycles < 1:
+        raise ValueError(f"--max-cycles: expected an integer >= 1, got {args.max_cycles}")
     name = resolve_name(args.controller, args.memory)
     spec = REGISTRY[name]
     immune = immune_config(args.immune) if args.immune else None

@@ -43,6 +43,7 @@ from experiments.stats import (
     probability_of_improvement,
 )
 from experiments.sweep import (
+    MAX_SEEDS,
     Spec,
     Trial,
     add_backend_arguments,
@@ -96,15 +97,24 @@ def load_study(text: str, source: str) -> tuple[Spec, list[list[str]]]:
     except tomllib.TOMLDecodeError as error:
         raise ValueError(f"{source}: not valid TOML ({error})") from error
     report = data.get("report", {})
+    if not isinstance(report, dict):
+        raise ValueError(f"{source}: report: expected a [report] table, got {report!r}")
+    unknown = sorted(set(report) - {"pairs"})
+    if unknown:
+        raise ValueError(f"{source}: [report]: unknown key(s) {unknown}; known: ['pairs']")
     spec = parse_spec(data, source)
     if not any(axis.name == CELL_AXIS for axis in spec.axes):
         raise ValueError(f"{source}: a study needs a [[grid.{CELL_AXIS}]] axis of named cells")
     cells = next(a for a in spec.axes if a.name == CELL_AXIS)
     names = [label for label, _ in cells.choices()]
     pairs = report.get("pairs", [])
+    if not isinstance(pairs, list):
+        raise ValueError(f"{source}: [report] pairs: expected a list of [A, B], got {pairs!r}")
     for pair in pairs:
         if not (isinstance(pair, list) and len(pair) == 2 and all(p in names for p in pair)):
             raise ValueError(f"{source}: [report] pairs: {pair!r} is not two cells of {names}")
+        if pair[0] == pair[1]:
+            raise ValueError(f"{source}: [report] pairs: {pair!r} compares a cell with itself")
     return spec, pairs
 
 
@@ -433,8 +443,8 @@ def main(args: argparse.Namespace) -> int:
     if args.reps < 1:  # checked before the trials run, not after
         raise ValueError(f"--reps: expected an integer >= 1, got {args.reps}")
     if args.seeds is not None:
-        if args.seeds < 1:
-            raise ValueError(f"--seeds: expected an integer >= 1, got {args.seeds}")
+        if not 1 <= args.seeds <= MAX_SEEDS:
+            raise ValueError(f"--seeds: expected an integer in [1, {MAX_SEEDS}], got {args.seeds}")
         spec = spec.with_seeds(args.seeds)
     if args.dry_run:
         print(describe(spec, args.out))

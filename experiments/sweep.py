@@ -73,6 +73,7 @@ from experiments.common import (
     append_jsonl,
     atomic_write_text,
     check_writable_folder,
+    read_json,
     read_jsonl,
     write_csv,
     write_json,
@@ -81,6 +82,9 @@ from experiments.common import (
 HELP = "Run a TOML grid of seeded trials (resumable; local process pool or Ray)."
 
 BACKENDS = ("local", "ray")
+# The most seeds a spec may ask for: a count above it is a slip, and its trial list would not
+# fit in memory.
+MAX_SEEDS = 100_000
 # [report] is read by `aimem study` (experiments/study.py), not by the sweep.
 TOP_LEVEL = ("name", "description", "seeds", "fixed", "grid", "report")
 PREFIXES = ("env", "immune", "options", "train")
@@ -249,6 +253,8 @@ def _parse_seeds(value: Any, where: str) -> tuple[int, ...]:
         return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
     if integer(value) and value >= 1:
+        if value > MAX_SEEDS:
+            raise ValueError(f"{where}: {value} seeds; expected at most {MAX_SEEDS:,}")
         return tuple(range(value))
     if isinstance(value, list) and value and all(integer(v) for v in value):
         if len(set(value)) != len(value):
@@ -464,7 +470,9 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
         check_writable_folder(out)
     grows = False
     if meta.is_file():
-        held = json.loads(meta.read_text())
+        held = read_json(meta)
+        if not isinstance(held, dict):
+            raise ValueError(f"{meta}: expected a JSON object (a sweep's record)")
         grows = held.get("digest") != spec.digest and _grows(held.get("spec", {}), spec)
         if held.get("digest") != spec.digest and not grows:
             raise ValueError(

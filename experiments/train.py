@@ -21,7 +21,6 @@ import argparse
 import ast
 import dataclasses
 import inspect
-import json
 import math
 import os
 import platform
@@ -38,6 +37,7 @@ from experiments.common import (
     atomic_write_text,
     claim_run_folder,
     read_csv_rows,
+    read_json,
     save_figure,
     write_csv,
     write_json,
@@ -383,7 +383,10 @@ def main(ns: argparse.Namespace) -> int:
         state = load_training_state(state_path)
         args = state.args
         _resumed_args(ns, args)
-        saved_label = json.loads((out / "config.json").read_text()).get("label")
+        saved = read_json(out / "config.json")
+        if not isinstance(saved, dict):
+            raise ValueError(f"{out / 'config.json'}: expected a JSON object")
+        saved_label = saved.get("label")
         if ns.label is not None and saved_label is not None and ns.label != saved_label:
             raise ValueError(f"--label {ns.label}: the run in --resume is labelled {saved_label}")
         label = saved_label or ns.label or args.algo.upper()

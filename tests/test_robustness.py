@@ -665,3 +665,58 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
         capsys, f"evaluate --controller random --episodes 1 --out {out}", "Permission denied"
     )
     assert sorted(tmp_path.iterdir()) == []  # the staged folder went with the error
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        ("demo --seed -1", "--seed: expected an integer >= 0"),
+        ("bench env --steps 10 --repeats 1 --train-envs 0", "--train-envs"),
+        ("bench env --steps 10 --repeats 1 --train-frames -5", "--train-frames"),
+        ("bench soak --seed -1", "--seed"),
+        ("study --out s --seeds 100000000000000 --dry-run", "--seeds: expected an integer in"),
+        ("compare . --out c --reps 0", "--reps"),
+        ("evaluate --controller random --out e --episodes 1000000000000", "--episodes"),
+        ("train --algo mappo --out t --eval-episodes -1", "--eval-episodes"),
+        ("train --algo mappo --out t --seed 99999999999999999999999", "Args.seed"),
+    ],
+)
+def test_sizes_and_seeds_out_of_range_are_one_line_before_any_work(
+    capsys, tmp_path, monkeypatch, argv, needle
+):
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(capsys, argv, needle)
+    assert sorted(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("report = 5\n", "expected a [report] table"),  # placed first: a top-level key
+        ("[report]\npairs = 5\n", "expected a list of [A, B]"),
+        ("[report]\npears = []\n", "unknown key(s) ['pears']"),
+        ('[report]\npairs = [["joint", "joint"]]\n', "compares a cell with itself"),
+    ],
+)
+def test_a_study_spec_with_a_malformed_report_table_is_one_line(capsys, tmp_path, text, needle):
+    from experiments.study import shipped_spec_text
+
+    spec = tmp_path / "study.toml"
+    base = shipped_spec_text().split("\n[report]")[0] + "\n"
+    spec.write_text(text + base if text.startswith("report") else base + text)
+    assert_one_line_error(capsys, f"study --spec {spec} --out {tmp_path / 's'} --dry-run", needle)
+
+
+def test_a_sweep_or_resume_record_that_is_not_an_object_is_one_line(capsys, tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text('seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n')
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "sweep.json").write_text("[1]")
+    assert_one_line_error(capsys, f"sweep {spec} --out {out}", "sweep.json", "JSON object")
+    run = tmp_path / "train"
+    run.mkdir()
+    (run / "config.json").write_text("[1, 2]")
+    (run / "checkpoints").mkdir()
+    (run / "checkpoints" / "train_state.pt").write_bytes(b"")
+    assert_one_line_error(capsys, f"train --resume {run}", str(run))
