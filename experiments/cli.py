@@ -17,7 +17,7 @@ import os
 import signal
 import sys
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, NoReturn
 
 SUBCOMMANDS: dict[str, str] = {
     "demo": "experiments.demo",
@@ -86,6 +86,14 @@ def version() -> str:
     return __version__
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A command's parser whose usage errors are one line (the flag and what was expected),
+    with a pointer to ``--help`` instead of the whole usage block; exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def top_parser(available: dict[str, str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="aimem",
@@ -146,12 +154,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     name = argv[0]
     module = importlib.import_module(available[name])
-    sub = argparse.ArgumentParser(
+    sub = OneLineParser(
         prog=f"aimem {name}", description=module.HELP, formatter_class=HelpFormatter
     )
     module.add_arguments(sub)
     show_defaults(sub)
-    args = sub.parse_args(argv[1:])
+    args = sub.parse_intermixed_args(argv[1:])  # positionals after flags too
     try:
         with _terminated_as_exception():
             return int(module.main(args) or 0)

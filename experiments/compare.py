@@ -83,6 +83,8 @@ class Evaluation:
     summary: dict[str, Any] = field(default_factory=dict)
     kind: str = ""
     """The controller's name in :data:`experiments.evaluate.CONTROLLERS`."""
+    env: Any = None
+    """The world the evaluation played (its ``config.json``'s ``env``)."""
 
 
 @dataclass
@@ -170,6 +172,7 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                     config.get("checkpoint"),
                     _summary(path / "summary.json"),
                     controller,
+                    config.get("env"),
                 )
             )
         elif kind == "training":
@@ -657,6 +660,14 @@ def compare(
     groups: dict[str, list[Evaluation]] = {}
     for evaluation in evaluations:
         groups.setdefault(evaluation.controller, []).append(evaluation)
+    for name, runs in groups.items():
+        # A row pools seeds of one setting: runs played in other worlds are other rows.
+        other = next((run for run in runs if run.env != runs[0].env), None)
+        if other is not None:
+            raise ValueError(
+                f"{other.path}: its env differs from {runs[0].path}'s under the one label "
+                f"{name!r}; give the evaluations of each world its own --label"
+            )
     table = [
         summarise_controller(name, runs, reps, seed, trainings) for name, runs in groups.items()
     ]

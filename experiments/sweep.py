@@ -19,7 +19,7 @@ Trial fields: ``controller`` (a name in :data:`controllers.REGISTRY`), ``episode
 ``env.<field>`` (:class:`aimem_marl.config.RodBearingConfig`), ``immune.<field>`` (dotted
 fields of :class:`controllers.teams.ImmuneConfig`, e.g. ``immune.network.k4``; immune
 controllers only), ``options.<name>`` (the registry options of the controller, such as
-``stochastic``) and, for the learners ``ippo``/``mappo``, ``train.<field>``
+``stochastic``) and, for the learners ``ippo``/``mappo``/``joint-ppo``, ``train.<field>``
 (:class:`controllers.baselines.ppo.Args`: the trial trains its own policy, in the trial's
 world, then plays it). Every field and value is checked, and every trial's configs are built,
 before anything runs: an unknown field is refused with an error naming it.
@@ -88,7 +88,7 @@ MAX_SEEDS = 100_000
 # [report] is read by `aimem study` (experiments/study.py), not by the sweep.
 TOP_LEVEL = ("name", "description", "seeds", "fixed", "grid", "report")
 PREFIXES = ("env", "immune", "options", "train")
-LEARNERS = ("ippo", "mappo")
+LEARNERS = ("ippo", "mappo", "joint-ppo")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -345,6 +345,11 @@ def check_fields(fields: dict[str, Any], where: str) -> None:
     if name not in REGISTRY:
         raise ValueError(f"{where}: controller: expected one of {controller_names()}, got {name!r}")
     spec = REGISTRY[name]
+    if "checkpoint" in spec.options and name not in LEARNERS:
+        raise ValueError(
+            f"{where}: controller: {name} plays a checkpoint that a sweep cannot train "
+            f"(it trains {', '.join(LEARNERS)}); evaluate it with aimem evaluate --checkpoint"
+        )
     episodes = fields.get("episodes")
     if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
         raise ValueError(f"{where}: episodes: expected an integer >= 1, got {episodes!r}")

@@ -142,6 +142,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def build_args(ns: argparse.Namespace) -> Any:
     from controllers.baselines.ppo import Args
+    from experiments.common import parse_overrides
     from experiments.evaluate import parse_env_overrides
 
     values: dict[str, Any] = {}
@@ -151,8 +152,14 @@ def build_args(ns: argparse.Namespace) -> Any:
         values[f.name] = getattr(ns, f.name)
     values["env"] = parse_env_overrides(ns.env)
     if ns.curriculum_env is not None:
-        values["curriculum_env"] = parse_env_overrides(ns.curriculum_env)
-    return Args(**values)
+        values["curriculum_env"] = parse_overrides(ns.curriculum_env, "--curriculum-env")
+    try:
+        return Args(**values)
+    except ValueError as error:
+        # A bad field of the curriculum's world is the --curriculum-env flag's, not --env's.
+        if str(error).startswith("Args.curriculum_env") and ns.curriculum_env:
+            raise ValueError(f"--curriculum-env: {error}") from error
+        raise
 
 
 def write_curve_csv(path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...]) -> Path:

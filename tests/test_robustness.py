@@ -679,6 +679,9 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
         ("evaluate --controller random --out e --episodes 1000000000000", "--episodes"),
         ("train --algo mappo --out t --eval-episodes -1", "--eval-episodes"),
         ("train --algo mappo --out t --seed 99999999999999999999999", "Args.seed"),
+        ("train --algo mappo --out t --curriculum-env bogus", "--curriculum-env 'bogus'"),
+        ("train --algo mappo --out t --curriculum-env grip_time=-1", "--curriculum-env: "),
+        ("bench learning --out b /nonexistent-run", "/nonexistent-run: no config.json"),
     ],
 )
 def test_sizes_and_seeds_out_of_range_are_one_line_before_any_work(
@@ -720,3 +723,14 @@ def test_a_sweep_or_resume_record_that_is_not_an_object_is_one_line(capsys, tmp_
     (run / "checkpoints").mkdir()
     (run / "checkpoints" / "train_state.pt").write_bytes(b"")
     assert_one_line_error(capsys, f"train --resume {run}", str(run))
+
+
+def test_compare_refuses_to_pool_runs_of_other_worlds_under_one_label(capsys, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_cli(capsys, f"evaluate --controller random --episodes 1 --out {a}")[0] == 0
+    argv = f"evaluate --controller random --episodes 1 --seed 1 --env max_cycles=50 --out {b}"
+    assert run_cli(capsys, argv)[0] == 0
+    assert_one_line_error(capsys, f"compare {a} {b} --out {tmp_path / 'c'}", "env differs")
+    argv = argv.replace("--out", "--label random-50 --overwrite --out")
+    assert run_cli(capsys, argv)[0] == 0
+    assert run_cli(capsys, f"compare {a} {b} --out {tmp_path / 'c'}")[0] == 0

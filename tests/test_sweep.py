@@ -14,7 +14,14 @@ import pytest
 
 from experiments import cli
 from experiments.common import read_jsonl
-from experiments.sweep import load_spec, parse_spec, run_sweep, run_trial, trial_key
+from experiments.sweep import (
+    check_fields,
+    load_spec,
+    parse_spec,
+    run_sweep,
+    run_trial,
+    trial_key,
+)
 
 # A spec that lives only here, not in the package: two controllers, an immune override on
 # one of them, two scenarios, explicit seeds.
@@ -277,3 +284,10 @@ def test_a_learner_trial_trains_its_own_policy_from_its_train_fields():
     first = run_trial(dict(fields))
     assert first["line"]["summary"]["sample_cost"] == 128
     assert run_trial(dict(fields)) == first
+    joint = run_trial({**fields, "controller": "joint-ppo"})  # joint PPO trains as well
+    assert joint["line"]["summary"]["sample_cost"] == 128 and joint != first
+
+
+def test_a_controller_whose_checkpoint_a_sweep_cannot_train_is_refused_up_front():
+    with pytest.raises(ValueError, match="benchmarl plays a checkpoint that a sweep cannot"):
+        check_fields({"controller": "benchmarl", "episodes": 1, "seed": 0}, "spec")

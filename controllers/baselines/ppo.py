@@ -248,7 +248,10 @@ class Args:
             "algo",
             "mappo or ippo with continuous actions (joint-ppo acts on the discrete behaviours)",
         )
-        curriculum = self.curriculum_config()
+        try:
+            curriculum = self.curriculum_config()
+        except ValueError as error:
+            raise ValueError(f"Args.curriculum_env: {error}") from error
         require(
             curriculum.action_type == self.env_config().action_type,
             "curriculum_env",
