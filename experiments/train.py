@@ -397,6 +397,10 @@ def main(ns: argparse.Namespace) -> int:
         if ns.label is not None and saved_label is not None and ns.label != saved_label:
             raise ValueError(f"--label {ns.label}: the run in --resume is labelled {saved_label}")
         label = saved_label or ns.label or args.algo.upper()
+        if state.env_steps >= args.total_steps and (out / "summary.json").is_file():
+            # Nothing left to train: its summary and report stay as they were written.
+            print(f"aimem train: {out} finished at {state.env_steps} frames; nothing to resume")
+            return 0
     else:
         if ns.algo is None or ns.out is None:
             raise ValueError("--algo and --out are required (or --resume DIR)")

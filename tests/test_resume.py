@@ -112,8 +112,12 @@ def test_resume_with_a_contradicting_flag_is_refused(tmp_path, capsys):
     assert cli.main(["train", "--resume", str(run), "--lr", "0.1"]) == 2
     assert "--lr 0.1" in capsys.readouterr().err
     assert cli.main(["train", "--resume", str(run), "--algo", "mappo"]) == 2
-    # The same flags as the run's are fine: a finished run resumes to its outputs again.
+    # The same flags as the run's are fine; a finished run has nothing to resume, and its
+    # summary and report are left as they were (not evaluated again with other flags).
+    kept = {name: (run / name).read_bytes() for name in ("summary.json", "REPORT.md")}
     assert cli.main(["train", "--resume", str(run), "--algo", "ippo", "--no-progress"]) == 0
+    assert "nothing to resume" in capsys.readouterr().out
+    assert {name: (run / name).read_bytes() for name in kept} == kept
 
 
 def _start_training(flags: list[str], out: Path) -> subprocess.Popen:
