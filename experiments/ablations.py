@@ -38,6 +38,7 @@ import aimem_marl
 from aimem_marl.config import RodBearingConfig
 from controllers.teams import ImmuneConfig, with_overrides
 from experiments import fig7
+from experiments.stats import mcnemar_exact
 
 DEFAULT_SEEDS = 20
 HELDOUT_SEED = 20_261_214
@@ -334,7 +335,10 @@ def _digest(distances: Sequence[float]) -> str:
 
 
 def run_task(task: Task) -> tuple[dict[str, Any], list[str]]:
-    """One row's summary and its primary episodes' trace digests (in pair order)."""
+    """One row's summary and its primary episodes' trace digests (in pair order).
+
+    The summary keeps each pair's outcome (``pair_success``: primary and secondary success,
+    in pair order) for the paired test against the table's first row."""
     from controllers import make_controller
 
     env = aimem_marl.parallel_env(config=task.scenario.env_config())
@@ -352,7 +356,12 @@ def run_task(task: Task) -> tuple[dict[str, Any], list[str]]:
         )
         pairs.append(pair)
     env.close()
-    return summarise_pairs(pairs), [_digest(p.primary.distances) for p in pairs]
+    summary = summarise_pairs(pairs)
+    summary["pair_success"] = {
+        "primary": [bool(p.primary.success) for p in pairs],
+        "secondary": [bool(p.secondary.success) for p in pairs],
+    }
+    return summary, [_digest(p.primary.distances) for p in pairs]
 
 
 def summarise_pairs(pairs: Sequence[fig7.ResponsePair]) -> dict[str, Any]:
@@ -444,7 +453,30 @@ def run_study(
         row["same_primary_as_default"] = (
             None if default is None else sum(a == b for a, b in zip(digest, default, strict=True))
         )
+    for table, settings in study.items():
+        for scenarios in settings.values():
+            for scenario, row in scenarios.items():
+                reference = settings[first[table]].get(scenario)
+                row["paired_vs_default"] = (
+                    None if reference is None else paired_test(row, reference)
+                )
     return study
+
+
+def paired_test(row: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any]:
+    """Exact McNemar tests of a row's primary and secondary success against the reference
+    row's on the same pairs: the pairs only the row won, only the reference won, and p."""
+    out: dict[str, Any] = {}
+    for response in ("primary", "secondary"):
+        mine, theirs = row["pair_success"][response], reference["pair_success"][response]
+        only_row = sum(a and not b for a, b in zip(mine, theirs, strict=True))
+        only_reference = sum(b and not a for a, b in zip(mine, theirs, strict=True))
+        out[response] = {
+            "only_row": only_row,
+            "only_default": only_reference,
+            "p": mcnemar_exact(only_row, only_reference),
+        }
+    return out
 
 
 def study_config(seeds: int, base_seed: int, n_heldout: int) -> dict[str, Any]:

@@ -159,19 +159,30 @@ def rules_section(metrics: Mapping[str, Any]) -> list[str]:
 
 _COLUMNS = (
     "| setting | primary success | primary steps | primary rises > 1 mm | secondary success | "
-    "secondary steps | secondary monotone | primary as default |",
-    "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    "secondary steps | secondary monotone | primary as default | success against the first "
+    "row, paired: primary / secondary |",
+    "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
 )
 
 
-def _row(name: str, row: Mapping[str, Any]) -> str:
+def _paired(row: Mapping[str, Any], name: str, first: str) -> str:
+    test = row.get("paired_vs_default")
+    if test is None or name == first:
+        return "n/a"
+    return " / ".join(
+        f"{test[r]['only_row']}:{test[r]['only_default']}, p {test[r]['p']:.2g}"
+        for r in ("primary", "secondary")
+    )
+
+
+def _row(name: str, row: Mapping[str, Any], first: str = "default") -> str:
     same = row["same_primary_as_default"]
     same_text = "n/a" if same is None else f"{same}/{row['n_pairs']}"
     return (
         f"| {name} | {ci(row['primary_success'], percent=True)} | {ci(row['primary_steps'], 1)} "
         f"| {ci(row['primary_rises_1mm'], 1)} | {ci(row['secondary_success'], percent=True)} | "
         f"{ci(row['secondary_steps'], 1)} | {ci(row['secondary_monotone'], percent=True)} | "
-        f"{same_text} |"
+        f"{same_text} | {_paired(row, name, first)} |"
     )
 
 
@@ -186,7 +197,10 @@ def _study_intro(study_config: Mapping[str, Any]) -> str:
         f"with the obstacle layout (`experiments.ablations.OBSTACLES`). 95% intervals: "
         f"Student t over pairs, Clopper-Pearson for rates. *Primary as default*: primary "
         f"episodes whose distance trace is identical, step for step, to the default's on the "
-        f"same seed."
+        f"same seed. *Paired*: on the same pairs as the table's first row, the pairs that "
+        f"only this row's episode won : the pairs only the first row's won, and the two-sided "
+        f"exact McNemar p of that split (`experiments.stats.mcnemar_exact`); one row against "
+        f"the first, not corrected for the table's many rows."
     )
 
 
@@ -285,7 +299,8 @@ def channel_section(metrics: Mapping[str, Any]) -> list[str]:
         f"cardinal pairs without and with observation noise 0.01. The memory is the channel: "
         f"shared (one store: instant and noiseless), lossy (own stores; each write reaches "
         f"the partner with probability p, seeded), or private (none). The joint controller "
-        f"is the reference; *primary as default* compares with it. It reads the env's infos, "
+        f"is the reference; *primary as default* and *paired* compare with it. It reads the "
+        f"env's infos, "
         f"computed from the true poses, so observation noise does not reach it; the "
         f"per-robot controllers see only their noised observations.",
         "",
@@ -295,7 +310,7 @@ def channel_section(metrics: Mapping[str, Any]) -> list[str]:
         lines += [f"### {scenario.description}", "", *_COLUMNS]
         for setting, scenarios in table.items():
             if name in scenarios:
-                lines.append(_row(setting, scenarios[name]))
+                lines.append(_row(setting, scenarios[name], first=next(iter(table))))
         lines.append("")
     lines += ["Settings:", ""]
     for setting, scenarios in table.items():

@@ -290,6 +290,19 @@ def t_interval(
 # --- exact tests -----------------------------------------------------------------------------
 
 
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided exact McNemar test of paired successes: ``only_a`` pairs where A alone
+    succeeded, ``only_b`` where B alone did; the pairs where both or neither did carry no
+    information. The binomial test of ``only_a`` of the discordant pairs against 1/2; 1.0
+    when there are none."""
+    for name, value in (("only_a", only_a), ("only_b", only_b)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"mcnemar_exact: {name} must be an integer >= 0, got {value!r}")
+    if only_a + only_b == 0:
+        return 1.0
+    return binomial_test(only_a, only_a + only_b, 0.5)
+
+
 def binomial_test(successes: int, trials: int, rate: float) -> float:
     """Two-sided exact binomial test of ``successes`` of ``trials`` against a known ``rate``.
 

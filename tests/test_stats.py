@@ -143,3 +143,26 @@ def test_every_interval_lives_in_stats_and_the_old_homes_reexport_it():
     assert recognition.clopper_pearson is stats.clopper_pearson
     assert fig7.t_interval is stats.t_interval and fig7.proportion is stats.proportion
     np.testing.assert_allclose(stats.clopper_pearson(14, 16), (0.617, 0.984), atol=5e-4)
+
+
+def test_the_exact_mcnemar_test_reads_only_the_discordant_pairs():
+    from experiments.stats import mcnemar_exact
+
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(0, 6) == pytest.approx(2 * 0.5**6)  # all six discordant one way
+    assert mcnemar_exact(6, 0) == mcnemar_exact(0, 6)
+    assert mcnemar_exact(3, 3) == pytest.approx(1.0)
+    assert mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 2**10)  # P(X <= 1) twice, n = 10
+    with pytest.raises(ValueError, match="only_a"):
+        mcnemar_exact(-1, 2)
+
+
+def test_a_row_is_tested_against_the_first_row_on_the_same_pairs():
+    from experiments.ablations import paired_test
+
+    reference = {"pair_success": {"primary": [True] * 6 + [False], "secondary": [True] * 7}}
+    row = {"pair_success": {"primary": [False] * 6 + [True], "secondary": [True] * 7}}
+    test = paired_test(row, reference)
+    assert (test["primary"]["only_row"], test["primary"]["only_default"]) == (1, 6)
+    assert test["primary"]["p"] == pytest.approx(2 * 8 / 2**7)
+    assert test["secondary"] == {"only_row": 0, "only_default": 0, "p": 1.0}
