@@ -152,8 +152,9 @@ def test_random_configs_are_refused_clearly_or_run_inside_the_arena(kwargs, seed
         event("refused")
         message = str(error)
         assert "\n" not in message
-        named = [k for k in kwargs if k in message] + ["RodBearingConfig", "start", "options"]
-        assert any(name in message for name in named), message
+        # It names a field (the class's name alone would say nothing of which).
+        fields = [f.name for f in dataclasses.fields(RodBearingConfig)] + ["options"]
+        assert any(name in message for name in fields), message
         return
     event("ran")
     rng = np.random.default_rng(seed)

@@ -176,6 +176,11 @@ def test_team_situation_from_observations_matches_the_env_infos():
             kappa = default_bearing_weight(env.config)
             assert shaping == pytest.approx(kappa * (abs(previous) - abs(bearing)), abs=1e-9)
             assert objective_shaping(Args(), previous, bearing) == 0.0
+            # In proportion to the env's progress_reward, as the env's D term is.
+            scaled = Args(reward="objective", env={"progress_reward": 2.5})
+            assert objective_shaping(scaled, previous, bearing) == pytest.approx(
+                2.5 * kappa * (abs(previous) - abs(bearing)), abs=1e-9
+            )
         previous = bearing
         observations, _, _, _, infos = env.step(dict.fromkeys(AGENTS, t % 3))
         if not env.agents:
