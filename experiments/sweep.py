@@ -332,6 +332,9 @@ def load_spec(path: str | os.PathLike[str]) -> Spec:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as error:
         raise ValueError(f"{path}: not valid TOML ({error})") from error
+    except UnicodeDecodeError as error:
+        where = f"{error.reason} at byte {error.start}"
+        raise ValueError(f"{path}: not UTF-8 text ({where})") from error
     return parse_spec(data, str(path))
 
 

@@ -734,3 +734,13 @@ def test_compare_refuses_to_pool_runs_of_other_worlds_under_one_label(capsys, tm
     argv = argv.replace("--out", "--label random-50 --overwrite --out")
     assert run_cli(capsys, argv)[0] == 0
     assert run_cli(capsys, f"compare {a} {b} --out {tmp_path / 'c'}")[0] == 0
+
+
+@pytest.mark.parametrize(
+    "command", ["sweep {spec} --out {out} --dry-run", "study --spec {spec} --out {out} --dry-run"]
+)
+def test_a_spec_that_is_not_utf8_is_one_line_naming_it(capsys, tmp_path, command):
+    spec = tmp_path / "spec.toml"
+    spec.write_bytes(b"seeds = 1\n# \xff\xfe\n")
+    argv = command.format(spec=spec, out=tmp_path / "o")
+    assert_one_line_error(capsys, argv, str(spec), "not UTF-8")
