@@ -10,7 +10,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -114,6 +114,14 @@ def append_jsonl(path: str | os.PathLike[str], record: dict[str, Any]) -> None:
         os.close(fd)
 
 
+def write_jsonl(path: str | os.PathLike[str], records: Iterable[dict[str, Any]]) -> None:
+    """Write ``records`` as JSON lines (:func:`append_jsonl`'s format), whole or not at all."""
+    lines = "".join(
+        json.dumps(_jsonable(record), sort_keys=True, allow_nan=False) + "\n" for record in records
+    )
+    atomic_write_text(path, lines)
+
+
 def read_jsonl(path: str | os.PathLike[str], repair: bool = False) -> list[dict[str, Any]]:
     """The records of a JSON-lines file; a torn last line (no newline) is set aside.
 
@@ -215,16 +223,16 @@ def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def check_writable_folder(out: Path, flag: str = "--out", staged: bool = False) -> None:
+def check_writable_folder(
+    out: Path, flag: str = "--out", staged: bool = False, replaces: bool = False
+) -> None:
     """Refuse ``out`` when it is a file, lies under a file, or cannot be written, before any
     work is done. ``staged``: the run is written beside ``out`` first, so its parent must
-    take new files."""
-    if str(out) == "":
-        raise ValueError(f"{flag}: empty; expected a folder")
+    take new files. ``staged`` or ``replaces`` (a run that clears ``out`` first): ``out``
+    must not be the current folder or one above it, which the run would replace."""
     out = Path(out)
     here = Path.cwd().resolve()
-    if out.resolve() == here or out.resolve() in here.parents:
-        # A run replaces its folder whole: never the folder the command runs in, or above.
+    if (staged or replaces) and (out.resolve() == here or out.resolve() in here.parents):
         raise ValueError(
             f"{flag} {out}: the current folder or one above it; expected a folder of its own"
         )
@@ -353,7 +361,7 @@ def claim_run_folder(
     the flag that would go on.
     """
     out = Path(out)
-    check_writable_folder(out)
+    check_writable_folder(out, "--resume" if resume else "--out", replaces=overwrite)
     status, detail = run_folder_status(out, kind, config, ignore)
     if resume:
         if status != "same":

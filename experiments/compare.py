@@ -702,7 +702,9 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--reps: expected an integer in [1, 10000000], got {args.reps}")
     if args.seed < 0:
         raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
-    duplicates = sorted({str(p) for p in args.runs if args.runs.count(p) > 1})
+    # The same folder under two spellings (r, ./r/, /abs/r, a link to it) is one run.
+    resolved = [p.resolve() for p in args.runs]
+    duplicates = [str(p) for p, r in zip(args.runs, resolved, strict=True) if resolved.count(r) > 1]
     if duplicates:
         raise ValueError(f"runs: {duplicates[0]} is given twice (each run is one seed)")
     config = {

@@ -410,8 +410,8 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
 def main(args: argparse.Namespace) -> int:
     if not 1 <= args.episodes <= 1_000_000:
         raise ValueError(f"--episodes: expected an integer in [1, 1000000], got {args.episodes}")
-    if args.seed < 0:
-        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if not 0 <= args.seed < 2**63:
+        raise ValueError(f"--seed: expected an integer in [0, 2**63), got {args.seed}")
     overrides = parse_env_overrides(args.env)
     if args.checkpoint is not None and args.controller not in LEARNERS:
         raise ValueError(

@@ -144,8 +144,9 @@ def heldout_seeds(seed: int, episodes: int = WINDOW) -> list[int]:
 
 
 def read_heldout(path: Path) -> list[dict[str, Any]]:
-    """The rows of a ``heldout.csv``; a missing column, a cell that is not a number or a
-    count outside ``[0, episodes]`` raises a ValueError naming the file and line."""
+    """The rows of a ``heldout.csv``; a missing column, a cell that is not a number, a count
+    that is not whole or outside ``[0, episodes]``, or a ``success_rate`` that is not
+    ``successes / episodes`` raises a ValueError naming the file and line."""
     rows = []
     with open(path, newline="") as handle:
         reader = csv.DictReader(handle)
@@ -160,12 +161,16 @@ def read_heldout(path: Path) -> list[dict[str, Any]]:
             if not (
                 all(math.isfinite(row[k]) for k in HELDOUT_FIELDS if k != "checkpoint")
                 and row["episodes"] >= 1
+                and row["episodes"] == int(row["episodes"])
+                and row["successes"] == int(row["successes"])
                 and 0 <= row["successes"] <= row["episodes"]
+                and abs(row["success_rate"] - row["successes"] / row["episodes"]) <= 1e-9
                 and row["env_steps"] >= 0
             ):
                 raise ValueError(
-                    f"{path}: line {line}: expected env_steps >= 0 and 0 <= successes <= "
-                    f"episodes, got {raw}"
+                    f"{path}: line {line}: expected env_steps >= 0, whole counts "
+                    f"0 <= successes <= episodes and success_rate = successes / episodes, "
+                    f"got {raw}"
                 )
             rows.append(row)
     return rows

@@ -296,7 +296,7 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
     information. The binomial test of ``only_a`` of the discordant pairs against 1/2; 1.0
     when there are none."""
     for name, value in (("only_a", only_a), ("only_b", only_b)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
             raise ValueError(f"mcnemar_exact: {name} must be an integer >= 0, got {value!r}")
     if only_a + only_b == 0:
         return 1.0

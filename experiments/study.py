@@ -49,6 +49,7 @@ from experiments.sweep import (
     add_backend_arguments,
     describe,
     parse_spec,
+    read_spec_text,
     run_sweep,
     trial_rows,
 )
@@ -436,12 +437,7 @@ def main(args: argparse.Namespace) -> int:
     if args.spec is not None:
         if not args.spec.is_file():
             raise FileNotFoundError(f"--spec: not found: {args.spec}")
-        try:
-            text, source = args.spec.read_text(encoding="utf-8"), str(args.spec)
-        except UnicodeDecodeError as error:
-            raise ValueError(
-                f"{args.spec}: not UTF-8 text ({error.reason} at byte {error.start})"
-            ) from error
+        text, source = read_spec_text(args.spec), str(args.spec)
     else:
         text, source = shipped_spec_text(), SHIPPED_SOURCE
     spec, pairs = load_study(text, source)

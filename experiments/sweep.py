@@ -77,6 +77,7 @@ from experiments.common import (
     read_jsonl,
     write_csv,
     write_json,
+    write_jsonl,
 )
 
 HELP = "Run a TOML grid of seeded trials (resumable; local process pool or Ray)."
@@ -329,13 +330,20 @@ def load_spec(path: str | os.PathLike[str]) -> Spec:
     if not path.is_file():
         raise FileNotFoundError(f"spec not found: {path}")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_spec_text(path))
     except tomllib.TOMLDecodeError as error:
         raise ValueError(f"{path}: not valid TOML ({error})") from error
-    except UnicodeDecodeError as error:
-        where = f"{error.reason} at byte {error.start}"
-        raise ValueError(f"{path}: not UTF-8 text ({where})") from error
     return parse_spec(data, str(path))
+
+
+def read_spec_text(path: Path) -> str:
+    """A spec file's text; one that is not UTF-8 raises ValueError naming the file and byte."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f"{path}: not UTF-8 text ({error.reason} at byte {error.start})"
+        ) from error
 
 
 def check_fields(fields: dict[str, Any], where: str) -> None:
@@ -528,10 +536,7 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
         for key in lost:
             del done[key]
         if write:
-            lines = "".join(
-                json.dumps(line, sort_keys=True, allow_nan=False) + "\n" for line in done.values()
-            )
-            atomic_write_text(out / "results.jsonl", lines)
+            write_jsonl(out / "results.jsonl", done.values())
     return SweepState(out, done)
 
 

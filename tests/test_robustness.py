@@ -411,9 +411,14 @@ def _edit_episodes(run: Path, column: str, value: str) -> None:
         writer.writerows(rows)
 
 
-def test_compare_refuses_a_run_given_twice(capsys, evaluation, tmp_path):
+def test_compare_refuses_a_run_given_twice(capsys, evaluation, tmp_path, monkeypatch):
     assert_one_line_error(
         capsys, f"compare {evaluation} {evaluation} --out {tmp_path / 'c'}", "given twice"
+    )
+    # The same folder, once relative and once absolute, is the same run.
+    monkeypatch.chdir(evaluation.parent)
+    assert_one_line_error(
+        capsys, f"compare {evaluation.name} {evaluation} --out {tmp_path / 'c'}", "given twice"
     )
 
 
@@ -428,6 +433,8 @@ def test_compare_on_a_training_run_with_a_damaged_curve_is_one_line(capsys, trai
     "rows, needle",
     [
         ("10240,step_1.pt,2,5,2.5,0\n", "0 <= successes <= episodes"),
+        ("10240,step_1.pt,100,0,5.0,0\n", "success_rate = successes / episodes"),
+        ("10240,step_1.pt,100,2.5,0.025,0\n", "whole counts"),
         ("10240,step_1.pt,2,1\n", "not a number"),
     ],
 )
@@ -677,6 +684,7 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
         ("study --out s --seeds 100000000000000 --dry-run", "--seeds: expected an integer in"),
         ("compare . --out c --reps 0", "--reps"),
         ("evaluate --controller random --out e --episodes 1000000000000", "--episodes"),
+        ("evaluate --controller random --out e --seed 99999999999999999999999", "--seed: "),
         ("train --algo mappo --out t --eval-episodes -1", "--eval-episodes"),
         ("train --algo mappo --out t --seed 99999999999999999999999", "Args.seed"),
         ("train --algo mappo --out t --curriculum-env bogus", "--curriculum-env 'bogus'"),
@@ -710,7 +718,7 @@ def test_a_study_spec_with_a_malformed_report_table_is_one_line(capsys, tmp_path
     assert_one_line_error(capsys, f"study --spec {spec} --out {tmp_path / 's'} --dry-run", needle)
 
 
-def test_a_sweep_or_resume_record_that_is_not_an_object_is_one_line(capsys, tmp_path):
+def test_a_sweep_or_resume_record_that_is_not_an_object_is_one_line(capsys, trained, tmp_path):
     spec = tmp_path / "spec.toml"
     spec.write_text('seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n')
     out = tmp_path / "sweep"
@@ -718,11 +726,22 @@ def test_a_sweep_or_resume_record_that_is_not_an_object_is_one_line(capsys, tmp_
     (out / "sweep.json").write_text("[1]")
     assert_one_line_error(capsys, f"sweep {spec} --out {out}", "sweep.json", "JSON object")
     run = tmp_path / "train"
-    run.mkdir()
+    shutil.copytree(trained, run)
+    assert (run / "checkpoints" / "train_state.pt").is_file()  # a real state: config.json is read
     (run / "config.json").write_text("[1, 2]")
-    (run / "checkpoints").mkdir()
-    (run / "checkpoints" / "train_state.pt").write_bytes(b"")
-    assert_one_line_error(capsys, f"train --resume {run}", str(run))
+    assert_one_line_error(capsys, f"train --resume {run}", "config.json", "JSON object")
+
+
+def test_train_resume_from_inside_its_own_folder_is_not_refused(
+    capsys, trained, tmp_path, monkeypatch
+):
+    run = tmp_path / "train"
+    shutil.copytree(trained, run)
+    before = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    monkeypatch.chdir(run)
+    code, lines = run_cli(capsys, "train --resume . --no-progress")
+    assert code == 0, lines
+    assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
 
 
 def test_compare_refuses_to_pool_runs_of_other_worlds_under_one_label(capsys, tmp_path):

@@ -151,6 +151,7 @@ def test_the_exact_mcnemar_test_reads_only_the_discordant_pairs():
     assert mcnemar_exact(0, 0) == 1.0
     assert mcnemar_exact(0, 6) == pytest.approx(2 * 0.5**6)  # all six discordant one way
     assert mcnemar_exact(6, 0) == mcnemar_exact(0, 6)
+    assert mcnemar_exact(np.int64(6), np.sum([False])) == mcnemar_exact(6, 0)  # numpy counts
     assert mcnemar_exact(3, 3) == pytest.approx(1.0)
     assert mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 2**10)  # P(X <= 1) twice, n = 10
     with pytest.raises(ValueError, match="only_a"):

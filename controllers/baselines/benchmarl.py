@@ -45,7 +45,6 @@ def benchmarl_settings(args: Any) -> dict[str, Any]:
         ("--antigen", args.antigen),
         ("--reward objective", args.reward != "env"),
         ("--vector loop", args.vector != "batched"),
-        ("--joint-action", args.joint_action != "shared"),
     ):
         if used:
             raise ValueError(f"{flag}: not available with --trainer benchmarl")
