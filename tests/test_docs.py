@@ -30,10 +30,6 @@ def _at_least(text: str) -> str:
     return text.replace(">=", "\N{GREATER-THAN OR EQUAL TO}")
 
 
-def _point(text: str) -> str:
-    return text.split(" [")[0]
-
-
 # Per README table of the comparison: its header line, the docs/comparison CSV it quotes, and
 # a row's expected cells after the first (None: a column the CSV does not hold).
 COMPARISON_TABLES = {
@@ -52,14 +48,14 @@ COMPARISON_TABLES = {
         ],
     ),
     "final performance": (
-        "| controller | seeds | success (mean [95% CI]) | steps to target (IQM) "
-        "| path efficiency (IQM) | rod drops / episode |",
+        "| controller | seeds | success (mean [95% CI]) | steps to target (IQM [95% CI]) "
+        "| path efficiency (IQM [95% CI]) | rod drops / episode (mean) |",
         "comparison.csv",
         lambda row: [
             row["seeds"],
             row["success_mean_ci"],
-            _point(row["steps_to_target_iqm_ci"]),
-            _point(row["path_efficiency_iqm_ci"]),
+            row["steps_to_target_iqm_ci"],
+            row["path_efficiency_iqm_ci"],
             row["rod_drops_per_episode"],
         ],
     ),
@@ -135,3 +131,39 @@ def test_the_readme_learning_table_is_docs_bench_learning():
     readme = (ROOT / "README.md").read_text().splitlines()
     start = readme.index(rows[0])
     assert readme[start + 2 : start + 2 + len(rows) - 1] == rows[1:]
+
+
+def _does_not_show(text: str) -> list[str]:
+    """The bullets of a report's last section, which must be "What this does not show"."""
+    lines = text.splitlines()
+    last = max(i for i, line in enumerate(lines) if line.startswith("## "))
+    assert lines[last] == "## What this does not show"
+    body = [line for line in lines[last + 1 :] if line.strip()]
+    assert all(line.startswith("- **") for line in body), body
+    return body
+
+
+def _reproduce_report(tmp_path: Path) -> str:
+    """docs/reproduce's REPORT.md as this code writes it from the committed metrics.json."""
+    import json
+
+    from experiments import reproduce
+
+    metrics = json.loads((ROOT / "docs" / "reproduce" / "metrics.json").read_text())
+    reproduce.write_report(tmp_path / "REPORT.md", metrics)
+    return (tmp_path / "REPORT.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "report",
+    ["reproduce/REPORT.md", "comparison/REPORT.md", "bench/REPORT.md", "bench/LEARNING.md"],
+)
+def test_every_report_ends_with_what_it_does_not_show(report, tmp_path):
+    """Each report's last section says what it does not show, in 3 to 6 bullets. The bench's
+    and the comparison's committed copies are their generators' output (tests/test_bench.py,
+    `aimem compare`); docs/reproduce is checked as its generator writes it from metrics.json."""
+    if report.startswith("reproduce/"):
+        text = _reproduce_report(tmp_path)
+    else:
+        text = (ROOT / "docs" / report).read_text()
+    assert 3 <= len(_does_not_show(text)) <= 6

@@ -223,6 +223,27 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     report = (out / "REPORT.md").read_text()
     for heading in ("## 6. Sensitivity", "## 7. Ablations", "## 8. What the robots'", "held-out"):
         assert heading in report
+    assert report.split("\n## ")[-1].startswith("What this does not show\n")
+
+
+def test_what_the_report_does_not_show_is_counted_from_its_metrics() -> None:
+    from experiments import reproduce_report
+
+    metrics = json.loads((ROOT / "docs" / "reproduce" / "metrics.json").read_text())
+    text = "\n".join(reproduce_report.limits_section(metrics))
+    assert text.startswith("## What this does not show\n")
+    # Sections 6-8 print one McNemar p per response for every row but a table's first.
+    printed = 0
+    for section in (
+        reproduce_report.sensitivity_section,
+        reproduce_report.ablations_section,
+        reproduce_report.channel_section,
+    ):
+        printed += "\n".join(section(metrics)).count(", p ")
+    assert f" {printed} paired McNemar tests in all" in text
+    env = metrics["config"]["env"]
+    assert f"a {env['rod_length']:g} m rod" in text
+    assert f"({metrics['fig7']['n_seeds']} a start for Fig. 7" in text
 
 
 def test_the_readme_fig7_table_is_docs_reproduce() -> None:
@@ -244,6 +265,8 @@ def test_the_readme_fig7_table_is_docs_reproduce() -> None:
         low, high = percent(cell["ci_low"]), percent(cell["ci_high"])
         return f"{percent(cell['rate'])}% [{low}, {high}]"
 
+    import readme_tables
+
     primary, secondary, difference = fig7["primary"], fig7["secondary"], fig7["difference"]
     rows = {
         "steps to target": "steps",
@@ -255,9 +278,12 @@ def test_the_readme_fig7_table_is_docs_reproduce() -> None:
         f"{interval(difference[key])} |"
         for label, key in rows.items()
     ]
+
+    def count(cell: dict) -> str:
+        return f"{cell['successes']}/{cell['n']} = {readme_tables.rate(cell)}"
+
     expected += [
-        f"| success | {primary['success']['successes']}/{primary['success']['n']} | "
-        f"{secondary['success']['successes']}/{secondary['success']['n']} | |",
+        f"| success | {count(primary['success'])} | {count(secondary['success'])} | |",
         f"| episodes on which D never rose | {rate(primary['monotone'])} | "
         f"{rate(secondary['monotone'])} | |",
     ]
@@ -289,43 +315,45 @@ def test_the_readme_rises_paragraph_is_docs_reproduce() -> None:
 
 
 def test_the_readme_network_against_table_is_docs_reproduce() -> None:
-    """The README's network / table rows (three scenarios) are metrics.json's ablations."""
+    """The README's network / table rows (three scenarios) are metrics.json's ablations, every
+    rate and mean with its interval."""
     import json
+
+    from readme_tables import mean, rate
 
     root = Path(__file__).resolve().parents[1]
     ablations = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["ablations"]
     readme = (root / "README.md").read_text()
     network, table = ablations["default"], ablations["table (no network)"]
 
-    def percent(value: float) -> str:
-        return f"{100 * value:.0f}"
-
-    def rate(cell: dict, interval: bool) -> str:
-        text = f"{percent(cell['rate'])}%"
-        if interval:
-            text += f" [{percent(cell['ci_low'])}, {percent(cell['ci_high'])}]"
-        return text
-
     def pair(key: str, scenario: str, show) -> str:
         return f"{show(network[scenario][key])} / {show(table[scenario][key])}"
 
-    def mean(cell: dict) -> str:
-        return f"{cell['mean']:.1f}"
-
-    scenarios = ("cardinal", "heldout", "obstacles")
     rows = {
-        "primary success": [pair("primary_success", "cardinal", lambda c: rate(c, False))]
-        + [pair("primary_success", s, lambda c: rate(c, True)) for s in scenarios[1:]],
-        "primary steps": [pair("primary_steps", s, mean) for s in scenarios],
-        "primary rises > 1 mm": [pair("primary_rises_1mm", s, mean) for s in scenarios],
-        "secondary steps": [pair("secondary_steps", s, mean) for s in scenarios],
-        "secondary monotone": [
-            pair("secondary_monotone", s, lambda c: rate(c, False)) for s in scenarios
-        ],
+        "primary success": ("primary_success", rate),
+        "primary steps": ("primary_steps", mean),
+        "primary rises > 1 mm": ("primary_rises_1mm", mean),
+        "secondary steps": ("secondary_steps", mean),
+        "secondary monotone": ("secondary_monotone", rate),
     }
-    for label, cells in rows.items():
+    for label, (key, show) in rows.items():
+        cells = [pair(key, s, show) for s in ("cardinal", "heldout", "obstacles")]
         line = f"| {label} | " + " | ".join(cells) + " |"
         assert line in readme, line
+
+
+def test_the_readme_heuristics_table_is_docs_reproduce() -> None:
+    """The README's table of the ablation rows is metrics.json's, as tests/readme_tables.py
+    prints it (regenerate it from there when the results change)."""
+    import json
+
+    from readme_tables import heuristics_table
+
+    root = Path(__file__).resolve().parents[1]
+    ablations = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["ablations"]
+    readme = (root / "README.md").read_text()
+    table = "\n".join(heuristics_table(ablations))
+    assert table in readme
 
 
 def test_the_readme_recognition_table_is_docs_reproduce() -> None:
@@ -334,11 +362,13 @@ def test_the_readme_recognition_table_is_docs_reproduce() -> None:
     import json
 
     root = Path(__file__).resolve().parents[1]
+    from readme_tables import rate as rate_with_interval
+
     paper = json.loads((root / "docs" / "reproduce" / "metrics.json").read_text())["paper"]
     lines = (root / "README.md").read_text().splitlines()
     start = lines.index(
         "| memory | flipped bits | paper (of 16) | ours, exact | binomial p "
-        "| paper consistent with ours? | ours, 16 trials |"
+        "| paper consistent with ours? | ours, 16 trials [95% CI] |"
     )
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[start + 2 :][:6]]
     assert [row[0].split(" ")[0] for row in rows[::3]] == ["binary", "bipolar"]
@@ -351,9 +381,10 @@ def test_the_readme_recognition_table_is_docs_reproduce() -> None:
             f"{cell['paper_count']}/{cell['paper_trials']}",
             f"{ours['correct']}/{ours['n']} = {rate}",
         ], row
+        trials = cell["paper_protocol"]
         assert row[5:] == [
             "yes" if cell["consistent"] else "no",
-            f"{cell['paper_protocol']['correct']}/{cell['paper_protocol']['n']}",
+            f"{trials['correct']}/{trials['n']} = {rate_with_interval(trials)}",
         ], row
         shown = row[4]
         if shown in ("0", "1"):  # an exact p (a count the memory can never or always give)
