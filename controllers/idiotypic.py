@@ -108,6 +108,15 @@ class IdiotypicConfig:
         stimulus_range: None (default), or a bound ``r > 0`` on ``|A_i - initial_stimulus|``
             (stimuli clipped after each Euler step), so no antibody's lead or deficit grows
             past ``r``.
+        squash_feedback: eq. (9) read literally, ``c <- squash(c)``: after each Euler step
+            the squash is applied to the state itself, which is then the concentration
+            (eqs. 7-8 integrate it directly). Default False: the squash reads a separate
+            stimulus, ``a = squash(A)`` (see the module docstring; the sensitivity rows
+            *eq. 9 on c* measure the literal reading).
+        clip_reinforcement: whether :meth:`IdiotypicNetwork.reinforce` clips an outcome to
+            [-1, 1] before averaging it into ``m_i``. Default True: ``m_i`` then stays in
+            [-1, 1], where ``k4`` is scaled (the paper gives no rule for ``m_i``); False
+            averages the gain as measured (the ablation row *gains unclipped*).
     """
 
     n_antibodies: int = 4
@@ -129,6 +138,8 @@ class IdiotypicConfig:
     persistence: Persistence = "episode"
     normalise: bool = True
     stimulus_range: float | None = None
+    squash_feedback: bool = False
+    clip_reinforcement: bool = True
 
     def __post_init__(self) -> None:
         def is_int(value: object) -> bool:
@@ -201,8 +212,11 @@ class IdiotypicConfig:
                 f"IdiotypicConfig.persistence: expected one of {PERSISTENCES}, "
                 f"got {self.persistence!r}"
             )
-        if not isinstance(self.normalise, bool | np.bool_):
-            raise ValueError(f"IdiotypicConfig.normalise: expected a bool, got {self.normalise!r}")
+        for name in ("normalise", "squash_feedback", "clip_reinforcement"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ValueError(
+                    f"IdiotypicConfig.{name}: expected a bool, got {getattr(self, name)!r}"
+                )
         if self.stimulus_range is not None and finite("stimulus_range") <= 0:
             raise ValueError(
                 f"IdiotypicConfig.stimulus_range: expected None or > 0, got {self.stimulus_range}"
@@ -314,16 +328,20 @@ def integrate_stimulus(
     Each step evaluates the concentrations ``a = squash(A)`` (eq. 9) and moves the stimuli
     by ``dt * dA/dt``; then, with ``config.normalise``, shifts them so their mean is
     ``initial_stimulus``, and with ``config.stimulus_range`` clips them. Returns the new
-    stimuli; the input is not modified.
+    stimuli; the input is not modified. With ``config.squash_feedback`` the state is the
+    concentration itself: the rates read it as it is and the squash is applied to it after
+    the Euler step (``c <- squash(c)``, eq. 9 read literally), before the shift and clip.
     """
     A = np.array(stimulus, dtype=np.float64)  # noqa: N806 - the paper's symbol
     c = config
     for _ in range(c.substeps):
-        a = squash(A)
+        a = A.copy() if c.squash_feedback else squash(A)
         if c.mode == "simplified":
             A += c.dt * simplified_rate(a, m, c.k4, c.k5)
         else:
             A += c.dt * idiotypic_rate(a, m, m_ij, c.k3, c.k4, c.k5)
+        if c.squash_feedback:
+            A = squash(A)  # noqa: N806
         if c.normalise:
             A += c.initial_stimulus - A.mean()
         if c.stimulus_range is not None:
@@ -384,7 +402,10 @@ class IdiotypicNetwork:
 
     @property
     def concentration(self) -> np.ndarray:
-        """The concentrations ``a = squash(A)`` (eq. 9), shape ``(N,)``."""
+        """The concentrations ``a = squash(A)`` (eq. 9), shape ``(N,)``; the state itself
+        with ``squash_feedback``."""
+        if self.config.squash_feedback:
+            return self._stimulus.copy()
         return squash(self._stimulus)
 
     @property
@@ -492,7 +513,7 @@ class IdiotypicNetwork:
         random by the seeded generator ("pick behaviour from the available list", step 10).
         ``"roulette"``: a sample from ``softmax(a / temperature)``.
         """
-        a = squash(self._stimulus)
+        a = self.concentration
         if self.config.selection == "roulette":
             logits = a / self.config.temperature
             p = libm.exp(logits - logits.max())
@@ -526,7 +547,8 @@ class IdiotypicNetwork:
         """Learn from the effect of ``behaviour`` run under ``antigen``.
 
         ``improvement`` > 0 when the behaviour brought the objective closer (D fell). With
-        ``r = clip(improvement, -1, 1)`` and ``lr`` the learning rate, the antigen's
+        ``r = clip(improvement, -1, 1)`` (``r = improvement`` when ``config.
+        clip_reinforcement`` is off) and ``lr`` the learning rate, the antigen's
         stimulation of that antibody becomes ``m_b <- (1 - lr) m_b + lr r``: stimulated after
         a success, suppressed after a failure.
 
@@ -543,7 +565,9 @@ class IdiotypicNetwork:
             raise ValueError(f"behaviour: expected an index in [0, {n - 1}], got {behaviour}")
         if not math.isfinite(improvement):
             raise ValueError(f"improvement: expected a finite number, got {improvement}")
-        r = min(1.0, max(-1.0, float(improvement)))
+        r = float(improvement)
+        if self.config.clip_reinforcement:
+            r = min(1.0, max(-1.0, r))
         key = antigen_key(antigen)
         m = self._stimulation.get(key)
         if m is None:

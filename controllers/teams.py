@@ -80,6 +80,9 @@ class ImmuneConfig:
             fraction of a forward step and ``D`` did not rise by more than
             ``aimem_marl.physics.DISTANCE_JITTER`` (1 mm; a turn in place moves the rod's
             centre by ~0.1 mm). Default 0.05; 0 is the paper's "fulfilled" (any fall).
+        fulfil_needs_distance: the condition on ``D`` in "fulfilled" (above). Default True;
+            False: a fall of ``J`` alone fulfils, even where ``D`` rose (the ablation row
+            *fulfil: D may rise*; with the paper's pure-``D`` objective the two agree).
         update_order: when the network's concentrations are integrated (eqs. 7-8).
             ``"before_selection"`` (default): at every control step, whoever decides, under
             the current antigen, before the memory is consulted and the network selects.
@@ -136,6 +139,7 @@ class ImmuneConfig:
     learn_last_step: bool = False
     update_order: str = "before_selection"
     failed_recall_unsuitable: bool = True
+    fulfil_needs_distance: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, IdiotypicConfig):
@@ -185,6 +189,7 @@ class ImmuneConfig:
             "keep_network",
             "learn_last_step",
             "failed_recall_unsuitable",
+            "fulfil_needs_distance",
         ):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(
@@ -358,9 +363,9 @@ class BCell:
         # Step 13: the behaviour's effect on the objective, in forward steps. It is fulfilled
         # (step 14) when J fell and D did not rise (beyond physics jitter).
         improvement = (decision.objective_before - after) / self.drive_step
-        fulfilled = (
-            improvement > self.config.fulfil_threshold
-            and distance <= decision.distance_before + DISTANCE_JITTER
+        fulfilled = improvement > self.config.fulfil_threshold and (
+            not self.config.fulfil_needs_distance
+            or distance <= decision.distance_before + DISTANCE_JITTER
         )
         # The antigen's stimulation m_i of the behaviour is learned (the paper does not say
         # how m_i is set; IdiotypicNetwork.reinforce): it stimulates the antibody whose

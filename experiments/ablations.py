@@ -57,14 +57,16 @@ robot of a team that drives straight in from a cardinal start clips it."""
 
 @dataclass(frozen=True)
 class Setting:
-    """One row: a name, what it changes, its ImmuneConfig overrides (dotted keys) and the
-    registered immune controller that runs it (with its options)."""
+    """One row: a name, what it changes, its ImmuneConfig overrides (dotted keys), the
+    registered immune controller that runs it (with its options) and the env fields it sets
+    on every scenario it runs on."""
 
     name: str
     description: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
     controller: str = "joint-immune"
     options: Mapping[str, Any] = field(default_factory=dict)
+    env: Mapping[str, Any] = field(default_factory=dict)  # over the scenario's env
 
     def config(self) -> ImmuneConfig:
         return with_overrides(ImmuneConfig(), dict(self.overrides))
@@ -146,6 +148,16 @@ SENSITIVITY: tuple[Setting, ...] = (
         "m_i rate 1",
         "m_i is the latest outcome alone (learning rate 1)",
         {"network.learning_rate": 1.0},
+    ),
+    Setting(
+        "eq. 9 on c",
+        "eq. 9 read literally, c <- squash(c) after each Euler step (squash_feedback)",
+        {"network.squash_feedback": True},
+    ),
+    Setting(
+        "eq. 9 on c, literal",
+        "c <- squash(c) and the literal eqs. 7-8 (squash_feedback, no normalisation)",
+        {"network.squash_feedback": True, "network.normalise": False},
     ),
     Setting("full, m_ij=0", "eq. 7 with m_ij = 0 (equals eq. 8)", {"network.mode": "full"}),
     Setting(
@@ -253,11 +265,32 @@ ABLATIONS: tuple[Setting, ...] = (
         {"memory.one_per_antigen": False},
     ),
     Setting(
+        "fulfil: D may rise",
+        "a fall of J fulfils even where D rose by more than 1 mm (fulfil_needs_distance)",
+        {"fulfil_needs_distance": False},
+    ),
+    Setting(
+        "gains unclipped",
+        "m_i averages each gain as measured, not clipped to [-1, 1] (clip_reinforcement)",
+        {"network.clip_reinforcement": False},
+    ),
+    Setting(
+        "episode limit 600",
+        "episodes end after 600 control steps, not 300 (the env's max_cycles)",
+        env={"max_cycles": 600},
+    ),
+    Setting(
         "network kept",
         "the network keeps its learned m_i across episodes (keep_network)",
         {"keep_network": True},
     ),
     Setting("paper literal", "every heuristic at the paper's choice", PAPER_LITERAL),
+    Setting(
+        "paper literal, limit 600",
+        "every heuristic at the paper's choice, episodes of up to 600 control steps",
+        PAPER_LITERAL,
+        env={"max_cycles": 600},
+    ),
     Setting(
         "table, paper literal",
         "the table with every heuristic at the paper's choice",
@@ -341,9 +374,10 @@ def run_task(task: Task) -> tuple[dict[str, Any], list[str]]:
     in pair order) for the paired test against the table's first row."""
     from controllers import make_controller
 
-    env = aimem_marl.parallel_env(config=task.scenario.env_config())
-    config = task.setting.config()
     setting = task.setting
+    env_config = RodBearingConfig.from_kwargs(**{**task.scenario.env, **setting.env})
+    env = aimem_marl.parallel_env(config=env_config)
+    config = setting.config()
     pairs = []
     for seed_index, start, seed, pose in scenario_pairs(
         task.scenario, task.seeds, task.base_seed, task.n_heldout
@@ -442,6 +476,7 @@ def run_study(
         row["overrides"] = dict(task.setting.overrides)
         row["controller"] = task.setting.controller
         row["options"] = dict(task.setting.options)
+        row["env"] = dict(task.setting.env)
         study.setdefault(task.table, {}).setdefault(task.setting.name, {})[task.scenario.name] = row
         digests[(task.table, task.setting.name, task.scenario.name)] = digest
     first: dict[str, str] = {}

@@ -235,6 +235,39 @@ def test_reinforce_moves_stimulation_towards_clipped_improvement() -> None:
     assert net.n_antigens == 1
 
 
+def test_reinforce_averages_the_gain_as_measured_when_clipping_is_off() -> None:
+    net = IdiotypicNetwork(IdiotypicConfig(learning_rate=0.5, clip_reinforcement=False), seed=0)
+    net.reinforce(ANTIGEN, 2, 5.0)
+    net.reinforce(ANTIGEN, 0, -3.0)
+    np.testing.assert_allclose(net.stimulation(ANTIGEN), [-1.5, 0.0, 2.5, 0.0])
+
+
+def test_eq9_read_literally_squashes_the_state_itself() -> None:
+    """squash_feedback: each Euler step moves the concentration c by dt * rate(c) and then
+    sets c <- squash(c); the state is the concentration, in (0, 1), and selection reads it."""
+    config = IdiotypicConfig(squash_feedback=True, normalise=False, substeps=1)
+    m = np.array([1.0, -1.0, 0.0, 0.5])
+    c = np.full(4, 0.5)
+    new = integrate_stimulus(c, m, np.zeros((4, 4)), config)
+    expected = squash(c + config.dt * simplified_rate(c, m, config.k4, config.k5))
+    np.testing.assert_array_equal(new, expected)
+    net = IdiotypicNetwork(dataclasses.replace(config, substeps=2), seed=0)
+    net.reinforce(ANTIGEN, 3, 1.0)
+    for _ in range(50):
+        net.step(ANTIGEN)
+    np.testing.assert_array_equal(net.concentration, net.stimulus)
+    assert ((net.concentration > 0) & (net.concentration < 1)).all()
+    assert net.select() == 3
+    # A contraction: from any start the concentrations settle at the same point, the past
+    # forgotten (the default reading keeps the lead the past gave).
+    other = IdiotypicNetwork(dataclasses.replace(config, substeps=2), seed=0)
+    other.reinforce(ANTIGEN, 3, 1.0)
+    other.add_stimulus(np.array([0.4, -0.3, 0.2, -0.1]))
+    for _ in range(50):
+        other.step(ANTIGEN)
+    np.testing.assert_allclose(other.concentration, net.concentration, atol=1e-9)
+
+
 def test_stimulation_is_keyed_by_antigen_values_not_dtype() -> None:
     net = IdiotypicNetwork(IdiotypicConfig(learning_rate=1.0), seed=0)
     net.reinforce(ANTIGEN, 1, 0.5)

@@ -158,6 +158,16 @@ def test_failure_reinforcement_minus_one_or_proportional_to_the_loss():
         assert cell.network.stimulation(ANTIGEN)[behaviour] == pytest.approx(expected)
 
 
+def test_fulfilment_needs_d_not_to_rise_only_when_switched_on():
+    # A step that brings the bearing term down by more than D rose (J fell, D rose 2 mm).
+    for needs, fulfilled in ((True, False), (False, True)):
+        cell = _cell(fulfil_needs_distance=needs, prime_from_memory=False)
+        cell.respond(ANTIGEN, 2.0, 0.5)
+        behaviour = cell.decision.behaviour
+        cell.learn(2.002, 0.0)
+        assert bool(cell.network.stimulation(ANTIGEN)[behaviour] > 0) is fulfilled
+
+
 def test_memory_decisions_train_the_network_only_when_switched_on():
     for learn, trained in ((True, True), (False, False)):
         cell = _cell(learn_from_memory=learn, prime_from_memory=False)
