@@ -339,9 +339,13 @@ def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str,
                 raise ValueError(
                     f"{path}: line {line}, column {key}: {value!r} is not a valid value"
                 ) from None
+            # A success whose start the oracle cannot solve has no path efficiency: nan, as
+            # evaluate writes it.
+            undefined = key == "path_efficiency" and row[key] is not None and math.isnan(row[key])
             bad = (key in ints and row[key] is not None and row[key] < 0) or (
                 key in floats - {"episode_return"}
                 and row[key] is not None
+                and not undefined
                 and not (math.isfinite(row[key]) and row[key] >= 0)
             )
             if bad or (key == "episode_return" and not math.isfinite(row[key])):

@@ -394,6 +394,23 @@ def test_compare_on_damaged_runs_is_one_line(capsys, evaluation, tmp_path, damag
     assert not (tmp_path / "cmp").exists()
 
 
+def test_compare_reads_the_nan_path_efficiency_that_evaluate_writes(capsys, tmp_path):
+    """A success from a start the oracle cannot solve has no path efficiency: evaluate writes
+    nan, and compare (so the study's report) reads it back."""
+    run = tmp_path / "obstacle"
+    argv = (
+        "evaluate --controller joint-immune --episodes 12 --env start=random "
+        f"--env obstacles=[[1.0,1.0,0.5,0.5]] --out {run}"
+    )
+    assert run_cli(capsys, argv)[0] == 0
+    import csv
+
+    with open(run / "episodes.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert any(r["path_efficiency"] == "nan" and r["success"] == "True" for r in rows)
+    assert run_cli(capsys, f"compare {run} --out {tmp_path / 'c'} --reps 100")[0] == 0
+
+
 def _edit_config(run: Path, **changes) -> None:
     config = json.loads((run / "config.json").read_text())
     (run / "config.json").write_text(json.dumps({**config, **changes}))
