@@ -232,8 +232,10 @@ for _algo in ("ippo", "mappo", "joint-ppo"):
 
 
 def _benchmarl(env: Any, seed: int, immune: Any, checkpoint: Any = None) -> Any:
+    from controllers.baselines.benchmarl import load_policy, require_benchmarl, run_folder
+
+    require_benchmarl("--controller benchmarl")  # before TorchRL's modules are imported
     from aimem_marl.integrations.benchmarl import PolicyController
-    from controllers.baselines.benchmarl import load_policy, run_folder
 
     folder = run_folder(checkpoint) if checkpoint is not None else None
     if folder is None:

@@ -3,6 +3,9 @@
 ``aimem bench learning RUN...``: whether training on the batched env learns as well as on the
 loop of single envs (``aimem train`` folders that differ only in ``--vector``).
 
+``aimem bench report DIR``: ``REPORT.md`` and ``LEARNING.md`` written again from the
+``bench.json`` and ``learning.json`` in ``DIR``, without measuring anything.
+
 All figures are measured in this one process, one after the other, so their ratios compare
 like with like on whatever machine runs it (on a shared machine, the ratios hold better than
 the absolute rates: report those). ``--out DIR`` (``docs/bench`` in the README) gets ``bench.json``
@@ -87,7 +90,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "target",
         choices=tuple(BENCHES),
         help="env: rates and ratios; learning: loop vs batched training runs; "
-        "soak: a long random run counting broken physics invariants",
+        "soak: a long random run counting broken physics invariants; "
+        "report: REPORT.md and LEARNING.md again from a bench folder's JSON",
     )
     parser.add_argument("--steps", type=int, default=10000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
@@ -103,7 +107,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out", type=Path, default=None, help="results folder (docs/bench); none: print only"
     )
     parser.add_argument(
-        "runs", nargs="*", type=Path, help="learning: the `aimem train` folders to compare"
+        "runs",
+        nargs="*",
+        type=Path,
+        help="learning: the `aimem train` folders to compare; report: the bench folder",
     )
 
 
@@ -979,8 +986,42 @@ def report(r: dict[str, Any]) -> str:
         )
     verdict = _load_verdict(checks)
     lines.append(f"| the machine's load, by the rules for a reported run | | {verdict} |")
-    lines += ["", "![env-steps/s against N](batched.png)", ""]
+    lines += ["", "![env-steps/s against N](batched.png)", "", *_report_limits(r)]
     return "\n".join(lines)
+
+
+def _report_limits(r: dict[str, Any]) -> list[str]:
+    """REPORT.md's "What this does not show", from the run's own figures."""
+    t = r["training"]
+    lines = [
+        "## What this does not show",
+        "",
+        f"- **Other machines, other runs.** One run on one {r['cores']}-core machine (the CPU "
+        f"above), each rate the best of {r['repeats']} rounds of {r['steps']} steps: another "
+        "machine, or this one under another load, gives other absolute rates; the ratios, "
+        "each from rates measured in the same rounds, move less.",
+        "- **Every load.** *Kept* says "
+        + ("the processes at once got the cores and " if "concurrent_physics" in r else "")
+        + "the single env's rate held still over the batched rows' rounds; a load that slows "
+        "the whole run alike passes and shows only in the absolute rates.",
+        f"- **Learning, or longer runs.** The training rows time the first {t['frames']:,} "
+        f"frames (to whole iterations) of MAPPO runs from scratch in the default world, "
+        f"`--envs {t['envs']}`: their frames/s, not what they learn (`aimem bench learning`), "
+        "and not a longer run's rate.",
+    ]
+    others = [name for name, key in REFERENCES if r.get(key)]
+    if others:
+        lines.append(
+            f"- **Other tasks.** {' and '.join(others)} "
+            + ("is another world" if len(others) == 1 else "are other worlds")
+            + " with other physics: the rows compare the cost of a step, not of a task"
+            + ("; VMAS ran on the CPU, and on a GPU is not measured." if r["vmas_balance"] else ".")
+        )
+    return lines + [""]
+
+
+# The reference envs of REPORT.md: their names and bench.json keys.
+REFERENCES = (("mpe2's simple_spread", "mpe2_simple_spread"), ("VMAS's balance", "vmas_balance"))
 
 
 # ------------------------------------------------------------------ learning
@@ -1061,11 +1102,8 @@ def learning_table(runs: list[Path], points: int = 8) -> dict[str, Any]:
     return table
 
 
-def learning_main(args: argparse.Namespace) -> int:
-    from experiments.common import atomic_write_text, write_json
-
-    check_bench_out(args.out, ("learning.json",))
-    table = learning_table(list(args.runs))
+def learning_report(table: dict[str, Any]) -> str:
+    """LEARNING.md from :func:`learning_table`'s table, or from the learning.json it wrote."""
     lines = [
         "# Training on the two vector envs",
         "",
@@ -1082,6 +1120,9 @@ def learning_main(args: argparse.Namespace) -> int:
         cells = []
         for vector in ("loop", "batched"):
             cell = table[vector]["success"][k]
+            if not cell["episodes"]:  # no rate (NaN, null in learning.json)
+                cells.append("n/a of 0")
+                continue
             cells.append(
                 f"{cell['rate']:.1%} [{cell['low']:.1%}, {cell['high']:.1%}] of {cell['episodes']}"
             )
@@ -1090,13 +1131,97 @@ def learning_main(args: argparse.Namespace) -> int:
     lines += [
         f"| frames/s (mean over seeds) | {loop:,.0f} | {fast:,.0f} ({fast / loop:.2f}x) |",
         "",
+        *_learning_limits(table),
     ]
-    text = "\n".join(lines)
+    return "\n".join(lines)
+
+
+def _learning_limits(table: dict[str, Any]) -> list[str]:
+    """LEARNING.md's "What this does not show", from the table's own figures."""
+    loop, fast = table["loop"], table["batched"]
+    if loop["seeds"] == fast["seeds"]:
+        seeds = f"{len(loop['seeds'])} seeds a path ({loop['seeds']})"
+    else:
+        seeds = f"{len(loop['seeds'])} seeds on the loop path, {len(fast['seeds'])} batched"
+    apart = max(
+        abs(a["episodes"] - b["episodes"])
+        for a, b in zip(loop["success"], fast["success"], strict=True)
+    )
+    top = len(table["frames"])
+    while top and all(path["success"][top - 1]["rate"] == 1.0 for path in (loop, fast)):
+        top -= 1
+    lines = [
+        "## What this does not show",
+        "",
+        f"- **More seeds, other budgets.** {seeds}, one run each, to {table['frames'][-1]:,.0f} "
+        "frames: whether the paths learn alike at longer budgets, in other worlds or with "
+        "other settings (the runs' config.json, not kept here) is not measured.",
+        "- **A held-out test.** The rates are of the training episodes themselves (the actions "
+        "the runs sampled while learning), pooled over seeds, not of a greedy evaluation on "
+        "held-out starts.",
+        f"- **The same runs.** The paths' episode counts differ by up to {apart} at a frame "
+        "count: they play other episodes, and like success rates do not make them the same "
+        "runs."
+        if apart
+        else "- **The same runs.** The paths' episode counts agree at every frame count; the "
+        "table compares counts and rates, not trajectories.",
+    ]
+    if top < len(table["frames"]):
+        lines.append(
+            f"- **A difference at the top.** From {table['frames'][top]:,.0f} frames on both "
+            "paths succeed in every episode: those rows cannot tell them apart."
+        )
+    lines += [
+        "- **A speed comparison.** Each run's frames/s is its own, timed apart from the "
+        "others and not in the same rounds, so the machine's load when each ran is in the "
+        "ratio (`aimem bench env` times its training rows in interleaved rounds).",
+        "",
+    ]
+    return lines
+
+
+def learning_main(args: argparse.Namespace) -> int:
+    from experiments.common import atomic_write_text, write_json
+
+    check_bench_out(args.out, ("learning.json",))
+    table = learning_table(list(args.runs))
+    text = learning_report(table)
     print(text)
     if args.out is not None:
         write_json(args.out / "learning.json", table)
         atomic_write_text(args.out / "LEARNING.md", text)
         print(f"wrote {args.out}/")
+    return 0
+
+
+def _render(render: Callable[[Any], str], path: Path) -> str:
+    """``render`` of the JSON file ``path``; one that lacks what it needs raises naming it."""
+    from experiments.common import read_json
+
+    try:
+        return render(read_json(path))
+    except (KeyError, TypeError, IndexError, AttributeError, ZeroDivisionError) as error:
+        raise ValueError(
+            f"{path}: not what the bench writes ({type(error).__name__}: {error})"
+        ) from error
+
+
+def report_main(args: argparse.Namespace) -> int:
+    """``aimem bench report DIR``: DIR/REPORT.md again from DIR/bench.json, and
+    DIR/LEARNING.md from DIR/learning.json where there is one; measures nothing."""
+    from experiments.common import atomic_write_text
+
+    if len(args.runs) != 1:
+        raise ValueError(f"bench report: expected one folder (DIR), got {len(args.runs)}")
+    folder = args.runs[0]
+    if not (folder / "bench.json").is_file():
+        raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
+    texts = {"REPORT.md": _render(report, folder / "bench.json")}
+    if (folder / "learning.json").is_file():
+        texts["LEARNING.md"] = _render(learning_report, folder / "learning.json")
+    for name, text in texts.items():  # both rendered before either is written
+        atomic_write_text(folder / name, text)
+    print("wrote " + ", ".join(str(folder / name) for name in texts))
     return 0
 
 
@@ -1111,6 +1236,7 @@ BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
     "env": env_main,
     "learning": learning_main,
     "soak": soak_main,
+    "report": report_main,
 }
 
 

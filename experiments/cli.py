@@ -167,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
         # Raised where the command was: its staged folders are removed on the way out.
         print(f"aimem {name}: stopped by SIGTERM", file=sys.stderr)
         return 128 + signal.SIGTERM
+    except KeyboardInterrupt:
+        print(f"aimem {name}: stopped by Ctrl-C (SIGINT)", file=sys.stderr)
+        return 128 + signal.SIGINT
     except (OSError, ValueError) as error:
         # Bad input (a missing or unreadable file, a folder that cannot be written, a
         # malformed checkpoint or memory, a bad config field): one clear line, not a traceback.

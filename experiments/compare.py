@@ -30,6 +30,7 @@ Writes ``comparison.json``, ``comparison.csv``, ``sample_cost.csv``, ``intervals
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,6 +86,8 @@ class Evaluation:
     """The controller's name in :data:`experiments.evaluate.CONTROLLERS`."""
     env: Any = None
     """The world the evaluation played (its ``config.json``'s ``env``)."""
+    setting: Any = None
+    """What played it: the controller, the immune fields it set and whether it sampled."""
 
 
 @dataclass
@@ -173,6 +176,13 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                     _summary(path / "summary.json"),
                     controller,
                     config.get("env"),
+                    # The immune fields the run set (its full config also holds the
+                    # defaults of its version, which later versions extend).
+                    {
+                        "controller": config.get("controller"),
+                        "immune_overrides": config.get("immune_overrides") or {},
+                        "stochastic": bool(config.get("stochastic")),
+                    },
                 )
             )
         elif kind == "training":
@@ -498,7 +508,9 @@ COST_HEADER = {
 }
 
 
-def cost_report(cost_rows: list[dict[str, Any]], horizon: float) -> list[str]:
+def cost_report(
+    cost_rows: list[dict[str, Any]], horizon: float, heldout_episodes: int = learning.WINDOW
+) -> list[str]:
     """The sample-cost section of REPORT.md."""
     if not cost_rows:
         return []
@@ -518,7 +530,7 @@ def cost_report(cost_rows: list[dict[str, Any]], horizon: float) -> list[str]:
         f"{learning.WINDOW} episodes from seeded held-out starts with at least "
         f"{learning.THRESHOLD:.0%} success (online learners: their own last "
         f"{learning.WINDOW} episodes, whose steps count; trained policies: a greedy "
-        f"evaluation of the checkpoint on {learning.WINDOW} held-out starts, which trains "
+        f"evaluation of the checkpoint on {heldout_episodes} held-out starts, which trains "
         f"nothing). *Before that window*: the learning steps spent before the window began "
         f"(for online learners the cost without the window's own 20 episodes, in which they "
         f"also learn; for trained policies the same as the cost). "
@@ -534,12 +546,90 @@ def cost_report(cost_rows: list[dict[str, Any]], horizon: float) -> list[str]:
     return lines
 
 
+def _either(items: list[str]) -> str:
+    """``a``, ``a or b``, ``a, b or c``."""
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " or " + items[-1]
+
+
+def limits_report(
+    table: list[dict[str, Any]],
+    trainings: list[Training],
+    cost_rows: list[dict[str, Any]],
+    envs: list[Any] | None,
+) -> list[str]:
+    """The "What this does not show" section of REPORT.md, from the runs compared."""
+    lines = ["## What this does not show", ""]
+    if envs:
+        worlds = {json.dumps(env, sort_keys=True) for env in envs}
+        if len(worlds) == 1:
+            start = (envs[0] or {}).get("start", "not recorded")
+            lines.append(
+                f"- **Other tasks.** All {len(envs)} evaluations ran in one world (the `env` "
+                f"of their config.json, starts `{start}`): held-out episodes draw new start "
+                "seeds, not new geometry, and no row says how its learner does elsewhere."
+            )
+        else:
+            lines.append(
+                f"- **Other tasks.** The evaluations ran in {len(worlds)} worlds, each row in "
+                "one (a row mixing them is refused): no row says how its learner does in "
+                "another's world."
+            )
+    online = sorted(
+        {row["episodes"] // len(row["seeds"]) for row in table if learns_online(row["kind"])}
+    )
+    frames = sorted({t.curve[-1]["env_steps"] for t in trainings if t.curve})
+    budgets = []
+    if frames:
+        budgets.append(f"trained policies: {_either([f'{f:,.0f}' for f in frames])} frames a seed")
+    if online:
+        budgets.append(f"online learners: {_either([str(e) for e in online])} episodes a seed")
+    if cost_rows:
+        short = sum(row["reached"] < row["seeds"] for row in cost_rows)
+        lines.append(
+            f"- **Longer budgets.** Each learner ran one budget, what could be run, not what it "
+            f"needs ({'; '.join(budgets) or 'as in its runs'}): {short} of {len(cost_rows)} "
+            f"learners did not reach {learning.THRESHOLD:.0%} on every seed, and their costs "
+            "(>=) are lower bounds that more steps could move."
+        )
+    seeds = sorted({len(row["seeds"]) for row in table})
+    if seeds:
+        counts = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]} to {seeds[-1]}"
+        lines.append(
+            f"- **More seeds, or a test.** {counts} seeds a row; the intervals are over those "
+            "seeds, and no two rows are tested against each other here: separate or "
+            "overlapping intervals are not a test of a difference."
+        )
+    floor = [
+        row["controller"]
+        for row in cost_rows
+        if row["source"] == "online" and row["before_window"].high == 0
+    ]
+    if floor:
+        lines.append(
+            f"- **A ranking at the floor.** {', '.join(floor)}: learning steps before the "
+            f"window 0 [0, 0] (IQM), typically at {learning.THRESHOLD:.0%} within their first "
+            f"{learning.WINDOW} episodes, so their cost is those episodes' length, not how fast "
+            "they learned, and it does not rank them against each other."
+        )
+    if trainings:
+        lines.append(
+            "- **Other machines.** The trained rows depend on the CPU torch ran on as well as "
+            "on their seeds (other kernels give other curves of the same seeds), and the "
+            "training table's wall times and frames/s are each run's machine and load: they "
+            "time the runs, they do not rank the learners."
+        )
+    return lines + [""]
+
+
 def report(
     table: list[dict[str, Any]],
     trainings: list[Training],
     cost_rows: list[dict[str, Any]] | None = None,
     horizon: float = 0.0,
+    envs: list[Any] | None = None,
+    heldout_episodes: int = learning.WINDOW,
 ) -> str:
+    """REPORT.md; ``envs``: the world of each evaluation (their config.json's ``env``)."""
     rows = table_rows(table)
     header = (
         "controller",
@@ -600,7 +690,7 @@ def report(
             f"learning steps = {kind}"
         )
     lines += ["", "![intervals](intervals.png)", ""]
-    lines += cost_report(cost_rows or [], horizon)
+    lines += cost_report(cost_rows or [], horizon, heldout_episodes)
     if trainings:
         lines += [
             "## Training runs",
@@ -621,6 +711,7 @@ def report(
                 f"{'n/a' if greedy is None else f'{greedy:.1%}'} |"
             )
         lines += [""]
+    lines += limits_report(table, trainings, cost_rows or [], envs)
     return "\n".join(lines)
 
 
@@ -668,6 +759,15 @@ def compare(
                 f"{other.path}: its env differs from {runs[0].path}'s under the one label "
                 f"{name!r}; give the evaluations of each world its own --label"
             )
+        other = next((run for run in runs if run.setting != runs[0].setting), None)
+        if other is not None:
+            differs = sorted(
+                k for k in runs[0].setting if runs[0].setting[k] != other.setting.get(k)
+            )
+            raise ValueError(
+                f"{other.path}: its {', '.join(differs)} differs from {runs[0].path}'s under "
+                f"the one label {name!r}; give each setting its own --label"
+            )
     table = [
         summarise_controller(name, runs, reps, seed, trainings) for name, runs in groups.items()
     ]
@@ -689,7 +789,11 @@ def compare(
         plot_intervals(out / "intervals.png", table)
     if found:
         plot_learning_curves(out / "learning_curves.png", found, cost_rows, horizon)
-    atomic_write_text(out / "REPORT.md", report(table, trainings, cost_rows, horizon))
+    envs = [evaluation.env for evaluation in evaluations]
+    atomic_write_text(
+        out / "REPORT.md",
+        report(table, trainings, cost_rows, horizon, envs, heldout_episodes),
+    )
     return table, cost_rows
 
 
@@ -730,7 +834,10 @@ def main(args: argparse.Namespace) -> int:
             f"{row['steps_to_target_iqm_ci']}, efficiency {row['path_efficiency_iqm_ci']}, "
             f"learning steps {row['learning_steps']}"
         )
-    print("sample cost to 90% success over 20 held-out episodes (IQM [95% CI]) and AUC:")
+    print(
+        f"sample cost to {learning.THRESHOLD:.0%} success (IQM [95% CI]; checkpoints over "
+        f"{args.heldout_episodes} held-out episodes) and AUC:"
+    )
     for row in cost_rows:
         cells = _cost_cells(row)
         print(

@@ -257,6 +257,7 @@ def write_report(path: Path, metrics: Mapping[str, Any]) -> None:
         *reproduce_report.sensitivity_section(metrics),
         *reproduce_report.ablations_section(metrics),
         *reproduce_report.channel_section(metrics),
+        *reproduce_report.limits_section(metrics),
     ]
     atomic_write_text(path, "\n".join(lines))
 

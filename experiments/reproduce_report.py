@@ -186,12 +186,19 @@ def _row(name: str, row: Mapping[str, Any], first: str = "default") -> str:
     )
 
 
+def _per_start(pairs: int) -> str:
+    """How ``pairs`` cardinal pairs fall on the four starts (pair k from start k mod 4)."""
+    if pairs % 4 == 0:
+        return f"{pairs // 4} per start"
+    return "the starts N, E, S, W taken in turn"
+
+
 def _study_intro(study_config: Mapping[str, Any]) -> str:
     pairs = study_config["pairs_per_row"]
     return (
         f"Each row: the joint controller's primary episode (empty memory) then its secondary "
         f"episode, on {pairs['cardinal']} cardinal pairs (each its own seed, "
-        f"{pairs['cardinal'] // 4} per start), {pairs['heldout']} held-out random starts "
+        f"{_per_start(pairs['cardinal'])}), {pairs['heldout']} held-out random starts "
         f"(`experiments.ablations.heldout_poses`, seed {study_config['heldout']['seed']}, fixed "
         f"in code and never used to choose a default) or {pairs['obstacles']} cardinal pairs "
         f"with the obstacle layout (`experiments.ablations.OBSTACLES`). 95% intervals: "
@@ -318,3 +325,80 @@ def channel_section(metrics: Mapping[str, Any]) -> list[str]:
         options = ", ".join(f"`{k}={v}`" for k, v in row["options"].items()) or "no options"
         lines.append(f"- **{setting}**: {row['description']} (`{row['controller']}`, {options}).")
     return lines + [""]
+
+
+def _paired_tests(metrics: Mapping[str, Any]) -> int:
+    """The paired McNemar tests sections 6-8 print: one per response (primary, secondary) of
+    every row but a table's first, in every scenario."""
+    count = 0
+    for table, first in (
+        ("sensitivity", "default"),
+        ("ablations", "default"),
+        ("channel", next(iter(metrics["channel"]), None)),
+    ):
+        for name, scenarios in metrics[table].items():
+            if name == first:
+                continue
+            tested = [row for row in scenarios.values() if row.get("paired_vs_default")]
+            count += 2 * len(tested)
+    return count
+
+
+def limits_section(metrics: Mapping[str, Any]) -> list[str]:
+    """What the report does not show, from the run's own configuration."""
+    config = metrics["config"]
+    env, f7 = config["env"], metrics["fig7"]
+    pairs = config["study"]["pairs_per_row"]
+    sizes = sorted(set(pairs.values()))
+    pair_text = (
+        f"{sizes[0]} pairs a scenario"
+        if len(sizes) == 1
+        else ", ".join(f"{n} {name}" for name, n in pairs.items()) + " pairs"
+    )
+    tests = _paired_tests(metrics)
+    # Env fields that rows of sections 6-8 set over their scenario's (ablations.Setting.env).
+    row_env: dict[str, set[str]] = {}
+    for table in ("sensitivity", "ablations", "channel"):
+        for scenarios in metrics[table].values():
+            for row in scenarios.values():
+                for key, value in (row.get("env") or {}).items():
+                    row_env.setdefault(key, set()).add(f"{value:g}" if key == "max_cycles" else "")
+    limit = f"at most {env['max_cycles']} control steps"
+    if "max_cycles" in row_env:
+        limit += f" ({', '.join(sorted(row_env.pop('max_cycles')))} in the rows that set it)"
+    others = (
+        f" Rows that set other env fields ({', '.join(f'`{k}`' for k in sorted(row_env))}) "
+        "run with them."
+        if row_env
+        else ""
+    )
+    return [
+        "## What this does not show",
+        "",
+        f"- **Other worlds.** Every episode is in one geometry, this project's (the paper gives "
+        f"none): a {env['arena_size']:g} m square arena, a target of radius "
+        f"{env['target_radius']:g} m at its centre, a {env['rod_length']:g} m rod, the "
+        f"cardinal starts {env['start_distance']:g} m from the target, {limit}.{others} The "
+        f"four cardinal starts are one task in four orientations; the held-out starts and the "
+        f"boxes of section 7 are other starts and obstacles in the same arena. The intervals "
+        f"are over seeds ({f7['n_seeds']} a start for Fig. 7, {pair_text} in sections 6-8), "
+        f"not over worlds.",
+        "- **The paper's numbers for Figs. 6 and 7.** The paper gives Fig. 7 as traces "
+        "without numbers and does not list Fig. 6's rules, so section 1 reproduces Fig. 7's "
+        "shape (an oscillating primary response, a nearly monotone secondary one), not its "
+        "values (the step counts and path lengths are this geometry's), and section 2's rules "
+        "have none of the paper's to be set against.",
+        "- **The paper's memory.** The exhaustive rates of sections 3-4 are exact for our "
+        "memories on this project's discretisation (headings quantised to N/E/S/W, 90-degree "
+        "target sectors centred on the team's axes: the paper does not say how its quadrants "
+        "lie) and on pattern sets we chose (`PAPER_PATTERNS`) or our runs learned; the "
+        f"paper's counts of {config['recognition']['paper_trials']} trials are inferred from "
+        "its percentages.",
+        f"- **Many tests, one setting at a time.** Each row of sections 6-8 is tested against "
+        f"its table's first row only, {tests} paired McNemar tests in all, not corrected for "
+        f"multiplicity: if no setting mattered, up to about {tests * 0.05:.0f} of them would "
+        f"still fall below p = 0.05 by chance. Most rows change one setting, the others at "
+        f"their defaults, so how settings interact is measured only where a row changes "
+        f"several (the *paper literal* rows, the full-mode rows of section 6).",
+        "",
+    ]

@@ -446,7 +446,17 @@ def main(args: argparse.Namespace) -> int:
     if args.seeds is not None:
         if not 1 <= args.seeds <= MAX_SEEDS:
             raise ValueError(f"--seeds: expected an integer in [1, {MAX_SEEDS}], got {args.seeds}")
-        spec = spec.with_seeds(args.seeds)
+        listed = list(spec.seeds)
+        if listed == list(range(len(listed))):
+            spec = spec.with_seeds(args.seeds)
+        elif args.seeds <= len(listed):
+            # A spec that lists its seeds (the tuning set's are reserved): the first N of them.
+            spec = spec.with_seeds(listed[: args.seeds])
+        else:
+            raise ValueError(
+                f"--seeds {args.seeds}: {source} lists {len(listed)} seeds ({listed[0]}, ..., "
+                f"{listed[-1]}); give at most {len(listed)}, or list more in the spec"
+            )
     if args.dry_run:
         print(describe(spec, args.out))
         return 0

@@ -47,6 +47,7 @@ HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CS
 
 # The share of the last iterations whose training episodes give the "final" training numbers.
 FINAL_SHARE = 0.05
+EVAL_EPISODES = 100  # --eval-episodes' default
 
 
 # Short flags for some fields of Args, and the fields that take one of a few values.
@@ -119,7 +120,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="what the curriculum's forgiving world changes (default: grip_time=1e9)",
     )
     parser.add_argument(
-        "--eval-episodes", type=int, default=100, help="greedy evaluation at the end"
+        "--eval-episodes", type=int, default=EVAL_EPISODES, help="greedy evaluation at the end"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     defaults = Args()
@@ -397,6 +398,14 @@ def main(ns: argparse.Namespace) -> int:
         if ns.label is not None and saved_label is not None and ns.label != saved_label:
             raise ValueError(f"--label {ns.label}: the run in --resume is labelled {saved_label}")
         label = saved_label or ns.label or args.algo.upper()
+        # The greedy evaluation at the end is the run's too (runs from before it was
+        # recorded take the flag).
+        eval_episodes = saved.get("eval_episodes", ns.eval_episodes)
+        if ns.eval_episodes not in (EVAL_EPISODES, eval_episodes):
+            raise ValueError(
+                f"--eval-episodes {ns.eval_episodes}: the run in --resume has {eval_episodes} "
+                "(a resumed run keeps its arguments)"
+            )
         if state.env_steps >= args.total_steps and (out / "summary.json").is_file():
             # Nothing left to train: its summary and report stay as they were written.
             print(f"aimem train: {out} finished at {state.env_steps} frames; nothing to resume")
@@ -407,7 +416,9 @@ def main(ns: argparse.Namespace) -> int:
         args = build_args(ns)
         out = ns.out
         label = ns.label or args.algo.upper()
-    config = _run_config(args, torch.__version__, label)
+        eval_episodes = ns.eval_episodes
+    config = {**_run_config(args, torch.__version__, label), "eval_episodes": eval_episodes}
+    recorded = state is None or "eval_episodes" in saved
     # With --resume, config.json must describe the saved state's run (the machine aside).
     claim_run_folder(
         out,
@@ -415,7 +426,7 @@ def main(ns: argparse.Namespace) -> int:
         config,
         overwrite=ns.overwrite,
         resume=state is not None,
-        ignore=("machine",),
+        ignore=("machine",) if recorded else ("machine", "eval_episodes"),
     )
     if state is None:
         write_json(out / "config.json", config)
@@ -467,10 +478,10 @@ def main(ns: argparse.Namespace) -> int:
     final = final_training_stats(result.curve)
 
     greedy: dict[str, Any] | None = None
-    if ns.eval_episodes > 0 and result.checkpoint is not None:
+    if eval_episodes > 0 and result.checkpoint is not None:
         controller = load_policy(result.checkpoint)
         rows_eval, _ = evaluate(
-            controller, args.env_config(), episode_seeds(args.seed, ns.eval_episodes)
+            controller, args.env_config(), episode_seeds(args.seed, eval_episodes)
         )
         greedy = summarise(rows_eval)
     summary = {

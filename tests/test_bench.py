@@ -206,6 +206,10 @@ def test_bench_learning_pools_each_paths_episodes_by_frame_count(tmp_path, capsy
                 assert cell["low"] <= cell["rate"] <= cell["high"]
     assert sum(cell["episodes"] for cell in table["loop"]["success"]) > 0
     assert "| frames/s (mean over seeds) |" in (out / "LEARNING.md").read_text()
+    # Its text is learning.json's alone: `aimem bench report` can write it again.
+    from experiments.bench import learning_report
+
+    assert learning_report(table) == (out / "LEARNING.md").read_text()
     capsys.readouterr()
 
     # Not a run folder, or one path only: one line each, exit 2, nothing written.
@@ -229,6 +233,56 @@ def test_docs_bench_report_is_what_its_bench_json_renders():
     docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
     results = json.loads((docs / "bench.json").read_text())
     assert report(results) == (docs / "REPORT.md").read_text()
+
+
+def test_docs_bench_learning_is_what_its_learning_json_renders():
+    from pathlib import Path
+
+    from experiments.bench import learning_report
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    table = json.loads((docs / "learning.json").read_text())
+    assert learning_report(table) == (docs / "LEARNING.md").read_text()
+
+
+def test_bench_report_writes_both_reports_again_from_the_json_alone(tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    folder = tmp_path / "bench"
+    folder.mkdir()
+    for name in ("bench.json", "learning.json"):
+        shutil.copy(docs / name, folder / name)
+    (folder / "REPORT.md").write_text("stale\n")
+    assert main(["bench", "report", str(folder)]) == 0
+    for name in ("REPORT.md", "LEARNING.md"):
+        assert (folder / name).read_text() == (docs / name).read_text(), name
+    assert "wrote " in capsys.readouterr().out
+
+    # Without learning.json, REPORT.md alone.
+    (folder / "learning.json").unlink()
+    (folder / "LEARNING.md").unlink()
+    assert main(["bench", "report", str(folder)]) == 0
+    assert not (folder / "LEARNING.md").exists()
+    capsys.readouterr()
+
+    # No bench.json, two folders, or a bench.json the bench did not write: one line, exit 2,
+    # nothing written.
+    (tmp_path / "empty").mkdir()
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "bench.json").write_text('{"env": 1.0}\n')
+    for argv, line in [
+        ([str(tmp_path / "empty")], "no bench.json (not an `aimem bench env` folder)"),
+        ([str(folder), str(folder)], "bench report: expected one folder (DIR), got 2"),
+        ([str(broken)], "bench.json: not what the bench writes (KeyError"),
+    ]:
+        assert main(["bench", "report", *argv]) == 2
+        error = capsys.readouterr().err
+        assert line in error and len(error.strip().splitlines()) == 1
+    assert sorted(p.name for p in (tmp_path / "empty").iterdir()) == []
+    assert sorted(p.name for p in broken.iterdir()) == ["bench.json"]
 
 
 def test_the_readme_speed_table_quotes_docs_bench():

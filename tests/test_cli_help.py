@@ -84,6 +84,12 @@ def test_benchmarl_trainer_without_the_extra_is_one_clear_line(tmp_path, monkeyp
         "pip install -c constraints.txt '.[benchmarl]'"
     )
     assert not (tmp_path / "r").exists()
+    # The controller says so before TorchRL's modules are imported.
+    import aimem_marl
+    from controllers import make_controller
+
+    with pytest.raises(ValueError, match="--controller benchmarl: BenchMARL is not installed"):
+        make_controller("benchmarl", aimem_marl.parallel_env(), seed=0, checkpoint=tmp_path)
 
 
 def test_base_package_and_cli_never_import_the_extras():

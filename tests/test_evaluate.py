@@ -176,6 +176,11 @@ def test_compare_reports_iqm_with_intervals_per_controller_and_learning_curves(t
     assert cost["reached"] == 0 and cost["sample_cost"].point == 128
     assert (train_dir / "heldout.csv").is_file()
     assert "Sample cost: learning steps to 90% success" in report
+    # Its last section says what it does not show, from these runs: 6 evaluations, one world.
+    limits = report.split("\n## ")[-1]
+    assert limits.startswith("What this does not show\n")
+    assert "All 6 evaluations ran in one world" in limits
+    assert "trained policies: 128 frames a seed" in limits and "1 to 3 seeds a row" in limits
     for name in (
         "comparison.json",
         "comparison.csv",

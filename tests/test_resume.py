@@ -176,3 +176,16 @@ def test_a_run_killed_by_sigterm_and_resumed_matches_the_uninterrupted_one(tmp_p
     curve = json.loads(json.dumps(load_training_state(cut / TRAIN_STATE_FILE).curve))
     assert [r["iteration"] for r in curve] == list(range(1, 33))
     assert (cut / "curve.csv").read_text().count("\n") == 33
+
+
+def test_a_resumed_run_keeps_its_greedy_evaluation_size(tmp_path, capsys):
+    run = tmp_path / "run"
+    base = "--total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 0 --eval-episodes 2"
+    assert cli.main(f"train --algo ippo {base} --no-progress --out {run}".split()) == 0
+    first = json.loads((run / "summary.json").read_text())["greedy_evaluation"]
+    (run / "summary.json").unlink()  # as if it had stopped before writing its summary
+    capsys.readouterr()
+    assert cli.main(["train", "--resume", str(run), "--eval-episodes", "3"]) == 2
+    assert "--eval-episodes 3" in capsys.readouterr().err
+    assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert json.loads((run / "summary.json").read_text())["greedy_evaluation"] == first

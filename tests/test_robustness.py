@@ -195,7 +195,9 @@ def test_evaluate_again_with_the_same_config_replaces_the_folder_whole(capsys, t
     assert json.loads((out / "config.json").read_text())["episodes"] == 3
 
 
-def test_reproduce_interrupted_while_writing_leaves_the_old_folder_whole(tmp_path, monkeypatch):
+def test_reproduce_interrupted_while_writing_leaves_the_old_folder_whole(
+    capsys, tmp_path, monkeypatch
+):
     from experiments import reproduce
 
     out = tmp_path / "R"
@@ -212,8 +214,8 @@ def test_reproduce_interrupted_while_writing_leaves_the_old_folder_whole(tmp_pat
 
     # metrics.json of the new run is written by then; REPORT.md would come next.
     monkeypatch.setattr(reproduce, "write_report", killed)
-    with pytest.raises(KeyboardInterrupt):
-        cli.main(["reproduce", "--quick", "--out", str(out)])
+    code, lines = run_cli(capsys, ["reproduce", "--quick", "--out", str(out)])
+    assert code == 130 and len(lines) == 1 and "stopped by Ctrl-C" in lines[0], lines
     assert (out / "metrics.json").read_text() == '{"from": "the old run"}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]  # no partial folder left
 
@@ -770,6 +772,16 @@ def test_compare_refuses_to_pool_runs_of_other_worlds_under_one_label(capsys, tm
     argv = argv.replace("--out", "--label random-50 --overwrite --out")
     assert run_cli(capsys, argv)[0] == 0
     assert run_cli(capsys, f"compare {a} {b} --out {tmp_path / 'c'}")[0] == 0
+
+
+def test_compare_refuses_to_pool_runs_of_other_settings_under_one_label(capsys, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    base = "evaluate --controller joint-immune --episodes 1"
+    assert run_cli(capsys, f"{base} --out {a}")[0] == 0
+    assert run_cli(capsys, f"{base} --seed 1 --immune memory.theta=0.5 --out {b}")[0] == 0
+    assert_one_line_error(
+        capsys, f"compare {a} {b} --out {tmp_path / 'c'}", "immune_overrides differs", "--label"
+    )
 
 
 @pytest.mark.parametrize(
