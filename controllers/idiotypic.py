@@ -6,9 +6,12 @@ Each antibody ``i`` has
 
 * a **stimulus** ``A_i``, integrated over time from eq. (7) (full) or eq. (8) (simplified);
 * a **concentration** ``a_i = squash(A_i)`` (eq. 9). The two are kept apart, as in the
-  behaviour-arbitration networks eq. (9) comes from (Ishiguro et al., ICEC'95): feeding the
-  squash back onto its own output, as the paper's notation ``c_i = squash(c_i)`` suggests,
-  drives every value to the same fixed point and erases the network's state.
+  behaviour-arbitration networks eq. (9) comes from (Ishiguro et al., ICEC'95). Feeding the
+  squash back onto its own output, as the paper's notation ``c_i = squash(c_i)`` reads
+  (``IdiotypicConfig.squash_feedback``), makes each Euler step a contraction (the squash's
+  slope is at most 1/4): the concentrations settle within a few control steps at levels
+  that the current antigen's ``m`` alone sets, in its order, so the network forgets what
+  came before and selects nearly as the plain table does (the ablation rows *eq. 9 on c*).
 
 The antigen (the encoded situation, :mod:`aimem_marl.encoding`) stimulates antibody ``i``
 with a strength ``m_i`` that the network learns from the objective (the team's distance to

@@ -150,11 +150,6 @@ SENSITIVITY: tuple[Setting, ...] = (
         {"network.learning_rate": 1.0},
     ),
     Setting(
-        "eq. 9 on c",
-        "eq. 9 read literally, c <- squash(c) after each Euler step (squash_feedback)",
-        {"network.squash_feedback": True},
-    ),
-    Setting(
         "eq. 9 on c, literal",
         "c <- squash(c) and the literal eqs. 7-8 (squash_feedback, no normalisation)",
         {"network.squash_feedback": True, "network.normalise": False},
@@ -265,6 +260,11 @@ ABLATIONS: tuple[Setting, ...] = (
         {"memory.one_per_antigen": False},
     ),
     Setting(
+        "eq. 9 on c",
+        "eq. 9 read literally, c <- squash(c) after each Euler step (squash_feedback)",
+        {"network.squash_feedback": True},
+    ),
+    Setting(
         "fulfil: D may rise",
         "a fall of J fulfils even where D rose by more than 1 mm (fulfil_needs_distance)",
         {"fulfil_needs_distance": False},
@@ -285,6 +285,11 @@ ABLATIONS: tuple[Setting, ...] = (
         {"keep_network": True},
     ),
     Setting("paper literal", "every heuristic at the paper's choice", PAPER_LITERAL),
+    Setting(
+        "paper literal, eq. 9 on c",
+        "every heuristic at the paper's choice, eq. 9 on c and the literal eqs. 7-8",
+        {**PAPER_LITERAL, "network.squash_feedback": True, "network.normalise": False},
+    ),
     Setting(
         "paper literal, limit 600",
         "every heuristic at the paper's choice, episodes of up to 600 control steps",

@@ -8,6 +8,7 @@ from typing import Any
 HEURISTIC_ROWS = (
     "default",
     "table (no network)",
+    "eq. 9 on c",
     "bearing term off",
     "failure proportional",
     "failed recall retried",
@@ -16,11 +17,16 @@ HEURISTIC_ROWS = (
     "eq. 10 over every pair",
     "update after selection",
     "fulfil: any fall",
+    "fulfil: D may rise",
+    "gains unclipped",
     "memorise any fulfilling",
     "memorize_threshold=0.3",
     "memorize_threshold=0.6",
     "network kept",
+    "episode limit 600",
     "paper literal",
+    "paper literal, eq. 9 on c",
+    "paper literal, limit 600",
     "table, paper literal",
 )
 
@@ -62,5 +68,106 @@ def heuristics_table(ablations: Mapping[str, Any]) -> list[str]:
             f"| {name} | {rate(c['primary_success'])} | {paired(c)} | "
             f"{rate(h['primary_success'])} | {paired(h)} | {rate(o['primary_success'])} | "
             f"{paired(o)} | {mean(c['secondary_steps'])} | {mean(h['secondary_steps'])} |"
+        )
+    return lines
+
+
+# The README's tuning table: per alternative cell of experiments/specs/tuning.toml, the
+# default it checks and the alternative, in words, in the order of the spec's pairs.
+TUNING_ROWS = {
+    "joint, literal": ("stimuli re-centred (`network.normalise`), joint", "the literal eqs. 7–8"),
+    "per-robot, literal": ("the same, per-robot shared memory", "the literal eqs. 7–8"),
+    "joint, stimuli reset per antigen": (
+        "stimuli persist over the episode (`network.persistence`)",
+        "reset per antigen",
+    ),
+    "joint, failure proportional": (
+        "a failure teaches −1 (`failure_reinforcement`)",
+        "in proportion to the loss",
+    ),
+    "joint, failed recall retried": (
+        "a failed recall is unsuitable (`failed_recall_unsuitable`)",
+        "it is retried",
+    ),
+    "joint, memory does not train": (
+        "memory responses train (`learn_from_memory`)",
+        "they end the step",
+    ),
+    "joint, priming off": ("priming from the memory (`prime_from_memory`)", "no priming"),
+    "joint, fulfil: any fall": ("`fulfil_threshold = 0.05`", "0: any fall fulfils"),
+    "joint, update after selection": (
+        "update before the selection (`update_order`)",
+        "after it (the paper's step 12)",
+    ),
+    "joint, eq. 10 over every pair": (
+        "one association per antigen (`memory.one_per_antigen`)",
+        "eq. 10 over every pair",
+    ),
+    "joint, bearing term off": ("the bearing term in `J` (`bearing_weight`)", "`D` alone"),
+    "joint, memorise any fulfilling": (
+        "only the network's best memorised (`memorize_only_best`)",
+        "every fulfilling behaviour",
+    ),
+    "joint, network kept": (
+        "the network forgotten between episodes (`keep_network`)",
+        "kept",
+    ),
+    "joint, eq. 9 on c": (
+        "eq. 9 on a separate stimulus (`network.squash_feedback`)",
+        "on the concentration itself, `c ← squash(c)`",
+    ),
+    "joint, fulfil: D may rise": (
+        "`D` must not rise in a fulfilment (`fulfil_needs_distance`)",
+        "a fall of `J` alone",
+    ),
+    "joint, gains unclipped": (
+        "gains clipped to [−1, 1] (`network.clip_reinforcement`)",
+        "unclipped",
+    ),
+}
+
+
+def _interval(cell: Mapping[str, Any]) -> str:
+    return f"{cell['point']:.2f} [{cell['ci_low']:.2f}, {cell['ci_high']:.2f}]"
+
+
+def _signed(value: float) -> str:
+    return f"{value:+.2f}".replace("-", "\N{MINUS SIGN}")
+
+
+def tuning_verdict(pair: Mapping[str, Any]) -> str:
+    """Whether a default holds against its alternative on the tuning set: its seeds beat the
+    alternative's on success (P's interval above 1/2), else it is as good, lost on path
+    efficiency (P's interval there below 1/2) or the same on both."""
+    success, efficiency = pair["success"], pair["path_efficiency"]
+    if success["probability_of_improvement"]["ci_low"] > 0.5:
+        return "yes"
+    if efficiency["probability_of_improvement"]["ci_high"] < 0.5:
+        return "**no**: as good on success, worse on path efficiency"
+    if efficiency["probability_of_improvement"]["ci_low"] > 0.5:
+        return "**no** on success; better on path efficiency"
+    return "**no**: as good"
+
+
+def tuning_table(study: Mapping[str, Any]) -> list[str]:
+    """The README's table of docs/tuning/study.json: every default against its alternative."""
+    lines = [
+        "| default | alternative | success, default | success, alternative "
+        "| P(default better) | difference (detectable) | holds on the tuning set |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    scenario = study["scenarios"][0]
+    for pair in study["pairs"]:
+        default, alternative = TUNING_ROWS[pair["b"]]
+        success = pair["success"]
+        cells = [
+            _interval(study["by_scenario"][f"{pair[k]} | {scenario}"]["success"]["pooled"])
+            for k in ("a", "b")
+        ]
+        lines.append(
+            f"| {default} | {alternative} | {cells[0]} | {cells[1]} | "
+            f"{_interval(success['probability_of_improvement'])} | "
+            f"{_signed(success['difference'])} "
+            f"({success['minimum_detectable_difference']:.2f}) | {tuning_verdict(pair)} |"
         )
     return lines

@@ -167,3 +167,12 @@ def test_every_report_ends_with_what_it_does_not_show(report, tmp_path):
     else:
         text = (ROOT / "docs" / report).read_text()
     assert 3 <= len(_does_not_show(text)) <= 6
+
+
+def test_the_readme_tuning_table_is_docs_tuning():
+    import json
+
+    from readme_tables import tuning_table
+
+    study = json.loads((ROOT / "docs" / "tuning" / "study.json").read_text())
+    assert "\n".join(tuning_table(study)) in (ROOT / "README.md").read_text()

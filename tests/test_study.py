@@ -96,14 +96,28 @@ def test_the_tuning_set_shares_no_episode_with_any_reported_result():
     from experiments.evaluate import episode_seeds
 
     def seeds_of(spec):
-        episodes = spec.fixed.get("episodes") or 1
-        trial_seeds = set(spec.seeds)
-        resets = {s for seed in spec.seeds for s in episode_seeds(seed, episodes)}
+        # Every trial of every cell: its own seed and the reset seeds of its episodes.
+        trials = spec.trials()
+        trial_seeds = {t.fields["seed"] for t in trials}
+        resets = {
+            s
+            for t in trials
+            for s in episode_seeds(t.fields["seed"], t.fields.get("episodes") or 1)
+        }
         return trial_seeds, resets
 
     tuning_text = files("experiments").joinpath("specs/tuning.toml").read_text("utf-8")
     tuning, pairs = load_study(tuning_text, "tuning.toml")
-    assert pairs and all(pair[1].endswith("literal") for pair in pairs)
+    # Each pair is a default cell against that cell with one default switched, and every
+    # alternative cell is in a pair.
+    cells = dict(next(a for a in tuning.axes if a.name == "cell").choices())
+    assert {"joint", "per-robot"} <= set(cells)
+    assert all(not any(k.startswith("immune.") for k in cells[a]) for a, _ in pairs)
+    for default, alternative in pairs:
+        switched = {k for k in cells[alternative] if k.startswith("immune.")}
+        assert cells[alternative]["controller"] == cells[default]["controller"]
+        assert len(switched) == 1, (alternative, switched)
+    assert {b for _, b in pairs} == set(cells) - {"joint", "per-robot"}
     study, _ = load_study(shipped_spec_text(), "study.toml")
     tuning_trials, tuning_resets = seeds_of(tuning)
     study_trials, study_resets = seeds_of(study)
@@ -141,3 +155,16 @@ def test_a_measure_left_with_one_seed_says_so_once():
         assert rows[cell].endswith("] (1 seed: degenerate)"), rows[cell]
     for cell in some:
         assert rows[cell].endswith(f"] ({steps[cell]['seeds']} seeds)"), rows[cell]
+
+
+def test_seeds_of_a_spec_that_lists_them_are_its_first_n(tmp_path, capsys):
+    """--seeds N keeps a listed spec's seeds (the tuning set's are reserved): the first N."""
+    spec = "experiments/specs/tuning.toml"
+    out = tmp_path / "t"
+    assert cli.main(["study", "--spec", spec, "--seeds", "2", "--out", str(out), "--dry-run"]) == 0
+    listed = capsys.readouterr().out
+    assert "seed=1000" in listed and "seed=1001" in listed and "seed=0 " not in listed
+    assert "seed=1002" not in listed
+    assert cli.main(["study", "--spec", spec, "--seeds", "21", "--out", str(out)]) == 2
+    assert "lists 20 seeds" in capsys.readouterr().err
+    assert not out.exists()
