@@ -91,7 +91,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=tuple(BENCHES),
         help="env: rates and ratios; learning: loop vs batched training runs; "
         "soak: a long random run counting broken physics invariants; "
-        "report: REPORT.md and LEARNING.md again from a bench folder's JSON",
+        "report: REPORT.md and LEARNING.md again from a bench folder's JSON; "
+        "ranges: each figure's lowest and highest over several bench folders",
     )
     parser.add_argument("--steps", type=int, default=10000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0)
@@ -110,7 +111,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "runs",
         nargs="*",
         type=Path,
-        help="learning: the `aimem train` folders to compare; report: the bench folder",
+        help="learning: the `aimem train` folders to compare; report: the bench folder; "
+        "ranges: the bench folders",
     )
 
 
@@ -1225,6 +1227,153 @@ def report_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_figures(r: dict[str, Any]) -> dict[str, tuple[float, str]]:
+    """The figures of one bench run that its REPORT.md states and the README quotes as
+    ranges over runs: ``{label: (value, format)}``."""
+    by_n = ("batched", "batched_sharded", "batched_single", "vmas_balance")
+    r = {**r, **{key: _by_n(r[key]) for key in by_n}}
+    p, t, n = r["batched_physics"], r["training"], r["batched_physics"]["envs"]
+    single = r["batched_single"][n]
+    own_ms, own_share = own_work(r["batched"][n], p["rate"], n)
+    figures: dict[str, tuple[float, str]] = {
+        "single env against its floor": (r["floor"] / r["env"], "{:.2f}x"),
+        f"batched env, N = {n}, one process": (r["batched"][n], "{:,.0f} env-steps/s"),
+        f"batched env, N = {n}, one process, against the single env": (
+            r["batched"][n] / single,
+            "{:.2f}x",
+        ),
+        f"physics alone, N = {n}, against the single env": (p["rate"] / p["single"], "{:.2f}x"),
+        f"the batched env's own work, N = {n}": (own_ms, "{:.2f} ms"),
+        f"its share of the step, N = {n}": (100 * own_share, "{:.0f}%"),
+    }
+    if n in r["batched_sharded"]:
+        sharded = r["batched_sharded"][n]
+        figures[f"batched env, N = {n}, {r['cores']} processes"] = (
+            sharded,
+            "{:,.0f} env-steps/s",
+        )
+        figures["the same, against the single env"] = (sharded / single, "{:.2f}x")
+        figures[f"{r['cores']} processes against one, N = {n}"] = (
+            sharded / r["batched"][n],
+            "{:.2f}x",
+        )
+    for big in sorted(r["batched_sharded"]):
+        if big > n and big in r["batched"]:
+            figures[f"{r['cores']} processes against one, N = {big}"] = (
+                r["batched_sharded"][big] / r["batched"][big],
+                "{:.2f}x",
+            )
+    if "concurrent_physics" in r:
+        c = r["concurrent_physics"]
+        figures["the slowest process at once against one alone"] = (
+            min(c["together"]) / c["alone"],
+            "{:.2f}x",
+        )
+        figures["the processes together against one alone"] = (
+            sum(c["together"]) / c["alone"],
+            "{:.2f}x",
+        )
+        figures["their physics together against the single env"] = (ceiling(p, c), "{:.2f}x")
+        now = r["batched_sharded"].get(n, r["batched"][n])
+        b = budget_at(BATCHED_TARGET, single, ceiling(p, c), now, n)
+        figures[f"time left at {BATCHED_TARGET:g}x for all but the physics"] = (
+            b["left_ms"],
+            "{:.3f} ms",
+        )
+        figures["what all but the physics takes"] = (b["now_ms"], "{:.3f} ms")
+        if "with_io" in p:
+            least = least_step(b, p)
+            figures["the physics with its commands and bulk read, against it alone"] = (
+                least["io_factor"],
+                "{:.2f}x",
+            )
+            figures["that step, all processes at once"] = (least["least_ms"], "{:.3f} ms")
+            figures["over the target's step"] = (least["over_ms"], "{:.3f} ms")
+            figures["at most, against the single env"] = (least["ratio"], "{:.2f}x")
+    figures.update(
+        {
+            "MAPPO training, batched against loop": (t["batched"] / t["loop"], "{:.2f}x"),
+            "the same, --update-threads 1, against loop": (
+                t["batched_serial_update"] / t["loop"],
+                "{:.2f}x",
+            ),
+            "two update threads against one": (
+                t["batched"] / t["batched_serial_update"],
+                "{:.2f}x",
+            ),
+            "the env's share of the batched run": (100 * t["env_share"]["batched"], "{:.0f}%"),
+            "at most, with an env that cost nothing": (t["ratio_bound"], "{:.2f}x"),
+            "--torch-threads 2 in one process against loop": (
+                t["batched_torch_threads"]["rate"] / t["loop"],
+                "{:.2f}x",
+            ),
+            "memory recall against the bare matmul (time)": (
+                r["recall"]["bare_matmul"] / r["recall"]["recall_batch"],
+                "{:.2f}x",
+            ),
+        }
+    )
+    if "floor_end" in r:
+        figures["the floor at the end against the first"] = (
+            r["floor_end"] / r["floor"],
+            "{:.2f}x",
+        )
+    return figures
+
+
+def ranges_report(runs: list[tuple[str, dict[str, Any]]]) -> str:
+    """RANGES.md: each figure of :func:`run_figures` from the lowest to the highest over the
+    kept ``runs`` (``(name, bench.json)``); a run the load rules reject is listed, not used."""
+    kept = [(name, r) for name, r in runs if not load_checks(r)["failed"]]
+    left = [name for name, r in runs if load_checks(r)["failed"]]
+    if not kept:
+        raise ValueError("bench ranges: every run breaks the load rules; none to report")
+    figures = [run_figures(r) for _, r in kept]
+    lines = [
+        "# Benchmark ranges",
+        "",
+        f"`aimem bench ranges`: each figure of `aimem bench env`'s report, lowest to highest "
+        f"over {len(kept)} runs of it ({', '.join(f'`{name}`' for name, _ in kept)}), each "
+        "kept by the load rules.",
+        "",
+    ]
+    if left:
+        lines += [f"Left out by the load rules: {', '.join(f'`{n}`' for n in left)}.", ""]
+    lines += ["| figure | lowest | highest |", "| --- | --- | --- |"]
+    for label in figures[0]:
+        values = [f[label][0] for f in figures if label in f]
+        shape = figures[0][label][1]
+        lines.append(f"| {label} | {shape.format(min(values))} | {shape.format(max(values))} |")
+    return "\n".join(lines + [""])
+
+
+def ranges_main(args: argparse.Namespace) -> int:
+    """``aimem bench ranges DIR... [--out DIR]``: the figures of several bench folders, each
+    from its bench.json, lowest to highest (``RANGES.md`` in ``--out``); measures nothing."""
+    from experiments.common import atomic_write_text, read_json
+
+    if len(args.runs) < 2:
+        raise ValueError(f"bench ranges: expected two or more bench folders, got {len(args.runs)}")
+    runs = []
+    for folder in args.runs:
+        if not (folder / "bench.json").is_file():
+            raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
+        runs.append((str(folder), read_json(folder / "bench.json")))
+    try:
+        text = ranges_report(runs)
+    except (KeyError, TypeError, IndexError, AttributeError, ZeroDivisionError) as error:
+        raise ValueError(
+            f"bench ranges: a bench.json lacks what the bench writes ({type(error).__name__}: "
+            f"{error})"
+        ) from error
+    print(text)
+    if args.out is not None:
+        check_bench_out(args.out, ("bench.json", "RANGES.md"))
+        atomic_write_text(args.out / "RANGES.md", text)
+        print(f"wrote {args.out}/RANGES.md")
+    return 0
+
+
 def soak_main(args: argparse.Namespace) -> int:
     from experiments import soak
 
@@ -1237,6 +1386,7 @@ BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
     "learning": learning_main,
     "soak": soak_main,
     "report": report_main,
+    "ranges": ranges_main,
 }
 
 

@@ -285,6 +285,42 @@ def test_bench_report_writes_both_reports_again_from_the_json_alone(tmp_path, ca
     assert sorted(p.name for p in broken.iterdir()) == ["bench.json"]
 
 
+def test_bench_ranges_span_the_runs_and_leave_out_the_ones_the_load_rules_reject(tmp_path, capsys):
+    import copy
+    from pathlib import Path
+
+    from experiments.bench import ranges_report, run_figures
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    one = json.loads((docs / "bench.json").read_text())
+    two = copy.deepcopy(one)
+    two["env"] = one["env"] * 0.9  # a slower single env: its floor ratio rises
+    busy = copy.deepcopy(one)
+    busy["concurrent_physics"]["together"] = [1.0, 1.0]  # a busy core: not to be reported
+    text = ranges_report([("a", one), ("b", two), ("busy", busy)])
+    low, high = sorted([one["floor"] / one["env"], two["floor"] / two["env"]])
+    assert f"| single env against its floor | {low:.2f}x | {high:.2f}x |" in text
+    assert "Left out by the load rules: `busy`." in text and "over 2 runs" in text
+    assert len(run_figures(one)) == text.count("\n| ") - 1  # every figure, one row each
+    # The command: two folders or more, each with a bench.json; RANGES.md in --out.
+    folders = []
+    for name, results in (("a", one), ("b", two)):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "bench.json").write_text(json.dumps(results))
+        folders.append(str(folder))
+    out = tmp_path / "out"
+    assert main(["bench", "ranges", *folders, "--out", str(out)]) == 0
+    assert (out / "RANGES.md").read_text() == ranges_report(
+        [(f, r) for f, r in zip(folders, (one, two), strict=True)]
+    )
+    capsys.readouterr()
+    assert main(["bench", "ranges", folders[0]]) == 2
+    assert "expected two or more bench folders" in capsys.readouterr().err
+    assert main(["bench", "ranges", folders[0], str(tmp_path)]) == 2
+    assert "no bench.json" in capsys.readouterr().err
+
+
 def test_the_readme_speed_table_quotes_docs_bench():
     """Every figure of the README's speed table is docs/bench/bench.json's, as it prints."""
     from pathlib import Path
