@@ -301,7 +301,7 @@ def test_bench_ranges_span_the_runs_and_leave_out_the_ones_the_load_rules_reject
     low, high = sorted([one["floor"] / one["env"], two["floor"] / two["env"]])
     assert f"| single env against its floor | {low:.2f}x | {high:.2f}x |" in text
     assert "Left out by the load rules: `busy`." in text and "over 2 runs" in text
-    assert len(run_figures(one)) == text.count("\n| ") - 1  # every figure, one row each
+    assert len(run_figures(one)) == text.count("\n| ") - 2  # every figure, one row each
     # The command: two folders or more, each with a bench.json; RANGES.md in --out.
     folders = []
     for name, results in (("a", one), ("b", two)):
