@@ -1313,6 +1313,10 @@ def run_figures(r: dict[str, Any]) -> dict[str, tuple[float, str]]:
             ),
         }
     )
+    figures["the single env's spread over the batched rows' rounds"] = (
+        load_checks(r)["spread"],
+        "{:.2f}x",
+    )
     if "floor_end" in r:
         figures["the floor at the end against the first"] = (
             r["floor_end"] / r["floor"],
@@ -1377,7 +1381,10 @@ def ranges_main(args: argparse.Namespace) -> int:
 def soak_main(args: argparse.Namespace) -> int:
     from experiments import soak
 
-    return soak.main(args.steps, args.seed)
+    check_bench_out(args.out, ("REPORT.md", "soak.json"))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    return soak.main(args.steps, args.seed, args.out)
 
 
 # Each bench target: ``aimem bench TARGET`` runs ``BENCHES[TARGET](args)``.

@@ -44,9 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--memory",
         choices=("shared", "private", "lossy"),
-        default="shared",
-        help="--controller per-robot: one memory for both robots, one each, or one each "
-        "with each write copied to the partner with probability 0.5",
+        default=None,
+        help="--controller per-robot: one memory for both robots (the default), one each, or "
+        "one each with each write copied to the partner with probability 0.5",
     )
     parser.add_argument(
         "--seeding",
@@ -63,12 +63,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_overwrite_argument(parser)
 
 
-def resolve_name(controller: str, memory: str) -> str:
-    """The registry name of ``--controller`` (``joint`` / ``per-robot`` are short names)."""
+def resolve_name(controller: str, memory: str | None) -> str:
+    """The registry name of ``--controller`` (``joint`` / ``per-robot`` are short names);
+    ``--memory`` belongs to ``per-robot`` alone (any other name says its memory itself)."""
+    if memory is not None and controller != "per-robot":
+        raise ValueError(
+            f"--memory {memory}: only with --controller per-robot (--controller {controller} "
+            "has its memory in its name)"
+        )
     if controller == "joint":
         return "joint-immune"
     if controller == "per-robot":
-        return f"per-robot-{memory}"
+        return f"per-robot-{memory or 'shared'}"
     return controller
 
 

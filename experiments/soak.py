@@ -153,21 +153,83 @@ def soak(steps: int, seed: int = 0, progress: bool = True) -> SoakResult:
     return total
 
 
-def main(steps: int, seed: int) -> int:
-    """Print the counts; exit status 1 when any invariant broke."""
+def report(result: SoakResult, seed: int, cpu_s: float, lines: list[str]) -> str:
+    """REPORT.md of a soak: what it ran, the counts it printed (``lines``), what it does not
+    show."""
+    n = result.steps
+    worlds = ", ".join(f"`{name}`" for name, _ in SOAK_WORLDS)
+    return "\n".join(
+        [
+            "# Physics soak",
+            "",
+            f"Command: `aimem bench soak --steps {n} --seed {seed} --out DIR` (wall time "
+            f"{result.wall_time_s:.0f} s, {cpu_s:.0f} s of CPU time; the wall time says how "
+            "busy the machine was, not how fast the env is).",
+            "",
+            "Random actions (uniform behaviours or wheel speeds, held for 1–10 control steps, "
+            "shared by both robots four times in five) from seeded random starts, an equal "
+            f"share of the steps in each world ({worlds}: the default one, continuous actions, "
+            "and one with three obstacles and a hazard). Each control step counts a NaN "
+            "(observation, reward or body position not finite), a robot or the rod's centre "
+            "outside the arena, and, while the rod is held, the robots' centres (the rod's "
+            f"pivots) further than {ROD_TOLERANCE:.0%} from `rod_length` apart. It reads the "
+            "pymunk bodies, not the observations (which are clipped to the observation space).",
+            "",
+            "```",
+            *lines,
+            "```",
+            "",
+            "## What this does not show",
+            "",
+            "- The three worlds are the default geometry and two variants, all within the "
+            "config's tunnelling bound; other geometries are not run.",
+            "- Random actions reach walls and obstacles often but are not adversarial.",
+            f"- {n:,} steps bound the rate of a violation at these settings, they do not rule "
+            f"it out: with none seen, below {3 / n:.1e} per step at 95% (the rule of three).",
+            "",
+        ]
+    )
+
+
+def main(steps: int, seed: int, out: Any = None) -> int:
+    """Print the counts (and, with ``out``, write ``out/REPORT.md`` and ``out/soak.json``);
+    exit status 1 when any invariant broke."""
+    from experiments.common import atomic_write_text, write_json
+
+    cpu = time.process_time()
     result = soak(steps, seed)
-    print(
+    cpu_s = time.process_time() - cpu
+    lines = [
         f"soak: {result.steps} control steps, {result.episodes} episodes, seed {seed}, "
         f"{result.wall_time_s:.1f} s ({result.steps / result.wall_time_s:.0f} steps/s)"
-    )
+    ]
     for name, counts in result.worlds.items():
-        print(
+        lines.append(
             f"  {name:17s}: {counts['steps']:8d} steps, {counts['episodes']:6d} episodes; "
             f"NaN {counts['nan']}, outside the arena {counts['outside']}, rod length beyond "
             f"{ROD_TOLERANCE:.0%} {counts['rod_length']} (largest {counts['max_rod_error']:.2%})"
         )
-    print(
+    lines.append(
         f"violations: NaN {result.nan}, robots/rod outside the arena {result.outside}, "
         f"rod length beyond {ROD_TOLERANCE:.0%} {result.rod_length}"
     )
+    print("\n".join(lines))
+    if out is not None:
+        record = {
+            "steps": result.steps,
+            "seed": seed,
+            "episodes": result.episodes,
+            "violations": {
+                "nan": result.nan,
+                "outside": result.outside,
+                "rod_length": result.rod_length,
+            },
+            "max_rod_error": result.max_rod_error,
+            "worlds": result.worlds,
+            "wall_time_s": result.wall_time_s,
+            "cpu_time_s": cpu_s,
+        }
+        write_json(out / "soak.json", record)
+        atomic_write_text(out / "REPORT.md", report(result, seed, cpu_s, lines))
+        print(f"wrote {out}/REPORT.md and soak.json")
     return 0 if result.violations == 0 else 1

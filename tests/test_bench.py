@@ -385,3 +385,50 @@ def test_the_readme_speed_table_quotes_docs_bench():
     ]
     missing = [figure for figure in expected if figure not in table]
     assert not missing, missing
+
+
+def test_the_readme_speed_prose_quotes_docs_bench():
+    """The figures the README's speed bullets quote are docs/bench/bench.json's, as
+    experiments.bench.run_figures formats them."""
+    from pathlib import Path
+
+    from experiments.bench import run_figures
+
+    root = Path(__file__).resolve().parents[1]
+    figures = run_figures(json.loads((root / "docs" / "bench" / "bench.json").read_text()))
+    readme = " ".join((root / "README.md").read_text().split())
+    prose = readme[
+        readme.index(
+            "What these figures do not show, and what they say about the targets"
+        ) : readme.index("Training learns the same on both paths")
+    ]
+    quoted = [
+        "single env against its floor",
+        "batched env, N = 64, one process",
+        "batched env, N = 64, 2 processes",
+        "the same, against the single env",
+        "physics alone, N = 64, against the single env",
+        "the slowest process at once against one alone",
+        "the processes together against one alone",
+        "their physics together against the single env",
+        "its share of the step, N = 64",
+        "the batched env's own work, N = 64",
+        "the physics with its commands and bulk read, against it alone",
+        "that step, all processes at once",
+        "over the target's step",
+        "at most, against the single env",
+        "2 processes against one, N = 64",
+        "2 processes against one, N = 256",
+        "MAPPO training, batched against loop",
+        "two update threads against one",
+        "the same, --update-threads 1, against loop",
+        "the env's share of the batched run",
+        "at most, with an env that cost nothing",
+        "--torch-threads 2 in one process against loop",
+        "memory recall against the bare matmul (time)",
+        "the single env's spread over the batched rows' rounds",
+        "the floor at the end against the first",
+    ]
+    for label in quoted:
+        value, shape = figures[label]
+        assert shape.format(value) in prose, label

@@ -342,6 +342,27 @@ def test_bench_soak_counts_no_violations_on_a_short_run(capsys):
     assert 0 < result.max_rod_error < 0.01
 
 
+def test_bench_soak_writes_its_report_where_asked(capsys, tmp_path):
+    out = tmp_path / "soak"
+    code, _ = run_cli(capsys, f"bench soak --steps 300 --seed 3 --out {out}")
+    assert code == 0
+    record = json.loads((out / "soak.json").read_text())
+    assert record["steps"] == 300 and record["violations"] == {
+        "nan": 0,
+        "outside": 0,
+        "rod_length": 0,
+    }
+    text = (out / "REPORT.md").read_text()
+    assert "`aimem bench soak --steps 300 --seed 3 --out DIR`" in text
+    assert "violations: NaN 0" in text and "## What this does not show" in text
+    assert "below 1.0e-02 per step" in text  # the rule of three at 300 steps
+    # Another run's folder is refused before anything runs.
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    assert_one_line_error(capsys, f"bench soak --steps 300 --out {other}", "not a bench folder")
+
+
 @pytest.fixture(scope="module")
 def evaluation(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("eval") / "oracle"
@@ -697,6 +718,7 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
     "argv, needle",
     [
         ("demo --seed -1", "--seed: expected an integer >= 0"),
+        ("demo --controller per-robot-shared --memory private", "--memory private: only with"),
         ("bench env --steps 10 --repeats 1 --train-envs 0", "--train-envs"),
         ("bench env --steps 10 --repeats 1 --train-frames -5", "--train-frames"),
         ("bench soak --seed -1", "--seed"),
@@ -706,6 +728,7 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
         ("evaluate --controller random --out e --seed 99999999999999999999999", "--seed: "),
         ("train --algo mappo --out t --eval-episodes -1", "--eval-episodes"),
         ("train --algo mappo --out t --seed 99999999999999999999999", "Args.seed"),
+        ("train --algo mappo --out t --vector loop --workers 2", "Args.workers"),
         ("train --algo mappo --out t --curriculum-env bogus", "--curriculum-env 'bogus'"),
         ("train --algo mappo --out t --curriculum-env grip_time=-1", "--curriculum-env: "),
         ("bench learning --out b /nonexistent-run", "/nonexistent-run: no config.json"),

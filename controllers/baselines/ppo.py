@@ -218,6 +218,11 @@ class Args:
         integer("torch_threads", 1)
         require(self.update_threads in (1, 2), "update_threads", "1 or 2")
         integer("workers", 0)
+        require(
+            self.workers in (0, 1) or self.vector == "batched",
+            "workers",
+            "0 or 1 with vector='loop' (the loop of envs runs in one process)",
+        )
         integer("checkpoint_every", 0)
         integer("curriculum_steps", 0)
         for name in ("env", "curriculum_env"):
