@@ -488,6 +488,14 @@ class JointTeamController(_ImmuneController):
         memory: HeteroAssociativeMemory | None = None,
     ) -> None:
         super().__init__(env, config, seed)
+        # Fields that act between the per-robot B-cells only: refused, not silently unused.
+        for name, unused in (("coupling", 0.0), ("learn_last_step", False)):
+            if getattr(self.config, name) != unused:
+                raise ValueError(
+                    f"ImmuneConfig.{name}: acts between per-robot B-cells only; the joint "
+                    f"controller has one B-cell (expected {unused!r}, got "
+                    f"{getattr(self.config, name)!r})"
+                )
         self.memory = memory if memory is not None else HeteroAssociativeMemory(self.config.memory)
         self.cells = [self._cell(self.seed, self.memory)]
 

@@ -719,6 +719,10 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
     [
         ("demo --seed -1", "--seed: expected an integer >= 0"),
         ("demo --controller per-robot-shared --memory private", "--memory private: only with"),
+        (
+            "evaluate --controller joint-immune --episodes 1 --out e --immune coupling=1",
+            "ImmuneConfig.coupling: acts between per-robot B-cells only",
+        ),
         ("bench env --steps 10 --repeats 1 --train-envs 0", "--train-envs"),
         ("bench env --steps 10 --repeats 1 --train-frames -5", "--train-frames"),
         ("bench soak --seed -1", "--seed"),
