@@ -305,13 +305,16 @@ def print_outcome(
 ) -> None:
     """The lines every training run ends with: the curriculum note, the final training
     episodes, the greedy evaluation, the folder."""
-    note = curriculum_note(args, curve)
+    note = curriculum_note(args, curve, evaluated=greedy is not None)
     if note:
         print(note)
-    print(
-        f"final training episodes: success {final['success_rate']:.1%}, return "
-        f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
-    )
+    if math.isnan(final["success_rate"]):
+        print("final training episodes: none ended in the last iterations (too few frames)")
+    else:
+        print(
+            f"final training episodes: success {final['success_rate']:.1%}, return "
+            f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
+        )
     if greedy is not None:
         print(
             f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
@@ -320,14 +323,15 @@ def print_outcome(
     print(f"wrote {out}/")
 
 
-def curriculum_note(args: Any, curve: list[dict[str, Any]]) -> str | None:
+def curriculum_note(args: Any, curve: list[dict[str, Any]], evaluated: bool = True) -> str | None:
     """A line saying that a run ended inside its curriculum, else ``None``."""
     if not args.curriculum_steps or not curve or curve[-1].get("phase") != "curriculum":
         return None
     return (
         f"every training step ({curve[-1]['env_steps']:.0f} frames) was inside the curriculum's "
         f"forgiving world ({args.curriculum_env}; --curriculum-steps {args.curriculum_steps}): "
-        "the training numbers are not the default world's, the greedy evaluation is"
+        "the training numbers are not the default world's"
+        + (", the greedy evaluation is" if evaluated else "")
     )
 
 
@@ -537,18 +541,26 @@ def report(
             f"- curriculum: the first {args.curriculum_steps} frames in a forgiving world "
             f"({args.curriculum_env}), then the default one"
         )
-    note = curriculum_note(args, curve or [])
+    note = curriculum_note(args, curve or [], evaluated=greedy is not None)
     if note:
         lines.append(f"- **{note[0].upper() + note[1:]}** (shaded on the curve)")
-    lines += [
-        f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic policy): "
-        f"success {final['success_rate']:.1%}, return {final['episode_return']:.2f}, "
-        f"length {final['episode_length']:.1f}",
-    ]
+    if math.isnan(final["success_rate"]):
+        lines.append(
+            f"- final training episodes (last {FINAL_SHARE:.0%} of iterations): none ended "
+            "(too few frames)"
+        )
+    else:
+        lines.append(
+            f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic "
+            f"policy): success {final['success_rate']:.1%}, return "
+            f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
+        )
     if greedy is not None:
+        steps = greedy["steps_to_target"]
+        steps_text = "none (no success)" if steps is None else f"{steps:.1f}"
         lines.append(
             f"- greedy evaluation, {greedy['episodes']} episodes of the default scenario: success "
-            f"{greedy['success_rate']:.1%}, steps to target {greedy['steps_to_target']}, "
+            f"{greedy['success_rate']:.1%}, steps to target {steps_text}, "
             f"path efficiency {greedy['path_efficiency']:.3f}, rod drops {greedy['rod_drops']}"
         )
     lines += ["", "![learning curve](curve.png)", ""]
