@@ -186,6 +186,16 @@ def _row(name: str, row: Mapping[str, Any], first: str = "default") -> str:
     )
 
 
+def _title(scenario: Any, pairs: Mapping[str, int]) -> str:
+    """A scenario's heading, with the run's number of held-out starts."""
+    if scenario.starts == "heldout":
+        return (
+            f"{pairs['heldout']} held-out random starts (seed {ablations.HELDOUT_SEED}, "
+            "fixed in code)"
+        )
+    return scenario.description
+
+
 def _per_start(pairs: int) -> str:
     """How ``pairs`` cardinal pairs fall on the four starts (pair k from start k mod 4)."""
     if pairs % 4 == 0:
@@ -274,8 +284,9 @@ def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
         "",
     ]
     scenarios_run = [ablations.SCENARIOS[name] for name in ablations.ABLATION_SCENARIOS]
+    pairs = metrics["config"]["study"]["pairs_per_row"]
     for scenario in scenarios_run:
-        lines += [f"### {scenario.description}", "", *_COLUMNS]
+        lines += [f"### {_title(scenario, pairs)}", "", *_COLUMNS]
         for name, scenarios in table.items():
             if scenario.name in scenarios:
                 lines.append(_row(name, scenarios[scenario.name]))
@@ -284,14 +295,17 @@ def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
     for name, scenarios in table.items():
         row = next(iter(scenarios.values()))
         overrides = ", ".join(f"`{k}={v}`" for k, v in row["overrides"].items()) or "none"
-        lines.append(f"- **{name}**: {row['description']} ({overrides}).")
+        env = ", ".join(f"`env.{k}={v}`" for k, v in (row.get("env") or {}).items())
+        lines.append(
+            f"- **{name}**: {row['description']} ({overrides}{'; ' + env if env else ''})."
+        )
     lines += ["", "What the idiotypic network adds over the table (default vs table):", ""]
     for scenario in scenarios_run:
         default = table["default"].get(scenario.name)
         plain = table.get("table (no network)", {}).get(scenario.name)
         if default is None or plain is None:
             continue
-        lines.append(f"- {scenario.description}: network vs table, {_verdict(default, plain)}.")
+        lines.append(f"- {_title(scenario, pairs)}: network vs table, {_verdict(default, plain)}.")
     return lines + [""]
 
 
