@@ -176,3 +176,20 @@ def test_the_readme_tuning_table_is_docs_tuning():
 
     study = json.loads((ROOT / "docs" / "tuning" / "study.json").read_text())
     assert "\n".join(tuning_table(study)) in (ROOT / "README.md").read_text()
+
+
+def test_the_readme_benchmarl_speed_is_docs_benchmarl_speed():
+    import json
+
+    rates = [
+        json.loads((ROOT / "docs" / "benchmarl-speed" / name / "summary.json").read_text())[
+            "frames_per_s"
+        ]
+        for name in ("aimem", "benchmarl")
+    ]
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    expected = (
+        f"printed {rates[0]:,.0f} frames/s for ours and {rates[1]:,.0f} frames/s for BenchMARL "
+        f"({rates[0] / rates[1]:.1f}× slower"
+    )
+    assert expected in readme
