@@ -114,8 +114,8 @@ class IdiotypicConfig:
         squash_feedback: eq. (9) read literally, ``c <- squash(c)``: after each Euler step
             the squash is applied to the state itself, which is then the concentration
             (eqs. 7-8 integrate it directly). Default False: the squash reads a separate
-            stimulus, ``a = squash(A)`` (see the module docstring; the sensitivity rows
-            *eq. 9 on c* measure the literal reading).
+            stimulus, ``a = squash(A)`` (see the module docstring; the rows *eq. 9 on c* of
+            the ablations and the sensitivity study measure the literal reading).
         clip_reinforcement: whether :meth:`IdiotypicNetwork.reinforce` clips an outcome to
             [-1, 1] before averaging it into ``m_i``. Default True: ``m_i`` then stays in
             [-1, 1], where ``k4`` is scaled (the paper gives no rule for ``m_i``); False
@@ -338,7 +338,7 @@ def integrate_stimulus(
     A = np.array(stimulus, dtype=np.float64)  # noqa: N806 - the paper's symbol
     c = config
     for _ in range(c.substeps):
-        a = A.copy() if c.squash_feedback else squash(A)
+        a = A if c.squash_feedback else squash(A)  # the rate is taken before A moves
         if c.mode == "simplified":
             A += c.dt * simplified_rate(a, m, c.k4, c.k5)
         else:

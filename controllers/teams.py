@@ -361,7 +361,8 @@ class BCell:
             return False
         after = objective(distance, bearing, self.bearing_weight)
         # Step 13: the behaviour's effect on the objective, in forward steps. It is fulfilled
-        # (step 14) when J fell and D did not rise (beyond physics jitter).
+        # (step 14) when J fell and (with fulfil_needs_distance) D did not rise beyond
+        # physics jitter.
         improvement = (decision.objective_before - after) / self.drive_step
         fulfilled = improvement > self.config.fulfil_threshold and (
             not self.config.fulfil_needs_distance

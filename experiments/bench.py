@@ -4,7 +4,10 @@
 loop of single envs (``aimem train`` folders that differ only in ``--vector``).
 
 ``aimem bench report DIR``: ``REPORT.md`` and ``LEARNING.md`` written again from the
-``bench.json`` and ``learning.json`` in ``DIR``, without measuring anything.
+``bench.json`` and ``learning.json`` in ``DIR``, without measuring anything. ``aimem bench
+ranges DIR...``: each figure of several such folders, lowest to highest (``RANGES.md``).
+``aimem bench soak``: a long random run counting broken physics invariants
+(:mod:`experiments.soak`; ``--out`` gets its ``REPORT.md`` and ``soak.json``).
 
 All figures are measured in this one process, one after the other, so their ratios compare
 like with like on whatever machine runs it (on a shared machine, the ratios hold better than
@@ -54,7 +57,8 @@ import importlib.util
 import math
 import multiprocessing
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -1196,16 +1200,24 @@ def learning_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _render(render: Callable[[Any], str], path: Path) -> str:
-    """``render`` of the JSON file ``path``; one that lacks what it needs raises naming it."""
-    from experiments.common import read_json
-
+@contextmanager
+def _bench_json(where: Any) -> Iterator[None]:
+    """A bench.json or learning.json that lacks what the renderers read raises one ValueError
+    naming ``where`` (a file, or the files of a command), not a traceback."""
     try:
-        return render(read_json(path))
+        yield
     except (KeyError, TypeError, IndexError, AttributeError, ZeroDivisionError) as error:
         raise ValueError(
-            f"{path}: not what the bench writes ({type(error).__name__}: {error})"
+            f"{where}: not what the bench writes ({type(error).__name__}: {error})"
         ) from error
+
+
+def _render(render: Callable[[Any], str], path: Path) -> str:
+    """``render`` of the JSON file ``path`` (:func:`_bench_json`'s errors)."""
+    from experiments.common import read_json
+
+    with _bench_json(path):
+        return render(read_json(path))
 
 
 def report_main(args: argparse.Namespace) -> int:
@@ -1228,8 +1240,9 @@ def report_main(args: argparse.Namespace) -> int:
 
 
 def run_figures(r: dict[str, Any]) -> dict[str, tuple[float, str]]:
-    """The figures of one bench run that its REPORT.md states and the README quotes as
-    ranges over runs: ``{label: (value, format)}``."""
+    """The figures of one bench run that its REPORT.md states, the README's speed prose
+    quotes and :func:`ranges_report` sets side by side over runs: ``{label: (value,
+    format)}``."""
     by_n = ("batched", "batched_sharded", "batched_single", "vmas_balance")
     r = {**r, **{key: _by_n(r[key]) for key in by_n}}
     p, t, n = r["batched_physics"], r["training"], r["batched_physics"]["envs"]
@@ -1363,13 +1376,8 @@ def ranges_main(args: argparse.Namespace) -> int:
         if not (folder / "bench.json").is_file():
             raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
         runs.append((str(folder), read_json(folder / "bench.json")))
-    try:
+    with _bench_json(f"bench ranges: one of {', '.join(str(f) for f in args.runs)}"):
         text = ranges_report(runs)
-    except (KeyError, TypeError, IndexError, AttributeError, ZeroDivisionError) as error:
-        raise ValueError(
-            f"bench ranges: a bench.json lacks what the bench writes ({type(error).__name__}: "
-            f"{error})"
-        ) from error
     print(text)
     if args.out is not None:
         check_bench_out(args.out, ("bench.json", "RANGES.md"))

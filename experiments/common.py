@@ -105,7 +105,7 @@ def append_jsonl(path: str | os.PathLike[str], record: dict[str, Any]) -> None:
 
     A crash can leave at most a torn last line, which :func:`read_jsonl` sets aside.
     """
-    line = json.dumps(_jsonable(record), sort_keys=True, allow_nan=False) + "\n"
+    line = _jsonl_line(record)
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
         os.write(fd, line.encode("utf-8"))
@@ -116,10 +116,13 @@ def append_jsonl(path: str | os.PathLike[str], record: dict[str, Any]) -> None:
 
 def write_jsonl(path: str | os.PathLike[str], records: Iterable[dict[str, Any]]) -> None:
     """Write ``records`` as JSON lines (:func:`append_jsonl`'s format), whole or not at all."""
-    lines = "".join(
-        json.dumps(_jsonable(record), sort_keys=True, allow_nan=False) + "\n" for record in records
-    )
-    atomic_write_text(path, lines)
+    atomic_write_text(path, "".join(_jsonl_line(record) for record in records))
+
+
+def _jsonl_line(record: dict[str, Any]) -> str:
+    """One record of a JSON-lines file, as :func:`append_jsonl` and :func:`write_jsonl` write
+    it."""
+    return json.dumps(_jsonable(record), sort_keys=True, allow_nan=False) + "\n"
 
 
 def read_jsonl(path: str | os.PathLike[str], repair: bool = False) -> list[dict[str, Any]]:

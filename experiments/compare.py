@@ -87,7 +87,8 @@ class Evaluation:
     env: Any = None
     """The world the evaluation played (its ``config.json``'s ``env``)."""
     setting: Any = None
-    """What played it: the controller, the immune fields it set and whether it sampled."""
+    """What played it: the world, the controller, the immune fields it set and whether it
+    sampled (the runs of one row agree on all of it)."""
 
 
 @dataclass
@@ -176,9 +177,11 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                     _summary(path / "summary.json"),
                     controller,
                     config.get("env"),
-                    # The immune fields the run set (its full config also holds the
-                    # defaults of its version, which later versions extend).
+                    # What a row's seeds must share. The immune fields the run set, not its
+                    # full config, which also holds its version's defaults (later versions
+                    # add fields).
                     {
+                        "env": config.get("env"),
                         "controller": config.get("controller"),
                         "immune_overrides": config.get("immune_overrides") or {},
                         "stochastic": bool(config.get("stochastic")),
@@ -752,21 +755,13 @@ def compare(
     for evaluation in evaluations:
         groups.setdefault(evaluation.controller, []).append(evaluation)
     for name, runs in groups.items():
-        # A row pools seeds of one setting: runs played in other worlds are other rows.
-        other = next((run for run in runs if run.env != runs[0].env), None)
-        if other is not None:
-            raise ValueError(
-                f"{other.path}: its env differs from {runs[0].path}'s under the one label "
-                f"{name!r}; give the evaluations of each world its own --label"
-            )
+        # A row pools seeds of one setting: runs of other worlds or settings are other rows.
         other = next((run for run in runs if run.setting != runs[0].setting), None)
         if other is not None:
-            differs = sorted(
-                k for k in runs[0].setting if runs[0].setting[k] != other.setting.get(k)
-            )
+            differs = [k for k in runs[0].setting if runs[0].setting[k] != other.setting[k]]
             raise ValueError(
                 f"{other.path}: its {', '.join(differs)} differs from {runs[0].path}'s under "
-                f"the one label {name!r}; give each setting its own --label"
+                f"the one label {name!r}; give each world or setting its own --label"
             )
     table = [
         summarise_controller(name, runs, reps, seed, trainings) for name, runs in groups.items()

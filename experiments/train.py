@@ -308,19 +308,23 @@ def print_outcome(
     note = curriculum_note(args, curve, evaluated=greedy is not None)
     if note:
         print(note)
-    if math.isnan(final["success_rate"]):
-        print("final training episodes: none ended in the last iterations (too few frames)")
-    else:
-        print(
-            f"final training episodes: success {final['success_rate']:.1%}, return "
-            f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
-        )
+    print(f"final training episodes: {final_text(final)}")
     if greedy is not None:
         print(
             f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
             f"{greedy['success_rate']:.1%}, path efficiency {greedy['path_efficiency']:.3f}"
         )
     print(f"wrote {out}/")
+
+
+def final_text(final: dict[str, Any]) -> str:
+    """The final training episodes' figures in words (none where no episode ended)."""
+    if math.isnan(final["success_rate"]):
+        return "none ended in the last iterations (too few frames)"
+    return (
+        f"success {final['success_rate']:.1%}, return {final['episode_return']:.2f}, "
+        f"length {final['episode_length']:.1f}"
+    )
 
 
 def curriculum_note(args: Any, curve: list[dict[str, Any]], evaluated: bool = True) -> str | None:
@@ -421,8 +425,9 @@ def main(ns: argparse.Namespace) -> int:
         out = ns.out
         label = ns.label or args.algo.upper()
         eval_episodes = ns.eval_episodes
-    config = {**_run_config(args, torch.__version__, label), "eval_episodes": eval_episodes}
-    recorded = state is None or "eval_episodes" in saved
+    config = _run_config(args, torch.__version__, label)
+    if state is None or "eval_episodes" in saved:  # a run from before it was recorded lacks it
+        config["eval_episodes"] = eval_episodes
     # With --resume, config.json must describe the saved state's run (the machine aside).
     claim_run_folder(
         out,
@@ -430,7 +435,7 @@ def main(ns: argparse.Namespace) -> int:
         config,
         overwrite=ns.overwrite,
         resume=state is not None,
-        ignore=("machine",) if recorded else ("machine", "eval_episodes"),
+        ignore=("machine",),
     )
     if state is None:
         write_json(out / "config.json", config)
@@ -544,17 +549,10 @@ def report(
     note = curriculum_note(args, curve or [], evaluated=greedy is not None)
     if note:
         lines.append(f"- **{note[0].upper() + note[1:]}** (shaded on the curve)")
-    if math.isnan(final["success_rate"]):
-        lines.append(
-            f"- final training episodes (last {FINAL_SHARE:.0%} of iterations): none ended "
-            "(too few frames)"
-        )
-    else:
-        lines.append(
-            f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic "
-            f"policy): success {final['success_rate']:.1%}, return "
-            f"{final['episode_return']:.2f}, length {final['episode_length']:.1f}"
-        )
+    lines.append(
+        f"- final training episodes (last {FINAL_SHARE:.0%} of iterations, stochastic "
+        f"policy): {final_text(final)}"
+    )
     if greedy is not None:
         steps = greedy["steps_to_target"]
         steps_text = "none (no success)" if steps is None else f"{steps:.1f}"

@@ -421,3 +421,12 @@ def test_a_lossy_channel_at_p_0_is_private_memory_and_at_p_1_shared_memory():
 
     assert outcomes("per-robot-lossy", channel_p=0.0) == outcomes("per-robot-private")
     assert outcomes("per-robot-lossy", channel_p=1.0) == outcomes("per-robot-shared")
+
+
+def test_an_ablation_row_that_sets_env_fields_runs_in_that_world():
+    """Setting.env goes over the scenario's env: a 5-step limit ends every episode at 5."""
+    short = ablations.Setting("5 steps", "episodes of 5 control steps", env={"max_cycles": 5})
+    task = ablations.Task("t", short, ablations.SCENARIOS["obstacles"], 2, 0, 2)
+    row, _ = ablations.run_task(task)
+    assert row["primary_steps"]["mean"] == 5 and row["secondary_steps"]["mean"] == 5
+    assert row["primary_success"]["successes"] == 0
