@@ -50,7 +50,7 @@ from experiments.common import (
     write_csv,
     write_json,
 )
-from experiments.stats import IntervalEstimate, interval_estimate, iqm
+from experiments.stats import IntervalEstimate, interval_estimate, iqm, mean
 
 HELP = (
     "Compare controllers: IQM + 95% stratified bootstrap CIs, sample cost to 90% success "
@@ -272,6 +272,10 @@ def summarise_controller(
         "rod_drops_per_episode": pooled("rod_drops"),
         "hazard_entries_per_episode": pooled("hazard"),
         "distance_increases_per_episode": pooled("distance_increases"),
+        # The same per-episode means with their intervals over seeds.
+        "rod_drops": figures["rod_drops"].pooled,
+        "hazard_entries": figures["hazard"].pooled,
+        "distance_increases": figures["distance_increases"].pooled,
         "degenerate": len(runs) < 2,
         "sample_cost": cost,
         "sample_cost_kind": cost_kind,
@@ -344,6 +348,7 @@ def sample_cost_rows(
         before = np.array([learning.steps_before_window(c) for c in curves])
         auc = np.array([learning.auc(c, horizon) for c in curves])
         auc_log = np.array([learning.auc(c, horizon, log=True) for c in curves])
+        last = np.array([c.success[-1] for c in curves])
         rows.append(
             {
                 "controller": learner.name,
@@ -359,7 +364,7 @@ def sample_cost_rows(
                 "auc": interval_estimate(auc, iqm, reps=reps, seed=seed),
                 "auc_log": interval_estimate(auc_log, iqm, reps=reps, seed=seed),
                 "budget": float(np.mean([c.budget for c in curves])),
-                "final_success": float(np.mean([c.success[-1] for c in curves])),
+                "final_success": interval_estimate(last, mean, reps=reps, seed=seed),
             }
         )
     return rows, float(horizon)
@@ -384,7 +389,7 @@ def _cost_cells(row: dict[str, Any]) -> dict[str, str]:
         "auc_ci": row["auc"].format(3),
         "auc_log_ci": row["auc_log"].format(3),
         "budget": f"{row['budget']:,.0f}",
-        "final_success": f"{row['final_success']:.2f}",
+        "final_success": row["final_success"].format(2),
     }
 
 
@@ -485,9 +490,9 @@ def table_rows(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "steps_to_target_iqm_ci": _fmt(row["steps_to_target"], 1),
                 "steps_seeds": row["steps_seeds"],
                 "path_efficiency_iqm_ci": _fmt(row["path_efficiency"]),
-                "rod_drops_per_episode": f"{row['rod_drops_per_episode']:.2f}",
-                "hazard_entries_per_episode": f"{row['hazard_entries_per_episode']:.2f}",
-                "distance_increases_per_episode": f"{row['distance_increases_per_episode']:.1f}",
+                "rod_drops_per_episode": _fmt(row["rod_drops"]),
+                "hazard_entries_per_episode": _fmt(row["hazard_entries"]),
+                "distance_increases_per_episode": _fmt(row["distance_increases"], 1),
                 "learning_steps": "n/a"
                 if row["sample_cost"] is None
                 else f"{row['sample_cost']:.0f}",
@@ -507,7 +512,7 @@ COST_HEADER = {
     "auc_ci": "AUC, linear [CI]",
     "auc_log_ci": "AUC, log [CI]",
     "budget": "learning steps run (mean)",
-    "final_success": "last success",
+    "final_success": "last success, mean [CI]",
 }
 
 
@@ -541,7 +546,9 @@ def cost_report(
         f"marked >=). AUC: area under success against learning steps over [0, "
         f"{horizon:,.0f}] (linear) and over [{learning.LOG_FLOOR:g}, {horizon:,.0f}] in log10 "
         f"steps, normalised to [0, 1]; success is 0 before a curve's first point and keeps its "
-        f"last value after its last one. Intervals: IQM over seeds, 95% percentile bootstrap.",
+        f"last value after its last one. Last success: the success of a curve's last point "
+        f"(online learners: their last {learning.WINDOW} episodes), mean over seeds. "
+        f"Intervals: IQM over seeds (last success: the mean), 95% percentile bootstrap.",
         "",
         "![learning curves](learning_curves.png)",
         "",
@@ -642,9 +649,9 @@ def report(
         "success mean [CI]",
         "steps to target IQM [CI]",
         "path efficiency IQM [CI]",
-        "drops/ep",
-        "hazards/ep",
-        "D increases/ep",
+        "drops/ep, mean [CI]",
+        "hazards/ep, mean [CI]",
+        "D increases/ep, mean [CI]",
         "learning steps (env steps)",
     )
     keys = (
@@ -722,7 +729,15 @@ def _jsonable_table(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for row in table:
         item = {k: v for k, v in row.items() if k != "figures"}
-        for key in ("success", "success_mean", "steps_to_target", "path_efficiency"):
+        for key in (
+            "success",
+            "success_mean",
+            "steps_to_target",
+            "path_efficiency",
+            "rod_drops",
+            "hazard_entries",
+            "distance_increases",
+        ):
             est = row[key]
             item[key] = None if est is None else est.as_dict()
         item["figures"] = {m: f.as_dict() for m, f in row["figures"].items()}
@@ -737,6 +752,8 @@ def _jsonable_costs(cost_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for key in ("sample_cost", "before_window", "auc", "auc_log"):
             est = row[key]
             item[key] = {"iqm": est.point, "ci_low": est.low, "ci_high": est.high}
+        last = row["final_success"]
+        item["final_success"] = {"mean": last.point, "ci_low": last.low, "ci_high": last.high}
         out.append(item)
     return out
 

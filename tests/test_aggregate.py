@@ -68,11 +68,17 @@ def test_evaluate_and_compare_give_the_same_numbers_for_the_same_folders(tmp_pat
         assert row["steps_to_target_pooled"] == pytest.approx(summary["steps_to_target"])
         assert row["path_efficiency_pooled"] == pytest.approx(summary["path_efficiency"])
         assert row["rod_drops_per_episode"] == pytest.approx(summary["rod_drop_rate"])
+        drops = row["rod_drops"]  # the same mean, with its interval over seeds
+        assert drops.point == pytest.approx(summary["rod_drop_rate"])
+        assert drops.low <= drops.point <= drops.high
         report = (tmp_path / f"cmp_{folder.name}" / "REPORT.md").read_text()
         assert "one seed, so its intervals are degenerate" in report
     both = compare(folders, tmp_path / "cmp_both", reps=500)[0][0]
     rows = [r for f in folders for r in read_episodes_csv(f / "episodes.csv")]
     assert both["success_rate_pooled"] == pytest.approx(summarise(rows)["success_rate"])
+    drops = [summarise(read_episodes_csv(f / "episodes.csv"))["rod_drop_rate"] for f in folders]
+    assert both["rod_drops"].low <= min(drops) + 1e-12  # resamples of the two seeds
+    assert both["rod_drops"].high >= max(drops) - 1e-12
     assert not both["degenerate"]
 
 

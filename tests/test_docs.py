@@ -35,7 +35,7 @@ def _at_least(text: str) -> str:
 COMPARISON_TABLES = {
     "sample cost": (
         "| learner | what it learns from | seeds | reached 90% | sample cost (env steps) "
-        "| learning steps before that window | log AUC | last success |",
+        "| learning steps before that window | log AUC | last success (mean [95% CI]) |",
         "sample_cost.csv",
         lambda row: [
             None,
@@ -49,7 +49,7 @@ COMPARISON_TABLES = {
     ),
     "final performance": (
         "| controller | seeds | success (mean [95% CI]) | steps to target (IQM [95% CI]) "
-        "| path efficiency (IQM [95% CI]) | rod drops / episode (mean) |",
+        "| path efficiency (IQM [95% CI]) | rod drops / episode (mean [95% CI]) |",
         "comparison.csv",
         lambda row: [
             row["seeds"],
