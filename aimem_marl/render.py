@@ -107,7 +107,7 @@ class Renderer:
             self._pygame.display.quit()
 
 
-_CAPTION_BAND = (255, 255, 255, 200)
+_CAPTION_BAND = (255, 255, 255)
 _CAPTION_TEXT = (20, 20, 20)
 _CAPTION_SIZE = 18
 
@@ -153,15 +153,18 @@ def _caption_font() -> Any:
 
 
 def annotate(frame: np.ndarray, lines: list[str]) -> np.ndarray:
-    """``frame`` (H x W x 3 uint8) with ``lines`` of text on a light band along its top."""
+    """``frame`` (H x W x 3 uint8) below a light band with ``lines`` of text: the band is
+    added above the arena (the frame grows by its height), so no part of the arena is
+    covered."""
     import pygame
 
     font = _caption_font()
-    surface = pygame.surfarray.make_surface(np.ascontiguousarray(np.transpose(frame, (1, 0, 2))))
+    image = pygame.surfarray.make_surface(np.ascontiguousarray(np.transpose(frame, (1, 0, 2))))
     line_height = font.get_linesize()
-    band = pygame.Surface((surface.get_width(), line_height * len(lines) + 6), pygame.SRCALPHA)
-    band.fill(_CAPTION_BAND)
-    surface.blit(band, (0, 0))
+    band = line_height * len(lines) + 6
+    surface = pygame.Surface((image.get_width(), image.get_height() + band))
+    surface.fill(_CAPTION_BAND)
+    surface.blit(image, (0, band))
     for index, line in enumerate(lines):
         surface.blit(font.render(line, True, _CAPTION_TEXT), (6, 3 + index * line_height))
     return np.ascontiguousarray(

@@ -25,12 +25,14 @@ def test_frame_caption_names_controller_step_distance_and_behaviours():
     assert behaviour_text(np.array([0.1, -0.2])) == "wheels (+0.10, -0.20) m/s"
 
 
-def test_annotate_draws_only_on_the_top_band():
-    frame = np.full((480, 480, 3), 200, dtype=np.uint8)
+def test_annotate_adds_a_band_above_the_whole_frame():
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, size=(480, 400, 3), dtype=np.uint8)
     out = annotate(frame, ["title", "step 1"])
-    assert out.shape == frame.shape and out.dtype == np.uint8
-    changed = np.argwhere((out != frame).any(axis=2))
-    assert len(changed) > 0 and changed[:, 0].max() < 60
+    band = out.shape[0] - frame.shape[0]
+    assert out.dtype == np.uint8 and out.shape[1:] == frame.shape[1:] and 0 < band < 60
+    assert np.array_equal(out[band:], frame)  # the arena, every pixel, below the band
+    assert (out[:band] != 255).any()  # the text
 
 
 def test_run_episode_captions_every_frame():
@@ -42,8 +44,8 @@ def test_run_episode_captions_every_frame():
     assert plain.summary() == captioned.summary()
     assert len(frames) == len(annotated) == plain.steps + 1
     for a, b in zip(frames, annotated, strict=True):
-        assert not np.array_equal(a[:50], b[:50])
-        assert np.array_equal(a[60:], b[60:])
+        band = b.shape[0] - a.shape[0]
+        assert band > 0 and np.array_equal(a, b[band:])
 
 
 def test_demo_says_why_its_episode_failed(tmp_path, capsys):
