@@ -187,12 +187,17 @@ def _row(name: str, row: Mapping[str, Any], first: str = "default") -> str:
 
 
 def _title(scenario: Any, pairs: Mapping[str, int]) -> str:
-    """A scenario's heading, with the run's number of held-out starts."""
+    """A scenario's heading, with the run's number of held-out starts, and the cardinal
+    starts a run of fewer than four pairs covers (pair k from start k mod 4)."""
     if scenario.starts == "heldout":
         return (
             f"{pairs['heldout']} held-out random starts (seed {ablations.HELDOUT_SEED}, "
             "fixed in code)"
         )
+    n = pairs.get(scenario.name, pairs["cardinal"])
+    if n < len(fig7.STARTS):
+        starts = ", ".join(fig7.STARTS[:n])
+        return f"{scenario.description}; this run: {n} pair{'s' * (n > 1)}, from {starts} only"
     return scenario.description
 
 
@@ -311,7 +316,8 @@ def ablations_section(metrics: Mapping[str, Any]) -> list[str]:
 
 def channel_section(metrics: Mapping[str, Any]) -> list[str]:
     table = metrics["channel"]
-    pairs = metrics["config"]["study"]["pairs_per_row"]["cardinal"]
+    run_pairs = metrics["config"]["study"]["pairs_per_row"]
+    pairs = run_pairs["cardinal"]
     lines = [
         "## 8. What the robots' channel is worth (per-robot controllers)",
         "",
@@ -328,7 +334,7 @@ def channel_section(metrics: Mapping[str, Any]) -> list[str]:
     ]
     for name in ablations.CHANNEL_SCENARIOS:
         scenario = ablations.SCENARIOS[name]
-        lines += [f"### {scenario.description}", "", *_COLUMNS]
+        lines += [f"### {_title(scenario, run_pairs)}", "", *_COLUMNS]
         for setting, scenarios in table.items():
             if name in scenarios:
                 lines.append(_row(setting, scenarios[name], first=next(iter(table))))

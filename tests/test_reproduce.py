@@ -223,6 +223,13 @@ def test_quick_run_writes_the_study_rises_and_config(quick_run: tuple[Path, dict
     report = (out / "REPORT.md").read_text()
     for heading in ("## 6. Sensitivity", "## 7. Ablations", "## 8. What the robots'", "held-out"):
         assert heading in report
+    # 2 pairs a row: the cardinal headings say which starts they cover, here and not in the
+    # full run's report.
+    headings = [line for line in report.splitlines() if line.startswith("### the ")]
+    assert len(headings) == 4
+    assert all(line.endswith("; this run: 2 pairs, from N, E only") for line in headings)
+    full = (ROOT / "docs" / "reproduce" / "REPORT.md").read_text()
+    assert "### the four cardinal starts (the paper's)\n" in full and "this run:" not in full
     assert report.split("\n## ")[-1].startswith("What this does not show\n")
 
 
