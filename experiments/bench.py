@@ -109,7 +109,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
     parser.add_argument(
-        "--out", type=Path, default=None, help="results folder (docs/bench); none: print only"
+        "--out",
+        type=Path,
+        default=None,
+        help="results folder, e.g. docs/bench (without --out: print only)",
     )
     parser.add_argument(
         "runs",
@@ -593,9 +596,17 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
     return save_figure(fig, path)
 
 
+# The files that mark a folder as one a bench wrote, by the benches whose files can sit
+# beside each other (`bench env`, `bench learning` and `bench ranges` write REPORT.md,
+# LEARNING.md and RANGES.md; `bench soak`'s REPORT.md would replace `bench env`'s).
+BENCH_MARKERS = ("bench.json", "learning.json", "RANGES.md")
+SOAK_MARKERS = ("soak.json",)
+
+
 def check_bench_out(out: Path | None, written: tuple[str, ...]) -> None:
     """Refuse, before any measurement, an ``--out`` that cannot take the bench's files or
-    that holds files but none of them (another run's folder, which they would mix into)."""
+    that holds files but none of ``written`` (the markers of a folder this bench may write
+    into: another run's folder, which they would mix into or overwrite)."""
     from experiments.common import check_writable_folder
 
     if out is None:
@@ -611,7 +622,7 @@ def check_bench_out(out: Path | None, written: tuple[str, ...]) -> None:
 def env_main(args: argparse.Namespace) -> int:
     from experiments.common import atomic_write_text, write_json
 
-    check_bench_out(args.out, ("bench.json",))
+    check_bench_out(args.out, BENCH_MARKERS)
     steps, seed, repeats = args.steps, args.seed, args.repeats
     print(
         f"benchmark: {steps} steps per measurement, 10 physics substeps each, no render, "
@@ -1041,7 +1052,11 @@ def _training_facts(run: Path) -> tuple[str, int, float]:
         raise FileNotFoundError(f"{run}: no config.json (not an aimem train run folder)")
     config = read_json(config_path)
     if not isinstance(config, dict) or config.get("kind") != "training":
-        raise ValueError(f"{config_path}: not an aimem train run's config (kind 'training')")
+        found = config.get("kind") if isinstance(config, dict) else None
+        raise ValueError(
+            f"{config_path}: a run of kind {found!r}; expected an aimem train run's config "
+            "(kind 'training')"
+        )
     args = config.get("args")
     if not isinstance(args, dict) or not isinstance(args.get("seed"), int):
         raise ValueError(f"{config_path}: expected args with an integer seed")
@@ -1189,7 +1204,7 @@ def _learning_limits(table: dict[str, Any]) -> list[str]:
 def learning_main(args: argparse.Namespace) -> int:
     from experiments.common import atomic_write_text, write_json
 
-    check_bench_out(args.out, ("learning.json",))
+    check_bench_out(args.out, BENCH_MARKERS)
     table = learning_table(list(args.runs))
     text = learning_report(table)
     print(text)
@@ -1350,7 +1365,8 @@ def ranges_report(runs: list[tuple[str, dict[str, Any]]]) -> str:
         "# Benchmark ranges",
         "",
         f"`aimem bench ranges`: each figure of `aimem bench env`'s report, lowest to highest "
-        f"over {len(kept)} runs of it ({', '.join(f'`{name}`' for name, _ in kept)}), each "
+        f"over {len(kept)} run{'s' * (len(kept) != 1)} of it "
+        f"({', '.join(f'`{name}`' for name, _ in kept)}), each "
         "kept by the load rules.",
         "",
     ]
@@ -1371,6 +1387,10 @@ def ranges_main(args: argparse.Namespace) -> int:
 
     if len(args.runs) < 2:
         raise ValueError(f"bench ranges: expected two or more bench folders, got {len(args.runs)}")
+    resolved = [folder.resolve() for folder in args.runs]
+    if len(set(resolved)) < len(resolved):
+        twice = next(f for f, r in zip(args.runs, resolved, strict=True) if resolved.count(r) > 1)
+        raise ValueError(f"bench ranges: {twice} given twice; expected each folder once")
     runs = []
     for folder in args.runs:
         if not (folder / "bench.json").is_file():
@@ -1380,7 +1400,7 @@ def ranges_main(args: argparse.Namespace) -> int:
         text = ranges_report(runs)
     print(text)
     if args.out is not None:
-        check_bench_out(args.out, ("bench.json", "RANGES.md"))
+        check_bench_out(args.out, BENCH_MARKERS)
         atomic_write_text(args.out / "RANGES.md", text)
         print(f"wrote {args.out}/RANGES.md")
     return 0
@@ -1389,7 +1409,7 @@ def ranges_main(args: argparse.Namespace) -> int:
 def soak_main(args: argparse.Namespace) -> int:
     from experiments import soak
 
-    check_bench_out(args.out, ("REPORT.md", "soak.json"))
+    check_bench_out(args.out, SOAK_MARKERS)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
     return soak.main(args.steps, args.seed, args.out)
@@ -1416,4 +1436,9 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--train-frames: expected an integer >= 1, got {args.train_frames}")
     if args.seed < 0:
         raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if args.target in ("env", "soak") and args.runs:
+        raise ValueError(
+            f"bench {args.target}: takes no folders, got {args.runs[0]}; expected --out DIR "
+            "for its results"
+        )
     return BENCHES[args.target](args)

@@ -95,7 +95,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def top_parser(available: dict[str, str]) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="aimem",
         description="Artificial immune system memory on the multi-agent rod-bearing problem.",
         epilog="Run 'aimem COMMAND --help' for a command's flags and their defaults.",

@@ -226,6 +226,19 @@ def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def counted(n: int, noun: str) -> str:
+    """``1 trial``, ``2 trials``: ``n`` and ``noun``, plural where ``n`` is not 1."""
+    return f"{n} {noun}{'s' * (n != 1)}"
+
+
+def check_label(label: str | None) -> None:
+    """Refuse a ``--label`` that would break the tables it names a row of (Markdown, CSV)."""
+    if label is not None and (not label.strip() or any(c in label for c in "|\n\r")):
+        raise ValueError(
+            f"--label: expected a non-empty name without '|' or line breaks, got {label!r}"
+        )
+
+
 def check_writable_folder(
     out: Path, flag: str = "--out", staged: bool = False, replaces: bool = False
 ) -> None:
@@ -299,7 +312,8 @@ def run_folder_status(
     if not isinstance(found, dict) or found.get("kind") != kind:
         what = found.get("kind") if isinstance(found, dict) else None
         article = "an" if kind[:1] in "aeiou" else "a"
-        return "other", f"it holds a {what!r} run, not {article} {kind!r} one"
+        held = "an" if str(what)[:1] in "aeiou" else "a"
+        return "other", f"it holds {held} {what!r} run, not {article} {kind!r} one"
     differ = _differences(_normalised(found, ignore), _normalised(config, ignore))
     if differ:
         shown = ", ".join(differ[:5]) + (" ..." if len(differ) > 5 else "")

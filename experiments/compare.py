@@ -189,6 +189,11 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                 )
             )
         elif kind == "training":
+            if not (path / "summary.json").is_file():
+                raise ValueError(
+                    f"{path}: an unfinished training run (no summary.json, which a run writes "
+                    f"when it ends); expected a finished one (`aimem train --resume {path}`)"
+                )
             _config_value(config, config_path, "algo")
             algo = _text(config, config_path, "algo")
             seed = _seed(config, config_path, "args", "seed")
@@ -823,6 +828,16 @@ def main(args: argparse.Namespace) -> int:
     duplicates = [str(p) for p, r in zip(args.runs, resolved, strict=True) if resolved.count(r) > 1]
     if duplicates:
         raise ValueError(f"runs: {duplicates[0]} is given twice (each run is one seed)")
+    # --overwrite replaces --out whole: never a run being compared, nor a folder holding one.
+    out = args.out.resolve()
+    inside = next(
+        (p for p, r in zip(args.runs, resolved, strict=True) if out in (r, *r.parents)), None
+    )
+    if inside is not None:
+        raise ValueError(
+            f"--out {args.out}: is or holds the run {inside}, which the comparison reads; "
+            "expected a folder outside every run"
+        )
     config = {
         "kind": "comparison",
         "runs": [str(p) for p in args.runs],

@@ -45,8 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--memory",
         choices=("shared", "private", "lossy"),
         default=None,
-        help="--controller per-robot: one memory for both robots (the default), one each, or "
-        "one each with each write copied to the partner with probability 0.5",
+        help="--controller per-robot: one memory for both robots (shared; what per-robot "
+        "plays without --memory), one each (private), or one each with each write copied to "
+        "the partner with probability 0.5 (lossy)",
     )
     parser.add_argument(
         "--seeding",

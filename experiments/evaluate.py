@@ -45,6 +45,7 @@ from experiments.common import (
     add_immune_argument,
     add_overwrite_argument,
     atomic_write_text,
+    check_label,
     immune_config,
     parse_overrides,
     read_csv_rows,
@@ -412,6 +413,7 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_label(args.label)
     if not 1 <= args.episodes <= 1_000_000:
         raise ValueError(f"--episodes: expected an integer in [1, 1000000], got {args.episodes}")
     if not 0 <= args.seed < 2**63:
@@ -466,9 +468,10 @@ def main(args: argparse.Namespace) -> int:
         )
         plot_distances(folder / "distances.png", traces, rows, label)
         atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
+    steps = summary["steps_to_target"]
     print(
         f"{label}: success {summary['success_rate']:.2%}, steps to target "
-        f"{summary['steps_to_target'] if summary['steps_to_target'] is not None else 'n/a'}, "
+        f"{'n/a' if steps is None else f'{steps:.1f}'}, "
         f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"
     )

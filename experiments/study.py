@@ -36,7 +36,14 @@ from typing import Any
 import numpy as np
 
 from experiments.aggregate import HIGHER_IS_BETTER, cell_figures, score_matrix
-from experiments.common import atomic_write_text, save_figure, write_csv, write_json
+from experiments.common import (
+    atomic_write_text,
+    check_writable_folder,
+    counted,
+    save_figure,
+    write_csv,
+    write_json,
+)
 from experiments.stats import (
     interval_estimate,
     minimum_detectable_difference,
@@ -48,6 +55,7 @@ from experiments.sweep import (
     Trial,
     add_backend_arguments,
     describe,
+    open_run_folder,
     parse_spec,
     read_spec_text,
     run_sweep,
@@ -267,7 +275,14 @@ def plot_intervals(path: Path, analysis: dict[str, Any]) -> Path:
 
 
 # ===================================================================== report
-def report(analysis: dict[str, Any], spec: Spec, wall_s: float | None, workers: int) -> str:
+def report(
+    analysis: dict[str, Any],
+    spec: Spec,
+    wall_s: float | None,
+    workers: int,
+    seeds_flag: int | None = None,
+) -> str:
+    """REPORT.md; ``seeds_flag``: the run's ``--seeds``, which its command repeats."""
     cells, scenarios = analysis["cells"], analysis["scenarios"]
     episodes = ", ".join(str(k) for k in analysis["episodes"])
     if spec.source == SHIPPED_SOURCE:
@@ -275,6 +290,8 @@ def report(analysis: dict[str, Any], spec: Spec, wall_s: float | None, workers: 
     else:
         title = f"Study `{spec.name}`" + (f": {spec.description}" if spec.description else "")
         command = f"aimem study --spec {spec.source} --out DIR"
+    if seeds_flag is not None:
+        command += f" --seeds {seeds_flag}"
     lines = [
         f"# {title}",
         "",
@@ -417,7 +434,9 @@ def write_report(out: Path, spec: Spec, pairs: list[list[str]], reps: int, **tim
     write_csv(out / "pairs.csv", rows, list(rows[0]) if rows else ["a", "b"])
     plot_success_by_episode(out / "success_by_episode.png", analysis)
     plot_intervals(out / "intervals.png", analysis)
-    text = report(analysis, spec, timing.get("wall_s"), timing.get("workers") or 0)
+    text = report(
+        analysis, spec, timing.get("wall_s"), timing.get("workers") or 0, timing.get("seeds_flag")
+    )
     atomic_write_text(out / "REPORT.md", text)
     return analysis
 
@@ -457,17 +476,32 @@ def main(args: argparse.Namespace) -> int:
                 f"--seeds {args.seeds}: {source} lists {len(listed)} seeds ({listed[0]}, ..., "
                 f"{listed[-1]}); give at most {len(listed)}, or list more in the spec"
             )
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
     if args.dry_run:
+        if args.out is not None:  # what the run would refuse, refused without writing
+            open_run_folder(spec, args.out, None, write=False)
+            check_writable_folder(args.out)
         print(describe(spec, args.out))
         return 0
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     begin, cpu_begin = time.perf_counter(), _cpu_seconds()
     run_sweep(spec, args.out, args.backend, workers, text, progress=not args.no_progress)
     wall, cpu = time.perf_counter() - begin, _cpu_seconds() - cpu_begin
-    write_report(args.out, spec, pairs, args.reps, wall_s=wall, cpu_s=cpu, workers=workers)
+    write_report(
+        args.out,
+        spec,
+        pairs,
+        args.reps,
+        wall_s=wall,
+        cpu_s=cpu,
+        workers=workers,
+        seeds_flag=args.seeds,
+    )
     total = time.perf_counter() - begin
     print(
-        f"study: {len(spec.trials())} trials in {wall / 60:.1f} min wall ({cpu / 60:.1f} min CPU), "
+        f"study: {counted(len(spec.trials()), 'trial')} in {wall / 60:.1f} min wall "
+        f"({cpu / 60:.1f} min CPU), "
         f"report {(total - wall) / 60:.1f} min; wrote {args.out}/REPORT.md"
     )
     return 0

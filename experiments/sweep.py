@@ -73,6 +73,7 @@ from experiments.common import (
     append_jsonl,
     atomic_write_text,
     check_writable_folder,
+    counted,
     read_json,
     read_jsonl,
     write_csv,
@@ -327,6 +328,8 @@ def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
 def load_spec(path: str | os.PathLike[str]) -> Spec:
     """Read and parse a spec file (a missing file or bad TOML is refused naming the file)."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"spec {path}: a folder; expected a TOML spec file")
     if not path.is_file():
         raise FileNotFoundError(f"spec not found: {path}")
     try:
@@ -361,7 +364,9 @@ def check_fields(fields: dict[str, Any], where: str) -> None:
             f"{where}: controller: {name} plays a checkpoint that a sweep cannot train "
             f"(it trains {', '.join(LEARNERS)}); evaluate it with aimem evaluate --checkpoint"
         )
-    episodes = fields.get("episodes")
+    if "episodes" not in fields:
+        raise ValueError(f"{where}: episodes: required (an integer >= 1)")
+    episodes = fields["episodes"]
     if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
         raise ValueError(f"{where}: episodes: expected an integer >= 1, got {episodes!r}")
     trial = Trial(fields, {})
@@ -761,7 +766,12 @@ def describe(spec: Spec, out: Path | None) -> str:
 
 def main(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
     if args.dry_run:
+        if args.out is not None:  # what the run would refuse, refused without writing
+            open_run_folder(spec, args.out, None, write=False)
+            check_writable_folder(args.out)
         print(describe(spec, args.out))
         return 0
     state = run_sweep(
@@ -772,5 +782,6 @@ def main(args: argparse.Namespace) -> int:
         spec_text=args.spec.read_text(encoding="utf-8"),
         progress=not args.no_progress,
     )
-    print(f"{len(state.done)} trials in {args.out}/results.jsonl; cells in {args.out}/cells.csv")
+    trials = counted(len(state.done), "trial")
+    print(f"{trials} in {args.out}/results.jsonl; cells in {args.out}/cells.csv")
     return 0

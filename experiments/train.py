@@ -1,4 +1,4 @@
-"""``aimem train``: IPPO or MAPPO on the rod-bearing problem, into a run folder.
+"""``aimem train``: MAPPO, IPPO or joint PPO on the rod-bearing problem, into a run folder.
 
 Every field of :class:`controllers.baselines.ppo.Args` is a flag (``--total-steps``,
 ``--num-envs``, ``--ent-coef``, ...); env fields go through ``--env FIELD=VALUE``. The run
@@ -35,6 +35,7 @@ from aimem_marl.vector import VECTORS
 from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
+    check_label,
     claim_run_folder,
     read_csv_rows,
     read_json,
@@ -43,7 +44,10 @@ from experiments.common import (
     write_json,
 )
 
-HELP = "Train IPPO or MAPPO (torch) on the rod-bearing problem: config, curve CSV, checkpoints."
+HELP = (
+    "Train MAPPO, IPPO or joint PPO (torch, or BenchMARL with --trainer benchmarl) on the "
+    "rod-bearing problem: config, curve CSV, checkpoints."
+)
 
 # The share of the last iterations whose training episodes give the "final" training numbers.
 FINAL_SHARE = 0.05
@@ -359,6 +363,7 @@ def _run_config(args: Any, torch_version: str, label: str) -> dict[str, Any]:
 
 
 def main(ns: argparse.Namespace) -> int:
+    check_label(ns.label)
     if not 0 <= ns.eval_episodes <= 100_000:
         raise ValueError(
             f"--eval-episodes: expected an integer in [0, 100000], got {ns.eval_episodes}"

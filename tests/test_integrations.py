@@ -222,5 +222,5 @@ def test_aimem_evaluate_loads_a_benchmarl_run_and_acts_as_its_training_evaluatio
     (run / "checkpoints" / "policy.pt").write_bytes(b"not a torch file")
     assert main([*argv, "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip()
-    assert "policy.pt: not a readable BenchMARL policy" in err, err
+    assert "policy.pt: not a BenchMARL policy: not a torch file" in err, err
     assert not (tmp_path / "bad").exists()

@@ -97,11 +97,14 @@ def test_a_damaged_training_state_is_one_line(tmp_path, capsys):
         f"train --algo ippo --total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 0 "
         f"--eval-episodes 0 --no-progress --out {run}".split()
     )
-    (run / TRAIN_STATE_FILE).write_bytes(b"PK\x03\x04 not a zip")
-    capsys.readouterr()
-    assert cli.main(["train", "--resume", str(run)]) == 2
-    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("aimem")]
-    assert len(err) == 1 and TRAIN_STATE_FILE.split("/")[-1] in err[0], err
+    whole = (run / TRAIN_STATE_FILE).read_bytes()
+    for damaged in (b"PK\x03\x04 not a zip", whole[: len(whole) // 2]):
+        (run / TRAIN_STATE_FILE).write_bytes(damaged)
+        capsys.readouterr()
+        assert cli.main(["train", "--resume", str(run)]) == 2
+        err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("aimem")]
+        assert len(err) == 1 and TRAIN_STATE_FILE.split("/")[-1] in err[0], err
+        assert "a damaged or truncated torch archive" in err[0], err
 
 
 def test_resume_with_a_contradicting_flag_is_refused(tmp_path, capsys):

@@ -503,7 +503,10 @@ def _bad_checkpoints(trained: Path, folder: Path) -> dict[str, tuple[Path, str]]
     made["empty"] = (empty, "empty")
     truncated = folder / "truncated.pt"
     truncated.write_bytes(good.read_bytes()[:300])
-    made["truncated"] = (truncated, "not a readable checkpoint")
+    made["truncated"] = (truncated, "not a readable checkpoint (a damaged or truncated torch")
+    text = folder / "text.pt"
+    text.write_text("# not a checkpoint\n")
+    made["text"] = (text, "not a checkpoint: not a torch file")
     write("missing", {k: v for k, v in payload.items() if k != "critic"}, "'critic'")
     shape = {**payload, "actor": {**payload["actor"], "head.bias": torch.zeros(7)}}
     write("shape", shape, "actor.head.bias has shape (7,)")
@@ -684,6 +687,83 @@ def test_bench_refuses_a_folder_it_did_not_write_before_measuring(capsys, tmp_pa
         capsys, f"bench env --steps 10 --repeats 1 --out {run}", "not a bench folder"
     )
     assert (run / "REPORT.md").read_bytes() == report
+
+
+def test_bench_soak_refuses_another_run_s_report_and_the_benches_share_a_folder(capsys, tmp_path):
+    run = tmp_path / "eval"
+    assert run_cli(capsys, f"evaluate --controller random --episodes 1 --out {run}")[0] == 0
+    report = (run / "REPORT.md").read_bytes()
+    assert_one_line_error(capsys, f"bench soak --steps 10 --out {run}", "not a bench folder")
+    assert (run / "REPORT.md").read_bytes() == report
+    # A folder `bench learning` or `bench ranges` wrote takes `bench env`'s files (and the
+    # reverse), but not `bench soak`'s REPORT.md, which would replace `bench env`'s.
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    (bench / "learning.json").write_text("{}")
+    bench_soak = assert_one_line_error(capsys, f"bench soak --steps 10 --out {bench}", "soak.json")
+    assert "not a bench folder" in bench_soak
+    from experiments.bench import BENCH_MARKERS, check_bench_out
+
+    check_bench_out(bench, BENCH_MARKERS)  # bench env, learning and ranges: accepted
+    assert_one_line_error(capsys, f"bench env {bench} --steps 10", "takes no folders")
+    assert_one_line_error(capsys, f"bench ranges {bench} {bench}/.", "given twice")
+
+
+def test_compare_refuses_an_out_that_is_or_holds_a_run_it_reads(capsys, evaluation, tmp_path):
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(evaluation, run)
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    for out in (run, runs):
+        assert_one_line_error(
+            capsys, f"compare {run} --out {out} --overwrite", f"--out {out}", "holds the run"
+        )
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+
+
+def test_compare_refuses_an_unfinished_training_run(capsys, trained, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    (run / "summary.json").unlink()  # as a run stopped before its end leaves it
+    assert_one_line_error(
+        capsys, f"compare {run} --out {tmp_path / 'c'}", "unfinished training run", "--resume"
+    )
+
+
+def test_a_label_that_would_break_a_table_is_refused(capsys, tmp_path):
+    for argv in (
+        "evaluate --controller random --episodes 1",
+        "train --algo ippo --total-steps 64 --no-progress",
+    ):
+        assert_one_line_error(
+            capsys, [*argv.split(), "--label", "a|b", "--out", str(tmp_path / "x")], "--label"
+        )
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_sweep_dry_run_checks_what_the_run_would(capsys, tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text('seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n')
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    for command in (f"sweep {spec}", "study"):  # study: the shipped spec
+        assert_one_line_error(capsys, f"{command} --out {afile} --dry-run", "--out")
+        assert_one_line_error(
+            capsys, f"{command} --out {tmp_path / 'o'} --workers 0 --dry-run", "--workers"
+        )
+    assert afile.read_text() == "mine" and not (tmp_path / "o").exists()
+    assert_one_line_error(capsys, f"sweep {tmp_path} --out {tmp_path / 'o'}", "a folder")
+    spec.write_text('seeds = 1\n[fixed]\ncontroller = "random"\nenv.nofield = 1\n')
+    assert_one_line_error(capsys, f"sweep {spec} --out {tmp_path / 'o'}", "episodes: required")
+
+
+def test_an_unknown_command_is_one_line(capsys):
+    capsys.readouterr()
+    assert cli.main(["foo"]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "invalid choice: 'foo'" in lines[0] and "aimem --help" in lines[0]
+    assert captured.out == ""
 
 
 def test_a_sweep_trial_whose_folder_is_gone_runs_again(capsys, tmp_path):

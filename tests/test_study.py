@@ -155,6 +155,9 @@ def test_a_measure_left_with_one_seed_says_so_once():
         assert rows[cell].endswith("] (1 seed: degenerate)"), rows[cell]
     for cell in some:
         assert rows[cell].endswith(f"] ({steps[cell]['seeds']} seeds)"), rows[cell]
+    # A run of fewer seeds than the spec's says how to regenerate it: with its --seeds.
+    assert " --out DIR` (spec" in report(analysis, spec, None, 2)
+    assert " --out DIR --seeds 3` (spec" in report(analysis, spec, None, 2, seeds_flag=3)
 
 
 def test_seeds_of_a_spec_that_lists_them_are_its_first_n(tmp_path, capsys):

@@ -726,12 +726,22 @@ def _atomic_torch_save(payload: dict[str, Any], path: Path) -> Path:
     return path
 
 
+# The first bytes of a zip archive, as torch.save writes one (its format since torch 1.6).
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
 def _torch_load(path: Path, what: str) -> dict[str, Any]:
     """A torch file as a dict, without pickle; a missing, empty or damaged file raises one line."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such {what}")
     if path.stat().st_size == 0:
         raise ValueError(f"{path}: not a {what}: the file is empty")
+    with open(path, "rb") as handle:
+        if handle.read(4) != _ZIP_MAGIC:
+            raise ValueError(
+                f"{path}: not a {what}: not a torch file (torch.save writes a zip archive, "
+                "and this file does not start as one)"
+            )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many kinds for a damaged zip or pickle
@@ -739,6 +749,9 @@ def _torch_load(path: Path, what: str) -> dict[str, Any]:
         if "weights_only" in text:
             # torch's own text goes on to suggest weights_only=False: never for such a file.
             detail = "it holds objects other than tensors and plain values, refused unread"
+        elif isinstance(error, (RuntimeError, OSError, EOFError)):
+            # A zip cut short or damaged: torch's text runs on with advice for other cases.
+            detail = f"a damaged or truncated torch archive ({type(error).__name__})"
         else:
             detail = f"{type(error).__name__}: {text.splitlines()[0][:200] if text else ''}"
         raise ValueError(f"{path}: not a readable {what} ({detail})") from error
