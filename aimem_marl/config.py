@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+import numpy as np
+
 from aimem_marl.kinematics import wheel_speeds_from_arc
 
 START_CHOICES: tuple[str, ...] = ("N", "E", "S", "W", "cardinal", "random")
@@ -125,6 +127,14 @@ class RodBearingConfig:
     step_penalty: float = 0.01
 
     def __post_init__(self) -> None:
+        # numpy's scalars become the plain numbers they hold (np.int64(5) is 5; np.float32(0.4)
+        # is the float it holds, 0.4000000059604645), so they pass the checks below.
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.integer):
+                object.__setattr__(self, f.name, int(value))
+            elif isinstance(value, np.floating):
+                object.__setattr__(self, f.name, float(value))
         positive = (
             "arena_size",
             "wheel_base",
@@ -274,7 +284,7 @@ class RodBearingConfig:
         return self.control_dt / self.substeps
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready copy (tuples become lists)."""
+        """A copy as a dict of plain values (its tuples stay tuples; JSON writes them as lists)."""
         return asdict(self)
 
     @classmethod

@@ -643,10 +643,14 @@ class WorldBatch:
     ) -> None:
         if layout not in LAYOUTS:
             raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
-        if not 1 <= worlds_per_space <= (MAX_OVERLAPPING if layout == "overlap" else 10**6):
+        whole = isinstance(worlds_per_space, int | np.integer) and not isinstance(
+            worlds_per_space, bool
+        )
+        top = MAX_OVERLAPPING if layout == "overlap" else 10**6
+        if not whole or not 1 <= worlds_per_space <= top:
             raise ValueError(
                 f"worlds_per_space: expected 1..{MAX_OVERLAPPING} for the overlap layout "
-                f"(one collision bit per world) or >= 1, got {worlds_per_space}"
+                f"(one collision bit per world) or >= 1, got {worlds_per_space!r}"
             )
         self.config = config
         self.num_worlds = num_worlds

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils import parallel_to_aec, wrappers
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from aimem_marl import encoding
 from aimem_marl.behaviours import N_BEHAVIOURS, behaviour_wheel_speeds
@@ -338,11 +341,18 @@ class RodBearingEnv(ParallelEnv):
         ``options`` may hold ``"start"`` (one of the config's start choices) to override the
         configured start for this episode, or ``"pose"`` = ``(x, y, heading)`` of the team.
         """
+        options = check_reset_options(options)
+        # The start is chosen (and checked) before the old world is replaced, and a refused
+        # one leaves the env as it was: its random stream too (the seed's, or the draws).
+        before, drawn = self.np_random, self.np_random.bit_generator.state
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
-        # The start is chosen (and checked) before the old world is replaced: a refused
-        # start leaves the env as it was.
-        x, y, heading, name = self._start_pose(options or {})
+        try:
+            x, y, heading, name = self._start_pose(options)
+        except BaseException:
+            self.np_random = before
+            before.bit_generator.state = drawn
+            raise
         # The old world empties its space as it goes (RodBearingWorld.release).
         self.world = RodBearingWorld(self.config)
         self.world.place_team(x, y, heading)
@@ -489,6 +499,11 @@ class RodBearingEnv(ParallelEnv):
         dict[str, bool],
         dict[str, dict[str, Any]],
     ]:
+        """One control step of both robots: ``actions`` maps each live agent to its behaviour
+        (0..3) or wheel speeds ``(V_l, V_r)``; returns PettingZoo's five dicts. A bad action
+        raises ValueError naming the agent and the value, before anything moves."""
+        if self.world is None:
+            raise RuntimeError("step() called before reset()")
         if not self.agents:
             raise RuntimeError("step() called on a finished episode: call reset() first")
         world = self.world
@@ -561,37 +576,35 @@ class RodBearingEnv(ParallelEnv):
                 )
             missing = [a for a in self.agents if a not in actions]
             raise ValueError(f"actions: missing an action for agent {missing[0]!r}")
-        speeds = []
-        discrete = self._discrete
+        return [self.wheel_speeds_of(agent, actions[agent]) for agent in self.possible_agents]
+
+    def wheel_speeds_of(self, agent: str, action: Any) -> tuple[float, float]:
+        """``(V_l, V_r)`` of ``agent``'s ``action``; one outside the action space raises
+        ValueError naming the agent and the value (the AEC env checks each agent's action with
+        it at that agent's turn)."""
+        if self._discrete:
+            # A plain int in range needs none of _as_discrete's checks.
+            if type(action) is int and 0 <= action < N_BEHAVIOURS:
+                return self._behaviour_speeds[action]
+            return self._behaviour_speeds[_as_discrete(agent, action)]
         v_max = self.config.max_wheel_speed
-        for agent in self.possible_agents:
-            action = actions[agent]
-            if discrete:
-                # A plain int in range needs none of _as_discrete's checks.
-                if type(action) is int and 0 <= action < N_BEHAVIOURS:
-                    speeds.append(self._behaviour_speeds[action])
-                else:
-                    speeds.append(self._behaviour_speeds[_as_discrete(agent, action)])
-            else:
-                try:
-                    value = np.asarray(action, dtype=np.float64)
-                except (TypeError, ValueError):
-                    value = np.empty(0)
-                if value.shape != (2,):
-                    raise ValueError(
-                        f"actions[{agent!r}]: expected wheel speeds of shape (2,), got {action!r}"
-                    )
-                if not np.isfinite(value).all():
-                    raise ValueError(
-                        f"actions[{agent!r}]: wheel speeds must be finite, got {action!r}"
-                    )
-                if np.abs(value).max() > v_max * (1 + 1e-6):
-                    raise ValueError(
-                        f"actions[{agent!r}]: wheel speeds must lie in [-{v_max}, {v_max}], "
-                        f"got {action!r}"
-                    )
-                speeds.append((float(value[0]), float(value[1])))
-        return speeds
+        try:
+            raw = np.asarray(action)
+            # Real numbers only: no strings, booleans, complex or objects.
+            value = raw.astype(np.float64) if raw.dtype.kind in "iuf" else np.empty(0)
+        except (TypeError, ValueError):
+            value = np.empty(0)
+        if value.shape != (2,):
+            raise ValueError(
+                f"actions[{agent!r}]: expected two real wheel speeds, shape (2,), got {action!r}"
+            )
+        if not np.isfinite(value).all():
+            raise ValueError(f"actions[{agent!r}]: wheel speeds must be finite, got {action!r}")
+        if np.abs(value).max() > v_max * (1 + 1e-6):
+            raise ValueError(
+                f"actions[{agent!r}]: wheel speeds must lie in [-{v_max}, {v_max}], got {action!r}"
+            )
+        return float(value[0]), float(value[1])
 
     # ------------------------------------------------------------ observations
     def _rod_centre(self) -> tuple[float, float]:
@@ -667,6 +680,8 @@ class RodBearingEnv(ParallelEnv):
         return math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
 
     def state(self) -> np.ndarray:
+        """The global state, ``(23,)`` float32 in :data:`STATE_FIELDS` order (the centralised
+        critic's input; a decentralised controller never reads it)."""
         world = self.world
         if world is None:
             raise RuntimeError("state() called before reset()")
@@ -836,6 +851,33 @@ def _segment_crosses_box(
     return True
 
 
+# The keys reset's ``options`` may hold (one of them at most).
+RESET_OPTIONS: tuple[str, ...] = ("start", "pose")
+
+
+def check_reset_options(options: Any) -> dict[str, Any]:
+    """``options`` of a reset as a dict, ``{}`` for ``None``. Not a dict, or both of
+    :data:`RESET_OPTIONS`, raises ValueError; another key is ignored with a warning naming
+    it (PettingZoo's API test resets with ``options={"options": 1}`` and expects it to
+    pass, so such keys cannot be refused; the warning shows a misspelt ``start``)."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(
+            f"options: expected a dict with 'start' or 'pose', got {type(options).__name__}"
+        )
+    unknown = [key for key in options if key not in RESET_OPTIONS]
+    if unknown:
+        warnings.warn(
+            f"options: key {unknown[0]!r} ignored; the env reads 'start' and 'pose'",
+            UserWarning,
+            stacklevel=3,
+        )
+    if all(key in options for key in RESET_OPTIONS):
+        raise ValueError("options: 'start' and 'pose' both given; expected one of them")
+    return {key: options[key] for key in RESET_OPTIONS if key in options}
+
+
 def _as_discrete(agent: str, action: Any) -> int:
     if isinstance(action, bool) or not isinstance(action, int | np.integer):
         if (
@@ -858,9 +900,23 @@ def parallel_env(render_mode: str | None = None, **kwargs: Any) -> RodBearingEnv
     return RodBearingEnv(render_mode=render_mode, **kwargs)
 
 
+class _CheckedAEC(parallel_to_aec_wrapper):
+    """PettingZoo's AEC view of the parallel env, checking each agent's action at its own
+    turn: the parallel env sees the actions only when the last agent has acted, so an
+    action outside its space would otherwise raise at the other agent's turn, and again at
+    every turn after it. A refused action is not kept; the agent is still to act."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if action is not None and not (self.terminations[agent] or self.truncations[agent]):
+            self.env.wheel_speeds_of(agent, action)
+        super().step(action)
+
+
 def raw_env(render_mode: str | None = None, **kwargs: Any):
-    """The AEC environment through PettingZoo's ``parallel_to_aec``, without wrappers."""
-    return parallel_to_aec(parallel_env(render_mode=render_mode, **kwargs))
+    """The AEC environment (PettingZoo's ``parallel_to_aec`` conversion, each agent's action
+    checked at its turn), without wrappers."""
+    return _CheckedAEC(parallel_env(render_mode=render_mode, **kwargs))
 
 
 def env(render_mode: str | None = None, **kwargs: Any):

@@ -38,7 +38,7 @@ import numpy as np
 
 from aimem_marl.config import RodBearingConfig
 from aimem_marl.physics import WORLDS_PER_SPACE
-from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
+from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM, check_reset_options
 from aimem_marl.vector import BATCHED_INFO_FIELDS, INFO_DTYPES, RodBearingVecEnv, _VecEnvBase
 
 # How long a process polls for the next message before it blocks (see _wait).
@@ -393,7 +393,13 @@ class RodBearingShardedVecEnv(_VecEnvBase):
             for name, array in arrays.items()
         }
         infos = {key: out.pop(key) for key in list(out) if key not in _RESULT_ARRAYS}
-        infos["final_info"] = [*final_info, *(item for part in replies for item in part)]
+        received = [item for part in replies for item in part]
+        for info in received:
+            # Unpickled copies of the antigens: read-only, as the calling process's own.
+            for value in (info or {}).values():
+                if isinstance(value, np.ndarray):
+                    value.setflags(write=False)
+        infos["final_info"] = [*final_info, *received]
         if command == "step":
             return (
                 out["observations"],
@@ -411,7 +417,8 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every world; as :meth:`RodBearingVecEnv.reset` (world ``i`` seeded ``s + i``)."""
-        self._no_step_in_flight("reset")
+        self._ready("reset", started=False)
+        options = check_reset_options(options)
         seeds = self._seeds(seed)
         payloads = [
             (None if seed is None else seeds[start:stop], options) for start, stop in self.ranges
@@ -428,12 +435,6 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         self._no_step_in_flight("step")
         self._hand_out(actions)
         return self.step_wait()
-
-    def _no_step_in_flight(self, call: str) -> None:
-        if self._sent is not None:
-            raise RuntimeError(
-                f"RodBearingShardedVecEnv.{call}() called between step_async() and step_wait()"
-            )
 
     def step_async(self, actions: np.ndarray) -> None:
         """Check the actions and send the workers theirs: they step while the caller goes on
@@ -471,9 +472,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
-        if not self._started:
-            raise RuntimeError("RodBearingShardedVecEnv.state() called before reset()")
-        self._no_step_in_flight("state")
+        self._ready("state")
         self._state_wanted = True
         if not self._state_current:
             self._all("state", [None] * self.workers, lambda: None)

@@ -42,8 +42,8 @@ episode from ``final_observation``/``final_state``, never from the reset observa
 ``infos`` holds one array of shape ``(N,)`` per scalar team field of the single env's infos
 (:data:`BATCHED_INFO_FIELDS`: ``distance``, ``success``, ``rod_dropped``, ``hazard``,
 ``rod_tension``, ``path_length``, ``step``) plus ``episode_return`` (the team reward summed
-over the current episode) and ``episode``, ``final_info``, ``final_observation``,
-``final_state``, ``_final``.
+over the current episode) and ``final_info``, ``final_observation``, ``final_state``,
+``_final`` (which worlds finished in this step).
 ``final_info[i]`` is the single env's infos dict of ``robot_0`` at the episode's end (all of
 its keys) with ``episode_return`` added, or ``None`` for a world that did not finish.
 """
@@ -68,6 +68,7 @@ from aimem_marl.rod_bearing import (
     STATE_DIM,
     TENSION_OBS_CAP,
     RodBearingEnv,
+    check_reset_options,
     team_infos,
 )
 
@@ -93,13 +94,21 @@ INFO_DTYPES: dict[str, type] = {
 VECTORS: tuple[str, ...] = ("batched", "loop")
 
 
-def validate_actions(actions: np.ndarray, discrete: bool, max_wheel_speed: float) -> None:
-    """Check every world's actions before any world steps: a bad one raises naming it.
+def validate_actions(
+    actions: np.ndarray, discrete: bool, max_wheel_speed: float, owner: str = "RodBearingVecEnv"
+) -> None:
+    """Check every world's actions before any world steps: a bad one raises naming it (and
+    ``owner``, the env's class).
 
     ``actions`` has the batch's shape, ``(N, A)`` behaviours or ``(N, A, 2)`` wheel speeds;
-    the rules are the single env's (behaviours 0..3; finite speeds within
+    the rules are the single env's (behaviours 0..3; real, finite speeds within
     ``max_wheel_speed``), so a batch that passes here steps without an error in any world.
     """
+    if not discrete and actions.dtype.kind not in "iuf":
+        raise ValueError(
+            f"{owner}.step: expected real wheel speeds (an integer or float array), got "
+            f"dtype {actions.dtype}; no world was stepped"
+        )
     if discrete:
         bad = (actions < 0) | (actions >= N_BEHAVIOURS)
         expected = f"a behaviour in 0..{N_BEHAVIOURS - 1}"
@@ -112,7 +121,7 @@ def validate_actions(actions: np.ndarray, discrete: bool, max_wheel_speed: float
     if bad.any():
         world, agent = (int(i) for i in np.argwhere(bad)[0])
         raise ValueError(
-            f"RodBearingVecEnv.step: actions[{world}, {agent}] ({AGENTS[agent]} of world "
+            f"{owner}.step: actions[{world}, {agent}] ({AGENTS[agent]} of world "
             f"{world}): expected {expected}, got {actions[world, agent]!r}; no world was stepped"
         )
 
@@ -122,6 +131,8 @@ class _VecEnvBase:
 
     def __init__(self, num_envs: int, config: RodBearingConfig | None, kwargs: dict[str, Any]):
         name = type(self).__name__
+        if isinstance(num_envs, np.integer):
+            num_envs = int(num_envs)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"{name}.num_envs: expected an integer >= 1, got {num_envs!r}")
         if config is not None and kwargs:
@@ -177,23 +188,41 @@ class _VecEnvBase:
     def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+
+        def is_seed(s: Any) -> bool:
+            return isinstance(s, int | np.integer) and not isinstance(s, bool) and s >= 0
+
+        if is_seed(seed):
             return [int(seed) + i for i in range(self.num_envs)]
-        seeds = list(seed)
-        if len(seeds) != self.num_envs or not all(
-            isinstance(s, int | np.integer) and not isinstance(s, bool) for s in seeds
-        ):
+        try:
+            seeds = None if isinstance(seed, str | bytes) else list(seed)  # type: ignore[arg-type]
+        except TypeError:
+            seeds = None
+        if seeds is None or len(seeds) != self.num_envs or not all(map(is_seed, seeds)):
             raise ValueError(
-                f"{type(self).__name__}.reset(seed=...): expected None, an int or "
-                f"{self.num_envs} ints, got {seed!r}"
+                f"{type(self).__name__}.reset(seed=...): expected None, an int >= 0 or "
+                f"{self.num_envs} ints >= 0, got {seed!r}"
             )
         return [int(s) for s in seeds]
 
-    def _check_actions(self, actions: Any) -> np.ndarray:
+    def _no_step_in_flight(self, call: str) -> None:
+        if self._sent is not None:
+            raise RuntimeError(
+                f"{type(self).__name__}.{call}() called between step_async() and step_wait()"
+            )
+
+    def _ready(self, call: str, started: bool = True) -> None:
+        """Refuse ``call`` on a closed env, between step_async and step_wait, or (``started``)
+        before the first reset."""
+        name = type(self).__name__
         if self._closed:
-            raise RuntimeError(f"{type(self).__name__}.step() called after close()")
-        if not self._started:
-            raise RuntimeError(f"{type(self).__name__}.step() called before reset()")
+            raise RuntimeError(f"{name}.{call}() called after close()")
+        self._no_step_in_flight(call)
+        if started and not self._started:
+            raise RuntimeError(f"{name}.{call}() called before reset()")
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        self._ready("step")
         n, a = self.num_envs, self.n_agents
         actions = np.asarray(actions)
         expected = (n, a) if self.discrete else (n, a, 2)
@@ -207,7 +236,7 @@ class _VecEnvBase:
                 f"{type(self).__name__}.step: expected integer behaviours, got {actions.dtype}"
             )
         # Every world's action is checked before any world steps (nothing half-done).
-        validate_actions(actions, self.discrete, self.config.max_wheel_speed)
+        validate_actions(actions, self.discrete, self.config.max_wheel_speed, type(self).__name__)
         return actions
 
     def _final_arrays(
@@ -254,6 +283,8 @@ class RodBearingLoopVecEnv(_VecEnvBase):
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every world; as :meth:`RodBearingVecEnv.reset`."""
+        self._ready("reset", started=False)
+        options = check_reset_options(options)
         seeds = self._seeds(seed)
         observations = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         team_infos = []
@@ -315,11 +346,15 @@ class RodBearingLoopVecEnv(_VecEnvBase):
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
+        self._ready("state")
         return np.stack([env.state() for env in self.envs])
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        """Close every world's env (idempotent); the env cannot be reset or stepped after it."""
+        if not self._closed:
+            for env in self.envs:
+                env.close()
+            self._closed = True
 
 
 class RodBearingVecEnv(_VecEnvBase):
@@ -371,13 +406,22 @@ class RodBearingVecEnv(_VecEnvBase):
         passed to every world's start (this reset only, not the autoresets), as to
         :meth:`RodBearingEnv.reset`.
         """
-        if self._closed:
-            raise RuntimeError("RodBearingVecEnv.reset() called after close()")
-        for i, world_seed in enumerate(self._seeds(seed)):
+        self._ready("reset", started=False)
+        options = check_reset_options(options)
+        seeds = self._seeds(seed)
+        # A refused start leaves every world's random stream as it was (as the single env).
+        before = [(rng, rng.bit_generator.state) for rng in self._rngs]
+        for i, world_seed in enumerate(seeds):
             if world_seed is not None:
                 self._rngs[i] = seeding.np_random(world_seed)[0]
         everyone = np.arange(self.num_envs)
-        self._begin(everyone, options or {})
+        try:
+            self._begin(everyone, options)
+        except BaseException:
+            for i, (rng, state) in enumerate(before):
+                rng.bit_generator.state = state
+                self._rngs[i] = rng
+            raise
         observations = self._observe(everyone)
         self._returns[:] = 0.0
         self._started = True
@@ -533,6 +577,7 @@ class RodBearingVecEnv(_VecEnvBase):
 
     def state(self) -> np.ndarray:
         """The global state of every world, ``(N, 23)`` float32 (after any autoreset)."""
+        self._ready("state")
         return self._states(slice(None))
 
     def close(self) -> None:
@@ -601,13 +646,28 @@ def vector_env(
     if vector == "batched":
         from aimem_marl.shards import RodBearingShardedVecEnv, available_cores, shard_ranges
 
+        if isinstance(num_envs, np.integer):
+            num_envs = int(num_envs)
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
         wanted = available_cores() if workers is None else workers
         per_space = kwargs.get("worlds_per_space", WORLDS_PER_SPACE)
+        if (
+            isinstance(per_space, bool)
+            or not isinstance(per_space, int | np.integer)
+            or per_space < 1
+        ):
+            raise ValueError(f"worlds_per_space: expected an integer >= 1, got {per_space!r}")
         if isinstance(wanted, int) and len(shard_ranges(num_envs, wanted, per_space)) > 1:
             return RodBearingShardedVecEnv(num_envs, config=config, workers=wanted, **kwargs)
         if not isinstance(wanted, int) or isinstance(wanted, bool) or wanted < 1:
             raise ValueError(f"workers: expected an integer >= 1 or None, got {workers!r}")
         return RodBearingVecEnv(num_envs, config=config, **kwargs)
     if vector == "loop":
+        if workers not in (None, 1):
+            raise ValueError(
+                f"workers: the loop env steps its worlds in this process; expected 1 or None, "
+                f"got {workers!r}"
+            )
         return RodBearingLoopVecEnv(num_envs, config=config, **kwargs)
     raise ValueError(f"vector: expected one of {VECTORS}, got {vector!r}")

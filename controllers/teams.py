@@ -58,6 +58,16 @@ FAILURE_REINFORCEMENTS: tuple[str, ...] = ("minus_one", "proportional")
 UPDATE_ORDERS: tuple[str, ...] = ("before_selection", "after_selection")
 
 
+def is_probability(p: Any) -> bool:
+    """Whether ``p`` is a real number in [0, 1] (numpy's included; not a bool)."""
+    return (
+        isinstance(p, int | float | np.integer | np.floating)
+        and not isinstance(p, bool | np.bool_)
+        and math.isfinite(p)
+        and 0.0 <= p <= 1.0
+    )
+
+
 @dataclass(frozen=True)
 class ImmuneConfig:
     """How an immune controller learns and decides.
@@ -436,6 +446,8 @@ class _ImmuneController:
                 f"ImmuneConfig.memory.n_inputs: expected {ANTIGEN_SIZE} (the antigen's length, "
                 f"Fig. 5), got {memory.n_inputs}"
             )
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
         self.seed = int(seed)
         self.representation = self.config.memory.representation
         weight = self.config.bearing_weight
@@ -534,7 +546,7 @@ class LossyChannel:
         p: float,
         rng: np.random.Generator,
     ) -> None:
-        if not (isinstance(p, int | float) and math.isfinite(p) and 0.0 <= p <= 1.0):
+        if not is_probability(p):
             raise ValueError(f"channel_p: expected a probability in [0, 1], got {p!r}")
         self.own = own
         self.partners = partners
@@ -609,6 +621,10 @@ class PerRobotController(_ImmuneController):
         super().__init__(env, config, seed)
         if memory not in MEMORY_MODES:
             raise ValueError(f"memory: expected one of {MEMORY_MODES}, got {memory!r}")
+        # The channel's probability is checked whatever the memory, so a bad one is never
+        # silently unused; only the lossy memory has a channel to use it.
+        if not is_probability(channel_p):
+            raise ValueError(f"channel_p: expected a probability in [0, 1], got {channel_p!r}")
         if seeding not in SEEDINGS:
             raise ValueError(f"seeding: expected one of {SEEDINGS}, got {seeding!r}")
         self.memory_mode = memory

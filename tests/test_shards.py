@@ -30,6 +30,10 @@ def assert_same_infos(a, b):
                 if x is not None:
                     assert x.keys() == y.keys()
                     assert all(np.array_equal(x[k], y[k]) for k in x), key
+                    # Arrays read-only in every shard's worlds, as in the batched env's.
+                    for k in y:
+                        if isinstance(y[k], np.ndarray):
+                            assert not y[k].flags.writeable, k
         else:
             assert np.array_equal(a[key], b[key]), key
             assert a[key].dtype == b[key].dtype, key
@@ -210,3 +214,6 @@ def test_close_stops_the_workers_empties_the_local_shard_and_refuses_to_step():
     assert not any(process.is_alive() for process in sharded._processes)
     with pytest.raises(RuntimeError, match="after close"):
         sharded.step(np.zeros((4, 2), dtype=np.int64))
+    for call in (sharded.reset, sharded.state):
+        with pytest.raises(RuntimeError, match=r"\(\) called after close\(\)"):
+            call()
