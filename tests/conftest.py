@@ -4,7 +4,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 # Every env steps with its physics invariants checked (a body outside the arena raises).
-os.environ.setdefault("AIMEM_DEBUG", "1")
+# Set, not defaulted: an exported AIMEM_DEBUG=0 must not switch the checks off in the tests.
+os.environ["AIMEM_DEBUG"] = "1"
 
 import numpy as np
 import pytest

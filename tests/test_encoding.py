@@ -30,7 +30,7 @@ def test_one_hot_code_has_two_hot_bits_and_bipolar_form():
     assert code.encode(2, 1, "bipolar").tolist() == [-1, -1, 1, -1, -1, 1, -1, -1]
     assert code.minimum_distance() == 2
     assert code.all_antigens().shape == (16, 8)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         binary[0] = 1  # cached arrays are read-only
 
 

@@ -365,14 +365,25 @@ def test_unknown_keyword_is_named():
 
 
 def test_an_obstacle_is_a_contact_not_a_teleport():
-    env = aimem_marl.parallel_env(obstacles=((0.0, 0.0, 0.4, 2.0),), max_cycles=200)
+    # The obstacle (its face at x = -0.2) stands between the team and the target, so the
+    # robots drive into it for the whole episode.
+    env = aimem_marl.parallel_env(
+        obstacles=((0.0, 0.0, 0.4, 2.0),),
+        target=(1.2, 0.0),
+        start_distance=1.0,
+        start="E",
+        max_cycles=200,
+    )
     env.reset(seed=0, options={"pose": (-1.5, 0.0, 0.0)})
+    stop = -0.2 - env.config.robot_radius  # a robot's centre against the face
+    nearest = -math.inf
     for _ in range(40):
         env.step(dict.fromkeys(BOTH, FORWARD))
-        if not env.agents:
-            break
+        assert env.agents, "the episode ended before the team pushed on the obstacle"
         for body in (*env.world.robots, env.world.rod):
-            assert body.position.x < -0.2, "passed through the obstacle"
+            assert body.position.x <= stop + 1e-3, "passed into the obstacle"
+        nearest = max(nearest, *(robot.position.x for robot in env.world.robots))
+    assert nearest > stop - 1e-3  # the robots reached the face and pushed against it
 
 
 def test_observation_noise_is_seeded_and_leaves_state_and_infos_clean():

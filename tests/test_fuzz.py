@@ -37,6 +37,27 @@ speeds_like = st.one_of(
 )
 
 
+def _is_behaviour(action) -> bool:
+    """Whether the single env's discrete action space holds ``action`` (an integer 0..3, a
+    numpy integer or a 0-d integer array; not a bool)."""
+    if isinstance(action, np.ndarray):
+        if action.shape != () or not np.issubdtype(action.dtype, np.integer):
+            return False
+        action = int(action)
+    return (
+        isinstance(action, int | np.integer) and not isinstance(action, bool) and 0 <= action <= 3
+    )
+
+
+def _is_speeds(action, v_max: float = 0.5) -> bool:
+    """Whether ``action`` is two real, finite wheel speeds within ``v_max``."""
+    value = np.asarray(action)
+    if value.shape != (2,) or value.dtype.kind not in "iuf":
+        return False
+    value = value.astype(np.float64)
+    return bool(np.isfinite(value).all() and np.abs(value).max() <= v_max * (1 + 1e-6))
+
+
 def _is_valid_step(env, observations, rewards) -> None:
     for agent, obs in observations.items():
         assert env.observation_space(agent).contains(obs), (agent, obs)
@@ -56,8 +77,10 @@ def test_random_discrete_actions_step_or_raise_value_error(actions):
             observations, rewards, *_ = env.step({"robot_0": a, "robot_1": b})
         except ValueError as error:
             assert "actions" in str(error)
+            assert not (_is_behaviour(a) and _is_behaviour(b)), (a, b)  # refused: a bad one
             np.testing.assert_array_equal(env.state(), before)  # nothing moved
             continue
+        assert _is_behaviour(a) and _is_behaviour(b), (a, b)  # taken: both in the space
         _is_valid_step(env, observations, rewards)
 
 
@@ -69,11 +92,14 @@ def test_random_continuous_actions_step_or_raise_value_error(actions):
     for a, b in actions:
         if not env.agents:
             env.reset()
+        v_max = env.config.max_wheel_speed
         try:
             observations, rewards, *_ = env.step({"robot_0": a, "robot_1": b})
         except ValueError as error:
             assert "actions" in str(error)
+            assert not (_is_speeds(a, v_max) and _is_speeds(b, v_max)), (a, b)
             continue
+        assert _is_speeds(a, v_max) and _is_speeds(b, v_max), (a, b)
         _is_valid_step(env, observations, rewards)
 
 
@@ -150,6 +176,7 @@ def test_random_configs_are_refused_clearly_or_run_inside_the_arena(kwargs, seed
         env.reset(seed=seed)
     except ValueError as error:
         event("refused")
+        assert kwargs, "the default config was refused"
         message = str(error)
         assert "\n" not in message
         # It names a field (the class's name alone would say nothing of which).

@@ -242,9 +242,14 @@ def test_a_file_without_one_per_antigen_reads_as_one_association_per_antigen(
 def test_pairs_and_W_are_copies_and_clear_forgets() -> None:  # noqa: N802
     memory = filled(BIPOLAR)
     W = memory.W  # noqa: N806
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         W[0, 0] = 99.0
-    memory.pairs[0][0][:] = 0
+    kept = [(x.copy(), b) for x, b in memory.pairs]
+    memory.pairs[0][0][:] = 0  # a copy: the memory's own pair is unchanged
+    assert all(
+        np.array_equal(x, kx) and b == kb
+        for (x, b), (kx, kb) in zip(memory.pairs, kept, strict=True)
+    )
     np.testing.assert_array_equal(memory.W, W)
     memory.clear()
     assert len(memory) == 0

@@ -143,7 +143,11 @@ def test_a_different_spec_in_a_non_empty_folder_is_refused(tmp_path, capsys):
     assert (out / "results.jsonl").read_text() == before
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "file").write_text("x")
+    capsys.readouterr()
     assert cli.main(["sweep", str(other), "--out", str(tmp_path / "junk")]) == 2
+    assert "not empty and holds no sweep.json" in capsys.readouterr().err
+    assert [p.name for p in (tmp_path / "junk").iterdir()] == ["file"]
+    assert (tmp_path / "junk" / "file").read_text() == "x"
 
 
 def test_rerunning_a_finished_sweep_runs_nothing_and_keeps_its_lines(tmp_path):

@@ -231,7 +231,9 @@ def test_cli_reports_bad_input_in_one_line(capsys, tmp_path):
         ]
     )
     assert code == 2
-    assert "aimem evaluate: error:" in capsys.readouterr().err
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("aimem ")]
+    assert len(lines) == 1 and lines[0].startswith("aimem evaluate: error:"), lines
+    assert "none.pt" in lines[0], lines
 
 
 def test_with_overrides_replaces_nested_fields_and_names_unknown_ones():

@@ -13,7 +13,7 @@ import pytest
 import aimem_marl
 from aimem_marl import physics
 from aimem_marl.physics import WorldBatch
-from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
+from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM, _point_box_distance
 from aimem_marl.vector import (
     BATCHED_INFO_FIELDS,
     RodBearingLoopVecEnv,
@@ -55,7 +55,8 @@ def single_step(env, action, discrete):
         {"action_type": "discrete"},
         {"action_type": "continuous"},
         {"start": "random", "obs_noise": 0.02, "hazards": ((1.0, 1.0, 0.4),)},
-        {"start": "random", "obstacles": ((-1.5, 0.5, 0.5, 0.5),)},
+        # A wall across the arena that random walks meet (9 robot-steps against it here).
+        {"start": "random", "obstacles": ((0.0, 1.2, 3.0, 0.4),)},
     ],
     ids=["discrete", "continuous", "noise-hazard", "obstacle"],
 )
@@ -72,7 +73,8 @@ def test_each_world_follows_the_single_env_with_its_seed_step_for_step(kind, env
         assert np.array_equal(vec.state()[i], env.state())
     rng = np.random.default_rng(0)
     discrete = action_type == "discrete"
-    seen = {"terminated": 0, "truncated": 0}
+    seen = {"terminated": 0, "truncated": 0, "hazard": 0, "contact": 0}
+    radius = singles[0].config.robot_radius
     for _ in range(300):
         actions = team_actions(rng, len(seeds), discrete)
         obs, rewards, terminated, truncated, infos = vec.step(actions)
@@ -88,6 +90,13 @@ def test_each_world_follows_the_single_env_with_its_seed_step_for_step(kind, env
                 else:
                     assert infos[name][i] == info[name]
             final = np.stack([s_obs[a] for a in AGENTS])
+            seen["hazard"] += bool(info["hazard"])
+            seen["contact"] += any(
+                _point_box_distance(*robot.position, (x - w / 2, y - h / 2, x + w / 2, y + h / 2))
+                <= radius + 1e-3
+                for robot in env.world.robots
+                for x, y, w, h in env.config.obstacles
+            )
             if terminated[i] or truncated[i]:
                 seen["terminated" if terminated[i] else "truncated"] += 1
                 assert infos["_final"][i]
@@ -99,6 +108,9 @@ def test_each_world_follows_the_single_env_with_its_seed_step_for_step(kind, env
             assert np.array_equal(obs[i], np.stack([s_obs[a] for a in AGENTS]))
             assert np.array_equal(states[i], env.state())
     assert seen["terminated"] >= 3 and seen["truncated"] >= 3, seen
+    # The case's named path was taken: a hazard ended an episode, a robot met the obstacle.
+    assert seen["hazard"] >= (1 if "hazards" in env_kwargs else 0), seen
+    assert seen["contact"] >= (1 if "obstacles" in env_kwargs else 0), seen
 
 
 def test_autoreset_hands_back_the_finished_episode_and_starts_the_next():
