@@ -20,6 +20,7 @@ from controllers.baselines.ppo import (
     huber,
     load_checkpoint,
     load_policy,
+    load_training_state,
     train,
     update_actor,
     update_critic,
@@ -272,10 +273,19 @@ def test_checkpoint_round_trip_restores_every_weight_and_the_same_actions(tmp_pa
     assert payload["format"] == "aimem-ppo-v1" and payload["env_steps"] == result.env_steps
     loaded_args, nets, steps = load_checkpoint(result.checkpoint)
     assert loaded_args == args and steps == result.env_steps
+    # The training state, written from the live networks at the last iteration beside the
+    # checkpoint, holds the trained weights: the checkpoint restores every one of them.
+    trained = load_training_state(result.state_path).networks
     for name in ("actor", "critic", "value_norm"):
         restored = getattr(nets, name).state_dict()
-        assert restored.keys() == payload[name].keys()
-        assert all(torch.equal(restored[k], payload[name][k]) for k in restored)
+        assert restored.keys() == payload[name].keys() == trained[name].keys()
+        assert all(torch.equal(restored[k], trained[name][k]) for k in restored), name
+    # And training moved them: the initial weights (train seeds torch with args.seed, then
+    # builds the networks) differ from the restored ones.
+    torch.manual_seed(args.seed)
+    initial = build_networks(args).actor.state_dict()
+    restored = nets.actor.state_dict()
+    assert any(not torch.equal(initial[k], restored[k]) for k in restored)
     env = RodBearingEnv(config=args.env_config())
     obs, infos = env.reset(seed=0)
     assert load_policy(result.checkpoint)(obs, infos) == load_policy(result.checkpoint)(obs, infos)
