@@ -1356,6 +1356,8 @@ def run_figures(r: dict[str, Any]) -> dict[str, tuple[float, str]]:
 def ranges_report(runs: list[tuple[str, dict[str, Any]]]) -> str:
     """RANGES.md: each figure of :func:`run_figures` from the lowest to the highest over the
     kept ``runs`` (``(name, bench.json)``); a run the load rules reject is listed, not used."""
+    from experiments.common import counted
+
     kept = [(name, r) for name, r in runs if not load_checks(r)["failed"]]
     left = [name for name, r in runs if load_checks(r)["failed"]]
     if not kept:
@@ -1365,7 +1367,7 @@ def ranges_report(runs: list[tuple[str, dict[str, Any]]]) -> str:
         "# Benchmark ranges",
         "",
         f"`aimem bench ranges`: each figure of `aimem bench env`'s report, lowest to highest "
-        f"over {len(kept)} run{'s' * (len(kept) != 1)} of it "
+        f"over {counted(len(kept), 'run')} of it "
         f"({', '.join(f'`{name}`' for name, _ in kept)}), each "
         "kept by the load rules.",
         "",
@@ -1383,13 +1385,12 @@ def ranges_report(runs: list[tuple[str, dict[str, Any]]]) -> str:
 def ranges_main(args: argparse.Namespace) -> int:
     """``aimem bench ranges DIR... [--out DIR]``: the figures of several bench folders, each
     from its bench.json, lowest to highest (``RANGES.md`` in ``--out``); measures nothing."""
-    from experiments.common import atomic_write_text, read_json
+    from experiments.common import atomic_write_text, read_json, repeated
 
     if len(args.runs) < 2:
         raise ValueError(f"bench ranges: expected two or more bench folders, got {len(args.runs)}")
-    resolved = [folder.resolve() for folder in args.runs]
-    if len(set(resolved)) < len(resolved):
-        twice = next(f for f, r in zip(args.runs, resolved, strict=True) if resolved.count(r) > 1)
+    twice = repeated(list(args.runs))
+    if twice is not None:
         raise ValueError(f"bench ranges: {twice} given twice; expected each folder once")
     runs = []
     for folder in args.runs:

@@ -226,6 +226,18 @@ def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def repeated(paths: list[Path]) -> Path | None:
+    """The first of ``paths`` that names the same folder as another (``r``, ``./r/``,
+    ``/abs/r``, a link to it), or ``None``."""
+    resolved = [p.resolve() for p in paths]
+    return next((p for p, r in zip(paths, resolved, strict=True) if resolved.count(r) > 1), None)
+
+
+def a_or_an(word: object) -> str:
+    """``a`` or ``an`` before ``word`` (by its first letter)."""
+    return "an" if str(word)[:1] in "aeiou" else "a"
+
+
 def counted(n: int, noun: str) -> str:
     """``1 trial``, ``2 trials``: ``n`` and ``noun``, plural where ``n`` is not 1."""
     return f"{n} {noun}{'s' * (n != 1)}"
@@ -311,9 +323,7 @@ def run_folder_status(
         return "other", str(error)
     if not isinstance(found, dict) or found.get("kind") != kind:
         what = found.get("kind") if isinstance(found, dict) else None
-        article = "an" if kind[:1] in "aeiou" else "a"
-        held = "an" if str(what)[:1] in "aeiou" else "a"
-        return "other", f"it holds {held} {what!r} run, not {article} {kind!r} one"
+        return "other", f"it holds {a_or_an(what)} {what!r} run, not {a_or_an(kind)} {kind!r} one"
     differ = _differences(_normalised(found, ignore), _normalised(config, ignore))
     if differ:
         shown = ", ".join(differ[:5]) + (" ..." if len(differ) > 5 else "")

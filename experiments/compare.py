@@ -45,6 +45,7 @@ from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
     read_json,
+    repeated,
     save_figure,
     staged_run_folder,
     write_csv,
@@ -824,10 +825,10 @@ def main(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
     # The same folder under two spellings (r, ./r/, /abs/r, a link to it) is one run.
+    twice = repeated(args.runs)
+    if twice is not None:
+        raise ValueError(f"runs: {twice} is given twice (each run is one seed)")
     resolved = [p.resolve() for p in args.runs]
-    duplicates = [str(p) for p, r in zip(args.runs, resolved, strict=True) if resolved.count(r) > 1]
-    if duplicates:
-        raise ValueError(f"runs: {duplicates[0]} is given twice (each run is one seed)")
     # --overwrite replaces --out whole: never a run being compared, nor a folder holding one.
     out = args.out.resolve()
     inside = next(

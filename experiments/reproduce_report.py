@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from experiments import ablations, fig7
+from experiments.common import counted
 
 
 def pct(x: float | None) -> str:
@@ -197,7 +198,7 @@ def _title(scenario: Any, pairs: Mapping[str, int]) -> str:
     n = pairs.get(scenario.name, pairs["cardinal"])
     if n < len(fig7.STARTS):
         starts = ", ".join(fig7.STARTS[:n])
-        return f"{scenario.description}; this run: {n} pair{'s' * (n > 1)}, from {starts} only"
+        return f"{scenario.description}; this run: {counted(n, 'pair')}, from {starts} only"
     return scenario.description
 
 

@@ -38,7 +38,6 @@ import numpy as np
 from experiments.aggregate import HIGHER_IS_BETTER, cell_figures, score_matrix
 from experiments.common import (
     atomic_write_text,
-    check_writable_folder,
     counted,
     save_figure,
     write_csv,
@@ -54,8 +53,8 @@ from experiments.sweep import (
     Spec,
     Trial,
     add_backend_arguments,
+    check_run_arguments,
     describe,
-    open_run_folder,
     parse_spec,
     read_spec_text,
     run_sweep,
@@ -476,12 +475,8 @@ def main(args: argparse.Namespace) -> int:
                 f"--seeds {args.seeds}: {source} lists {len(listed)} seeds ({listed[0]}, ..., "
                 f"{listed[-1]}); give at most {len(listed)}, or list more in the spec"
             )
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
+    check_run_arguments(spec, args.out, args.workers)
     if args.dry_run:
-        if args.out is not None:  # what the run would refuse, refused without writing
-            open_run_folder(spec, args.out, None, write=False)
-            check_writable_folder(args.out)
         print(describe(spec, args.out))
         return 0
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)

@@ -746,6 +746,16 @@ def write_cells(out: Path, trials: list[Trial], reps: int = 10_000) -> list[dict
     return table
 
 
+def check_run_arguments(spec: Spec, out: Path | None, workers: int | None) -> None:
+    """Refuse, writing nothing, an ``--out`` or ``--workers`` the run would refuse (so that
+    ``--dry-run`` refuses them too)."""
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {workers}")
+    if out is not None:
+        open_run_folder(spec, out, None, write=False)
+        check_writable_folder(out)
+
+
 def describe(spec: Spec, out: Path | None) -> str:
     """The ``--dry-run`` listing: every trial and the sweep's size."""
     trials = spec.trials()
@@ -766,12 +776,8 @@ def describe(spec: Spec, out: Path | None) -> str:
 
 def main(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
+    check_run_arguments(spec, args.out, args.workers)
     if args.dry_run:
-        if args.out is not None:  # what the run would refuse, refused without writing
-            open_run_folder(spec, args.out, None, write=False)
-            check_writable_folder(args.out)
         print(describe(spec, args.out))
         return 0
     state = run_sweep(
