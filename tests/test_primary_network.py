@@ -367,12 +367,14 @@ def test_a_robots_decision_ignores_its_partners_observation():
 def test_lossy_channel_delivers_each_write_with_probability_p():
     config = MemoryConfig()
     antigens = [DEFAULT_CODE.encode(t, q, "bipolar") for t in range(4) for q in range(4)]
-    for p, low, high in ((0.0, 0, 0), (1.0, 16, 16), (0.5, 3, 13)):
+    for p in (0.0, 1.0, 0.5):
         own, partner = HeteroAssociativeMemory(config), HeteroAssociativeMemory(config)
         channel = LossyChannel(own, [partner], p, np.random.default_rng(0))
         for antigen in antigens:
             channel.memorize(antigen, FORWARD)
-        assert len(own) == 16 and low <= len(partner) <= high
+        # One draw of the channel's stream per write: delivered where it falls below p.
+        delivered = int((np.random.default_rng(0).random(16) < p).sum())
+        assert len(own) == 16 and len(partner) == delivered
         assert channel.sent == 16 and channel.delivered == len(partner)
     with pytest.raises(ValueError, match="channel_p"):
         LossyChannel(own, [partner], 1.5, np.random.default_rng(0))
@@ -399,7 +401,9 @@ def test_a_study_row_summarises_its_pairs_and_compares_with_the_default():
     assert default["n_pairs"] == 2 and default["same_primary_as_default"] == 2
     assert study["table (no network)"]["heldout"]["n_pairs"] == 2
     assert study["table (no network)"]["cardinal"]["same_primary_as_default"] == 0
-    assert 0.0 <= default["secondary_monotone"]["rate"] <= 1.0
+    # One of the two seeded secondary runs of the cardinal task never lets D rise (fig7.rises).
+    monotone = default["secondary_monotone"]
+    assert (monotone["successes"], monotone["n"], monotone["rate"]) == (1, 2, 0.5)
 
 
 def test_study_rows_do_not_depend_on_the_number_of_workers():

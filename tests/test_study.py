@@ -73,7 +73,9 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
     oracle = analysis["overall"]["oracle"]["success"]["iqm"]
     assert oracle["point"] == 1.0 and oracle["tasks"] == 2 and oracle["runs"] == 3
     joint_vs_private = analysis["pairs"][0]["success"]
-    assert 0.0 <= joint_vs_private["probability_of_improvement"]["point"] <= 1.0
+    # P(joint > private) over the 3 x 3 pairs of runs of each of the 2 tasks: 31 of 36.
+    improvement = joint_vs_private["probability_of_improvement"]
+    assert improvement["point"] == pytest.approx(31 / 36) and improvement["runs"] == 3
     report = (out / "REPORT.md").read_text()
     assert "| oracle | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in report
     assert "joint vs private" in report
