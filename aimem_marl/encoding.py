@@ -1,11 +1,20 @@
 """Antigens: how a situation of the robot-team is encoded for the immune controllers.
 
-The paper (section 5, Fig. 5) feeds its hetero-associative memory two four-element vectors:
+The paper (section 5, Fig. 5) feeds its hetero-associative memory two four-element vectors,
+the status of the robot-team and that of the target, which it calls "robot-team location and
+target location", and it places its teams at the four cardinal directions N, E, S, W, in an
+arena divided into four quadrants Q1-Q4. It says no more of either. This package reads the
+two statuses as the team's situation relative to the target, not as two places:
 
 * **team status**: the team's heading quantised to the four cardinal directions, in the
   order ``N, E, S, W`` (index 0..3);
 * **target status**: the quadrant ``Q1..Q4`` in which the target lies, in the team's own
   frame (index 0..3).
+
+Read as places (:func:`location_statuses`: where the team lies seen from the target, where
+the target lies seen from the team, both in the arena's frame) the antigen says nothing of
+the heading, and a team cannot know whether to turn or drive on: the ablation row *antigen
+from location* (``ImmuneConfig.situation = "location"``) measures it.
 
 The paper does not define its quadrants. We use the four 90-degree sectors of the team's
 frame centred on its axes: ``Q1`` front (bearing within +-45 deg of the heading), ``Q2`` left,
@@ -78,6 +87,16 @@ def target_bearing(heading: float, position: Sequence[float], target: Sequence[f
 def target_status(bearing: float) -> int:
     """Target status index (0..3 for Q1 front, Q2 left, Q3 rear, Q4 right) of a bearing."""
     return round(wrap_angle(bearing) / QUARTER_TURN) % 4
+
+
+def location_statuses(direction: float) -> tuple[int, int]:
+    """``(team status, target status)`` read as places, from the world direction (radians,
+    counter-clockwise from +x) from the team to the target: the team status is the cardinal
+    direction in which the team lies seen from the target (0..3 for N, E, S, W), the target
+    status the arena-frame sector in which the target lies seen from the team (0..3 for Q1
+    east, Q2 north, Q3 west, Q4 south, 90-degree sectors centred on the axes). Neither
+    depends on the team's heading; with a fixed target the two carry the same information."""
+    return team_status(direction + _PI), target_status(direction)
 
 
 def one_hot_codewords() -> np.ndarray:

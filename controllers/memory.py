@@ -12,15 +12,17 @@ binary (eq. 14) threshold. A recall that does not decode to exactly one behaviou
 suitable response" (:data:`None`), and the primary response takes over (the paper's
 algorithm, step 3).
 
-What the paper leaves open, and the choices offered by :class:`MemoryConfig`
-(``shared/NOTES.md`` section 1 has the measurements behind them):
+What the paper leaves open or where we depart from it, and the choices offered by
+:class:`MemoryConfig` (``shared/NOTES.md`` section 1 has the measurements behind them):
 
 * **Storage of binary patterns.** The paper's literal rule on 0/1 vectors (``storage="hebbian"``)
   has only non-negative crosstalk: output units switch on falsely and, at ``theta = 0`` with
   eq. 14 read literally, every unit is always on. The textbook "binary" hetero-associative
   memory (Fausett, *Fundamentals of Neural Networks*, 1994, section 3.3) stores the bipolar
   versions, ``W = alpha * sum (2x - 1)^T (2y - 1)``, and reads 0/1 outputs from 0/1 inputs
-  (``storage="hybrid"``).
+  (``storage="hybrid"``): for binary patterns a departure from eq. (11)'s ``x_i y_j``.
+* **Capacity.** Eqs. (10) and (12) sum over ``p = 4`` pairs; the memory holds one pair for
+  each antigen met unless ``capacity`` limits it (then the oldest pair is forgotten first).
 * **Read-out.** With one-hot targets a fixed threshold acts as an input-dependent one;
   ``readout="argmax"`` (winner-take-all over ``y_net``, a tied maximum = no response)
   avoids that and equals Hamming nearest-neighbour decoding when the stored behaviours are
@@ -57,7 +59,7 @@ TIE_POLICIES: tuple[str, ...] = ("high", "low")
 FILE_FORMAT = "aimem_marl.hetero_associative_memory"
 FILE_VERSION = 1
 # Config fields a version-1 file may lack (written before they existed): read as the default.
-_ADDED_FIELDS = frozenset({"one_per_antigen"})
+_ADDED_FIELDS = frozenset({"one_per_antigen", "capacity"})
 # The most bytes any one array of a memory file may declare: far above a real memory (W is
 # n_inputs x n_behaviours, X at most one row per antigen), far below a memory bomb.
 MAX_FILE_ARRAY_BYTES = 16 * 2**20
@@ -92,6 +94,11 @@ class MemoryConfig:
             antigen already stored with another behaviour replaces the old pair. False is
             eq. (10) read literally: ``W`` sums every distinct pair memorised, so an antigen
             may hold several behaviours, whose outputs then compete in the recall.
+        capacity: the most pairs the memory holds; 0 (default) for no limit. With a limit,
+            memorising a pair into a full memory forgets the oldest one, and a pair
+            memorised again (or replaced) counts as the newest. The paper's eqs. (10) and
+            (12) sum over ``p = 4`` pairs; it does not say what a fifth rule does, and the
+            controller meets up to 16 antigens (the ablation row *memory of 4 pairs*).
     """
 
     representation: Representation = "bipolar"
@@ -103,6 +110,7 @@ class MemoryConfig:
     n_behaviours: int = N_STATUS
     n_inputs: int = ANTIGEN_SIZE
     one_per_antigen: bool = True
+    capacity: int = 0
 
     def __post_init__(self) -> None:
         if self.representation not in REPRESENTATIONS:
@@ -143,6 +151,11 @@ class MemoryConfig:
             raise ValueError(
                 "MemoryConfig.one_per_antigen: expected True or False, "
                 f"got {self.one_per_antigen!r}"
+            )
+        capacity = self.capacity
+        if isinstance(capacity, bool) or not isinstance(capacity, int | np.integer) or capacity < 0:
+            raise ValueError(
+                f"MemoryConfig.capacity: expected an integer >= 0 (0: no limit), got {capacity!r}"
             )
 
     @property
@@ -345,8 +358,16 @@ class HeteroAssociativeMemory:
         if not self.config.one_per_antigen:
             key = (x.tobytes(), behaviour)
         previous = self._store.get(key)
+        capacity = self.config.capacity
         if previous is not None and previous[1] == behaviour:
+            if capacity:  # memorised again: now the newest pair
+                self._store[key] = self._store.pop(key)
             return False, None
+        if capacity:
+            if previous is not None:
+                del self._store[key]  # replaced: its new pair is the newest
+            elif len(self._store) >= capacity:
+                del self._store[next(iter(self._store))]  # full: the oldest pair goes
         self._store[key] = (x, behaviour)
         return True, None if previous is None else previous[1]
 
@@ -365,7 +386,8 @@ class HeteroAssociativeMemory:
 
     @property
     def pairs(self) -> list[tuple[np.ndarray, int]]:
-        """Copies of the stored ``(antigen, behaviour)`` pairs, in the order first stored."""
+        """Copies of the stored ``(antigen, behaviour)`` pairs, in the order first stored
+        (with a ``capacity``: oldest first, a pair memorised again counting as new)."""
         return [(x.copy(), b) for x, b in self._store.values()]
 
     @property
@@ -577,7 +599,7 @@ def _read_memory_file(path: Path) -> tuple[MemoryConfig, list[tuple[np.ndarray, 
         if value.shape != ():
             raise ValueError(f"{path}: config.{field.name} must be a scalar, got {value.shape}")
         kind = value.dtype.kind
-        if field.name in ("n_behaviours", "n_inputs"):
+        if field.name in ("n_behaviours", "n_inputs", "capacity"):
             if kind not in "iu":
                 raise ValueError(f"{path}: config.{field.name} must be an integer")
             fields[field.name] = int(value)
@@ -622,6 +644,10 @@ def _read_memory_file(path: Path) -> tuple[MemoryConfig, list[tuple[np.ndarray, 
     if X.shape[0] and not ((Y == 1).sum(axis=1) == 1).all():
         raise ValueError(f"{path}: every row of Y must be one-hot (one behaviour)")
     pairs = [(x.astype(np.int8), int(np.argmax(y == 1))) for x, y in zip(X, Y, strict=True)]
+    if config.capacity and len(pairs) > config.capacity:
+        raise ValueError(
+            f"{path}: X holds {len(pairs)} pairs, more than the config's capacity {config.capacity}"
+        )
     if config.one_per_antigen:
         if len({x.tobytes() for x, _ in pairs}) != len(pairs):
             raise ValueError(f"{path}: X holds the same antigen twice (one_per_antigen)")

@@ -45,6 +45,16 @@ class RobotView:
         """The robot's antigen (read-only int8 array) in ``representation``."""
         return code.encode(self.team_status, self.target_status, representation)
 
+    def location_antigen(
+        self,
+        representation: str,
+        code: encoding.AntigenCode = encoding.DEFAULT_CODE,
+    ) -> np.ndarray:
+        """The antigen of :func:`aimem_marl.encoding.location_statuses`: where the robots'
+        midpoint and the target lie, in the arena's frame (``ImmuneConfig.situation``)."""
+        team, target = encoding.location_statuses(self.heading + self.bearing)
+        return code.encode(team, target, representation)
+
 
 def robot_view(observation: np.ndarray) -> RobotView:
     """A robot's heading, target bearing (from the robots' midpoint), D and statuses."""

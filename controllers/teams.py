@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.encoding import ANTIGEN_SIZE
+from aimem_marl.encoding import ANTIGEN_SIZE, DEFAULT_CODE, location_statuses
 from aimem_marl.physics import DISTANCE_JITTER
 from controllers import finisher
 from controllers.idiotypic import (
@@ -56,6 +56,7 @@ SEEDINGS: tuple[str, ...] = ("independent", "common")
 PRIMARIES: tuple[str, ...] = ("network", "table")
 FAILURE_REINFORCEMENTS: tuple[str, ...] = ("minus_one", "proportional")
 UPDATE_ORDERS: tuple[str, ...] = ("before_selection", "after_selection")
+SITUATIONS: tuple[str, ...] = ("heading", "location")
 
 
 def is_probability(p: Any) -> bool:
@@ -130,6 +131,12 @@ class ImmuneConfig:
             episode, from its final observation (:meth:`PerRobotController.finish`). False
             (default): a robot learns a step at its next decision, so that step goes
             unlearned; the joint controller learns every step, from ``infos``.
+        situation: what the antigen's two statuses say (:mod:`aimem_marl.encoding`).
+            ``"heading"`` (default): the team's heading and the target's sector in the
+            team's frame (the env's ``antigen_*`` infos; a robot's own from its view).
+            ``"location"``: the paper's words read as places, where the team lies seen from
+            the target and where the target lies seen from the team, in the arena's frame
+            (:func:`~aimem_marl.encoding.location_statuses`), blind to the heading.
     """
 
     network: IdiotypicConfig = field(default_factory=IdiotypicConfig)
@@ -150,6 +157,7 @@ class ImmuneConfig:
     update_order: str = "before_selection"
     failed_recall_unsuitable: bool = True
     fulfil_needs_distance: bool = True
+    situation: str = "heading"
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, IdiotypicConfig):
@@ -213,6 +221,10 @@ class ImmuneConfig:
         if not (math.isfinite(self.coupling) and self.coupling >= 0):
             raise ValueError(
                 f"ImmuneConfig.coupling: expected a finite value >= 0, got {self.coupling}"
+            )
+        if self.situation not in SITUATIONS:
+            raise ValueError(
+                f"ImmuneConfig.situation: expected one of {SITUATIONS}, got {self.situation!r}"
             )
 
 
@@ -378,10 +390,12 @@ class BCell:
             not self.config.fulfil_needs_distance
             or distance <= decision.distance_before + DISTANCE_JITTER
         )
-        # The antigen's stimulation m_i of the behaviour is learned (the paper does not say
-        # how m_i is set; IdiotypicNetwork.reinforce): it stimulates the antibody whose
-        # behaviour fulfilled the objective, in proportion to the gain, and suppresses one
-        # that did not (fully, or in proportion to the loss: failure_reinforcement).
+        # The antigen's stimulation m_i of the behaviour is learned (IdiotypicNetwork.
+        # reinforce), a departure: the paper names D the affinity of antigen and antibody and
+        # gives no rule for m_i; here D acts only through the gains of J. m_i stimulates
+        # the antibody whose behaviour fulfilled the objective, in proportion to the gain,
+        # and suppresses one that did not (fully, or in proportion to the loss:
+        # failure_reinforcement).
         config = self.config
         if decision.source == "network" or config.learn_from_memory:
             if fulfilled:
@@ -516,9 +530,13 @@ class JointTeamController(_ImmuneController):
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
     ) -> dict[str, int]:
         info = next(iter(infos.values()))
-        decision = self.cells[0].respond(
-            info[f"antigen_{self.representation}"], info["distance"], info["bearing"]
-        )
+        if self.config.situation == "location":
+            # The world direction from the rod's centre to the target: heading + bearing.
+            team, target = location_statuses(info["heading"] + info["bearing"])
+            antigen = DEFAULT_CODE.encode(team, target, self.representation)
+        else:
+            antigen = info[f"antigen_{self.representation}"]
+        decision = self.cells[0].respond(antigen, info["distance"], info["bearing"])
         return dict.fromkeys(observations, decision.behaviour)
 
     def observe(
@@ -664,7 +682,11 @@ class PerRobotController(_ImmuneController):
             if agent not in views:
                 continue
             view = views[agent]
-            decision = cell.respond(view.antigen(self.representation), view.distance, view.bearing)
+            if self.config.situation == "location":
+                antigen = view.location_antigen(self.representation)
+            else:
+                antigen = view.antigen(self.representation)
+            decision = cell.respond(antigen, view.distance, view.bearing)
             actions[agent] = decision.behaviour
         return actions
 

@@ -203,11 +203,17 @@ PAPER_LITERAL: dict[str, Any] = {
     "update_order": "after_selection",
     "failed_recall_unsuitable": False,
     "memory.one_per_antigen": False,
+    "memory.capacity": 4,
+    "memory.tie_policy": "high",
 }
 """Every heuristic at the paper's literal choice (the objective D alone, no priming, every
 fulfilling behaviour memorised, a memory response ends the step, failures suppressed in
 proportion to the loss, any fall of the objective fulfils it, the concentrations updated
-after the selection, the memory answering whenever it decodes, eq. 10 over every pair)."""
+after the selection, the memory answering whenever it decodes, eq. 10 over every pair, and
+of them p = 4, eq. 13's ``>=`` at theta). It keeps this package's reading of the network's
+equations (stimuli re-centred, eq. 9 squashing a separate stimulus: the *paper literal,
+eq. 9 on c* row takes the literal ones too) and of the antigen (heading and sector: *antigen from
+location* is the other reading)."""
 
 ABLATIONS: tuple[Setting, ...] = (
     Setting("default", "the defaults: persistent idiotypic network and every heuristic on"),
@@ -283,6 +289,21 @@ ABLATIONS: tuple[Setting, ...] = (
         "network kept",
         "the network keeps its learned m_i across episodes (keep_network)",
         {"keep_network": True},
+    ),
+    Setting(
+        "memory of 4 pairs",
+        "eqs. 10 and 12's p = 4: the memory keeps its 4 latest pairs",
+        {"memory.capacity": 4},
+    ),
+    Setting(
+        "tie at theta on",
+        "eq. 13 read literally: an output unit at y_net = theta is on",
+        {"memory.tie_policy": "high"},
+    ),
+    Setting(
+        "antigen from location",
+        "the paper's \"location\" read as places in the arena's frame, blind to the heading",
+        {"situation": "location"},
     ),
     Setting("paper literal", "every heuristic at the paper's choice", PAPER_LITERAL),
     Setting(

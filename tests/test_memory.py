@@ -239,6 +239,41 @@ def test_a_file_without_one_per_antigen_reads_as_one_association_per_antigen(
         MemoryConfig(one_per_antigen="no")  # type: ignore[arg-type]
 
 
+def test_a_memory_with_a_capacity_forgets_its_oldest_pair(tmp_path: Path) -> None:
+    memory = HeteroAssociativeMemory(MemoryConfig(capacity=2))
+    a, b, c, d = (DEFAULT_CODE.encode(team, 1, "bipolar") for team in range(4))
+    memory.memorize(a, 0)
+    memory.memorize(b, 1)
+    memory.memorize(a, 0)  # memorised again: a is now the newest, b the oldest
+    memory.memorize(c, 2)  # full: b goes
+    assert [(x.tobytes(), k) for x, k in memory.pairs] == [(a.tobytes(), 0), (c.tobytes(), 2)]
+    assert memory.recall(b) is None and memory.recall(a) == 0 and memory.recall(c) == 2
+    y = memory.behaviour_vector
+    np.testing.assert_array_equal(memory.W, connection_matrix([(a, y(0)), (c, y(2))], 1.0))
+    assert memory.memorize(a, 3) == 0  # replaced: the newest again, so c is the oldest
+    memory.memorize(d, 1)
+    assert [k for _, k in memory.pairs] == [3, 1] and memory.recall(c) is None
+    # The capacity travels with the file; a file holding more pairs than it is refused.
+    memory.save(tmp_path / "two.npz")
+    loaded = HeteroAssociativeMemory.load(tmp_path / "two.npz")
+    assert loaded.config.capacity == 2 and [k for _, k in loaded.pairs] == [3, 1]
+    rewrite(tmp_path / "two.npz", tmp_path / "one.npz", **{"config.capacity": np.array(1)})
+    with pytest.raises(ValueError, match="more than the config's capacity 1"):
+        HeteroAssociativeMemory.load(tmp_path / "one.npz")
+    # A file written before the field existed has no limit.
+    rewrite(tmp_path / "two.npz", tmp_path / "old.npz", **{"config.capacity": None})
+    assert HeteroAssociativeMemory.load(tmp_path / "old.npz").config.capacity == 0
+
+
+def test_without_a_capacity_pairs_keep_the_order_first_stored() -> None:
+    memory = HeteroAssociativeMemory(BIPOLAR)
+    a, b = DEFAULT_CODE.encode(0, 1, "bipolar"), DEFAULT_CODE.encode(1, 1, "bipolar")
+    memory.memorize(a, 0)
+    memory.memorize(b, 1)
+    memory.memorize(a, 2)  # replaced in place
+    assert [k for _, k in memory.pairs] == [2, 1]
+
+
 def test_pairs_and_W_are_copies_and_clear_forgets() -> None:  # noqa: N802
     memory = filled(BIPOLAR)
     W = memory.W  # noqa: N806
@@ -288,6 +323,9 @@ def test_bad_inputs_raise_errors_naming_the_argument() -> None:
         ("tie_policy", "random"),
         ("n_behaviours", 0),
         ("n_inputs", 2.5),
+        ("capacity", -1),
+        ("capacity", 2.0),
+        ("capacity", True),
     ],
 )
 def test_config_rejects_out_of_range_fields_naming_them(field: str, value: object) -> None:

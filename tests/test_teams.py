@@ -7,8 +7,9 @@ import pytest
 
 import aimem_marl
 from aimem_marl.behaviours import FORWARD, TURN_LEFT
-from aimem_marl.encoding import DEFAULT_CODE
+from aimem_marl.encoding import DEFAULT_CODE, location_statuses
 from controllers.idiotypic import coupling_rate
+from controllers.observation import robot_view
 from controllers.teams import (
     DISTANCE_JITTER,
     ImmuneConfig,
@@ -280,3 +281,39 @@ def test_per_robot_robots_learn_the_episodes_last_step_only_with_learn_last_step
     assert rows[0][0] == rows[1][0] and rows[0] != rows[1]
     with pytest.raises(ValueError, match="learn_last_step: expected a bool"):
         ImmuneConfig(learn_last_step=1)
+
+
+# --- the antigen read as places (ImmuneConfig.situation) -----------------------------------
+
+
+def test_the_location_reading_of_a_cardinal_start_names_the_start_and_the_way_to_the_target():
+    for team, start in enumerate("NESW"):
+        env = aimem_marl.parallel_env(start=start)
+        observations, infos = env.reset(seed=0)
+        info = infos["robot_0"]
+        # Seen from the target the team lies at its start; the target lies the other way
+        # (N -> Q4, south; E -> Q3, west; S -> Q2, north; W -> Q1, east).
+        assert location_statuses(info["heading"] + info["bearing"]) == (team, (3, 2, 1, 0)[team])
+        # Each robot's own reading, from its observation, agrees with the team's.
+        for agent in env.agents:
+            view = robot_view(observations[agent])
+            assert location_statuses(view.heading + view.bearing) == (team, (3, 2, 1, 0)[team])
+
+
+def test_a_location_antigen_is_blind_to_the_heading_a_heading_antigen_is_not():
+    env = aimem_marl.parallel_env(start="N")
+    antigens = {"heading": set(), "location": set()}
+    for heading in (0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi):
+        observations, infos = env.reset(seed=0, options={"pose": (0.0, 2.0, heading)})
+        for situation, seen in antigens.items():
+            controller = JointTeamController(env, ImmuneConfig(situation=situation), seed=0)
+            controller(observations, infos)
+            seen.add(controller.cells[0].decision.antigen.tobytes())
+            robots = PerRobotController(env, ImmuneConfig(situation=situation), seed=0)
+            robots(observations, infos)
+            assert {cell.decision.antigen.tobytes() for cell in robots.cells} <= seen | {
+                controller.cells[0].decision.antigen.tobytes()
+            }
+    assert len(antigens["location"]) == 1 and len(antigens["heading"]) == 4
+    with pytest.raises(ValueError, match="ImmuneConfig.situation"):
+        ImmuneConfig(situation="place")
