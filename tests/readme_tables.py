@@ -127,6 +127,18 @@ TUNING_ROWS = {
         "gains clipped to [−1, 1] (`network.clip_reinforcement`)",
         "unclipped",
     ),
+    "joint, memory of 4 pairs": (
+        "a memory of every antigen met (`memory.capacity = 0`)",
+        "its 4 latest pairs (eqs. 10/12's `p = 4`)",
+    ),
+    "joint, tie at theta on": (
+        "a unit at θ is off (`memory.tie_policy`)",
+        "on (eq. 13's `≥ θ`)",
+    ),
+    "joint, antigen from location": (
+        "the antigen of heading and sector (`situation`)",
+        "of places: where the team and the target lie",
+    ),
 }
 
 
