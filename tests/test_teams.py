@@ -308,12 +308,13 @@ def test_a_location_antigen_is_blind_to_the_heading_a_heading_antigen_is_not():
         for situation, seen in antigens.items():
             controller = JointTeamController(env, ImmuneConfig(situation=situation), seed=0)
             controller(observations, infos)
-            seen.add(controller.cells[0].decision.antigen.tobytes())
+            team = controller.cells[0].decision.antigen.tobytes()
+            seen.add(team)
+            # Each robot, from its own observation, reads the team's antigen (the robots
+            # are aligned at a start pose, and their midpoint is the rod's centre).
             robots = PerRobotController(env, ImmuneConfig(situation=situation), seed=0)
-            robots(observations, infos)
-            assert {cell.decision.antigen.tobytes() for cell in robots.cells} <= seen | {
-                controller.cells[0].decision.antigen.tobytes()
-            }
+            robots(observations, {agent: {} for agent in infos})
+            assert {cell.decision.antigen.tobytes() for cell in robots.cells} == {team}
     assert len(antigens["location"]) == 1 and len(antigens["heading"]) == 4
     with pytest.raises(ValueError, match="ImmuneConfig.situation"):
         ImmuneConfig(situation="place")
