@@ -30,6 +30,16 @@ def _at_least(text: str) -> str:
     return text.replace(">=", "\N{GREATER-THAN OR EQUAL TO}")
 
 
+def _log_auc(controller: str) -> str:
+    """A learner's log AUC as the README quotes it: two decimals of comparison.json's IQM and
+    interval (not of the report's three-decimal text, which would round twice)."""
+    import json
+
+    comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
+    [auc] = [r["auc_log"] for r in comparison["sample_cost"] if r["controller"] == controller]
+    return f"{auc['iqm']:.2f} [{auc['ci_low']:.2f}, {auc['ci_high']:.2f}]"
+
+
 # Per README table of the comparison: its header line, the docs/comparison CSV it quotes, and
 # a row's expected cells after the first (None: a column the CSV does not hold).
 COMPARISON_TABLES = {
@@ -43,7 +53,7 @@ COMPARISON_TABLES = {
             row["reached_90"],
             _at_least(row["sample_cost_iqm_ci"]),
             _at_least(row["before_window_iqm_ci"]),
-            None,
+            _log_auc(row["controller"]),
             row["final_success"],
         ],
     ),
