@@ -59,6 +59,9 @@ class ControllerSpec:
         options: the options the builder takes, with their defaults.
         learns_online: whether the controller learns while it is evaluated (its episodes
             are a primary response followed by secondary ones).
+        fixed: the options its name states (``per-robot-common``: common seeding and a
+            shared memory): :func:`make_controller` refuses another value for them, so that
+            a run's controller name never contradicts its options.
     """
 
     name: str
@@ -67,6 +70,7 @@ class ControllerSpec:
     build: Callable[..., Any]
     options: dict[str, Any] = field(default_factory=dict)
     learns_online: bool = False
+    fixed: tuple[str, ...] = ()
 
 
 REGISTRY: dict[str, ControllerSpec] = {}
@@ -97,6 +101,12 @@ def make_controller(name: str, env: Any, seed: int = 0, immune: Any = None, **op
         )
     if immune is not None and spec.kind != "immune":
         raise ValueError(f"controller {name}: takes no immune options (it is {spec.kind})")
+    for option in spec.fixed:
+        if option in options and options[option] != spec.options[option]:
+            raise ValueError(
+                f"controller {name}: its name fixes {option}={spec.options[option]!r}, got "
+                f"{option}={options[option]!r} (pick the controller of that {option})"
+            )
     return spec.build(env, seed, immune, **{**spec.options, **options})
 
 
@@ -185,6 +195,7 @@ register(
         _joint,
         options={"primary": "table"},
         learns_online=True,
+        fixed=("primary",),
     )
 )
 for _memory in ("shared", "private"):
@@ -196,6 +207,7 @@ for _memory in ("shared", "private"):
             _per_robot,
             options={"memory": _memory, "seeding": "independent", "channel_p": 0.5},
             learns_online=True,
+            fixed=("memory",),
         )
     )
 register(
@@ -206,6 +218,7 @@ register(
         _per_robot,
         options={"memory": "shared", "seeding": "common", "channel_p": 0.5},
         learns_online=True,
+        fixed=("memory", "seeding"),
     )
 )
 register(
@@ -217,6 +230,7 @@ register(
         _per_robot,
         options={"memory": "lossy", "seeding": "independent", "channel_p": 0.5},
         learns_online=True,
+        fixed=("memory",),
     )
 )
 for _algo in ("ippo", "mappo", "joint-ppo"):

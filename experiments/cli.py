@@ -146,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         parser = top_parser(available)
         if not argv:
             parser.print_help()
+            print("aimem: error: a command is required (one of those above)", file=sys.stderr)
             return 2
         try:
             parser.parse_args(argv[:1])  # --help, --version or an unknown command: exits

@@ -42,6 +42,13 @@ def test_unknown_command_exits_2(capsys):
     assert "invalid choice" in capsys.readouterr().err
 
 
+def test_no_command_prints_the_commands_and_one_error_line(capsys):
+    assert cli.main([]) == 2
+    out, err = capsys.readouterr()
+    assert "reproduce" in out and "train" in out
+    assert err.splitlines() == ["aimem: error: a command is required (one of those above)"]
+
+
 @pytest.mark.parametrize("name", sorted(cli.SUBCOMMANDS))
 def test_every_flag_shows_its_default(name):
     module = importlib.import_module(cli.SUBCOMMANDS[name])

@@ -333,6 +333,21 @@ def test_registry_offers_the_table_and_the_lossy_channel():
 # --- decentralised per-robot controllers ---------------------------------------------------
 
 
+def test_an_option_a_controller_name_fixes_cannot_be_overridden():
+    env = aimem_marl.parallel_env(start="N")
+    for name, option, value in (
+        ("per-robot-common", "seeding", "independent"),
+        ("per-robot-shared", "memory", "private"),
+        ("per-robot-lossy", "memory", "shared"),
+        ("joint-table", "primary", "network"),
+    ):
+        with pytest.raises(ValueError, match=f"controller {name}: its name fixes {option}="):
+            make_controller(name, env, seed=0, **{option: value})
+    # The same value, or an option the name does not fix, is taken.
+    make_controller("per-robot-common", env, seed=0, seeding="common")
+    make_controller("per-robot-shared", env, seed=0, seeding="common")
+
+
 def test_per_robot_controller_runs_with_empty_infos():
     env = aimem_marl.parallel_env(start="N", max_cycles=60)
     controller = PerRobotController(env, seed=0, memory="shared", seeding="common")
