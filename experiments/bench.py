@@ -87,6 +87,33 @@ RECALL_PROBES = 1_000_000
 # mpe2 steps ~10x slower than our env: fewer steps keep the run short.
 MPE2_STEPS = 2000
 INSTALL_BENCH = "pip install -c constraints.txt '.[bench]'"
+# Upper bounds of the counts that drive a bench's work or memory, checked before anything is
+# measured: generous (the README's runs use --steps 10000, --repeats 5), low enough that a
+# typo is refused instead of running for days or running out of memory (``--steps`` sizes
+# arrays of that many actions). The trainer's bounds (controllers.baselines.ppo.MAX_*) apply
+# to the training rows on top; ``bench soak --steps`` has its own (experiments.soak).
+MAX_STEPS = 10**7
+MAX_REPEATS = 100
+MAX_TRAIN_FRAMES = 10**8
+# The rollout length of the training rows (training_run).
+TRAIN_NUM_STEPS = 64
+# The flags every target shares, at their defaults; a target refuses a value other than the
+# default for one it does not use (``bench report DIR --out X`` would write into DIR anyway).
+DEFAULTS: dict[str, Any] = {
+    "steps": 10000,
+    "seed": 0,
+    "repeats": 3,
+    "train_frames": None,
+    "train_envs": REFERENCE_N,
+    "out": None,
+}
+USES: dict[str, tuple[str, ...]] = {
+    "env": ("steps", "seed", "repeats", "train_frames", "train_envs", "out"),
+    "learning": ("out",),
+    "soak": ("steps", "seed", "out"),
+    "report": (),
+    "ranges": ("out",),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -98,20 +125,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "report: REPORT.md and LEARNING.md again from a bench folder's JSON; "
         "ranges: each figure's lowest and highest over several bench folders",
     )
-    parser.add_argument("--steps", type=int, default=10000, help="env steps per measurement")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    parser.add_argument(
+        "--steps", type=int, default=DEFAULTS["steps"], help="env steps per measurement"
+    )
+    parser.add_argument("--seed", type=int, default=DEFAULTS["seed"])
+    parser.add_argument(
+        "--repeats", type=int, default=DEFAULTS["repeats"], help="best of this many runs"
+    )
     parser.add_argument(
         "--train-frames",
         type=int,
-        default=None,
+        default=DEFAULTS["train_frames"],
         help="frames per training measurement (default: twice --steps, whole iterations)",
     )
-    parser.add_argument("--train-envs", type=int, default=REFERENCE_N, help="--envs of training")
+    parser.add_argument(
+        "--train-envs", type=int, default=DEFAULTS["train_envs"], help="--envs of training"
+    )
     parser.add_argument(
         "--out",
         type=Path,
-        default=None,
+        default=DEFAULTS["out"],
         help="results folder, e.g. docs/bench (without --out: print only)",
     )
     parser.add_argument(
@@ -441,11 +474,29 @@ def training_run(
 ) -> tuple[float, float]:
     """``(frames/s, env share)`` of a short MAPPO run: the share of its wall time that went
     to stepping the worlds (the rest is the policy, the update and the bookkeeping)."""
-    from controllers.baselines.ppo import Args, train
+    from controllers.baselines.ppo import train
 
-    num_steps = 64
+    args = training_args(frames, num_envs, vector, seed, workers, torch_threads, update_threads)
+    result = train(args, out_dir=None, progress=False)
+    return result.frames_per_s, result.env_time_s / result.wall_time_s
+
+
+def training_args(
+    frames: int,
+    num_envs: int,
+    vector: str,
+    seed: int,
+    workers: int = 0,
+    torch_threads: int = 1,
+    update_threads: int = 2,
+) -> Any:
+    """The :class:`controllers.baselines.ppo.Args` of :func:`training_run` (its checks are
+    the trainer's)."""
+    from controllers.baselines.ppo import Args
+
+    num_steps = TRAIN_NUM_STEPS
     iterations = max(1, math.ceil(frames / (num_envs * num_steps)))
-    args = Args(
+    return Args(
         algo="mappo",
         seed=seed,
         total_steps=iterations * num_envs * num_steps,
@@ -458,8 +509,6 @@ def training_run(
         torch_threads=torch_threads,
         update_threads=update_threads,
     )
-    result = train(args, out_dir=None, progress=False)
-    return result.frames_per_s, result.env_time_s / result.wall_time_s
 
 
 def immune_decision_rate(steps: int, seed: int) -> float:
@@ -1202,8 +1251,11 @@ def _learning_limits(table: dict[str, Any]) -> list[str]:
 
 
 def learning_main(args: argparse.Namespace) -> int:
-    from experiments.common import atomic_write_text, write_json
+    from experiments.common import atomic_write_text, repeated, write_json
 
+    twice = repeated(list(args.runs))
+    if twice is not None:
+        raise ValueError(f"bench learning: {twice} given twice; expected each run folder once")
     check_bench_out(args.out, BENCH_MARKERS)
     table = learning_table(list(args.runs))
     text = learning_report(table)
@@ -1227,12 +1279,37 @@ def _bench_json(where: Any) -> Iterator[None]:
         ) from error
 
 
+def _check_numbers(data: Any, path: Path) -> Any:
+    """``data`` (a bench.json or learning.json read from ``path``) if every value in it is a
+    number or null, its ``cpu`` facts aside (the only strings and bools the bench writes);
+    else a ValueError naming the file and the field (``batched.1``), not a format error of
+    the renderer's."""
+
+    def walk(where: list[str], value: Any) -> None:
+        if isinstance(value, dict):
+            for key, item in value.items():
+                if not where and key == "cpu":
+                    continue
+                walk([*where, str(key)], item)
+        elif isinstance(value, list):
+            for index, item in enumerate(value):
+                walk([*where, str(index)], item)
+        elif value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            field = ".".join(where) or "(top level)"
+            raise ValueError(f"{path}: {field}: expected a number, got {value!r}")
+
+    walk([], data)
+    return data
+
+
 def _render(render: Callable[[Any], str], path: Path) -> str:
-    """``render`` of the JSON file ``path`` (:func:`_bench_json`'s errors)."""
+    """``render`` of the JSON file ``path`` (:func:`_check_numbers`' and :func:`_bench_json`'s
+    errors)."""
     from experiments.common import read_json
 
+    data = _check_numbers(read_json(path), path)
     with _bench_json(path):
-        return render(read_json(path))
+        return render(data)
 
 
 def report_main(args: argparse.Namespace) -> int:
@@ -1396,7 +1473,8 @@ def ranges_main(args: argparse.Namespace) -> int:
     for folder in args.runs:
         if not (folder / "bench.json").is_file():
             raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
-        runs.append((str(folder), read_json(folder / "bench.json")))
+        path = folder / "bench.json"
+        runs.append((str(folder), _check_numbers(read_json(path), path)))
     with _bench_json(f"bench ranges: one of {', '.join(str(f) for f in args.runs)}"):
         text = ranges_report(runs)
     print(text)
@@ -1426,20 +1504,53 @@ BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
 }
 
 
-def main(args: argparse.Namespace) -> int:
-    if args.steps < 1:
-        raise ValueError(f"--steps: expected an integer >= 1, got {args.steps}")
-    if args.repeats < 1:
-        raise ValueError(f"--repeats: expected an integer >= 1, got {args.repeats}")
-    if args.train_envs < 1:
-        raise ValueError(f"--train-envs: expected an integer >= 1, got {args.train_envs}")
-    if args.train_frames is not None and args.train_frames < 1:
-        raise ValueError(f"--train-frames: expected an integer >= 1, got {args.train_frames}")
-    if args.seed < 0:
-        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
-    if args.target in ("env", "soak") and args.runs:
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def check_flags(args: argparse.Namespace) -> None:
+    """Refuse, before anything runs, a flag the target does not use (set to other than its
+    default) and a count out of its range, one line naming the flag."""
+    from experiments import soak
+
+    target = args.target
+    uses = USES[target]
+    for name, default in DEFAULTS.items():
+        value = getattr(args, name)
+        if name not in uses and value != default:
+            takes = ", ".join(_flag(n) for n in uses) or "no flags: it writes into its DIR"
+            raise ValueError(
+                f"{_flag(name)} {value}: not used by bench {target} (it takes {takes}); "
+                "expected it left out"
+            )
+
+    def count(name: str, value: int, high: int, low: int = 1) -> None:
+        if not low <= value <= high:
+            raise ValueError(f"{_flag(name)}: expected an integer in [{low}, {high}], got {value}")
+
+    if "steps" in uses:
+        count("steps", args.steps, soak.MAX_STEPS if target == "soak" else MAX_STEPS)
+    if "seed" in uses:
+        count("seed", args.seed, soak.MAX_SEED, low=0)
+    if "repeats" in uses:
+        count("repeats", args.repeats, MAX_REPEATS)
+    if "train_frames" in uses and args.train_frames is not None:
+        count("train_frames", args.train_frames, MAX_TRAIN_FRAMES)
+    if "train_envs" in uses:
+        from controllers.baselines.ppo import MAX_NUM_ENVS, MAX_ROLLOUT_FRAMES
+
+        most = min(MAX_NUM_ENVS, MAX_ROLLOUT_FRAMES // TRAIN_NUM_STEPS)
+        count("train_envs", args.train_envs, most)
+        frames = args.train_frames if args.train_frames is not None else 2 * args.steps
+        # The trainer's own checks, as the training rows will meet them.
+        training_args(frames, args.train_envs, "batched", args.seed)
+    if target in ("env", "soak") and args.runs:
         raise ValueError(
-            f"bench {args.target}: takes no folders, got {args.runs[0]}; expected --out DIR "
+            f"bench {target}: takes no folders, got {args.runs[0]}; expected --out DIR "
             "for its results"
         )
+
+
+def main(args: argparse.Namespace) -> int:
+    check_flags(args)
     return BENCHES[args.target](args)

@@ -178,16 +178,24 @@ def read_csv_rows(
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     rows = []
-    with open(path, newline="") as handle:
+    with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
-        header = tuple(reader.fieldnames or ())
-        missing = [c for c in columns if c not in header]
-        if (exact and header != columns) or missing:
-            raise ValueError(f"{path}: columns {list(header)}, expected {list(columns)}")
-        for cells in reader:
-            if None in cells or any(value is None for value in cells.values()):
-                raise ValueError(f"{path}: line {reader.line_num} is cut short (truncated?)")
-            rows.append((reader.line_num, cells))
+        try:
+            header = tuple(reader.fieldnames or ())
+            missing = [c for c in columns if c not in header]
+            if (exact and header != columns) or missing:
+                raise ValueError(f"{path}: columns {list(header)}, expected {list(columns)}")
+            for cells in reader:
+                if None in cells or any(value is None for value in cells.values()):
+                    raise ValueError(f"{path}: line {reader.line_num} is cut short (truncated?)")
+                rows.append((reader.line_num, cells))
+        except UnicodeDecodeError as error:
+            raise ValueError(
+                f"{path}: not UTF-8 (byte {error.object[error.start]:#04x}); expected the "
+                "UTF-8 CSV file that aimem writes"
+            ) from None
+        except csv.Error as error:
+            raise ValueError(f"{path}: line {reader.line_num}: not a CSV row ({error})") from None
     if not rows:
         raise ValueError(f"{path}: no rows (a header only)")
     return rows
@@ -348,16 +356,24 @@ def staged_run_folder(
     Refused first (ValueError naming ``--out``): an ``out`` that is a file, under a file or
     not writable, or one that is non-empty and holds another kind of run or another
     configuration (unless ``overwrite``). The same run with the same configuration is
-    replaced whole. On an error or an interrupt the temporary folder is removed and ``out``
-    is left as it was; a killed process leaves only a hidden ``.NAME.partial-*`` sibling.
+    replaced whole. On an error or an interrupt the temporary folder is removed (with the
+    parent folders of ``out`` this call created) and ``out`` is left as it was; a killed
+    process leaves only a hidden ``.NAME.partial-*`` sibling.
     """
     out = Path(out)
     check_writable_folder(out, staged=True)
     status, detail = run_folder_status(out, kind, config)
     if status == "other" and not overwrite:
         raise ValueError(f"--out {out}: {detail}; pass --overwrite to replace it")
+    # The parents of ``out`` this call creates (innermost first), removed again when the run
+    # fails, so that a refused command leaves no empty folders behind.
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    try:
+        staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    except BaseException:
+        _remove_empty(created)
+        raise
     try:
         os.chmod(staging, 0o777 & ~_umask())
         yield staging
@@ -370,7 +386,18 @@ def staged_run_folder(
             os.replace(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        _remove_empty(created)
         raise
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove ``folders`` (innermost first) while they are empty; stop at the first that is
+    not (something else wrote there meanwhile)."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
 
 
 def claim_run_folder(

@@ -44,6 +44,7 @@ from experiments.aggregate import cell_figures
 from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
+    check_label,
     read_json,
     repeated,
     save_figure,
@@ -52,6 +53,11 @@ from experiments.common import (
     write_json,
 )
 from experiments.stats import IntervalEstimate, interval_estimate, iqm, mean
+
+MAX_HELDOUT_EPISODES = 10_000
+"""The most ``--heldout-episodes`` (held-out episodes per checkpoint of a training run): far
+above the :data:`experiments.learning.WINDOW` a success window needs, and small enough that
+the evaluation it starts stays in memory and stops at once on SIGTERM."""
 
 HELP = (
     "Compare controllers: IQM + 95% stratified bootstrap CIs, sample cost to 90% success "
@@ -68,7 +74,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--heldout-episodes",
         type=int,
         default=learning.WINDOW,
-        help="held-out episodes per checkpoint of a training run (cached in heldout.csv)",
+        help="held-out episodes per checkpoint of a training run (cached in heldout.csv; "
+        f"1 to {MAX_HELDOUT_EPISODES:,})",
     )
     add_overwrite_argument(parser)
 
@@ -130,12 +137,73 @@ def _text(config: dict[str, Any], path: Path, key: str, required: bool = True) -
     return value
 
 
-def _summary(path: Path) -> dict[str, Any]:
+def _label(config: dict[str, Any], path: Path) -> str | None:
+    """``config["label"]`` (None where absent), refused where ``--label`` would be."""
+    label = _text(config, path, "label", required=False)
+    try:
+        check_label(label)
+    except ValueError:
+        raise ValueError(
+            f"{path}: label is {label!r}, expected a name without '|' or line breaks (as "
+            "--label takes)"
+        ) from None
+    return label
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_evaluation_config(config: dict[str, Any], path: Path) -> None:
+    """Refuse an evaluation's ``config.json`` whose fields compare reads are of the wrong
+    type: ``env`` (an object of ``RodBearingConfig`` fields, valid together), ``stochastic``
+    (a boolean), ``immune_overrides`` (an object), ``checkpoint`` (a path or null)."""
+    from aimem_marl.config import RodBearingConfig
+
+    env = config.get("env")
+    if env is not None:  # absent: a folder that did not record its world
+        if not isinstance(env, dict):
+            raise ValueError(
+                f"{path}: env is {env!r}, expected a JSON object (the world it played)"
+            )
+        # Fields this version does not know (a later version's) are left to the check that
+        # the runs of one row agree.
+        known = set(RodBearingConfig.__dataclass_fields__)
+        try:
+            RodBearingConfig.from_kwargs(**{k: v for k, v in env.items() if k in known})
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: env: {error}") from None
+    for key, types, expected in (
+        ("stochastic", (bool,), "true or false"),
+        ("immune_overrides", (dict,), "a JSON object"),
+        ("checkpoint", (str,), "a path"),
+    ):
+        value = config.get(key)
+        if value is not None and not isinstance(value, types):
+            raise ValueError(f"{path}: {key} is {value!r}, expected {expected} or null")
+
+
+def _summary(path: Path, numbers: tuple[str, ...] = (), rates: tuple[str, ...] = ()) -> dict:
+    """A run's ``summary.json`` ({} where absent); the ``numbers`` compare reads must be
+    numbers >= 0 and the ``rates`` (objects) hold a ``success_rate`` in [0, 1] or null."""
     if not path.is_file():
         return {}
     summary = read_json(path)
     if not isinstance(summary, dict):
         raise ValueError(f"{path}: expected a JSON object, got a {type(summary).__name__}")
+    for key in numbers:
+        value = summary.get(key)
+        if value is not None and not (_number(value) and value >= 0):
+            raise ValueError(f"{path}: {key} is {value!r}, expected a number >= 0")
+    for key in rates:
+        value = summary.get(key)
+        if value is None:
+            continue
+        rate = value.get("success_rate") if isinstance(value, dict) else None
+        if not isinstance(value, dict) or not (rate is None or (_number(rate) and 0 <= rate <= 1)):
+            raise ValueError(
+                f"{path}: {key} is {value!r}, expected an object with a success_rate in [0, 1]"
+            )
     return summary
 
 
@@ -164,18 +232,24 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                 raise ValueError(
                     f"{config_path}: controller {controller!r} is not one of the registry's"
                 )
-            name = _text(config, config_path, "label", required=False) or controller
+            name = _label(config, config_path) or controller
+            _check_evaluation_config(config, config_path)
             name += " (stochastic)" if config.get("stochastic") else ""
             episodes = _seed(config, config_path, "episodes")
+            if episodes < 1:
+                raise ValueError(f"{config_path}: episodes is {episodes}, expected >= 1")
+            seed = _seed(config, config_path, "seed")
+            if seed < 0:
+                raise ValueError(f"{config_path}: seed is {seed}, expected >= 0")
             rows = read_episodes_csv(path / "episodes.csv", expected=episodes)
             evaluations.append(
                 Evaluation(
                     name,
-                    _seed(config, config_path, "seed"),
+                    seed,
                     rows,
                     path,
                     config.get("checkpoint"),
-                    _summary(path / "summary.json"),
+                    _summary(path / "summary.json", numbers=("sample_cost",)),
                     controller,
                     config.get("env"),
                     # What a row's seeds must share. The immune fields the run set, not its
@@ -201,15 +275,20 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             args = _config_value(config, config_path, "args")
             if not isinstance(args, dict):
                 raise ValueError(f"{config_path}: args is {args!r}, expected a JSON object")
+            _config_value(config, config_path, "args", "algo")
+            _text(args, config_path, "algo")
             curve = read_curve_csv(path / "curve.csv")
             # A --label given to aimem train names the run; the default (the algorithm in
             # capitals) gives way to the algorithm and its options, as evaluations are named.
-            label = _text(config, config_path, "label", required=False)
+            label = _label(config, config_path)
             if not label or label == str(algo).upper():
                 label = training_label(args)
-            trainings.append(
-                Training(algo, label, seed, curve, path, _summary(path / "summary.json"))
+            summary = _summary(
+                path / "summary.json",
+                numbers=("env_steps", "wall_time_s", "frames_per_s"),
+                rates=("final_training", "greedy_evaluation"),
             )
+            trainings.append(Training(algo, label, seed, curve, path, summary))
         else:
             raise ValueError(f"{config_path}: kind {kind!r} is neither 'evaluation' nor 'training'")
     return evaluations, trainings
@@ -816,9 +895,10 @@ def compare(
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.heldout_episodes < 1:
+    if not 1 <= args.heldout_episodes <= MAX_HELDOUT_EPISODES:
         raise ValueError(
-            f"--heldout-episodes: expected an integer >= 1, got {args.heldout_episodes}"
+            f"--heldout-episodes: expected an integer in [1, {MAX_HELDOUT_EPISODES}], "
+            f"got {args.heldout_episodes}"
         )
     if not 1 <= args.reps <= 10_000_000:
         raise ValueError(f"--reps: expected an integer in [1, 10000000], got {args.reps}")
@@ -837,6 +917,12 @@ def main(args: argparse.Namespace) -> int:
     if inside is not None:
         raise ValueError(
             f"--out {args.out}: is or holds the run {inside}, which the comparison reads; "
+            "expected a folder outside every run"
+        )
+    within = next((p for p, r in zip(args.runs, resolved, strict=True) if r in out.parents), None)
+    if within is not None:
+        raise ValueError(
+            f"--out {args.out}: lies inside the run {within}, which the comparison reads; "
             "expected a folder outside every run"
         )
     config = {

@@ -37,7 +37,7 @@ import numpy as np
 from tqdm import tqdm
 
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.rod_bearing import RodBearingEnv
+from aimem_marl.rod_bearing import START_NAMES, RodBearingEnv
 from controllers import REGISTRY, controller_names, finisher, observer
 from controllers import make_controller as registry_make
 from experiments.aggregate import run_scores
@@ -299,13 +299,50 @@ def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     return write_csv(path, rows, EPISODE_FIELDS)
 
 
+def _check_episode_row(path: Path, line: int, index: int, row: dict[str, Any]) -> None:
+    """Refuse a typed ``episodes.csv`` row that :func:`evaluate` could not have written (the
+    ``index``-th row): its episode index, phase, start, and the figures derived from its
+    steps and success. A ValueError names the file, the line and the column."""
+
+    def refuse(column: str, expected: str) -> None:
+        raise ValueError(
+            f"{path}: line {line}, column {column}: {row[column]!r}, expected {expected}"
+        )
+
+    if row["episode"] != index:
+        refuse("episode", f"{index} (episodes 0, 1, 2, ... in order, each once)")
+    if row["phase"] != ("primary" if index == 0 else "secondary"):
+        refuse("phase", "'primary' for episode 0, 'secondary' for the others")
+    if row["start"] not in START_NAMES:
+        refuse("start", f"one of {list(START_NAMES)}")
+    success, steps, best = row["success"], row["steps"], row["oracle_steps"]
+    if row["steps_to_target"] != (steps if success else None):
+        refuse("steps_to_target", "the steps of a success, empty for a failure")
+    efficiency = row["path_efficiency"]
+    if efficiency is None or math.isnan(efficiency):
+        ok = success and best is None  # a success from a start the oracle does not solve
+    elif not success:
+        ok = efficiency == 0.0
+    else:
+        want = best / steps if best is not None and steps > 0 else math.nan
+        ok = math.isfinite(want) and abs(efficiency - want) <= 1e-9 * max(1.0, want)
+    if not ok:
+        refuse(
+            "path_efficiency",
+            "oracle_steps / steps for a success (nan where the oracle fails), 0 for a failure",
+        )
+
+
 def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str, Any]]:
     """Rows of an ``episodes.csv`` with their types back (empty cells: None).
 
     The header must be :data:`EPISODE_FIELDS` (``memory_size`` may be missing), every row
     whole and every cell of its column's type, and there must be ``expected`` rows (when
-    given; at least one always): anything else raises a ValueError naming the file, and the
-    line.
+    given; at least one always); each row must be one :func:`evaluate` writes
+    (:func:`_check_episode_row`: episodes ``0, 1, ...`` in order, phase ``primary`` then
+    ``secondary``, a start of :data:`~aimem_marl.rod_bearing.START_NAMES`, path efficiency
+    ``oracle_steps / steps`` or 0): anything else raises a ValueError naming the file, and
+    the line.
     """
     ints = {
         "episode",
@@ -354,6 +391,7 @@ def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str,
                     f"{path}: line {line}, column {key}: {value!r} is out of range "
                     "(counts and lengths are finite and >= 0)"
                 )
+        _check_episode_row(path, line, len(rows), row)
         rows.append(row)
     if expected is not None and len(rows) != expected:
         raise ValueError(

@@ -136,6 +136,46 @@ def auc(curve: Curve, horizon: float, log: bool = False, points: int = 4001) -> 
 
 
 # ----------------------------------------------------------- trained policies
+CURVE_PHASES = ("curriculum", "main")
+"""The ``phase`` of a ``curve.csv`` row (:mod:`controllers.baselines.ppo`, BenchMARL's
+``CurveLogger``)."""
+
+
+def check_curve(path: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` of the ``curve.csv`` at ``path`` (as :func:`experiments.train.read_curve_csv`
+    reads them), refused unless a training run could have written them: ``iteration`` and
+    ``episodes`` whole and >= 0, ``phase`` one of :data:`CURVE_PHASES`, ``env_steps`` whole,
+    >= 0 and never falling, ``success_rate`` in [0, 1] (nan: an iteration that ended no
+    episode), ``episode_length`` >= 0 or nan. A ValueError names the file, line and column
+    (line ``i + 2`` for row ``i``: one header line, one line a row)."""
+    previous = 0.0
+    for index, row in enumerate(rows):
+
+        def refuse(column: str, expected: str, row: dict[str, Any] = row, line: int = index + 2):
+            raise ValueError(
+                f"{path}: line {line}, column {column}: {row[column]!r}, expected {expected}"
+            )
+
+        for column in ("iteration", "episodes", "env_steps"):
+            value = row[column]
+            if not (math.isfinite(value) and value >= 0 and value == int(value)):
+                refuse(column, "a whole number >= 0")
+        if row["phase"] not in CURVE_PHASES:
+            refuse("phase", f"one of {list(CURVE_PHASES)}")
+        if row["env_steps"] < previous:
+            refuse("env_steps", f">= the previous row's {previous:.0f} (frames never fall)")
+        previous = row["env_steps"]
+        rate = row["success_rate"]
+        if not (math.isnan(rate) or 0.0 <= rate <= 1.0):
+            refuse("success_rate", "a rate in [0, 1] (nan where no episode ended)")
+        length = row["episode_length"]
+        if not (math.isnan(length) or (math.isfinite(length) and length >= 0)):
+            refuse("episode_length", "a length >= 0 (nan where no episode ended)")
+        if math.isinf(row["episode_return"]):
+            refuse("episode_return", "a finite return (nan where no episode ended)")
+    return rows
+
+
 def heldout_seeds(seed: int, episodes: int = WINDOW) -> list[int]:
     """The held-out start seeds of a training run of ``seed``."""
     from experiments.evaluate import episode_seeds

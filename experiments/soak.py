@@ -39,6 +39,13 @@ SOAK_WORLDS: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 
 
+# The most control steps a soak takes (``--steps``): about a day at the env's rate, a
+# thousand times the README's run; more is refused before any step, not left running.
+MAX_STEPS = 10**9
+# Seeds as the trainer takes them (Args.seed: torch's generators take 64 bits).
+MAX_SEED = 2**63 - 1
+
+
 @dataclass
 class SoakResult:
     """What a soak counted, per world and in all."""
@@ -128,8 +135,10 @@ def soak_world(
 
 def soak(steps: int, seed: int = 0, progress: bool = True) -> SoakResult:
     """Split ``steps`` over :data:`SOAK_WORLDS` and add up the counts."""
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-        raise ValueError(f"--steps: expected an integer >= 1, got {steps!r}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        raise ValueError(f"--steps: expected an integer in [1, {MAX_STEPS}], got {steps!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"--seed: expected an integer in [0, {MAX_SEED}], got {seed!r}")
     total = SoakResult()
     shares = [steps // len(SOAK_WORLDS)] * len(SOAK_WORLDS)
     shares[0] += steps - sum(shares)

@@ -63,6 +63,36 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+# The namespace attribute that holds the dests of the flags given on the command line (not
+# left at their defaults): a resumed run refuses any of them that contradicts its arguments,
+# the default's value included (``--lr 5e-4`` on a run trained with 0.1).
+GIVEN = "given_flags"
+
+
+def _given(ns: argparse.Namespace) -> set[str]:
+    return set(getattr(ns, GIVEN, ()))
+
+
+def _record(namespace: argparse.Namespace, dest: str) -> None:
+    setattr(namespace, GIVEN, _given(namespace) | {dest})
+
+
+class _StoreGiven(argparse._StoreAction):
+    """``store``, recording that the flag was given."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None):
+        super().__call__(parser, namespace, values, option_string)
+        _record(namespace, self.dest)
+
+
+class _BooleanGiven(argparse.BooleanOptionalAction):
+    """``--x/--no-x``, recording that the flag was given."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None):
+        super().__call__(parser, namespace, values, option_string)
+        _record(namespace, self.dest)
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """Each dataclass field's docstring (the string after it in the class body) as one line of
     help: Sphinx roles and double backticks dropped, ``%`` escaped for argparse. Empty where
@@ -124,7 +154,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="what the curriculum's forgiving world changes (default: grip_time=1e9)",
     )
     parser.add_argument(
-        "--eval-episodes", type=int, default=EVAL_EPISODES, help="greedy evaluation at the end"
+        "--eval-episodes",
+        type=int,
+        default=EVAL_EPISODES,
+        action=_StoreGiven,
+        help="greedy evaluation at the end",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     defaults = Args()
@@ -136,13 +170,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         flags = [_flag(f.name), *ALIASES.get(f.name, ())]
         doc = docs.get(f.name)
         if isinstance(default, bool):
-            parser.add_argument(
-                *flags, action=argparse.BooleanOptionalAction, default=default, help=doc
-            )
+            parser.add_argument(*flags, action=_BooleanGiven, default=default, help=doc)
         elif f.name in CHOICES:
-            parser.add_argument(*flags, choices=CHOICES[f.name], default=default, help=doc)
+            parser.add_argument(
+                *flags, choices=CHOICES[f.name], default=default, action=_StoreGiven, help=doc
+            )
         else:
-            parser.add_argument(*flags, type=type(default), default=default, help=doc)
+            parser.add_argument(
+                *flags, type=type(default), default=default, action=_StoreGiven, help=doc
+            )
 
 
 def build_args(ns: argparse.Namespace) -> Any:
@@ -157,6 +193,12 @@ def build_args(ns: argparse.Namespace) -> Any:
         values[f.name] = getattr(ns, f.name)
     values["env"] = parse_env_overrides(ns.env)
     if ns.curriculum_env is not None:
+        if not ns.curriculum_steps:
+            raise ValueError(
+                f"--curriculum-env {' '.join(ns.curriculum_env)}: unused with "
+                "--curriculum-steps 0 (the run trains in the --env world from the start); "
+                "expected --curriculum-steps N > 0 or no --curriculum-env"
+            )
         values["curriculum_env"] = parse_overrides(ns.curriculum_env, "--curriculum-env")
     try:
         return Args(**values)
@@ -186,8 +228,9 @@ CURVE_COLUMNS: tuple[str, ...] = (
 def read_curve_csv(path: Path) -> list[dict[str, Any]]:
     """Rows of a ``curve.csv`` with numbers as floats (``phase`` stays a string).
 
-    Missing columns, a row cut short, a cell that is not a number or no rows at all raise a
-    ValueError naming the file.
+    Missing columns, a row cut short, a cell that is not a number, a value no training run
+    writes (:func:`experiments.learning.check_curve`) or no rows at all raise a ValueError
+    naming the file.
     """
     rows = []
     for line, cells in read_csv_rows(path, CURVE_COLUMNS, exact=False):
@@ -206,7 +249,9 @@ def read_curve_csv(path: Path) -> list[dict[str, Any]]:
                     f"{path}: line {line}, column {key}: {value!r} is not a number"
                 ) from None
         rows.append(row)
-    return rows
+    from experiments.learning import check_curve
+
+    return check_curve(path, rows)
 
 
 def final_training_stats(curve: list[dict[str, Any]]) -> dict[str, float]:
@@ -282,22 +327,48 @@ def plot_curve(path: Path, curve: list[dict[str, Any]], title: str) -> Path:
 def _resumed_args(ns: argparse.Namespace, saved: Any) -> None:
     """Refuse flags given with ``--resume`` that contradict the run's saved arguments."""
     from controllers.baselines.ppo import Args
+    from experiments.common import parse_overrides
     from experiments.evaluate import parse_env_overrides
 
     if ns.algo is not None and ns.algo != saved.algo:
         raise ValueError(f"--algo {ns.algo}: the run in --resume trained {saved.algo}")
     if ns.env and parse_env_overrides(ns.env) != saved.env:
         raise ValueError(f"--env: the run in --resume was trained with env {saved.env}")
-    defaults = Args()
+    if ns.curriculum_env is not None:
+        curriculum = parse_overrides(ns.curriculum_env, "--curriculum-env")
+        if curriculum != saved.curriculum_env:
+            raise ValueError(
+                f"--curriculum-env {' '.join(ns.curriculum_env)}: the run in --resume has "
+                f"curriculum env {saved.curriculum_env} (a resumed run keeps its arguments)"
+            )
+    defaults, named = Args(), _given(ns)
     for f in dataclasses.fields(Args):
         if f.name in ("algo", "env", "curriculum_env"):
             continue
         given, default = getattr(ns, f.name), getattr(defaults, f.name)
-        if given != default and given != getattr(saved, f.name):
+        if (given != default or f.name in named) and given != getattr(saved, f.name):
             raise ValueError(
                 f"{_flag(f.name)} {given}: the run in --resume has {getattr(saved, f.name)!r} "
                 "(a resumed run keeps its arguments)"
             )
+
+
+def _discard_unstarted(out: Path, created: bool) -> None:
+    """Remove what a new run wrote into ``out`` (its config.json, an empty checkpoints/)
+    when training failed before its first iteration and saved no state: the folder is left
+    as claim_run_folder made it (empty, or absent where it was absent), so that the same
+    command with sane values is not refused as another configuration's folder."""
+    from controllers.baselines.ppo import TRAIN_STATE_FILE
+
+    if (out / TRAIN_STATE_FILE).exists():
+        return
+    for name in ("config.json", "curve.csv"):
+        (out / name).unlink(missing_ok=True)
+    checkpoints = out / "checkpoints"
+    if checkpoints.is_dir() and not any(checkpoints.iterdir()):
+        checkpoints.rmdir()
+    if created and out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
 
 
 def print_outcome(
@@ -414,7 +485,8 @@ def main(ns: argparse.Namespace) -> int:
         # The greedy evaluation at the end is the run's too (runs from before it was
         # recorded take the flag).
         eval_episodes = saved.get("eval_episodes", ns.eval_episodes)
-        if ns.eval_episodes not in (EVAL_EPISODES, eval_episodes):
+        flagged = ns.eval_episodes != EVAL_EPISODES or "eval_episodes" in _given(ns)
+        if flagged and ns.eval_episodes != eval_episodes:
             raise ValueError(
                 f"--eval-episodes {ns.eval_episodes}: the run in --resume has {eval_episodes} "
                 "(a resumed run keeps its arguments)"
@@ -434,6 +506,7 @@ def main(ns: argparse.Namespace) -> int:
     if state is None or "eval_episodes" in saved:  # a run from before it was recorded lacks it
         config["eval_episodes"] = eval_episodes
     # With --resume, config.json must describe the saved state's run (the machine aside).
+    created = not out.exists()
     claim_run_folder(
         out,
         "training",
@@ -476,6 +549,10 @@ def main(ns: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 128 + (requested[0] if requested else signal.SIGINT)
+    except Exception:
+        if state is None and not rows:
+            _discard_unstarted(out, created)
+        raise
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -400,7 +400,7 @@ def test_the_readme_speed_prose_quotes_docs_bench():
     prose = readme[
         readme.index(
             "What these figures do not show, and what they say about the targets"
-        ) : readme.index("Training learns the same on both paths")
+        ) : readme.index("Training on the two paths learns alike")
     ]
     quoted = [
         "single env against its floor",
@@ -432,3 +432,103 @@ def test_the_readme_speed_prose_quotes_docs_bench():
     for label in quoted:
         value, shape = figures[label]
         assert shape.format(value) in prose, label
+
+
+def _refused(capsys, argv, named):
+    capsys.readouterr()
+    assert main(argv) == 2, argv
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("aimem bench: error: "), err
+    assert named in lines[0], (named, lines[0])
+
+
+@pytest.fixture
+def nothing_runs(monkeypatch):
+    """Every bench target fails the test if it starts: the flags are refused before."""
+    from experiments import bench
+
+    def must_not_run(_args):
+        raise AssertionError("the bench started before its flags were checked")
+
+    for target in bench.BENCHES:
+        monkeypatch.setitem(bench.BENCHES, target, must_not_run)
+
+
+HUGE = str(10**26)
+
+
+@pytest.mark.parametrize(
+    "argv, named",
+    [
+        (["env", "--train-envs", HUGE], "--train-envs: expected an integer in [1, 65536]"),
+        (["env", "--steps", HUGE], "--steps: expected an integer in [1, 10000000]"),
+        (["env", "--seed", HUGE], "--seed: expected an integer in [0, 9223372036854775807]"),
+        (["env", "--repeats", HUGE], "--repeats: expected an integer in [1, 100]"),
+        (["env", "--train-frames", HUGE], "--train-frames: expected an integer in [1, "),
+        (["soak", "--steps", str(10**30)], "--steps: expected an integer in [1, 1000000000]"),
+        (["soak", "--seed", HUGE], "--seed: expected an integer in [0, "),
+    ],
+)
+def test_bench_counts_beyond_their_bounds_are_refused_before_any_measurement(
+    tmp_path, capsys, nothing_runs, argv, named
+):
+    out = tmp_path / "out"
+    _refused(capsys, ["bench", *argv, "--out", str(out)], named)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv, named",
+    [
+        (["report", "DIR", "--out", "X"], "/X: not used by bench report"),
+        (["report", "DIR", "--steps", "5"], "--steps 5: not used by bench report"),
+        (["learning", "A", "B", "--seed", "3"], "--seed 3: not used by bench learning"),
+        (["ranges", "A", "B", "--repeats", "5"], "--repeats 5: not used by bench ranges"),
+        (["soak", "--train-envs", "8"], "--train-envs 8: not used by bench soak"),
+    ],
+)
+def test_a_flag_the_bench_target_does_not_use_is_refused_naming_it(
+    tmp_path, capsys, nothing_runs, argv, named
+):
+    _refused(capsys, ["bench", *(str(tmp_path / a) if a.isupper() else a for a in argv)], named)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bench_report_names_the_file_and_field_of_a_string_where_a_number_goes(tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
+    for name, change, field in [
+        ("bench.json", lambda d: d["batched"].update({"1": "fast"}), "batched.1"),
+        ("learning.json", lambda d: d.update(frames=["many"] + d["frames"][1:]), "frames.0"),
+    ]:
+        folder = tmp_path / name.split(".")[0]
+        folder.mkdir()
+        for copied in ("bench.json", "learning.json"):
+            shutil.copy(docs / copied, folder / copied)
+        data = json.loads((folder / name).read_text())
+        change(data)
+        (folder / name).write_text(json.dumps(data))
+        _refused(capsys, ["bench", "report", str(folder)], f"{folder / name}: {field}: expected a")
+        assert sorted(p.name for p in folder.iterdir()) == ["bench.json", "learning.json"]
+
+
+def test_bench_learning_refuses_a_run_folder_given_twice(tmp_path, capsys):
+    runs = []
+    for vector in ("loop", "batched"):
+        run = tmp_path / vector
+        run.mkdir()
+        config = {"kind": "training", "args": {"seed": 0, "vector": vector}}
+        (run / "config.json").write_text(json.dumps(config))
+        (run / "summary.json").write_text(json.dumps({"frames_per_s": 100.0}))
+        header = "iteration,phase,env_steps,episodes,episode_return,success_rate,episode_length"
+        rows = [f"{i},main,{64 * i},2,-1.0,0.5,20" for i in range(1, 9)]
+        (run / "curve.csv").write_text("\n".join([header, *rows]) + "\n")
+        runs.append(str(run))
+    out = tmp_path / "out"
+    again = f"{tmp_path}/./batched/"
+    _refused(capsys, ["bench", "learning", *runs, again, "--out", str(out)], "given twice")
+    assert not out.exists()
+    assert main(["bench", "learning", *runs]) == 0  # once each: the table

@@ -394,3 +394,67 @@ def test_options_a_trainer_cannot_apply_are_refused_naming_them():
         with pytest.raises(ValueError, match=f"{flag}: not available with --trainer benchmarl"):
             benchmarl_settings(ppo.Args(algo="mappo", **change))
     assert benchmarl_settings(ppo.Args(algo="mappo"))["task"]["curriculum_steps"] == 100_000
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("aimem train: error: "), err
+    return lines[0]
+
+
+HUGE = str(10**26)
+
+
+@pytest.mark.parametrize(
+    "flag, field",
+    [
+        ("--num-steps", "Args.num_steps"),
+        ("--num-envs", "Args.num_envs"),
+        ("--hidden", "Args.hidden"),
+        ("--torch-threads", "Args.torch_threads"),
+        ("--total-steps", "Args.total_steps"),
+        ("--update-epochs", "Args.update_epochs"),
+    ],
+)
+def test_a_count_beyond_its_bound_is_one_line_and_writes_nothing(tmp_path, capsys, flag, field):
+    out = tmp_path / "run"
+    argv = "train --algo mappo --total-steps 128 --num-envs 2 --num-steps 16 --curriculum-steps 0"
+    argv += f" --eval-episodes 0 --workers 1 --no-progress --out {out} {flag} {HUGE}"
+    assert cli.main(argv.split()) == 2
+    assert f"{field}: expected an integer in [" in _one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_args_bound_the_rollout_that_the_buffers_hold():
+    Args(num_envs=ppo.MAX_NUM_ENVS, num_steps=ppo.MAX_ROLLOUT_FRAMES // ppo.MAX_NUM_ENVS)
+    with pytest.raises(ValueError, match="Args.num_steps: expected num_envs \\* num_steps <="):
+        Args(num_envs=ppo.MAX_NUM_ENVS, num_steps=ppo.MAX_NUM_STEPS)
+
+
+def test_a_run_that_fails_before_its_first_iteration_leaves_no_config(
+    tmp_path, capsys, monkeypatch
+):
+    def fails(*_args, **_kwargs):
+        raise ValueError("the worlds could not start")
+
+    monkeypatch.setattr(ppo, "train", fails)
+    out = tmp_path / "run"
+    argv = "train --algo mappo --total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 0"
+    argv += f" --eval-episodes 0 --workers 1 --no-progress --out {out}"
+    assert cli.main(argv.split()) == 2
+    assert "the worlds could not start" in _one_error_line(capsys)
+    assert not out.exists()
+    out.mkdir()
+    assert cli.main(argv.split()) == 2
+    capsys.readouterr()
+    assert list(out.iterdir()) == []  # empty as it was: the same command may run again
+
+
+def test_curriculum_env_without_a_curriculum_is_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = f"train --algo mappo --curriculum-env grip_time=5 --curriculum-steps 0 --out {out}"
+    assert cli.main(argv.split()) == 2
+    line = _one_error_line(capsys)
+    assert "--curriculum-env grip_time=5: unused with --curriculum-steps 0" in line
+    assert not out.exists()

@@ -192,3 +192,26 @@ def test_a_resumed_run_keeps_its_greedy_evaluation_size(tmp_path, capsys):
     assert "--eval-episodes 3" in capsys.readouterr().err
     assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 0
     assert json.loads((run / "summary.json").read_text())["greedy_evaluation"] == first
+
+
+def test_resume_refuses_a_curriculum_env_or_an_explicit_default_the_run_did_not_use(
+    tmp_path, capsys
+):
+    run = tmp_path / "run"
+    base = "--total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 32 --eval-episodes 0"
+    assert cli.main(f"train --algo ippo {base} --lr 0.001 --no-progress --out {run}".split()) == 0
+    (run / "summary.json").unlink()  # as if it had stopped before writing its summary
+    capsys.readouterr()
+    kept = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    for flags, named in [
+        (["--curriculum-env", "grip_time=5"], "--curriculum-env grip_time=5"),
+        (["--lr", "0.0005"], "--lr 0.0005"),  # Args' default, not the run's 0.001
+        (["--eval-episodes", "100"], "--eval-episodes 100"),  # the default, not the run's 0
+    ]:
+        assert cli.main(["train", "--resume", str(run), *flags]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and named in err[0] and "the run in --resume" in err[0], err
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == kept
+    # The run's own values are fine.
+    flags = ["--curriculum-env", "grip_time=1e9", "--lr", "0.001", "--no-progress"]
+    assert cli.main(["train", "--resume", str(run), *flags]) == 0

@@ -406,6 +406,23 @@ def _copy(evaluation: Path, tmp_path: Path) -> Path:
         (lambda run: _edit_config(run, controller="bogus"), ("'bogus'", "registry")),
         (lambda run: _edit_episodes(run, "steps", "-3"), ("episodes.csv", "steps", "range")),
         (lambda run: _edit_episodes(run, "path_length", "nan"), ("path_length", "range")),
+        # config.json fields of the wrong type
+        (lambda run: _edit_config(run, env="x"), ("config.json", "env is 'x'", "JSON object")),
+        (lambda run: _edit_env(run, max_cycles="x"), ("config.json", "max_cycles", "'x'")),
+        (lambda run: _edit_env(run, start=5), ("config.json", "start", "got 5")),
+        (lambda run: _edit_config(run, stochastic="yes"), ("config.json", "stochastic", "'yes'")),
+        (lambda run: _edit_config(run, label="a|b"), ("config.json", "label is 'a|b'", "'|'")),
+        (lambda run: _edit_config(run, immune_overrides=[1]), ("immune_overrides", "object")),
+        (lambda run: _edit_config(run, episodes=0), ("config.json", "episodes is 0", ">= 1")),
+        # episodes.csv rows that evaluate cannot have written
+        (lambda run: _edit_episodes(run, "phase", "tertiary"), ("line 3", "phase", "'tertiary'")),
+        (lambda run: _edit_episodes(run, "start", "Q"), ("line 3", "column start", "'Q'")),
+        (lambda run: _edit_episodes(run, "episode", "0"), ("line 3", "episode", "each once")),
+        (lambda run: _edit_episodes(run, "path_efficiency", "5.0"), ("line 3", "path_efficiency")),
+        (
+            lambda run: (run / "episodes.csv").write_bytes(b"\xff\xfe" + b"x" * 40),
+            ("episodes.csv", "not UTF-8"),
+        ),
     ],
 )
 def test_compare_on_damaged_runs_is_one_line(capsys, evaluation, tmp_path, damage, needles):
@@ -437,6 +454,11 @@ def _edit_config(run: Path, **changes) -> None:
     (run / "config.json").write_text(json.dumps({**config, **changes}))
 
 
+def _edit_env(run: Path, **changes) -> None:
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "env": {**config["env"], **changes}}))
+
+
 def _edit_episodes(run: Path, column: str, value: str) -> None:
     import csv
 
@@ -465,6 +487,72 @@ def test_compare_on_a_training_run_with_a_damaged_curve_is_one_line(capsys, trai
     shutil.copytree(trained, run)
     (run / "curve.csv").write_text("iteration,env_steps\n1,64\n")
     assert_one_line_error(capsys, f"compare {run} --out {tmp_path / 'c'}", "curve.csv", "phase")
+
+
+def _edit_curve(run: Path, column: str, value: str) -> None:
+    import csv
+
+    with open(run / "curve.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    rows[-1][column] = value
+    with open(run / "curve.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+@pytest.mark.parametrize(
+    "damage, needles",
+    [
+        (lambda run: _edit_curve(run, "success_rate", "7.0"), ("success_rate", "[0, 1]")),
+        (lambda run: _edit_curve(run, "env_steps", "-64"), ("env_steps", "whole number >= 0")),
+        (lambda run: _edit_curve(run, "episodes", "2.5"), ("episodes", "whole number")),
+        (lambda run: _edit_curve(run, "phase", "warmup"), ("phase", "'warmup'")),
+        (lambda run: _edit_curve(run, "env_steps", "1"), ("env_steps", "never fall")),
+        (lambda run: (run / "curve.csv").write_bytes(b"\xff" * 10), ("curve.csv", "not UTF-8")),
+        (lambda run: _edit_config(run, label="a|b"), ("config.json", "label is 'a|b'")),
+        (lambda run: _edit_config(run, args={"seed": 0}), ("config.json", "'args.algo'")),
+        (
+            lambda run: (run / "summary.json").write_text('{"wall_time_s": "long"}'),
+            ("summary.json", "wall_time_s", "number"),
+        ),
+    ],
+)
+def test_compare_on_a_training_run_with_damaged_files_is_one_line_naming_them(
+    capsys, trained, tmp_path, monkeypatch, damage, needles
+):
+    run = tmp_path / "train"
+    shutil.copytree(trained, run)
+    damage(run)
+    before = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+
+    def must_not_run(*_args, **_kwargs):
+        raise AssertionError("the held-out evaluation started before the refusal")
+
+    monkeypatch.setattr("experiments.learning.heldout_curve", must_not_run)
+    out = tmp_path / "p" / "q" / "c"
+    assert_one_line_error(capsys, f"compare {run} --out {out}", *needles)
+    assert not (tmp_path / "p").exists()  # no parent folders left behind
+    assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+def test_compare_bounds_heldout_episodes_before_any_evaluation(
+    capsys, trained, tmp_path, monkeypatch
+):
+    from experiments.compare import MAX_HELDOUT_EPISODES
+
+    def must_not_run(*_args, **_kwargs):
+        raise AssertionError("the held-out evaluation started")
+
+    monkeypatch.setattr("experiments.learning.heldout_curve", must_not_run)
+    for count in (MAX_HELDOUT_EPISODES + 1, 1_000_000_000):
+        assert_one_line_error(
+            capsys,
+            f"compare {trained} --out {tmp_path / 'c'} --heldout-episodes {count}",
+            "--heldout-episodes",
+            str(MAX_HELDOUT_EPISODES),
+        )
+    assert sorted(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(
@@ -716,6 +804,16 @@ def test_compare_refuses_an_out_that_is_or_holds_a_run_it_reads(capsys, evaluati
         assert_one_line_error(
             capsys, f"compare {run} --out {out} --overwrite", f"--out {out}", "holds the run"
         )
+    # Nor a folder inside a run, however deep (with or without --overwrite).
+    for out in (run / "cmp", run / "deep" / "er"):
+        for extra in ("", " --overwrite"):
+            assert_one_line_error(
+                capsys,
+                f"compare {run} --out {out}{extra}",
+                f"--out {out}",
+                "lies inside the run",
+                "outside every run",
+            )
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before
 
 
@@ -897,3 +995,40 @@ def test_a_spec_that_is_not_utf8_is_one_line_naming_it(capsys, tmp_path, command
     spec.write_bytes(b"seeds = 1\n# \xff\xfe\n")
     argv = command.format(spec=spec, out=tmp_path / "o")
     assert_one_line_error(capsys, argv, str(spec), "not UTF-8")
+
+
+def test_a_refused_command_leaves_no_parent_folders_of_its_out(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(capsys, "reproduce --quick --out a/b/c --immune bogus=1", "--immune")
+    assert_one_line_error(capsys, "reproduce --seeds 0", "--seeds")  # default --out runs/...
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_staged_run_folder_removes_only_the_parents_it_created(tmp_path):
+    from experiments.common import staged_run_folder
+
+    (tmp_path / "kept").mkdir()
+    out = tmp_path / "kept" / "new" / "deeper" / "run"
+    with pytest.raises(RuntimeError), staged_run_folder(out, "evaluation", {}) as folder:
+        (folder / "x.txt").write_text("partial")
+        raise RuntimeError("refused inside the run")
+    assert sorted(tmp_path.iterdir()) == [tmp_path / "kept"]
+    assert list((tmp_path / "kept").iterdir()) == []
+    # A parent that something else wrote into meanwhile stays, with what it holds.
+    with pytest.raises(RuntimeError), staged_run_folder(out, "evaluation", {}) as folder:
+        (tmp_path / "kept" / "new" / "theirs.txt").write_text("theirs")
+        raise RuntimeError("refused")
+    assert sorted(p.name for p in (tmp_path / "kept" / "new").iterdir()) == ["theirs.txt"]
+    # On success the parents stay, holding the run.
+    with staged_run_folder(out, "evaluation", {}) as folder:
+        (folder / "config.json").write_text("{}")
+    assert (out / "config.json").is_file()
+
+
+def test_a_csv_that_is_not_utf8_is_refused_naming_it(tmp_path):
+    from experiments.common import read_csv_rows
+
+    path = tmp_path / "episodes.csv"
+    path.write_bytes(b"a,b\n1,\xff\n")
+    with pytest.raises(ValueError, match=r"episodes\.csv: not UTF-8 \(byte 0xff\)"):
+        read_csv_rows(path, ("a", "b"))

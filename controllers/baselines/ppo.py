@@ -98,6 +98,18 @@ CHECKPOINT_FORMAT = "aimem-ppo-v1"
 TRAIN_STATE_FORMAT = "aimem-ppo-train-state-v1"
 # Where a run folder keeps its training state (``--resume``), beside the policy checkpoints.
 TRAIN_STATE_FILE = "checkpoints/train_state.pt"
+# Upper bounds of Args' counts: generous (far above any run the README describes), low enough
+# that a typo is refused by Args before anything is written or allocated, not by torch or the
+# allocator minutes later. A rollout holds num_envs * num_steps frames (2 samples each, every
+# sample its inputs, action, value, reward), so MAX_ROLLOUT_FRAMES (2**22, the default run's
+# 2,048 times 2,048) keeps its buffers and the update's activations within some GiB.
+MAX_FRAMES = 10**12  # total_steps, curriculum_steps; checkpoint_every (iterations)
+MAX_NUM_ENVS = 2**16  # worlds stepped together
+MAX_NUM_STEPS = 2**20  # rollout length per world
+MAX_ROLLOUT_FRAMES = 2**22  # num_envs * num_steps
+MAX_HIDDEN = 2**12  # a hidden x hidden layer of 64 MiB (float32)
+MAX_EPOCHS = 10**4  # update_epochs
+MAX_THREADS = 1024  # torch_threads, workers
 CURVE_FIELDS: tuple[str, ...] = (
     "iteration",
     "phase",
@@ -137,7 +149,9 @@ class Args:
     """Processes stepping the batched worlds (``--vector batched``), this one included; 0: one
     per available core (:mod:`aimem_marl.shards`). The results do not depend on it."""
     num_steps: int = 128
-    """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples."""
+    """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples
+    (num_envs * num_steps at most MAX_ROLLOUT_FRAMES, 2**22; the bounds of every count are
+    the MAX_* constants beside TRAIN_STATE_FILE)."""
     env: dict[str, Any] = field(default_factory=dict)
     """Fields of :class:`RodBearingConfig` (``start``, ``action_type``, ``max_cycles``, ...)."""
     curriculum_steps: int = 100_000
@@ -183,10 +197,13 @@ class Args:
             if not ok:
                 raise ValueError(f"Args.{name}: expected {expected}, got {getattr(self, name)!r}")
 
-        def integer(name: str, low: int) -> None:
+        def integer(name: str, low: int, high: int | None = None) -> None:
             value = getattr(self, name)
             ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
-            require(ok, name, f"an integer >= {low}")
+            if high is None:
+                require(ok, name, f"an integer >= {low}")
+            else:
+                require(ok and value <= high, name, f"an integer in [{low}, {high}]")
 
         def number(name: str, low: float, high: float = math.inf, open_low: bool = False) -> None:
             value = getattr(self, name)
@@ -212,19 +229,28 @@ class Args:
         integer("seed", 0)
         # torch's generators take a seed of at most 64 bits.
         require(self.seed < 2**63, "seed", "an integer in [0, 2**63)")
-        for name in ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches"):
-            integer(name, 1)
-        integer("hidden", 1)
-        integer("torch_threads", 1)
+        integer("total_steps", 1, MAX_FRAMES)
+        integer("num_envs", 1, MAX_NUM_ENVS)
+        integer("num_steps", 1, MAX_NUM_STEPS)
+        require(
+            self.num_envs * self.num_steps <= MAX_ROLLOUT_FRAMES,
+            "num_steps",
+            f"num_envs * num_steps <= {MAX_ROLLOUT_FRAMES} (the frames of a rollout, which "
+            f"its buffers hold; num_envs is {self.num_envs})",
+        )
+        integer("update_epochs", 1, MAX_EPOCHS)
+        integer("num_minibatches", 1)
+        integer("hidden", 1, MAX_HIDDEN)
+        integer("torch_threads", 1, MAX_THREADS)
         require(self.update_threads in (1, 2), "update_threads", "1 or 2")
-        integer("workers", 0)
+        integer("workers", 0, MAX_THREADS)
         require(
             self.workers in (0, 1) or self.vector == "batched",
             "workers",
             "0 or 1 with vector='loop' (the loop of envs runs in one process)",
         )
-        integer("checkpoint_every", 0)
-        integer("curriculum_steps", 0)
+        integer("checkpoint_every", 0, MAX_FRAMES)
+        integer("curriculum_steps", 0, MAX_FRAMES)
         for name in ("env", "curriculum_env"):
             value = getattr(self, name)
             ok = isinstance(value, dict) and all(isinstance(k, str) for k in value)
