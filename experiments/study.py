@@ -74,6 +74,16 @@ REPORTED: tuple[tuple[str, str, int], ...] = (
     ("secondary_monotone", "secondary monotone fraction", 2),
 )
 PAIR_MEASURES: tuple[str, ...] = ("success", "path_efficiency")
+# The most bootstrap replicates (as ``aimem compare --reps``).
+MAX_REPS = 10_000_000
+# The files the report writes in the run folder (besides the sweep's).
+REPORT_FILES = (
+    "REPORT.md",
+    "study.json",
+    "pairs.csv",
+    "success_by_episode.png",
+    "intervals.png",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -118,11 +128,13 @@ def load_study(text: str, source: str) -> tuple[Spec, list[list[str]]]:
     pairs = report.get("pairs", [])
     if not isinstance(pairs, list):
         raise ValueError(f"{source}: [report] pairs: expected a list of [A, B], got {pairs!r}")
-    for pair in pairs:
+    for index, pair in enumerate(pairs):
         if not (isinstance(pair, list) and len(pair) == 2 and all(p in names for p in pair)):
             raise ValueError(f"{source}: [report] pairs: {pair!r} is not two cells of {names}")
         if pair[0] == pair[1]:
             raise ValueError(f"{source}: [report] pairs: {pair!r} compares a cell with itself")
+        if pair in pairs[:index]:
+            raise ValueError(f"{source}: [report] pairs: {pair!r} is listed twice")
     return spec, pairs
 
 
@@ -458,9 +470,9 @@ def main(args: argparse.Namespace) -> int:
         text, source = read_spec_text(args.spec), str(args.spec)
     else:
         text, source = shipped_spec_text(), SHIPPED_SOURCE
+    if not 1 <= args.reps <= MAX_REPS:  # checked before the trials run, not after
+        raise ValueError(f"--reps: expected an integer in [1, {MAX_REPS}], got {args.reps}")
     spec, pairs = load_study(text, source)
-    if args.reps < 1:  # checked before the trials run, not after
-        raise ValueError(f"--reps: expected an integer >= 1, got {args.reps}")
     if args.seeds is not None:
         if not 1 <= args.seeds <= MAX_SEEDS:
             raise ValueError(f"--seeds: expected an integer in [1, {MAX_SEEDS}], got {args.seeds}")
@@ -475,7 +487,7 @@ def main(args: argparse.Namespace) -> int:
                 f"--seeds {args.seeds}: {source} lists {len(listed)} seeds ({listed[0]}, ..., "
                 f"{listed[-1]}); give at most {len(listed)}, or list more in the spec"
             )
-    check_run_arguments(spec, args.out, args.workers)
+    check_run_arguments(spec, args.out, args.workers, files=REPORT_FILES)
     if args.dry_run:
         print(describe(spec, args.out))
         return 0

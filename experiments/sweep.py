@@ -57,6 +57,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 import os
 import shutil
 import sys
@@ -87,6 +88,11 @@ BACKENDS = ("local", "ray")
 # The most seeds a spec may ask for: a count above it is a slip, and its trial list would not
 # fit in memory.
 MAX_SEEDS = 100_000
+# The most episodes a trial may play (as ``aimem evaluate --episodes``): its episode seeds and
+# rows are held in memory.
+MAX_EPISODES = 1_000_000
+# The most trials a sweep may hold (cells x seeds): its trial list is held in memory.
+MAX_TRIALS = 1_000_000
 # [report] is read by `aimem study` (experiments/study.py), not by the sweep.
 TOP_LEVEL = ("name", "description", "seeds", "fixed", "grid", "report")
 PREFIXES = ("env", "immune", "options", "train")
@@ -223,6 +229,12 @@ class Spec:
 
     def trials(self) -> list[Trial]:
         """The product of the axes, then the seeds; every trial validated."""
+        count = math.prod(len(a.values) for a in self.axes) * len(self.seeds)
+        if count > MAX_TRIALS:
+            raise ValueError(
+                f"{self.source}: {count:,} trials ({count // len(self.seeds):,} cells x "
+                f"{len(self.seeds):,} seeds); expected at most {MAX_TRIALS:,}"
+            )
         trials = []
         seen: dict[str, str] = {}
         for combo in itertools.product(*(list(a.choices()) for a in self.axes)):
@@ -265,6 +277,43 @@ def _parse_seeds(value: Any, where: str) -> tuple[int, ...]:
     raise ValueError(f"{where}: expected a count >= 1 or a list of distinct integers >= 0")
 
 
+def _integer(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _plain(value: Any) -> str | None:
+    """What is wrong with a trial field's value that no config would say (a TOML date, a
+    NaN), or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"expected a finite number, got {value!r}"
+    if isinstance(value, list):
+        return next((bad for v in value if (bad := _plain(v))), None)
+    if isinstance(value, dict):
+        return next((bad for v in value.values() if (bad := _plain(v))), None)
+    if not isinstance(value, str | int | float | bool):
+        return f"expected a string, number, boolean, list or table, got the TOML value {value!s}"
+    return None
+
+
+def check_value(field: str, value: Any, where: str) -> None:
+    """Refuse a trial field's value of the wrong type, naming ``where`` (``SPEC: fixed.episodes``);
+    the values of ``env.*``, ``immune.*``, ``options.*`` and ``train.*`` are checked further
+    by the configs they build (:func:`check_fields`)."""
+    from controllers import REGISTRY, controller_names
+
+    if field == "controller":
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a registry name (a string), got {value!r}")
+        if value not in REGISTRY:
+            raise ValueError(f"{where}: expected one of {controller_names()}, got {value!r}")
+    elif field == "episodes":
+        if not (_integer(value) and 1 <= value <= MAX_EPISODES):
+            raise ValueError(f"{where}: expected an integer in [1, {MAX_EPISODES}], got {value!r}")
+    bad = _plain(value)
+    if bad:
+        raise ValueError(f"{where}: {bad}")
+
+
 def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
     """Check and parse a spec's TOML table (see the module docstring); refuses before running."""
     unknown = sorted(set(data) - set(TOP_LEVEL))
@@ -273,6 +322,11 @@ def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
     if "seeds" not in data:
         raise ValueError(f"{source}: seeds: required (a count or a list of seeds)")
     seeds = _parse_seeds(data["seeds"], f"{source}: seeds")
+    for key, default in (("name", "sweep"), ("description", "")):
+        value = data.get(key, default)
+        if not isinstance(value, str) or (key == "name" and not value.strip()):
+            expected = "a non-empty string" if key == "name" else "a string"
+            raise ValueError(f"{source}: {key}: expected {expected}, got {value!r}")
     for table in ("fixed", "grid"):
         if not isinstance(data.get(table, {}), dict):
             raise ValueError(f"{source}: [{table}] must be a table")
@@ -284,6 +338,7 @@ def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
                 "episodes, env.<field>, immune.<field>, options.<name>, "
                 "train.<field>)"
             )
+        check_value(key, fixed[key], f"{source}: fixed.{key}")
     axes = []
     for key, values in _flatten(data.get("grid", {}), f"{source}: [grid]").items():
         where = f"{source}: [grid] {key}"
@@ -292,6 +347,8 @@ def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
         if key in fixed:
             raise ValueError(f"{where}: also set in [fixed]")
         if is_trial_field(key):
+            for index, value in enumerate(values):
+                check_value(key, value, f"{source}: grid.{key}[{index}]")
             axes.append(Axis(key, tuple(values), bundles=False))
             continue
         if not all(isinstance(v, dict) for v in values):
@@ -301,13 +358,14 @@ def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
                 "([[grid." + key + "]] with a name)"
             )
         bundles = []
-        for value in values:
+        for index, value in enumerate(values):
             if not isinstance(value.get("name"), str) or not value["name"]:
                 raise ValueError(f"{where}: every table needs a name (a non-empty string)")
             fields = _flatten({k: v for k, v in value.items() if k != "name"}, where)
             for field in fields:
                 if not is_trial_field(field):
                     raise ValueError(f"{where} {value['name']}: {field}: not a trial field")
+                check_value(field, fields[field], f"{source}: grid.{key}[{index}].{field}")
             bundles.append({"name": value["name"], **fields})
         names = [b["name"] for b in bundles]
         if len(set(names)) != len(names):
@@ -317,8 +375,8 @@ def parse_spec(data: dict[str, Any], source: str = "spec") -> Spec:
         seeds,
         fixed,
         tuple(axes),
-        name=str(data.get("name", "sweep")),
-        description=str(data.get("description", "")),
+        name=data.get("name", "sweep"),
+        description=data.get("description", ""),
         source=source,
     )
     spec.trials()  # validates every trial's fields
@@ -356,6 +414,8 @@ def check_fields(fields: dict[str, Any], where: str) -> None:
     if "controller" not in fields:
         raise ValueError(f"{where}: controller: required (one of {controller_names()})")
     name = fields["controller"]
+    if not isinstance(name, str):
+        raise ValueError(f"{where}: controller: expected a registry name (a string), got {name!r}")
     if name not in REGISTRY:
         raise ValueError(f"{where}: controller: expected one of {controller_names()}, got {name!r}")
     spec = REGISTRY[name]
@@ -367,24 +427,65 @@ def check_fields(fields: dict[str, Any], where: str) -> None:
     if "episodes" not in fields:
         raise ValueError(f"{where}: episodes: required (an integer >= 1)")
     episodes = fields["episodes"]
-    if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
-        raise ValueError(f"{where}: episodes: expected an integer >= 1, got {episodes!r}")
+    if not (_integer(episodes) and 1 <= episodes <= MAX_EPISODES):
+        raise ValueError(
+            f"{where}: episodes: expected an integer in [1, {MAX_EPISODES}], got {episodes!r}"
+        )
+    for field, value in fields.items():
+        bad = _plain(value)
+        if bad:
+            raise ValueError(f"{where}: {field}: {bad}")
     trial = Trial(fields, {})
-    env_config(trial, where)
+    config = env_config(trial, where)
     immune = trial.section("immune")
     if immune and spec.kind != "immune":
         raise ValueError(f"{where}: immune.*: {name} is not an immune controller")
-    immune_config(trial, where)
+    immune = immune_config(trial, where)
     options = trial.section("options")
     bad = sorted(set(options) - (set(spec.options) - {"checkpoint"}))
     if bad:
         allowed = sorted(set(spec.options) - {"checkpoint"})
         raise ValueError(f"{where}: options.{bad[0]}: {name} takes options {allowed}")
+    if name in LEARNERS:
+        for option, value in options.items():
+            if not isinstance(value, bool):
+                raise ValueError(
+                    f"{where}: options.{option}: expected true or false, got {value!r}"
+                )
+    elif options:
+        _build_controller(name, config, immune, options, where)
     train = trial.section("train")
     if name in LEARNERS:
         train_args(trial, where)
     elif train:
         raise ValueError(f"{where}: train.*: only the learners {LEARNERS} train")
+
+
+# The option sets already built by _build_controller (trials() checks every cell each call).
+_BUILT: set[str] = set()
+
+
+def _build_controller(
+    name: str, config: Any, immune: Any, options: dict[str, Any], where: str
+) -> None:
+    """Build the controller once with its options, so that a bad option value is refused
+    before any trial runs (the registry checks option values only as it builds)."""
+    from aimem_marl.rod_bearing import RodBearingEnv
+    from controllers import make_controller
+
+    key = json.dumps(
+        [name, config.to_dict(), None if immune is None else repr(immune), options],
+        sort_keys=True,
+        default=repr,
+    )
+    if key in _BUILT:
+        return
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    try:
+        make_controller(name, RodBearingEnv(config=config), seed=0, immune=immune, **options)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{where}: options.*: {error}") from error
+    _BUILT.add(key)
 
 
 def env_config(trial: Trial, where: str = "trial") -> Any:
@@ -482,27 +583,77 @@ class SweepState:
     done: dict[str, dict[str, Any]]
 
 
-def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = True) -> SweepState:
-    """Check ``out`` holds this spec's sweep (or nothing), create it, read the finished trials."""
+# The files a sweep writes in ``DIR`` (besides ``trials/``): a folder in the place of one is
+# refused before anything runs.
+RUN_FILES = ("sweep.json", "spec.toml", "results.jsonl", "cells.json", "cells.csv")
+
+
+def open_run_folder(
+    spec: Spec,
+    out: Path,
+    spec_text: str | None,
+    write: bool = True,
+    warn: bool = True,
+    files: tuple[str, ...] = (),
+) -> SweepState:
+    """Check ``out`` holds this spec's sweep (or nothing), create it, read the finished trials.
+
+    Every check comes first, then the writes: a damaged ``out`` is refused as it was found.
+    ``warn``: say on stderr which finished trials lost their folder (they run again);
+    ``files``: more files the run will write in ``out`` (``aimem study``'s report).
+    """
     meta = out / "sweep.json"
+    results = out / "results.jsonl"
+    trials_dir = out / "trials"
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
     if write:
         check_writable_folder(out)
     grows = False
     if meta.is_file():
-        held = read_json(meta)
-        if not isinstance(held, dict):
-            raise ValueError(f"{meta}: expected a JSON object (a sweep's record)")
-        grows = held.get("digest") != spec.digest and _grows(held.get("spec", {}), spec)
-        if held.get("digest") != spec.digest and not grows:
+        held = read_sweep_record(meta)
+        grows = held["digest"] != spec.digest and _grows(held["spec"], spec)
+        if held["digest"] != spec.digest and not grows:
             raise ValueError(
-                f"--out {out}: holds a different sweep (spec digest {held.get('digest', '?')[:12]}"
+                f"--out {out}: holds a different sweep (spec digest {held['digest'][:12]}"
                 f", this spec {spec.digest[:12]}); use a new --out"
             )
     elif out.is_dir() and any(out.iterdir()):
         raise ValueError(f"--out {out}: not empty and holds no sweep.json; use a new --out")
+    for name in RUN_FILES + tuple(files):
+        if (out / name).exists() and not (out / name).is_file():
+            raise ValueError(f"{out / name}: not a file (the run writes a file there)")
+    if trials_dir.exists() and not trials_dir.is_dir():
+        raise ValueError(f"{trials_dir}: not a folder (expected a folder per finished trial)")
     trials = spec.trials()
+    keys = {t.key for t in trials}
+    if trials_dir.is_dir():
+        for entry in trials_dir.iterdir():
+            if entry.name in keys and not entry.is_dir():
+                raise ValueError(f"{entry}: not a folder (expected a trial's folder)")
+    done: dict[str, dict[str, Any]] = {}
+    for number, line in enumerate(read_jsonl(results), start=1):
+        key = line.get("key")
+        if not isinstance(key, str):
+            raise ValueError(
+                f"{results}: line {number}: key: expected a trial key (a string), got {key!r}"
+            )
+        if key not in keys:
+            raise ValueError(f"{results}: line {number}: trial {key!r} is not in this spec")
+        if key in done:
+            raise ValueError(f"{results}: line {number}: trial {key} appears twice")
+        done[key] = line
+    # A finished trial is its line and its folder: one whose folder is gone runs again.
+    lost = [key for key in done if not (trials_dir / key).is_dir()]
+    if lost and warn:
+        print(
+            f"aimem sweep: {len(lost)} trial(s) in {results} have no folder in "
+            f"{trials_dir} (e.g. {lost[0]}): they run again",
+            file=sys.stderr,
+        )
+    for key in lost:
+        del done[key]
+    # Every check has passed: now write.
     if write:
         out.mkdir(parents=True, exist_ok=True)
         if not meta.is_file() or grows:
@@ -518,31 +669,47 @@ def open_run_folder(spec: Spec, out: Path, spec_text: str | None, write: bool = 
                     "trials": len(trials),
                 },
             )
-    if write and (out / "trials").is_dir():
-        for stale in (out / "trials").glob(".*"):  # staging folders of a killed run
-            shutil.rmtree(stale, ignore_errors=True)
-    keys = {t.key for t in trials}
-    done: dict[str, dict[str, Any]] = {}
-    for line in read_jsonl(out / "results.jsonl", repair=write):
-        key = line.get("key")
-        if key not in keys:
-            raise ValueError(f"{out}/results.jsonl: trial {key!r} is not in this spec")
-        if key in done:
-            raise ValueError(f"{out}/results.jsonl: trial {key} appears twice")
-        done[key] = line
-    # A finished trial is its line and its folder: one whose folder is gone runs again.
-    lost = [key for key in done if not (out / "trials" / key).is_dir()]
-    if lost:
-        print(
-            f"aimem sweep: {len(lost)} trial(s) in {out}/results.jsonl have no folder in "
-            f"{out}/trials (e.g. {lost[0]}): they run again",
-            file=sys.stderr,
-        )
-        for key in lost:
-            del done[key]
-        if write:
-            write_jsonl(out / "results.jsonl", done.values())
+        if trials_dir.is_dir():
+            for stale in trials_dir.glob(".*"):  # staging folders of a killed run
+                shutil.rmtree(stale, ignore_errors=True)
+        read_jsonl(results, repair=True)  # a torn last line is cut, so appends start afresh
+        if lost:
+            write_jsonl(results, done.values())
     return SweepState(out, done)
+
+
+def read_sweep_record(meta: Path) -> dict[str, Any]:
+    """A run folder's ``sweep.json``, its fields checked (a damaged one raises naming it)."""
+    held = read_json(meta)
+    if not isinstance(held, dict):
+        raise ValueError(f"{meta}: expected a JSON object (a sweep's record)")
+    digest = held.get("digest")
+    if not (
+        isinstance(digest, str)
+        and len(digest) == 64
+        and all(c in "0123456789abcdef" for c in digest)
+    ):
+        raise ValueError(
+            f"{meta}: digest: expected a SHA-256 digest (64 hex digits), got {_short(digest)}"
+        )
+    canonical = held.get("spec")
+    if not (
+        isinstance(canonical, dict)
+        and isinstance(canonical.get("seeds"), list)
+        and all(_integer(s) for s in canonical["seeds"])
+        and isinstance(canonical.get("fixed"), dict)
+        and isinstance(canonical.get("grid"), dict)
+    ):
+        raise ValueError(
+            f"{meta}: spec: expected an object with seeds (a list of integers), fixed and "
+            f"grid (objects), got {_short(canonical)}"
+        )
+    return held
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _grows(held: dict[str, Any], spec: Spec) -> bool:
@@ -746,13 +913,15 @@ def write_cells(out: Path, trials: list[Trial], reps: int = 10_000) -> list[dict
     return table
 
 
-def check_run_arguments(spec: Spec, out: Path | None, workers: int | None) -> None:
+def check_run_arguments(
+    spec: Spec, out: Path | None, workers: int | None, files: tuple[str, ...] = ()
+) -> None:
     """Refuse, writing nothing, an ``--out`` or ``--workers`` the run would refuse (so that
-    ``--dry-run`` refuses them too)."""
+    ``--dry-run`` refuses them too); ``files``: more files the run writes in ``--out``."""
     if workers is not None and workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {workers}")
     if out is not None:
-        open_run_folder(spec, out, None, write=False)
+        open_run_folder(spec, out, None, write=False, warn=False, files=files)
         check_writable_folder(out)
 
 

@@ -173,3 +173,54 @@ def test_seeds_of_a_spec_that_lists_them_are_its_first_n(tmp_path, capsys):
     assert cli.main(["study", "--spec", spec, "--seeds", "21", "--out", str(out)]) == 2
     assert "lists 20 seeds" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _refused(argv, capsys, named):
+    code = cli.main(argv)
+    error = capsys.readouterr().err
+    assert code == 2, error
+    assert error.count("\n") == 1 and named in error and "Traceback" not in error, error
+
+
+def test_a_pair_listed_twice_is_refused_naming_it(tmp_path, capsys):
+    spec = tmp_path / "twice.toml"
+    spec.write_text(
+        SMALL.replace('["oracle", "joint"]]', '["oracle", "joint"], ["joint", "private"]]')
+    )
+    out = tmp_path / "study"
+    _refused(["study", "--spec", str(spec), "--out", str(out), "--dry-run"], capsys, "listed twice")
+    with pytest.raises(ValueError, match=r"\['joint', 'private'\] is listed twice"):
+        load_study(spec.read_text(), "x.toml")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("reps", ["0", "10000001", "1000000000000000"])
+def test_reps_beyond_the_bound_of_compare_are_refused_before_anything_runs(tmp_path, capsys, reps):
+    spec = tmp_path / "small.toml"
+    spec.write_text(SMALL)
+    out = tmp_path / "study"
+    for extra in (["--dry-run"], ["--workers", "1", "--no-progress"]):
+        argv = ["study", "--spec", str(spec), "--out", str(out), "--reps", reps, *extra]
+        _refused(argv, capsys, "--reps: expected an integer in [1, 10000000]")
+    assert not out.exists()
+
+
+def test_a_controller_of_the_wrong_type_is_refused_by_a_dry_run(tmp_path, capsys):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(SMALL.replace('controller = "oracle"', 'controller = ["oracle"]'))
+    out = tmp_path / "study"
+    named = "bad.toml: grid.cell[2].controller: expected a registry name (a string)"
+    _refused(["study", "--spec", str(spec), "--out", str(out), "--dry-run"], capsys, named)
+    assert not out.exists()
+
+
+def test_a_folder_in_the_place_of_a_report_file_is_refused_before_the_trials_run(tmp_path, capsys):
+    spec = tmp_path / "small.toml"
+    spec.write_text(SMALL.replace("seeds = 3", "seeds = 1").replace("episodes = 3", "episodes = 1"))
+    out = tmp_path / "study"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    (out / "pairs.csv").mkdir()
+    results = (out / "results.jsonl").read_bytes()
+    argv = ["study", "--spec", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]
+    _refused(argv, capsys, "pairs.csv: not a file")
+    assert (out / "results.jsonl").read_bytes() == results and not (out / "study.json").exists()

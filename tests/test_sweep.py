@@ -3,6 +3,7 @@ the local pool and Ray giving the same lines."""
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -92,6 +93,46 @@ def test_a_spec_is_the_product_of_its_axes_times_its_seeds(tmp_path):
         ('seeds = 2\nseed = 1\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "seed"),
         ('seeds = 0\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "seeds"),
         ('seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "mappo"\ntrain.lr = -1.0', "lr"),
+        # Values of the wrong type, refused where they are (they used to crash: unhashable).
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\n[[grid.cell]]\nname = "a"\ncontroller = ["random"]',
+            "spec.toml: grid.cell[0].controller: expected a registry name (a string), "
+            "got ['random']",
+        ),
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\n[grid]\ncontroller = [["random"]]',
+            "grid.controller[0]",
+        ),
+        ("seeds = 2\n[fixed]\nepisodes = 2\ncontroller = {a = 1}", "fixed.controller"),
+        ('seeds = 2\n[fixed]\nepisodes = "2"\ncontroller = "random"', "fixed.episodes"),
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"\nenv.max_cycles = 1979-05-27',
+            "fixed.env.max_cycles",
+        ),
+        # An option's value, which the registry checks only as it builds the controller.
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "per-robot-shared"\n'
+            'options.seeding = "foo"',
+            "seeding",
+        ),
+        # Counts that would not fit in memory: refused with their bound.
+        (
+            'seeds = 2\n[fixed]\nepisodes = 1000000000000\ncontroller = "random"',
+            "fixed.episodes: expected an integer in [1, 1000000], got 1000000000000",
+        ),
+        (
+            "seeds = 100000\n[fixed]\nepisodes = 1\n[grid]\n"
+            'controller = ["random", "oracle", "per-robot-shared"]\n'
+            'env.start = ["N", "E", "S", "W", "random"]',
+            "expected at most 1,000,000",
+        ),
+        # The spec's name and description are strings.
+        ('name = {a = 1}\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"', "name"),
+        ('name = 5\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"', "name"),
+        (
+            'description = [1, 2]\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"',
+            "description: expected a string",
+        ),
     ],
 )
 def test_a_bad_field_is_refused_before_anything_runs(tmp_path, capsys, text, named):
@@ -100,6 +141,103 @@ def test_a_bad_field_is_refused_before_anything_runs(tmp_path, capsys, text, nam
     error = capsys.readouterr().err
     assert code == 2 and named in error and error.count("\n") == 1
     assert not out.exists()
+
+
+def test_a_bad_field_is_refused_by_a_dry_run_too(tmp_path, capsys):
+    text = 'seeds = 2\n[fixed]\nepisodes = 1000000000000\ncontroller = "random"'
+    out = tmp_path / "out"
+    code = cli.main(["sweep", str(write_spec(tmp_path, text)), "--out", str(out), "--dry-run"])
+    error = capsys.readouterr().err
+    assert code == 2 and "episodes" in error and error.count("\n") == 1
+    assert not out.exists()
+
+
+SMALL = 'seeds = 2\n[fixed]\nepisodes = 1\ncontroller = "random"\n'
+
+
+def finished_sweep(tmp_path: Path, capsys) -> tuple[Path, Path]:
+    """A small finished sweep's spec and folder."""
+    spec, out = write_spec(tmp_path, SMALL), tmp_path / "out"
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    capsys.readouterr()
+    return spec, out
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder``, by relative path (a file in a folder's place included)."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def refused(argv: list[str], capsys, named: str) -> None:
+    """``argv`` is refused: exit 2, one line on stderr naming ``named``."""
+    code = cli.main(argv)
+    error = capsys.readouterr().err
+    assert code == 2, error
+    assert error.count("\n") == 1 and named in error and "Traceback" not in error, error
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("digest", 5), ("spec", [1, 2]), ("spec", "x"), ("spec", {"seeds": [[0]]})],
+)
+def test_a_damaged_sweep_json_is_refused_naming_it(tmp_path, capsys, field, value):
+    spec, out = finished_sweep(tmp_path, capsys)
+    meta = out / "sweep.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), field: value}))
+    before = snapshot(out)
+    for extra in (["--dry-run"], ["--workers", "1"]):
+        refused(["sweep", str(spec), "--out", str(out), *extra], capsys, f"sweep.json: {field}")
+    assert snapshot(out) == before
+
+
+@pytest.mark.parametrize("key", [["a"], {"a": 1}, 7, None])
+def test_a_results_line_whose_key_is_not_a_string_is_refused_naming_its_line(tmp_path, capsys, key):
+    spec, out = finished_sweep(tmp_path, capsys)
+    results = out / "results.jsonl"
+    records = results.read_text().splitlines()
+    records[1] = json.dumps({**json.loads(records[1]), "key": key})
+    results.write_text("\n".join(records) + "\n")
+    before = snapshot(out)
+    for extra in (["--dry-run"], ["--workers", "1"]):
+        refused(["sweep", str(spec), "--out", str(out), *extra], capsys, "results.jsonl: line 2")
+    assert snapshot(out) == before
+
+
+def test_a_file_in_the_place_of_the_trials_folder_is_refused_and_nothing_is_lost(tmp_path, capsys):
+    spec, out = finished_sweep(tmp_path, capsys)
+    assert (out / "results.jsonl").stat().st_size > 0
+    shutil.rmtree(out / "trials")
+    (out / "trials").write_text("x\n")
+    before = snapshot(out)
+    for extra in (["--dry-run"], ["--workers", "1", "--no-progress"]):
+        refused(["sweep", str(spec), "--out", str(out), *extra], capsys, f"{out}/trials")
+    assert snapshot(out) == before  # results.jsonl kept whole
+    # A file in the place of one trial's folder, or of a file the sweep writes, likewise.
+    (out / "trials").unlink()
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    capsys.readouterr()
+    key = sorted(p.name for p in (out / "trials").iterdir())[0]
+    shutil.rmtree(out / "trials" / key)
+    (out / "trials" / key).write_text("x\n")
+    before = snapshot(out)
+    refused(["sweep", str(spec), "--out", str(out), "--workers", "1"], capsys, key)
+    assert snapshot(out) == before
+    (out / "trials" / key).unlink()
+    (out / "cells.csv").unlink()
+    (out / "cells.csv").mkdir()
+    before = snapshot(out)
+    refused(["sweep", str(spec), "--out", str(out), "--workers", "1"], capsys, "cells.csv")
+    assert snapshot(out) == before
+
+
+def test_a_trial_whose_folder_is_gone_is_reported_once_and_runs_again(tmp_path, capsys):
+    spec, out = finished_sweep(tmp_path, capsys)
+    key = sorted(p.name for p in (out / "trials").iterdir())[0]
+    shutil.rmtree(out / "trials" / key)
+    argv = ["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]
+    assert cli.main(argv) == 0
+    assert capsys.readouterr().err.count("have no folder") == 1
+    assert len(read_jsonl(out / "results.jsonl")) == 2 and (out / "trials" / key).is_dir()
 
 
 def test_a_field_set_twice_is_refused():
