@@ -464,19 +464,14 @@ def vmas_rate(steps: int, seed: int, num_envs: int) -> float | None:
 
 # ------------------------------------------------------- training, controllers
 def training_run(
-    frames: int,
-    num_envs: int,
-    vector: str,
-    seed: int,
-    workers: int = 0,
-    torch_threads: int = 1,
-    update_threads: int = 2,
+    frames: int, num_envs: int, vector: str, seed: int, **threads: int
 ) -> tuple[float, float]:
-    """``(frames/s, env share)`` of a short MAPPO run: the share of its wall time that went
-    to stepping the worlds (the rest is the policy, the update and the bookkeeping)."""
+    """``(frames/s, env share)`` of a short MAPPO run of :func:`training_args` (``threads``:
+    its ``workers``, ``torch_threads``, ``update_threads``): the share of its wall time that
+    went to stepping the worlds (the rest is the policy, the update and the bookkeeping)."""
     from controllers.baselines.ppo import train
 
-    args = training_args(frames, num_envs, vector, seed, workers, torch_threads, update_threads)
+    args = training_args(frames, num_envs, vector, seed, **threads)
     result = train(args, out_dir=None, progress=False)
     return result.frames_per_s, result.env_time_s / result.wall_time_s
 
