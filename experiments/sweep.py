@@ -414,10 +414,7 @@ def check_fields(fields: dict[str, Any], where: str) -> None:
     if "controller" not in fields:
         raise ValueError(f"{where}: controller: required (one of {controller_names()})")
     name = fields["controller"]
-    if not isinstance(name, str):
-        raise ValueError(f"{where}: controller: expected a registry name (a string), got {name!r}")
-    if name not in REGISTRY:
-        raise ValueError(f"{where}: controller: expected one of {controller_names()}, got {name!r}")
+    check_value("controller", name, f"{where}: controller")
     spec = REGISTRY[name]
     if "checkpoint" in spec.options and name not in LEARNERS:
         raise ValueError(
@@ -426,15 +423,8 @@ def check_fields(fields: dict[str, Any], where: str) -> None:
         )
     if "episodes" not in fields:
         raise ValueError(f"{where}: episodes: required (an integer >= 1)")
-    episodes = fields["episodes"]
-    if not (_integer(episodes) and 1 <= episodes <= MAX_EPISODES):
-        raise ValueError(
-            f"{where}: episodes: expected an integer in [1, {MAX_EPISODES}], got {episodes!r}"
-        )
     for field, value in fields.items():
-        bad = _plain(value)
-        if bad:
-            raise ValueError(f"{where}: {field}: {bad}")
+        check_value(field, value, f"{where}: {field}")
     trial = Trial(fields, {})
     config = env_config(trial, where)
     immune = trial.section("immune")
