@@ -48,6 +48,7 @@ def main(ns: argparse.Namespace) -> int:
     from controllers.baselines.ppo import CURVE_FIELDS
     from experiments.evaluate import episode_seeds, evaluate, summarise
     from experiments.train import (
+        _discard_unstarted,
         build_args,
         final_training_stats,
         plot_curve,
@@ -83,14 +84,22 @@ def main(ns: argparse.Namespace) -> int:
             "platform": platform.platform(),
         },
     }
+    created = not out.exists()
     claim_run_folder(out, "training", config, overwrite=ns.overwrite)
     write_json(out / "config.json", config)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
     logger = CurveLogger(args.curriculum_steps, CURVE_FIELDS, out / "curve.csv")
-    experiment = build_experiment(args, out / "benchmarl", [logger])
-    started = time.perf_counter()
-    experiment.run()
+    try:
+        experiment = build_experiment(args, out / "benchmarl", [logger])
+        started = time.perf_counter()
+        experiment.run()
+    except Exception:
+        # BenchMARL's own checks (or anything before its first iteration) refused the run:
+        # no config.json is left to make the same folder another configuration's.
+        if not logger.rows:
+            _discard_unstarted(out, created, folders=("benchmarl",))
+        raise
     wall = time.perf_counter() - started
     rows = logger.rows
     write_curve_csv(out / "curve.csv", rows, CURVE_FIELDS)

@@ -25,6 +25,7 @@ import math
 import os
 import platform
 import re
+import shutil
 import signal
 import sys
 import textwrap
@@ -353,17 +354,20 @@ def _resumed_args(ns: argparse.Namespace, saved: Any) -> None:
             )
 
 
-def _discard_unstarted(out: Path, created: bool) -> None:
-    """Remove what a new run wrote into ``out`` (its config.json, an empty checkpoints/)
-    when training failed before its first iteration and saved no state: the folder is left
-    as claim_run_folder made it (empty, or absent where it was absent), so that the same
-    command with sane values is not refused as another configuration's folder."""
+def _discard_unstarted(out: Path, created: bool, folders: tuple[str, ...] = ()) -> None:
+    """Remove what a new run wrote into ``out`` (its config.json, an empty checkpoints/, and
+    ``folders``, a trainer's own) when training failed before its first iteration and saved
+    no state: the folder is left as claim_run_folder made it (empty, or absent where it was
+    absent), so that the same command with sane values is not refused as another
+    configuration's folder."""
     from controllers.baselines.ppo import TRAIN_STATE_FILE
 
     if (out / TRAIN_STATE_FILE).exists():
         return
     for name in ("config.json", "curve.csv"):
         (out / name).unlink(missing_ok=True)
+    for name in folders:
+        shutil.rmtree(out / name, ignore_errors=True)
     checkpoints = out / "checkpoints"
     if checkpoints.is_dir() and not any(checkpoints.iterdir()):
         checkpoints.rmdir()

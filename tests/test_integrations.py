@@ -224,3 +224,32 @@ def test_aimem_evaluate_loads_a_benchmarl_run_and_acts_as_its_training_evaluatio
     err = capsys.readouterr().err.strip()
     assert "policy.pt: not a BenchMARL policy: not a torch file" in err, err
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize("existed", [False, True])
+def test_aimem_train_benchmarl_refused_by_benchmarl_leaves_no_config(
+    tmp_path, monkeypatch, capsys, existed
+):
+    # A run that BenchMARL refuses before its first iteration leaves the folder as it found
+    # it, so the same command with sane values is not refused as another configuration's.
+    from experiments import benchmarl_train
+    from experiments.cli import main
+
+    real = benchmarl_train.build_experiment
+
+    def refused(args, save_folder, callbacks):
+        real(args, save_folder, callbacks)  # BenchMARL writes its folder, then refuses
+        raise ValueError("on_policy_collected_frames_per_batch: refused by BenchMARL")
+
+    out = tmp_path / "mappo"
+    if existed:
+        out.mkdir()
+    argv = ["train", "--trainer", "benchmarl", "--algo", "mappo", "--out", str(out)]
+    argv += ["--total-steps", "256", "--num-envs", "2", "--num-steps", "128"]
+    monkeypatch.setattr(benchmarl_train, "build_experiment", refused)
+    assert main(argv) == 2
+    assert "refused by BenchMARL" in capsys.readouterr().err
+    assert out.is_dir() == existed and (not existed or not any(out.iterdir()))
+    monkeypatch.setattr(benchmarl_train, "build_experiment", real)
+    argv += ["--update-epochs", "1", "--eval-episodes", "0", "--curriculum-steps", "0"]
+    assert main(argv) == 0 and (out / "summary.json").is_file()
