@@ -655,7 +655,7 @@ def check_bench_out(out: Path | None, written: tuple[str, ...]) -> None:
 
     if out is None:
         return
-    check_writable_folder(out)
+    check_writable_folder(out, staged=True)  # written through a copy (updated_folder)
     if out.is_dir() and any(out.iterdir()) and not any((out / n).is_file() for n in written):
         raise ValueError(
             f"--out {out}: holds files but no {' or '.join(written)} (not a bench folder); "
@@ -664,7 +664,7 @@ def check_bench_out(out: Path | None, written: tuple[str, ...]) -> None:
 
 
 def env_main(args: argparse.Namespace) -> int:
-    from experiments.common import atomic_write_text, write_json
+    from experiments.common import atomic_write_text, updated_folder, write_json
 
     check_bench_out(args.out, BENCH_MARKERS)
     steps, seed, repeats = args.steps, args.seed, args.repeats
@@ -892,9 +892,10 @@ def env_main(args: argparse.Namespace) -> int:
 
     out: Path | None = args.out
     if out is not None:
-        write_json(out / "bench.json", results)
-        plot_batched(out / "batched.png", results)
-        atomic_write_text(out / "REPORT.md", report(results))
+        with updated_folder(out) as folder:  # the three files as one set
+            write_json(folder / "bench.json", results)
+            plot_batched(folder / "batched.png", results)
+            atomic_write_text(folder / "REPORT.md", report(results))
         print(f"wrote {out}/")
     return 0
 
@@ -1246,7 +1247,7 @@ def _learning_limits(table: dict[str, Any]) -> list[str]:
 
 
 def learning_main(args: argparse.Namespace) -> int:
-    from experiments.common import atomic_write_text, repeated, write_json
+    from experiments.common import atomic_write_text, repeated, updated_folder, write_json
 
     twice = repeated(list(args.runs))
     if twice is not None:
@@ -1256,8 +1257,9 @@ def learning_main(args: argparse.Namespace) -> int:
     text = learning_report(table)
     print(text)
     if args.out is not None:
-        write_json(args.out / "learning.json", table)
-        atomic_write_text(args.out / "LEARNING.md", text)
+        with updated_folder(args.out) as folder:
+            write_json(folder / "learning.json", table)
+            atomic_write_text(folder / "LEARNING.md", text)
         print(f"wrote {args.out}/")
     return 0
 
@@ -1310,18 +1312,20 @@ def _render(render: Callable[[Any], str], path: Path) -> str:
 def report_main(args: argparse.Namespace) -> int:
     """``aimem bench report DIR``: DIR/REPORT.md again from DIR/bench.json, and
     DIR/LEARNING.md from DIR/learning.json where there is one; measures nothing."""
-    from experiments.common import atomic_write_text
+    from experiments.common import atomic_write_text, check_writable_folder, updated_folder
 
     if len(args.runs) != 1:
         raise ValueError(f"bench report: expected one folder (DIR), got {len(args.runs)}")
     folder = args.runs[0]
     if not (folder / "bench.json").is_file():
         raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
+    check_writable_folder(folder, "bench report", staged=True)  # rewritten through a copy
     texts = {"REPORT.md": _render(report, folder / "bench.json")}
     if (folder / "learning.json").is_file():
         texts["LEARNING.md"] = _render(learning_report, folder / "learning.json")
-    for name, text in texts.items():  # both rendered before either is written
-        atomic_write_text(folder / name, text)
+    with updated_folder(folder) as staged:  # both rendered before either is written
+        for name, text in texts.items():
+            atomic_write_text(staged / name, text)
     print("wrote " + ", ".join(str(folder / name) for name in texts))
     return 0
 

@@ -25,6 +25,7 @@ import io
 import math
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,12 @@ from controllers.baselines.benchmarl import (
     build_experiment,
     require_benchmarl,
 )
-from experiments.common import atomic_write_text, claim_run_folder, write_json
+from experiments.common import (
+    atomic_write_text,
+    claim_run_folder,
+    settle_replaced,
+    write_json,
+)
 
 
 def main(ns: argparse.Namespace) -> int:
@@ -44,18 +50,7 @@ def main(ns: argparse.Namespace) -> int:
     import torch
     import torchrl
 
-    from aimem_marl.integrations.benchmarl import CurveLogger, PolicyController
-    from controllers.baselines.ppo import CURVE_FIELDS
-    from experiments.evaluate import episode_seeds, evaluate, summarise
-    from experiments.train import (
-        _discard_unstarted,
-        build_args,
-        final_training_stats,
-        plot_curve,
-        print_outcome,
-        report,
-        write_curve_csv,
-    )
+    from experiments.train import build_args
 
     if ns.resume is not None:
         raise ValueError("--resume: a --trainer benchmarl run cannot be resumed")
@@ -85,7 +80,46 @@ def main(ns: argparse.Namespace) -> int:
         },
     }
     created = not out.exists()
-    claim_run_folder(out, "training", config, overwrite=ns.overwrite)
+    replaced = claim_run_folder(out, "training", config, overwrite=ns.overwrite)
+    if replaced is not None:
+        print(
+            f"aimem train: --overwrite: the run that was in {out} is kept in {replaced} "
+            "until this one has written its summary",
+            file=sys.stderr,
+        )
+    try:
+        return _run(ns, args, settings, config, out, created, label)
+    finally:
+        # A BenchMARL run cannot be resumed: the replaced run goes once this one is done.
+        settle_replaced(out, replaced, kept=(out / "summary.json").is_file())
+
+
+def _run(
+    ns: argparse.Namespace,
+    args: Any,
+    settings: dict[str, Any],
+    config: dict[str, Any],
+    out: Path,
+    created: bool,
+    label: str,
+) -> int:
+    """Train, evaluate and report the run claimed in ``out`` (:func:`main`)."""
+    import benchmarl
+    import torch
+    import torchrl
+
+    from aimem_marl.integrations.benchmarl import CurveLogger, PolicyController
+    from controllers.baselines.ppo import CURVE_FIELDS
+    from experiments.evaluate import episode_seeds, evaluate, summarise
+    from experiments.train import (
+        _discard_unstarted,
+        final_training_stats,
+        plot_curve,
+        print_outcome,
+        report,
+        write_curve_csv,
+    )
+
     write_json(out / "config.json", config)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)

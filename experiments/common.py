@@ -9,6 +9,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -140,8 +141,16 @@ def read_jsonl(path: str | os.PathLike[str], repair: bool = False) -> list[dict[
         with open(path, "r+b") as handle:
             handle.truncate(len(complete))
             os.fsync(handle.fileno())
+    try:
+        text = complete.decode("utf-8")
+    except UnicodeDecodeError as error:
+        line = complete[: error.start].count(b"\n") + 1
+        raise ValueError(
+            f"{path}: line {line}: not UTF-8 (byte {error.object[error.start]:#04x}); expected "
+            "the UTF-8 JSON lines that aimem writes"
+        ) from None
     records = []
-    for number, line in enumerate(complete.decode("utf-8").splitlines(), start=1):
+    for number, line in enumerate(text.splitlines(), start=1):
         try:
             record = json.loads(line)
         except json.JSONDecodeError as error:
@@ -155,6 +164,8 @@ def read_jsonl(path: str | os.PathLike[str], repair: bool = False) -> list[dict[
 def read_json(path: str | os.PathLike[str]) -> Any:
     """A JSON file's contents; a missing file or bad JSON raises naming the file."""
     path = Path(path)
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{path}: not a file (expected a JSON file)")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     try:
@@ -331,6 +342,8 @@ def run_folder_status(
         return "other", str(error)
     if not isinstance(found, dict) or found.get("kind") != kind:
         what = found.get("kind") if isinstance(found, dict) else None
+        if not isinstance(what, str):
+            return "other", f"its config.json names no kind of run, not {a_or_an(kind)} {kind!r}"
         return "other", f"it holds {a_or_an(what)} {what!r} run, not {a_or_an(kind)} {kind!r} one"
     differ = _differences(_normalised(found, ignore), _normalised(config, ignore))
     if differ:
@@ -377,17 +390,80 @@ def staged_run_folder(
     try:
         os.chmod(staging, 0o777 & ~_umask())
         yield staging
-        if out.exists():
-            trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-            os.replace(out, trash)
-            os.replace(staging, out)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(staging, out)
+        _swap_in(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         _remove_empty(created)
         raise
+
+
+@contextmanager
+def updated_folder(out: Path) -> Iterator[Path]:
+    """A staging copy of the folder ``out`` to write a set of files into, renamed to ``out``
+    when the block ends, so that ``out`` never holds some of the set new and some old.
+
+    The copy holds ``out``'s other entries as hard links (copies where the file system has
+    none): what the block does not write stays as it was. On an error or an interrupt the
+    copy is removed and ``out`` is left as it was; a killed process leaves only a hidden
+    ``.NAME.partial-*`` sibling. ``out`` may be absent (created, with its parents).
+    """
+    out = Path(out)
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+    except BaseException:
+        _remove_empty(created)
+        raise
+    try:
+        if out.is_dir():
+            os.chmod(staging, stat.S_IMODE(out.stat().st_mode))
+            for entry in out.iterdir():
+                _link_entry(entry, staging / entry.name)
+        else:
+            os.chmod(staging, 0o777 & ~_umask())
+        yield staging
+        _swap_in(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        _remove_empty(created)
+        raise
+
+
+def _link_or_copy(source: str | os.PathLike[str], target: str | os.PathLike[str]) -> None:
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copy2(source, target)
+
+
+def _link_entry(entry: Path, target: Path) -> None:
+    """``entry`` (a file, a folder or a link) at ``target``, its files as hard links."""
+    if entry.is_symlink():
+        os.symlink(os.readlink(entry), target)
+    elif entry.is_dir():
+        shutil.copytree(entry, target, symlinks=True, copy_function=_link_or_copy)
+    else:
+        _link_or_copy(entry, target)
+
+
+def _swap_in(staging: Path, out: Path) -> None:
+    """Rename the folder ``staging`` to ``out``, replacing the folder there (removed after);
+    an interrupt between the two renames puts the old folder back."""
+    if not out.exists():
+        os.replace(staging, out)
+        return
+    trash = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+    try:
+        os.replace(out, trash)
+        os.replace(staging, out)
+    except BaseException:
+        if out.exists():
+            shutil.rmtree(trash, ignore_errors=True)  # still the empty folder mkdtemp made
+        else:
+            os.replace(trash, out)
+        raise
+    shutil.rmtree(trash, ignore_errors=True)
 
 
 def _remove_empty(folders: list[Path]) -> None:
@@ -407,12 +483,14 @@ def claim_run_folder(
     overwrite: bool = False,
     resume: bool = False,
     ignore: tuple[str, ...] = (),
-) -> None:
-    """Make ``out`` ready for a run written in place (training): refuse, clear or continue.
+) -> Path | None:
+    """Make ``out`` ready for a run written in place (training): refuse, set aside or continue.
 
-    Absent or empty: created. ``overwrite``: cleared first. ``resume``: must hold a ``kind``
-    run with this configuration. Otherwise a non-empty ``out`` is refused (ValueError), with
-    the flag that would go on.
+    Absent or empty: created. ``overwrite``: the run there is renamed to a hidden
+    ``.NAME.old-*`` sibling, returned, and ``out`` starts empty; :func:`settle_replaced`
+    removes that run once the new one is kept, or puts it back. ``resume``: must hold a
+    ``kind`` run with this configuration. Otherwise a non-empty ``out`` is refused
+    (ValueError), with the flag that would go on. Returns the set-aside run, or None.
     """
     out = Path(out)
     check_writable_folder(out, "--resume" if resume else "--out", replaces=overwrite)
@@ -421,7 +499,8 @@ def claim_run_folder(
         if status != "same":
             reason = detail or "it holds no run to resume"
             raise ValueError(f"--resume {out}: {reason}")
-        return
+        return None
+    replaced: Path | None = None
     if status != "empty":
         if not overwrite:
             hint = (
@@ -431,8 +510,27 @@ def claim_run_folder(
                 else f"{detail}; pass --overwrite to replace it"
             )
             raise ValueError(f"--out {out}: {hint}")
-        _clear(out)
+        if out.is_symlink():
+            _clear(out)
+        else:
+            replaced = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            os.replace(out, replaced)
     out.mkdir(parents=True, exist_ok=True)
+    return replaced
+
+
+def settle_replaced(out: Path, replaced: Path | None, kept: bool) -> None:
+    """After a run claimed with ``overwrite`` (:func:`claim_run_folder`): the run it
+    replaced is removed where the new one is ``kept`` (finished, or resumable), or else
+    put back in ``out`` in place of what the new one wrote."""
+    if replaced is None or not replaced.is_dir():
+        return
+    if kept:
+        shutil.rmtree(replaced, ignore_errors=True)
+        return
+    if out.is_dir():
+        shutil.rmtree(out)
+    os.replace(replaced, out)
 
 
 def write_gif(path: str | os.PathLike[str], frames: list[np.ndarray], fps: int = 8) -> Path:

@@ -186,9 +186,9 @@ def _check_evaluation_config(config: dict[str, Any], path: Path) -> None:
 def _summary(path: Path, numbers: tuple[str, ...] = (), rates: tuple[str, ...] = ()) -> dict:
     """A run's ``summary.json`` ({} where absent); the ``numbers`` compare reads must be
     numbers >= 0 and the ``rates`` (objects) hold a ``success_rate`` in [0, 1] or null."""
-    if not path.is_file():
+    if not path.exists():
         return {}
-    summary = read_json(path)
+    summary = read_json(path)  # a folder there is refused, naming it
     if not isinstance(summary, dict):
         raise ValueError(f"{path}: expected a JSON object, got a {type(summary).__name__}")
     for key in numbers:
@@ -265,9 +265,16 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             )
         elif kind == "training":
             if not (path / "summary.json").is_file():
+                from controllers.baselines import TRAIN_STATE_FILE
+
+                again = (
+                    f"`aimem train --resume {path}` continues it"
+                    if (path / TRAIN_STATE_FILE).is_file()
+                    else "it saved no training state to resume: train it again with --overwrite"
+                )
                 raise ValueError(
                     f"{path}: an unfinished training run (no summary.json, which a run writes "
-                    f"when it ends); expected a finished one (`aimem train --resume {path}`)"
+                    f"when it ends); expected a finished one ({again})"
                 )
             _config_value(config, config_path, "algo")
             algo = _text(config, config_path, "algo")

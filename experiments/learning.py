@@ -188,7 +188,14 @@ def read_heldout(path: Path) -> list[dict[str, Any]]:
     that is not whole or outside ``[0, episodes]``, or a ``success_rate`` that is not
     ``successes / episodes`` raises a ValueError naming the file and line."""
     rows = []
-    with open(path, newline="") as handle:
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f"{path}: not UTF-8 (byte {error.object[error.start]:#04x}); expected the UTF-8 "
+            "CSV file that aimem writes"
+        ) from None
+    with io.StringIO(text, newline="") as handle:
         reader = csv.DictReader(handle)
         missing = [f for f in HELDOUT_FIELDS if f not in (reader.fieldnames or [])]
         if missing:
@@ -237,6 +244,8 @@ def heldout_curve(
         checkpoints.append(final)
     names = [c.name for c in checkpoints]
     cache = run / HELDOUT_FILE
+    if cache.exists() and not cache.is_file():  # found before any checkpoint is evaluated
+        raise ValueError(f"{cache}: not a file (the held-out evaluations' cache goes there)")
     if cache.is_file():
         rows = read_heldout(cache)
         # A folder shipped without its checkpoints keeps its cache.

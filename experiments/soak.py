@@ -203,7 +203,7 @@ def report(result: SoakResult, seed: int, cpu_s: float, lines: list[str]) -> str
 def main(steps: int, seed: int, out: Any = None) -> int:
     """Print the counts (and, with ``out``, write ``out/REPORT.md`` and ``out/soak.json``);
     exit status 1 when any invariant broke."""
-    from experiments.common import atomic_write_text, write_json
+    from experiments.common import atomic_write_text, updated_folder, write_json
 
     cpu = time.process_time()
     result = soak(steps, seed)
@@ -238,7 +238,8 @@ def main(steps: int, seed: int, out: Any = None) -> int:
             "wall_time_s": result.wall_time_s,
             "cpu_time_s": cpu_s,
         }
-        write_json(out / "soak.json", record)
-        atomic_write_text(out / "REPORT.md", report(result, seed, cpu_s, lines))
+        with updated_folder(out) as folder:  # both files as one set
+            write_json(folder / "soak.json", record)
+            atomic_write_text(folder / "REPORT.md", report(result, seed, cpu_s, lines))
         print(f"wrote {out}/REPORT.md and soak.json")
     return 0 if result.violations == 0 else 1

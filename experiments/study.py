@@ -40,6 +40,7 @@ from experiments.common import (
     atomic_write_text,
     counted,
     save_figure,
+    updated_folder,
     write_csv,
     write_json,
 )
@@ -59,6 +60,7 @@ from experiments.sweep import (
     read_spec_text,
     run_sweep,
     trial_rows,
+    write_cells,
 )
 
 HELP = "Run the study (joint vs per-robot, shared vs private memory, ...) and write its report."
@@ -415,11 +417,22 @@ def _fmt_dict(est: dict[str, Any] | None, digits: int) -> str:
 
 
 def write_report(out: Path, spec: Spec, pairs: list[list[str]], reps: int, **timing: Any) -> dict:
-    """Analyse a finished study folder and write its report files; returns the analysis."""
+    """Analyse a finished study folder and write its report files, with the sweep's
+    ``cells.json`` and ``cells.csv``, as one set (:func:`~experiments.common.updated_folder`);
+    returns the analysis."""
     analysis = analyse(out, spec, pairs, reps)
     analysis["wall_s"] = timing.get("wall_s")
     analysis["cpu_s"] = timing.get("cpu_s")
     analysis["workers"] = timing.get("workers")
+    with updated_folder(out) as folder:
+        write_cells(out, spec.trials(), into=folder)
+        _write_report_files(folder, analysis, spec, timing)
+    return analysis
+
+
+def _write_report_files(
+    out: Path, analysis: dict[str, Any], spec: Spec, timing: dict[str, Any]
+) -> None:
     write_json(out / "study.json", analysis)
     rows = []
     for pair in analysis["pairs"]:
@@ -449,7 +462,6 @@ def write_report(out: Path, spec: Spec, pairs: list[list[str]], reps: int, **tim
         analysis, spec, timing.get("wall_s"), timing.get("workers") or 0, timing.get("seeds_flag")
     )
     atomic_write_text(out / "REPORT.md", text)
-    return analysis
 
 
 def _cpu_seconds() -> float:
@@ -493,7 +505,9 @@ def main(args: argparse.Namespace) -> int:
         return 0
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     begin, cpu_begin = time.perf_counter(), _cpu_seconds()
-    run_sweep(spec, args.out, args.backend, workers, text, progress=not args.no_progress)
+    run_sweep(
+        spec, args.out, args.backend, workers, text, progress=not args.no_progress, report=False
+    )
     wall, cpu = time.perf_counter() - begin, _cpu_seconds() - cpu_begin
     write_report(
         args.out,

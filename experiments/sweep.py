@@ -77,6 +77,7 @@ from experiments.common import (
     counted,
     read_json,
     read_jsonl,
+    updated_folder,
     write_csv,
     write_json,
     write_jsonl,
@@ -598,7 +599,7 @@ def open_run_folder(
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a folder")
     if write:
-        check_writable_folder(out)
+        check_writable_folder(out, staged=True)
     grows = False
     if meta.is_file():
         held = read_sweep_record(meta)
@@ -646,9 +647,9 @@ def open_run_folder(
     # Every check has passed: now write.
     if write:
         out.mkdir(parents=True, exist_ok=True)
+        # sweep.json first, the mark of a sweep folder (a kill before it leaves the folder as
+        # it was); spec.toml after it, written again until it is this spec's text.
         if not meta.is_file() or grows:
-            if spec_text is not None:
-                atomic_write_text(out / "spec.toml", spec_text)
             write_json(
                 meta,
                 {
@@ -659,6 +660,11 @@ def open_run_folder(
                     "trials": len(trials),
                 },
             )
+        held_text = out / "spec.toml"
+        if spec_text is not None and (
+            not held_text.is_file() or held_text.read_bytes() != spec_text.encode()
+        ):
+            atomic_write_text(held_text, spec_text)
         if trials_dir.is_dir():
             for stale in trials_dir.glob(".*"):  # staging folders of a killed run
                 shutil.rmtree(stale, ignore_errors=True)
@@ -817,8 +823,11 @@ def run_sweep(
     workers: int | None = None,
     spec_text: str | None = None,
     progress: bool = True,
+    report: bool = True,
 ) -> SweepState:
-    """Run the spec's unfinished trials into ``out``; returns every finished trial's line."""
+    """Run the spec's unfinished trials into ``out``; returns every finished trial's line.
+    ``report``: then write ``cells.json`` and ``cells.csv`` (False: the caller writes them
+    with its own report, :func:`write_cells`)."""
     if backend not in BACKENDS:
         raise ValueError(f"--backend: expected one of {BACKENDS}, got {backend!r}")
     workers = workers if workers is not None else (os.cpu_count() or 1)
@@ -846,7 +855,9 @@ def run_sweep(
             runner(todo, record, min(workers, len(todo)))
     finally:
         bar.close()
-    write_cells(out, trials)
+    if report:
+        with updated_folder(out) as folder:
+            write_cells(out, trials, into=folder)
     return state
 
 
@@ -864,8 +875,12 @@ def cells(trials: list[Trial]) -> dict[str, list[Trial]]:
     return grouped
 
 
-def write_cells(out: Path, trials: list[Trial], reps: int = 10_000) -> list[dict[str, Any]]:
-    """Each cell's figures (:mod:`experiments.aggregate`) as ``cells.json`` and ``cells.csv``."""
+def write_cells(
+    out: Path, trials: list[Trial], reps: int = 10_000, into: Path | None = None
+) -> list[dict[str, Any]]:
+    """Each cell's figures (:mod:`experiments.aggregate`) from the trials in ``out``, as
+    ``cells.json`` and ``cells.csv`` in ``into`` (default ``out``; a staging copy of it, see
+    :func:`~experiments.common.updated_folder`, to write them with other files as one set)."""
     from experiments.aggregate import MEASURES, cell_figures
 
     table = []
@@ -882,7 +897,8 @@ def write_cells(out: Path, trials: list[Trial], reps: int = 10_000) -> list[dict
                 "figures": {m: f.as_dict() for m, f in figures.items()},
             }
         )
-    write_json(out / "cells.json", {"reps": reps, "cells": table})
+    into = out if into is None else into
+    write_json(into / "cells.json", {"reps": reps, "cells": table})
     rows = []
     for entry in table:
         row: dict[str, Any] = {"cell": entry["cell"], "seeds": entry["seeds"]}
@@ -899,7 +915,7 @@ def write_cells(out: Path, trials: list[Trial], reps: int = 10_000) -> list[dict
         for k in ("pooled", "iqm")
         for p in ("point", "ci_low", "ci_high")
     ]
-    write_csv(out / "cells.csv", rows, columns)
+    write_csv(into / "cells.csv", rows, columns)
     return table
 
 
@@ -912,7 +928,7 @@ def check_run_arguments(
         raise ValueError(f"--workers: expected an integer >= 1, got {workers}")
     if out is not None:
         open_run_folder(spec, out, None, write=False, warn=False, files=files)
-        check_writable_folder(out)
+        check_writable_folder(out, staged=True)
 
 
 def describe(spec: Spec, out: Path | None) -> str:

@@ -41,6 +41,7 @@ from experiments.common import (
     read_csv_rows,
     read_json,
     save_figure,
+    settle_replaced,
     write_csv,
     write_json,
 )
@@ -483,12 +484,29 @@ def main(ns: argparse.Namespace) -> int:
         if not isinstance(saved, dict):
             raise ValueError(f"{out / 'config.json'}: expected a JSON object")
         saved_label = saved.get("label")
+        if saved_label is not None:
+            try:
+                check_label(saved_label if isinstance(saved_label, str) else "|")
+            except ValueError:
+                raise ValueError(
+                    f"{out / 'config.json'}: label: expected a non-empty name without '|' or "
+                    f"line breaks, got {saved_label!r}"
+                ) from None
         if ns.label is not None and saved_label is not None and ns.label != saved_label:
             raise ValueError(f"--label {ns.label}: the run in --resume is labelled {saved_label}")
         label = saved_label or ns.label or args.algo.upper()
         # The greedy evaluation at the end is the run's too (runs from before it was
         # recorded take the flag).
         eval_episodes = saved.get("eval_episodes", ns.eval_episodes)
+        if (
+            isinstance(eval_episodes, bool)
+            or not isinstance(eval_episodes, int)
+            or not 0 <= eval_episodes <= 100_000
+        ):
+            raise ValueError(
+                f"{out / 'config.json'}: eval_episodes: expected an integer in [0, 100000], got "
+                f"{eval_episodes!r}"
+            )
         flagged = ns.eval_episodes != EVAL_EPISODES or "eval_episodes" in _given(ns)
         if flagged and ns.eval_episodes != eval_episodes:
             raise ValueError(
@@ -511,7 +529,7 @@ def main(ns: argparse.Namespace) -> int:
         config["eval_episodes"] = eval_episodes
     # With --resume, config.json must describe the saved state's run (the machine aside).
     created = not out.exists()
-    claim_run_folder(
+    replaced = claim_run_folder(
         out,
         "training",
         config,
@@ -519,6 +537,12 @@ def main(ns: argparse.Namespace) -> int:
         resume=state is not None,
         ignore=("machine",),
     )
+    if replaced is not None:
+        print(
+            f"aimem train: --overwrite: the run that was in {out} is kept in {replaced} "
+            "until this one saves its training state",
+            file=sys.stderr,
+        )
     if state is None:
         write_json(out / "config.json", config)
     rows: list[dict[str, Any]] = list(state.curve) if state is not None else []
@@ -560,6 +584,8 @@ def main(ns: argparse.Namespace) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        # The replaced run goes once this one can be resumed or is done; else it comes back.
+        settle_replaced(out, replaced, kept=(out / TRAIN_STATE_FILE).is_file())
     if result.interrupted:
         name = signal.Signals(requested[0]).name
         print(

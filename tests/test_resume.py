@@ -107,6 +107,102 @@ def test_a_damaged_training_state_is_one_line(tmp_path, capsys):
         assert "a damaged or truncated torch archive" in err[0], err
 
 
+def _drop_actor(payload):
+    del payload["networks"]["actor"]
+
+
+def _halve_actor(payload):
+    actor = payload["networks"]["actor"]
+    key = next(iter(actor))
+    actor[key] = actor[key][: len(actor[key]) // 2]
+
+
+def _complex_actor(payload):
+    actor = payload["networks"]["actor"]
+    key = next(iter(actor))
+    actor[key] = actor[key].to(torch.complex64)
+
+
+def _short_rng(payload):
+    payload["torch_rng"] = torch.zeros(3, dtype=torch.uint8)
+
+
+def _string_row(payload):
+    payload["curve"][0] = "a row"
+
+
+def _bad_optimizer(payload):
+    payload["optimizers"]["critic"] = {"state": {}, "param_groups": []}
+
+
+def _nan_moment(payload):
+    moments = payload["optimizers"]["actor"]["state"][0]
+    moments["exp_avg"] = torch.full_like(moments["exp_avg"], float("nan"))
+
+
+@pytest.mark.parametrize(
+    "damage, named",
+    [
+        (_drop_actor, "networks lacks 'actor'"),
+        (_halve_actor, "networks.actor."),
+        (_complex_actor, "torch.complex64, expected torch.float32"),
+        (_short_rng, "torch_rng"),
+        (_string_row, "curve row 1 is a str"),
+        (_bad_optimizer, "optimizers.critic does not fit"),
+        (_nan_moment, "optimizers.actor: exp_avg holds NaN"),
+    ],
+)
+def test_a_training_state_with_damaged_contents_is_one_line_naming_it(
+    tmp_path, capsys, damage, named
+):
+    # Written without pickle and with a matching digest, but not this run's state: refused
+    # in one line naming the file, before any training, and nothing in the folder changes.
+    from controllers.baselines.ppo import _atomic_torch_save, _torch_load
+
+    run = tmp_path / "run"
+    assert (
+        cli.main(
+            f"train --algo ippo --total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 0 "
+            f"--eval-episodes 0 --no-progress --out {run}".split()
+        )
+        == 0
+    )
+    (run / "summary.json").unlink()  # as if it had stopped before its summary
+    path = run / TRAIN_STATE_FILE
+    payload = _torch_load(path, "training state")
+    damage(payload)
+    _atomic_torch_save(payload, path)
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    capsys.readouterr()
+    assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("aimem")]
+    assert len(err) == 1 and str(path) in err[0] and named in err[0], err
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+@pytest.mark.parametrize(
+    "field, value, named",
+    [
+        ("eval_episodes", "2", "eval_episodes: expected an integer"),
+        ("eval_episodes", -5, "eval_episodes: expected an integer"),
+        ("label", ["a"], "label: expected a non-empty name"),
+    ],
+)
+def test_a_resumed_run_checks_the_config_fields_it_reads(tmp_path, capsys, field, value, named):
+    run = tmp_path / "run"
+    base = "--total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 0 --eval-episodes 0"
+    assert cli.main(f"train --algo ippo {base} --no-progress --out {run}".split()) == 0
+    (run / "summary.json").unlink()
+    config = json.loads((run / "config.json").read_text())
+    config[field] = value
+    (run / "config.json").write_text(json.dumps(config))
+    capsys.readouterr()
+    assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("aimem")]
+    assert len(err) == 1 and "config.json" in err[0] and named in err[0], err
+    assert not (run / "summary.json").exists()
+
+
 def test_resume_with_a_contradicting_flag_is_refused(tmp_path, capsys):
     run = tmp_path / "run"
     base = "--total-steps 64 --num-envs 2 --num-steps 16 --curriculum-steps 0 --eval-episodes 0"

@@ -166,8 +166,59 @@ def test_training_twice_into_one_folder_is_refused_unless_overwrite(capsys, trai
     ]
     code, _ = run_cli(capsys, f"{base} --total-steps 64 --overwrite")
     assert code == 0
-    # Cleared first: the first run's later checkpoint is gone.
+    # Replaced whole: the first run's later checkpoint is gone, and nothing is left beside it.
     assert sorted(p.name for p in (out / "checkpoints").glob("step_*.pt")) == ["step_000000064.pt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_overwrite_keeps_the_earlier_run_until_the_new_one_saves_its_state(
+    capsys, trained, tmp_path, monkeypatch
+):
+    out = tmp_path / "run"
+    shutil.copytree(trained, out)
+    before = _files(out)
+    argv = (
+        f"train --algo ippo --num-envs 2 --num-steps 32 --update-epochs 1 --curriculum-steps 0 "
+        f"--eval-episodes 0 --no-progress --out {out} --checkpoint-every 1 --total-steps 64 "
+        "--overwrite"
+    )
+    seen: list[list[str]] = []
+
+    def crashed(*_args, **_kwargs):
+        # What a run that fails before its first saved state leaves: a config.json, no state.
+        seen.append(sorted(p.name for p in tmp_path.iterdir()))
+        raise RuntimeError("out of memory")
+
+    import controllers.baselines.ppo as ppo
+
+    monkeypatch.setattr(ppo, "train", crashed)
+    capsys.readouterr()
+    with pytest.raises(RuntimeError, match="out of memory"):
+        cli.main(argv.split())
+    kept = [line for line in capsys.readouterr().err.splitlines() if "--overwrite" in line]
+    assert len(kept) == 1 and ".run.old-" in kept[0], kept
+    # While it trained, the earlier run lay beside it; now it is back as it was.
+    assert len(seen) == 1 and seen[0][0].startswith(".run.old-") and seen[0][1:] == ["run"]
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_compare_names_the_way_on_for_an_unfinished_run(capsys, trained, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    (run / "summary.json").unlink()
+    (run / "checkpoints" / "train_state.pt").unlink()  # killed before it saved a state
+    assert_one_line_error(
+        capsys,
+        f"compare {run} --out {tmp_path / 'c'}",
+        "unfinished training run",
+        "saved no training state",
+        "--overwrite",
+    )
 
 
 def test_evaluate_into_a_training_folder_is_refused_and_leaves_it(capsys, trained):
@@ -359,6 +410,26 @@ def test_bench_soak_writes_its_report_where_asked(capsys, tmp_path):
     other.mkdir()
     (other / "notes.txt").write_text("mine")
     assert_one_line_error(capsys, f"bench soak --steps 300 --out {other}", "not a bench folder")
+
+
+def test_bench_soak_interrupted_while_writing_leaves_its_earlier_report_whole(
+    capsys, tmp_path, monkeypatch
+):
+    # soak.json and REPORT.md go in as one set: never a new soak.json beside an old report.
+    from experiments import soak
+
+    out = tmp_path / "soak"
+    assert run_cli(capsys, f"bench soak --steps 200 --out {out}")[0] == 0
+    before = _files(out)
+
+    def killed(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(soak, "report", killed)  # soak.json of the new run is written by then
+    code, lines = run_cli(capsys, f"bench soak --steps 300 --seed 7 --out {out}")
+    assert code == 130 and "stopped by Ctrl-C" in lines[0], lines
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["soak"]
 
 
 @pytest.fixture(scope="module")
@@ -1023,6 +1094,115 @@ def test_staged_run_folder_removes_only_the_parents_it_created(tmp_path):
     with staged_run_folder(out, "evaluation", {}) as folder:
         (folder / "config.json").write_text("{}")
     assert (out / "config.json").is_file()
+
+
+def test_an_interrupt_between_the_two_renames_puts_the_old_folder_back(tmp_path, monkeypatch):
+    from experiments import common
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.json").write_text("{}")
+    (out / "old.txt").write_text("the old run")
+    real, calls = os.replace, []
+
+    def interrupted(source, target):
+        calls.append((Path(source).name, Path(target).name))
+        if len(calls) == 2:  # the old folder is set aside; the new one not yet in place
+            raise KeyboardInterrupt
+        real(source, target)
+
+    monkeypatch.setattr(common.os, "replace", interrupted)
+    staged = common.staged_run_folder(out, "evaluation", {}, overwrite=True)
+    with pytest.raises(KeyboardInterrupt), staged as f:
+        (f / "config.json").write_text("{}")
+        (f / "new.txt").write_text("the new run")
+    assert calls[0][0] == "run" and calls[1][1] == "run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    assert (out / "old.txt").read_text() == "the old run" and not (out / "new.txt").exists()
+
+
+def test_updated_folder_writes_its_files_as_one_set_and_keeps_the_rest(tmp_path):
+    from experiments.common import updated_folder
+
+    out = tmp_path / "bench"
+    (out / "sub").mkdir(parents=True)
+    (out / "a.json").write_text("old a")
+    (out / "b.md").write_text("old b")
+    (out / "kept.json").write_text("kept")
+    (out / "sub" / "deep.txt").write_text("deep")
+    os.symlink("kept.json", out / "link")
+    out.chmod(0o750)
+    with pytest.raises(RuntimeError), updated_folder(out) as folder:
+        (folder / "a.json").unlink()
+        (folder / "a.json").write_text("new a")
+        raise RuntimeError("stopped before b.md")
+    assert (out / "a.json").read_text() == "old a" and (out / "b.md").read_text() == "old b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bench"]
+    with updated_folder(out) as folder:
+        for name in ("a.json", "b.md"):
+            (folder / name).unlink()
+            (folder / name).write_text(f"new {name[0]}")
+    assert (out / "a.json").read_text() == "new a" and (out / "b.md").read_text() == "new b"
+    assert (out / "kept.json").read_text() == "kept"
+    assert (out / "sub" / "deep.txt").read_text() == "deep"
+    assert os.readlink(out / "link") == "kept.json"
+    assert (out.stat().st_mode & 0o777) == 0o750
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bench"]
+    # An absent folder is made, with its parents.
+    with updated_folder(tmp_path / "new" / "bench") as folder:
+        (folder / "a.json").write_text("a")
+    assert (tmp_path / "new" / "bench" / "a.json").read_text() == "a"
+
+
+def test_a_sweep_killed_between_its_two_first_files_runs_when_given_again(tmp_path, capsys):
+    # sweep.json is written first: a folder with it alone is this sweep's, and its spec.toml
+    # comes when the sweep is given again.
+    from experiments import sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n')
+    out = tmp_path / "out"
+    real = sweep.atomic_write_text
+
+    def killed(path, text):
+        if Path(path).name == "spec.toml":
+            raise KeyboardInterrupt
+        return real(path, text)
+
+    sweep.atomic_write_text = killed
+    try:
+        code, _ = run_cli(capsys, f"sweep {spec} --out {out}")
+    finally:
+        sweep.atomic_write_text = real
+    assert code == 130 and sorted(p.name for p in out.iterdir()) == ["sweep.json"]
+    assert run_cli(capsys, f"sweep {spec} --out {out}")[0] == 0
+    assert (out / "spec.toml").read_text() == spec.read_text()
+    assert len((out / "results.jsonl").read_text().splitlines()) == 1
+
+
+def test_json_lines_and_a_heldout_cache_that_are_not_utf8_are_refused_naming_them(tmp_path):
+    from experiments.common import read_json, read_jsonl
+    from experiments.learning import heldout_curve, read_heldout
+
+    lines = tmp_path / "results.jsonl"
+    lines.write_bytes(b'{"key": "a"}\n{"key": "caf\xe9"}\n')
+    with pytest.raises(ValueError, match=r"results.jsonl: line 2: not UTF-8 \(byte 0xe9\)"):
+        read_jsonl(lines)
+    cache = tmp_path / "heldout.csv"
+    cache.write_bytes("env_steps,checkpoint\n0,caf\u00e9.pt\n".encode("latin-1"))
+    with pytest.raises(ValueError, match=r"heldout.csv: not UTF-8 \(byte 0xe9\)"):
+        read_heldout(cache)
+    (tmp_path / "summary.json").mkdir()
+    with pytest.raises(ValueError, match=r"summary.json: not a file"):
+        read_json(tmp_path / "summary.json")
+    # A folder where the cache goes is refused before any checkpoint is evaluated.
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text('{"args": {"seed": 0}}')
+    (run / "checkpoints" / "step_000000064.pt").write_bytes(b"not read")
+    (run / "heldout.csv").mkdir()
+    with pytest.raises(ValueError, match=r"heldout.csv: not a file"):
+        heldout_curve(run)
 
 
 def test_a_csv_that_is_not_utf8_is_refused_naming_it(tmp_path):

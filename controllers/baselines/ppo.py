@@ -64,9 +64,9 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -83,9 +83,11 @@ from tqdm import tqdm
 from aimem_marl import encoding
 from aimem_marl.behaviours import N_BEHAVIOURS
 from aimem_marl.config import RodBearingConfig
+from aimem_marl.io import atomic_open, atomic_write_bytes
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM
 from aimem_marl.shards import RodBearingShardedVecEnv
 from aimem_marl.vector import VECTORS, RodBearingLoopVecEnv, RodBearingVecEnv, vector_env
+from controllers.baselines import TRAIN_STATE_FILE
 from controllers.observation import robot_view
 from controllers.teams import default_bearing_weight, objective
 
@@ -96,8 +98,6 @@ JOINT_ACTIONS: tuple[str, ...] = ("shared", "product")
 ANTIGEN_DIM = 8
 CHECKPOINT_FORMAT = "aimem-ppo-v1"
 TRAIN_STATE_FORMAT = "aimem-ppo-train-state-v1"
-# Where a run folder keeps its training state (``--resume``), beside the policy checkpoints.
-TRAIN_STATE_FILE = "checkpoints/train_state.pt"
 # Upper bounds of Args' counts: generous (far above any run the README describes), low enough
 # that a typo is refused by Args before anything is written or allocated, not by torch or the
 # allocator minutes later. A rollout holds num_envs * num_steps frames (2 samples each, every
@@ -151,7 +151,7 @@ class Args:
     num_steps: int = 128
     """Rollout length per world per iteration: a batch is num_envs * num_steps * 2 samples
     (num_envs * num_steps at most MAX_ROLLOUT_FRAMES, 2**22; the bounds of every count are
-    the MAX_* constants beside TRAIN_STATE_FILE)."""
+    the MAX_* constants at the top of this module)."""
     env: dict[str, Any] = field(default_factory=dict)
     """Fields of :class:`RodBearingConfig` (``start``, ``action_type``, ``max_cycles``, ...)."""
     curriculum_steps: int = 100_000
@@ -739,16 +739,10 @@ def _tensor_digest(payload: Any) -> str:
 
 def _atomic_torch_save(payload: dict[str, Any], path: Path) -> Path:
     payload = {**payload, "tensor_digest": _tensor_digest(payload)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    # Through a handle, not a file name: torch names the archive inside after the file it is
+    # given, which would be the temporary one (a random name in every checkpoint's bytes).
+    with atomic_open(path) as handle:
+        torch.save(payload, handle)
     return path
 
 
@@ -826,9 +820,34 @@ def _load_module_state(module: nn.Module, state: Any, path: Path, name: str) -> 
                 f"{path}: {name}.{key} has shape {tuple(value.shape)}, expected "
                 f"{tuple(tensor.shape)}"
             )
+        if value.dtype != tensor.dtype:  # load_state_dict would cast (complex: silently lossy)
+            raise ValueError(f"{path}: {name}.{key} is {value.dtype}, expected {tensor.dtype}")
         if value.is_floating_point() and not torch.isfinite(value).all():
             raise ValueError(f"{path}: {name}.{key} holds NaN or infinite values")
     module.load_state_dict(state)
+
+
+def _load_optimizer_state(
+    optimizer: torch.optim.Optimizer, state: Any, path: Path, name: str
+) -> None:
+    """Load ``state`` into ``optimizer`` (one line naming ``path`` where it does not fit: torch
+    checks the parameter groups, not the shapes of the moments, which fail mid-step)."""
+    try:
+        optimizer.load_state_dict(state)
+    except (ValueError, KeyError, TypeError, RuntimeError, AttributeError) as error:
+        raise ValueError(f"{path}: {name} does not fit these networks ({error})") from error
+    for group in optimizer.param_groups:
+        for parameter in group["params"]:
+            for key, value in optimizer.state.get(parameter, {}).items():
+                if not isinstance(value, torch.Tensor):
+                    raise ValueError(f"{path}: {name}: {key} is not a tensor")
+                if value.ndim and value.shape != parameter.shape:
+                    raise ValueError(
+                        f"{path}: {name}: {key} has shape {tuple(value.shape)}, expected "
+                        f"{tuple(parameter.shape)}"
+                    )
+                if not torch.isfinite(value).all():
+                    raise ValueError(f"{path}: {name}: {key} holds NaN or infinite values")
 
 
 def _args_from(payload: dict[str, Any], path: Path) -> Args:
@@ -928,6 +947,11 @@ class TrainResult:
 
 
 # ============================================================ RESUMING A RUN
+# What a TrainingState's ``networks`` and ``optimizers`` hold, in the order train builds them.
+NETWORK_PARTS = ("actor", "critic", "value_norm")
+OPTIMIZER_PARTS = ("actor", "critic")
+
+
 @dataclass
 class TrainingState:
     """Everything that continues a run from an iteration boundary as if it had never stopped.
@@ -991,23 +1015,30 @@ def load_training_state(path: str | os.PathLike[str]) -> TrainingState:
         raise ValueError(f"{path}: actions has shape {tuple(payload['actions'].shape)}")
     if not isinstance(payload["curve"], list) or len(payload["curve"]) != payload["iteration"]:
         raise ValueError(f"{path}: the curve does not have one row per iteration done")
-    for name in ("networks", "optimizers"):
+    for name, parts in (("networks", NETWORK_PARTS), ("optimizers", OPTIMIZER_PARTS)):
         if not isinstance(payload[name], dict):
             raise ValueError(f"{path}: {name} is not a dict")
+        _require_keys(payload[name], parts, path, name)
+    rng = payload["torch_rng"]
+    if rng.dtype != torch.uint8 or rng.shape != torch.get_rng_state().shape:
+        raise ValueError(
+            f"{path}: torch_rng is a {rng.dtype} tensor of shape {tuple(rng.shape)}, not torch's "
+            "random state"
+        )
+    for number, row in enumerate(payload["curve"], start=1):
+        if not isinstance(row, dict):
+            raise ValueError(f"{path}: curve row {number} is a {type(row).__name__}, not a dict")
+        _require_keys(row, CURVE_FIELDS, path, f"curve row {number}")
     return TrainingState(**{**{k: payload[k] for k in names}, "args": args})
 
 
 def write_curve(path: str | os.PathLike[str], rows: list[dict[str, Any]]) -> Path:
     """The learning curve as CSV (atomically: a temporary file, then a rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=CURVE_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
-    return path
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=CURVE_FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    return atomic_write_bytes(path, text.getvalue().encode("utf-8"))
 
 
 def train(
@@ -1086,11 +1117,11 @@ def train(
     if resume is not None:
         phase, env_steps, done_iterations = resume.phase, resume.env_steps, resume.iteration
         curve, elapsed = list(resume.curve), resume.wall_time_s
-        actor.load_state_dict(resume.networks["actor"])
-        critic.load_state_dict(resume.networks["critic"])
-        value_norm.load_state_dict(resume.networks["value_norm"])
-        actor_opt.load_state_dict(resume.optimizers["actor"])
-        critic_opt.load_state_dict(resume.optimizers["critic"])
+        source = out / TRAIN_STATE_FILE if out is not None else Path("the training state")
+        for part, module in zip(NETWORK_PARTS, (actor, critic, value_norm), strict=True):
+            _load_module_state(module, resume.networks[part], source, f"networks.{part}")
+        for part, optimizer in zip(OPTIMIZER_PARTS, (actor_opt, critic_opt), strict=True):
+            _load_optimizer_state(optimizer, resume.optimizers[part], source, f"optimizers.{part}")
     vec, observations, states = start_worlds(args.curriculum_config() if phase == 0 else cfg, phase)
     bearings = team_situation(observations)[0] if args.reward == "objective" else None
     policy_in = policy_inputs(args, observations)
