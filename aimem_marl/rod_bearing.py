@@ -336,7 +336,9 @@ class RodBearingEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        """Start an episode; re-seeds only when ``seed`` is given.
+        """Start an episode; re-seeds only when ``seed`` is given (an env never seeded draws
+        from the operating system's entropy, as gymnasium's envs do: pass a seed to the first
+        reset for a run that repeats).
 
         ``options`` may hold ``"start"`` (one of the config's start choices) to override the
         configured start for this episode, or ``"pose"`` = ``(x, y, heading)`` of the team.

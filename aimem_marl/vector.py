@@ -402,7 +402,10 @@ class RodBearingVecEnv(_VecEnvBase):
         """Reset every world; returns observations ``(N, A, 15)`` and infos.
 
         ``seed``: an int ``s`` seeds world ``i`` with ``s + i``; a sequence gives one seed per
-        world; ``None`` re-seeds nothing (each world's stream carries on). ``options`` is
+        world (so seed ``s``'s world 1 plays seed ``s + 1``'s world 0: for independent runs of
+        N worlds, space their seeds N apart); ``None`` re-seeds nothing (each world's stream
+        carries on; worlds never seeded draw from the operating system's entropy, as
+        gymnasium's envs do). ``options`` is
         passed to every world's start (this reset only, not the autoresets), as to
         :meth:`RodBearingEnv.reset`.
         """

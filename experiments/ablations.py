@@ -44,7 +44,9 @@ DEFAULT_SEEDS = 20
 HELDOUT_SEED = 20_261_214
 """The seed of the held-out start list. Its starts are reported, never used to tune."""
 N_HELDOUT = 20
-HELDOUT_PAIR_SEED = 500_000  # + index: the controller / env seed of held-out pair k
+HELDOUT_PAIR_SEED = 500_000
+"""Held-out pair k of base seed b is seeded ``HELDOUT_PAIR_SEED + N_HELDOUT * b + k`` (its
+controller and env; the starts themselves are the fixed list of :func:`heldout_poses`)."""
 OBSTACLES: tuple[tuple[float, float, float, float], ...] = (
     (0.5, 1.2, 0.3, 0.3),
     (-1.2, 0.5, 0.3, 0.3),
@@ -377,11 +379,15 @@ def scenario_pairs(
 
     Cardinal starts: ``seeds`` pairs, pair ``k`` from start ``STARTS[k % 4]`` with seed
     :func:`fig7.episode_seed` ``(base_seed, k // 4, k % 4)`` (``seeds / 4`` per start).
-    Held-out: one pair per pose of :func:`heldout_poses`, seeded ``HELDOUT_PAIR_SEED + k``.
+    Held-out: one pair per pose of :func:`heldout_poses` (at most :data:`N_HELDOUT`), pair
+    ``k`` seeded ``HELDOUT_PAIR_SEED + N_HELDOUT * base_seed + k``.
     """
     if scenario.starts == "heldout":
+        if not 0 <= n_heldout <= N_HELDOUT:
+            raise ValueError(f"n_heldout: expected 0..{N_HELDOUT}, got {n_heldout}")
         poses = heldout_poses(n_heldout, config=scenario.env_config())
-        return [(k, "random", HELDOUT_PAIR_SEED + k, pose) for k, pose in enumerate(poses)]
+        first = HELDOUT_PAIR_SEED + N_HELDOUT * base_seed
+        return [(k, "random", first + k, pose) for k, pose in enumerate(poses)]
     n = len(fig7.STARTS)
     return [
         (k, fig7.STARTS[k % n], fig7.episode_seed(base_seed, k // n, k % n), None)
@@ -548,7 +554,7 @@ def study_config(seeds: int, base_seed: int, n_heldout: int) -> dict[str, Any]:
         "pairs_per_row": {"cardinal": seeds, "obstacles": seeds, "heldout": n_heldout},
         "heldout": {
             "seed": HELDOUT_SEED,
-            "pair_seed": f"{HELDOUT_PAIR_SEED} + index",
+            "pair_seed": f"{HELDOUT_PAIR_SEED} + {N_HELDOUT} * base_seed + index",
             "poses": [list(p) for p in heldout_poses(n_heldout)],
         },
         "obstacles": [list(b) for b in OBSTACLES],

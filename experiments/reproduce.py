@@ -273,7 +273,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f"seeds per start for Fig. 7 (default {DEFAULT_SEEDS}; {QUICK_SEEDS} with --quick)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="base seed of every random choice")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="base seed of every random choice (the held-out start list is fixed in code)",
+    )
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds: a smoke run")
     add_immune_argument(
         parser, "Fig. 7 and the rules; the sensitivity and ablation rows keep their own settings"

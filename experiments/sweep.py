@@ -855,6 +855,12 @@ def run_sweep(
             runner(todo, record, min(workers, len(todo)))
     finally:
         bar.close()
+    # Lines are appended as trials finish (in the pool's order); once every trial has run,
+    # the file is rewritten in the spec's order, so that a sweep's bytes do not depend on it.
+    ordered = [state.done[t.key] for t in trials if t.key in state.done]
+    written = [line["key"] for line in read_jsonl(out / "results.jsonl")]
+    if len(ordered) == len(trials) and written != [t.key for t in trials]:
+        write_jsonl(out / "results.jsonl", ordered)
     if report:
         with updated_folder(out) as folder:
             write_cells(out, trials, into=folder)

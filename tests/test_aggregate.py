@@ -1,6 +1,7 @@
 """One aggregate definition: evaluate, compare and sweep give the same numbers for the same runs."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -91,3 +92,48 @@ def test_compare_on_sweep_trial_folders_gives_the_sweep_cells_figures(tmp_path):
     row = compare(sorted((out / "trials").iterdir()), tmp_path / "cmp", reps=500)[0][0]
     assert row["success_rate_pooled"] == pytest.approx(cell["success"]["pooled"]["point"])
     assert row["success"].point == pytest.approx(cell["success"]["iqm"]["point"])
+
+
+def _scored_episode(success, steps, efficiency, increases=0):
+    return {
+        "success": success,
+        "steps": steps,
+        "path_efficiency": efficiency,
+        "rod_dropped": False,
+        "hazard": False,
+        "distance_increases": increases,
+        "memory_size": None,
+    }
+
+
+def test_run_scores_take_each_measure_over_its_own_episodes():
+    # steps to target over successes; path efficiency over the starts the oracle solves (a
+    # NaN one is left out, a failed one counts 0); distance increases per episode.
+    from experiments.aggregate import run_scores
+
+    rows = [
+        _scored_episode(True, 30, 0.8, 3),
+        _scored_episode(False, 300, float("nan"), 2),
+        _scored_episode(False, 300, 0.0, 0),
+    ]
+    scores = run_scores(rows)
+    assert scores["steps_to_target"] == 30
+    assert scores["path_efficiency"] == pytest.approx(0.4)
+    assert scores["distance_increases"] == pytest.approx(5 / 3)
+
+
+def test_the_success_column_is_the_iqm_over_seeds_and_success_mean_the_pooled_rate():
+    from experiments.compare import Evaluation, summarise_controller
+    from experiments.stats import iqm
+
+    rates = [[False] * 8, [True] * 2, [True, False], [True] * 4, [True] * 3 + [False]]
+    runs = [
+        Evaluation("x", s, [_scored_episode(v, 30, 0.5) for v in r], Path("."))
+        for s, r in enumerate(rates)
+    ]
+    row = summarise_controller("x", runs, reps=200, seed=0, trainings=[])
+    scores = [sum(r) / len(r) for r in rates]
+    pooled = sum(map(sum, rates)) / sum(map(len, rates))
+    assert row["success"].point == pytest.approx(float(iqm([[s] for s in scores])))
+    assert row["success_mean"].point == pytest.approx(pooled)
+    assert abs(row["success"].point - pooled) > 0.05

@@ -45,3 +45,8 @@ def test_custom_code_plugs_in_and_is_validated():
         encoding.AntigenCode(np.zeros((4, 8)))
     with pytest.raises(ValueError, match="representation"):
         encoding.DEFAULT_CODE.encode(0, 0, "ternary")
+
+
+def test_wrap_angle_maps_minus_pi_to_pi():
+    # The documented range is (-pi, pi]: the bearing's sign at exactly pi is fixed.
+    assert encoding.wrap_angle(-math.pi) == math.pi

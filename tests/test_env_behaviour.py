@@ -471,3 +471,21 @@ def test_a_deleted_world_empties_only_a_space_of_its_own():
     assert _holds(shared) == held
     batch.release()
     assert _holds(shared) == 0
+
+
+def test_every_step_rewards_progress_less_the_step_and_drop_penalties():
+    # The reward defaults pinned: progress in D, -0.01 a step, -10 for the drop that ends it.
+    config = RodBearingConfig()
+    assert config.drop_penalty == 10.0 and config.step_penalty == 0.01
+    env = aimem_marl.parallel_env()
+    _, infos = env.reset(seed=0)
+    distance = infos["robot_0"]["distance"]
+    for _ in range(40):
+        _, rewards, terminated, _, infos = env.step({"robot_0": 2, "robot_1": 3})
+        new = infos["robot_0"]["distance"]
+        expected = (distance - new) - 0.01 - 10.0 * infos["robot_0"]["rod_dropped"]
+        assert rewards["robot_0"] == pytest.approx(expected)
+        distance = new
+        if terminated["robot_0"]:
+            break
+    assert infos["robot_0"]["rod_dropped"]

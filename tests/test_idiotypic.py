@@ -349,3 +349,33 @@ def test_reinforce_rejects_bad_behaviour_and_improvement() -> None:
         net.reinforce(ANTIGEN, 4, 0.1)
     with pytest.raises(ValueError, match="improvement"):
         net.reinforce(ANTIGEN, 0, float("inf"))
+
+
+def test_stimulus_range_clips_the_stimulus_on_both_sides_of_its_start():
+    from controllers.idiotypic import IdiotypicConfig, integrate_stimulus
+
+    c = IdiotypicConfig(stimulus_range=0.1, normalise=False, substeps=1, dt=1.0)
+    s = np.array([0.5, 5.0, -5.0, 0.5])
+    new = integrate_stimulus(s, np.array([1.0, 1.0, -1.0, 0.0]), np.zeros((4, 4)), c)
+    assert new[1] == 0.6 and new[2] == 0.4
+
+
+def test_squash_fed_back_with_normalise_squashes_then_recentres():
+    # The *paper literal, eq. 9 on c* row runs with normalise on: squash first, then shift.
+    from controllers.idiotypic import IdiotypicConfig, integrate_stimulus, simplified_rate, squash
+
+    c = IdiotypicConfig(squash_feedback=True, normalise=True, substeps=1)
+    m, s = np.array([1.0, -1.0, 0.0, 0.5]), np.full(4, 0.5)
+    expected = squash(s + c.dt * simplified_rate(s, m, c.k4, c.k5))
+    expected += c.initial_stimulus - expected.mean()
+    np.testing.assert_allclose(integrate_stimulus(s, m, np.zeros((4, 4)), c), expected)
+
+
+def test_prime_clips_the_stimulation_to_its_documented_range():
+    from aimem_marl.encoding import DEFAULT_CODE
+    from controllers.idiotypic import IdiotypicConfig, IdiotypicNetwork
+
+    net = IdiotypicNetwork(IdiotypicConfig(), seed=0)
+    antigen = DEFAULT_CODE.encode(0, 0, "bipolar")
+    assert net.prime(antigen, np.array([3.0, -3.0, 0.2, 0.0]))
+    np.testing.assert_array_equal(net.stimulation(antigen), [1.0, -1.0, 0.2, 0.0])

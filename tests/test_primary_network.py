@@ -449,3 +449,40 @@ def test_an_ablation_row_that_sets_env_fields_runs_in_that_world():
     row, _ = ablations.run_task(task)
     assert row["primary_steps"]["mean"] == 5 and row["secondary_steps"]["mean"] == 5
     assert row["primary_success"]["successes"] == 0
+
+
+def test_a_random_idiotypic_matrix_both_stimulates_and_suppresses():
+    from controllers.idiotypic import IdiotypicConfig, IdiotypicNetwork
+
+    config = IdiotypicConfig(mode="full", idiotypic_init="random")
+    m = IdiotypicNetwork(config, seed=0).idiotypic_matrix
+    assert (m < 0).any() and (m > 0).any()
+
+
+def _joint_cell(**overrides):
+    from controllers.teams import ImmuneConfig, JointTeamController, with_overrides
+
+    config = with_overrides(ImmuneConfig(), overrides)
+    return JointTeamController(aimem_marl.parallel_env(), config=config).cells[0]
+
+
+def test_proportional_failure_takes_the_rise_of_d_where_the_bearing_made_j_fall():
+    from aimem_marl.encoding import DEFAULT_CODE
+
+    antigen = DEFAULT_CODE.encode(1, 0, "bipolar")
+    cell = _joint_cell(failure_reinforcement="proportional", prime_from_memory=False)
+    cell.respond(antigen, 2.0, 0.5)
+    behaviour = cell.decision.behaviour
+    cell.learn(2.02, 0.0)  # J fell by the bearing; D rose 0.2 forward steps: not fulfilled
+    assert cell.network.stimulation(antigen)[behaviour] == pytest.approx(0.5 * -0.2)
+
+
+def test_a_step_that_changes_nothing_does_not_fulfil_the_objective_at_threshold_zero():
+    from aimem_marl.encoding import DEFAULT_CODE
+
+    antigen = DEFAULT_CODE.encode(1, 0, "bipolar")
+    cell = _joint_cell(fulfil_threshold=0.0, prime_from_memory=False)
+    cell.respond(antigen, 2.0, 0.0)
+    behaviour = cell.decision.behaviour
+    cell.learn(2.0, 0.0)
+    assert cell.network.stimulation(antigen)[behaviour] < 0 and len(cell.memory) == 0

@@ -173,6 +173,19 @@ def test_episode_seeds_are_distinct_across_starts_and_seeds() -> None:
         fig7.episode_seed(0, 250, 0)
 
 
+def test_held_out_pairs_keep_their_starts_and_take_their_seeds_from_the_base_seed() -> None:
+    from experiments import ablations
+
+    heldout = ablations.SCENARIOS["heldout"]
+    zero = ablations.scenario_pairs(heldout, 20, base_seed=0)
+    one = ablations.scenario_pairs(heldout, 20, base_seed=1)
+    assert [p[3] for p in zero] == [p[3] for p in one] == ablations.heldout_poses()
+    assert [p[2] for p in zero] == list(range(500_000, 500_020))
+    assert [p[2] for p in one] == list(range(500_020, 500_040))
+    with pytest.raises(ValueError, match="n_heldout"):
+        ablations.scenario_pairs(heldout, 20, base_seed=0, n_heldout=21)
+
+
 def test_t_interval_covers_the_mean_and_clips_at_the_lower_bound() -> None:
     block = fig7.t_interval([1.0, 2.0, 3.0])
     assert block["mean"] == 2.0 and block["n"] == 3

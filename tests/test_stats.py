@@ -1,5 +1,7 @@
 """IQM and the stratified bootstrap, checked against scipy and against rliable's own definitions."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats as scipy_stats
@@ -167,3 +169,25 @@ def test_a_row_is_tested_against_the_first_row_on_the_same_pairs():
     assert (test["primary"]["only_row"], test["primary"]["only_default"]) == (1, 6)
     assert test["primary"]["p"] == pytest.approx(2 * 8 / 2**7)
     assert test["secondary"] == {"only_row": 0, "only_default": 0, "p": 1.0}
+
+
+def test_t_interval_upper_bound_is_the_mean_plus_the_half_width():
+    from experiments.stats import t_interval
+
+    high = t_interval([1.0, 2.0, 3.0])["ci_high"]
+    assert high == pytest.approx(2.0 + 4.302653 / math.sqrt(3), rel=1e-6)
+
+
+def test_weighted_bootstrap_replicates_are_ratios_of_sums():
+    # Replicates: both runs the first -> 1, both the second -> 0, one each -> 2/8 (half the
+    # time): the 30% interval around the median is 2/8 alone, not a mean of ratios (0.5).
+    from experiments.stats import weighted_mean_estimate
+
+    est = weighted_mean_estimate([2, 0], [2, 6], reps=2000, confidence=0.3)
+    assert est.low == est.high == pytest.approx(0.25)
+
+
+def test_probability_of_improvement_is_degenerate_when_either_side_has_one_run():
+    from experiments.stats import probability_of_improvement
+
+    assert probability_of_improvement([[1.0]], [[0.0], [1.0], [2.0]], reps=100).degenerate

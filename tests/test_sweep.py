@@ -347,16 +347,23 @@ def test_a_sweep_killed_with_sigkill_and_rerun_has_every_trial_exactly_once(tmp_
 
 @pytest.mark.slow
 def test_the_local_pool_and_ray_write_the_same_lines(tmp_path):
+    # The same bytes, in the spec's order, whichever trial of the pool finished first.
     spec = load_spec(write_spec(tmp_path))
     run_sweep(spec, tmp_path / "one", workers=1, progress=False)
     run_sweep(spec, tmp_path / "pool", workers=2, progress=False)
-    assert lines(tmp_path / "one") == lines(tmp_path / "pool")
+
+    def written(name: str) -> bytes:
+        return (tmp_path / name / "results.jsonl").read_bytes()
+
+    assert written("one") == written("pool")
+    keys = [json.loads(line)["key"] for line in written("pool").splitlines()]
+    assert keys == [t.key for t in spec.trials()]
     try:
         import ray  # noqa: F401
     except ImportError:
         pytest.skip("ray is not installed (pip install -c constraints.txt -e '.[ray]')")
     run_sweep(spec, tmp_path / "ray", backend="ray", workers=2, progress=False)
-    assert lines(tmp_path / "one") == lines(tmp_path / "ray")
+    assert written("one") == written("ray")
 
 
 @pytest.mark.slow

@@ -425,3 +425,15 @@ def test_close_empties_the_spaces_and_refuses_to_step_or_reset():
         vec.step(np.zeros((4, 2), dtype=np.int64))
     with pytest.raises(RuntimeError, match="after close"):
         vec.reset(seed=0)
+
+
+def test_the_loop_env_restarts_the_episode_return_at_an_autoreset():
+    from aimem_marl.vector import RodBearingLoopVecEnv
+
+    vec = RodBearingLoopVecEnv(2, max_cycles=5, grip_time=1e9)
+    vec.reset(seed=0)
+    for _ in range(5):
+        _, rewards, _, truncated, infos = vec.step(np.full((2, 2), 2))
+    assert truncated.all() and (infos["episode_return"] == 0).all()
+    _, rewards, _, _, infos = vec.step(np.full((2, 2), 2))
+    np.testing.assert_allclose(infos["episode_return"], rewards[:, 0])

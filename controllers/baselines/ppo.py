@@ -178,6 +178,9 @@ class Args:
     log_std_init: float = -0.5
     """Initial log std of the Gaussian policy (continuous actions), in units of max speed."""
     torch_threads: int = 1
+    """Threads of torch's own operations. Other counts split its sums differently, so the
+    weights and losses differ in their last bits and a long run
+    drifts apart: the same seed gives the same run at the same count (saved in config.json)."""
     update_threads: int = 2
     """Threads of the update: 2 runs the critic's epochs in a second thread beside the actor's
     (the networks share no parameter and each has its own optimiser, so the weights come out
