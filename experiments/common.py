@@ -106,10 +106,16 @@ def append_jsonl(path: str | os.PathLike[str], record: dict[str, Any]) -> None:
 
     A crash can leave at most a torn last line, which :func:`read_jsonl` sets aside.
     """
-    line = _jsonl_line(record)
+    data = memoryview(_jsonl_line(record).encode("utf-8"))
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
-        os.write(fd, line.encode("utf-8"))
+        start = os.lseek(fd, 0, os.SEEK_END)
+        try:
+            while data:  # a short write (a full disk, a signal) goes on where it stopped
+                data = data[os.write(fd, data) :]
+        except BaseException:
+            os.ftruncate(fd, start)  # a line written in part is taken back
+            raise
         os.fsync(fd)
     finally:
         os.close(fd)

@@ -1205,6 +1205,37 @@ def test_json_lines_and_a_heldout_cache_that_are_not_utf8_are_refused_naming_the
         heldout_curve(run)
 
 
+def test_an_appended_line_is_whole_after_a_short_write_and_absent_after_a_failed_one(
+    tmp_path, monkeypatch
+):
+    from experiments import common
+
+    path = tmp_path / "results.jsonl"
+    common.append_jsonl(path, {"key": "a"})
+    real = os.write
+
+    def short(fd, data):  # the kernel may write less than it is given
+        return real(fd, bytes(data[:3]))
+
+    monkeypatch.setattr(common.os, "write", short)
+    common.append_jsonl(path, {"key": "b", "value": 1})
+    assert common.read_jsonl(path) == [{"key": "a"}, {"key": "b", "value": 1}]
+    calls = []
+
+    def full(fd, data):  # a disk that fills up after the first bytes of the line
+        calls.append(len(data))
+        if len(calls) > 1:
+            raise OSError(28, "No space left on device")
+        return real(fd, bytes(data[:5]))
+
+    monkeypatch.setattr(common.os, "write", full)
+    with pytest.raises(OSError, match="No space"):
+        common.append_jsonl(path, {"key": "c"})
+    monkeypatch.setattr(common.os, "write", real)
+    common.append_jsonl(path, {"key": "d"})
+    assert [r["key"] for r in common.read_jsonl(path)] == ["a", "b", "d"]
+
+
 def test_a_csv_that_is_not_utf8_is_refused_naming_it(tmp_path):
     from experiments.common import read_csv_rows
 

@@ -131,7 +131,9 @@ def test_weighted_mean_counts_every_item_once_and_resamples_whole_runs():
     from experiments.stats import weighted_mean_estimate
 
     est = weighted_mean_estimate([2, 0], [2, 6], reps=2000)
-    assert est.point == pytest.approx(0.25) and 0.0 <= est.low <= est.high <= 1.0
+    # Resamples of the two runs: 1 (the first twice), 0 (the second twice) or 2/8, a quarter
+    # of the time each of the first two: the 95% interval spans both.
+    assert est.point == pytest.approx(0.25) and est.low == 0.0 and est.high == 1.0
     assert est.runs == 2 and not est.degenerate
     single = weighted_mean_estimate([3], [4], reps=100)
     assert single.degenerate and single.low == single.high == pytest.approx(0.75)
