@@ -384,23 +384,8 @@ def staged_run_folder(
     status, detail = run_folder_status(out, kind, config)
     if status == "other" and not overwrite:
         raise ValueError(f"--out {out}: {detail}; pass --overwrite to replace it")
-    # The parents of ``out`` this call creates (innermost first), removed again when the run
-    # fails, so that a refused command leaves no empty folders behind.
-    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
-    except BaseException:
-        _remove_empty(created)
-        raise
-    try:
-        os.chmod(staging, 0o777 & ~_umask())
+    with _staged(out, copy_old=False) as staging:
         yield staging
-        _swap_in(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        _remove_empty(created)
-        raise
 
 
 @contextmanager
@@ -413,7 +398,16 @@ def updated_folder(out: Path) -> Iterator[Path]:
     copy is removed and ``out`` is left as it was; a killed process leaves only a hidden
     ``.NAME.partial-*`` sibling. ``out`` may be absent (created, with its parents).
     """
-    out = Path(out)
+    with _staged(Path(out), copy_old=True) as staging:
+        yield staging
+
+
+@contextmanager
+def _staged(out: Path, copy_old: bool) -> Iterator[Path]:
+    """A hidden sibling of ``out``, renamed onto it when the block ends (:func:`_swap_in`);
+    on an error or an interrupt removed, with the parents of ``out`` this call created (so
+    that a refused command leaves no empty folders behind). ``copy_old``: it starts as a
+    copy of ``out`` (:func:`_link_entry`), with its permissions."""
     created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -422,7 +416,7 @@ def updated_folder(out: Path) -> Iterator[Path]:
         _remove_empty(created)
         raise
     try:
-        if out.is_dir():
+        if copy_old and out.is_dir():
             os.chmod(staging, stat.S_IMODE(out.stat().st_mode))
             for entry in out.iterdir():
                 _link_entry(entry, staging / entry.name)
