@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from experiments import fig7, reproduce
+from experiments.stats import clopper_pearson
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -93,6 +94,32 @@ def test_metrics_follow_the_documented_schema(quick_run: tuple[Path, dict]) -> N
     assert metrics["config"]["quick"] is True
 
 
+def test_fig7_intervals_are_t_intervals_over_the_seeds_means_of_episodes_csv(
+    quick_run: tuple[Path, dict],
+) -> None:
+    # Each figure's interval recomputed from the episodes it reports: the t interval over the
+    # seeds, each seed the mean of its four starts (not over episodes, not a wider band).
+    from collections import defaultdict
+
+    from experiments.stats import t_interval
+
+    out, metrics = quick_run
+    with open(out / "episodes.csv", newline="") as handle:
+        episodes = list(csv.DictReader(handle))
+    for response in ("primary", "secondary"):
+        for metric in ("steps", "distance_increases", "path_length"):
+            by_seed: dict[int, list[float]] = defaultdict(list)
+            for row in episodes:
+                if row["response"] == response:
+                    by_seed[int(row["seed_index"])].append(float(row[metric]))
+            means = [sum(v) / len(v) for _, v in sorted(by_seed.items())]
+            expected = t_interval(means)
+            block = metrics["fig7"][response][metric]
+            assert block["n"] == len(means) == reproduce.QUICK_SEEDS
+            for key in ("mean", "ci_low", "ci_high"):
+                assert block[key] == pytest.approx(expected[key], rel=1e-12), (response, metric)
+
+
 def test_every_rate_is_a_fraction_in_the_unit_interval(quick_run: tuple[Path, dict]) -> None:
     _, metrics = quick_run
     rec = metrics["recognition"]
@@ -110,6 +137,11 @@ def test_every_rate_is_a_fraction_in_the_unit_interval(quick_run: tuple[Path, di
                     assert d["exact"] and d["ci_low"] is None and d["ci_high"] is None
                 else:
                     assert 0.0 <= d["ci_low"] <= d["rate"] <= d["ci_high"] <= 1.0
+                    # A sample of 16 trials: its exact (Clopper-Pearson) interval; a count
+                    # with a tie's expectation in it takes it rounded down, then up.
+                    low = clopper_pearson(math.floor(d["correct"]), d["n"])[0]
+                    high = clopper_pearson(math.ceil(d["correct"]), d["n"])[1]
+                    assert (d["ci_low"], d["ci_high"]) == pytest.approx((low, high), rel=1e-12)
 
 
 def test_clean_input_recognition_is_complete(quick_run: tuple[Path, dict]) -> None:
