@@ -54,6 +54,7 @@ HELP = (
 # The share of the last iterations whose training episodes give the "final" training numbers.
 FINAL_SHARE = 0.05
 EVAL_EPISODES = 100  # --eval-episodes' default
+MAX_EVAL_EPISODES = 100_000  # --eval-episodes' bound (and a resumed run's config.json's)
 
 
 # Short flags for some fields of Args, and the fields that take one of a few values.
@@ -440,9 +441,10 @@ def _run_config(args: Any, torch_version: str, label: str) -> dict[str, Any]:
 
 def main(ns: argparse.Namespace) -> int:
     check_label(ns.label)
-    if not 0 <= ns.eval_episodes <= 100_000:
+    if not 0 <= ns.eval_episodes <= MAX_EVAL_EPISODES:
         raise ValueError(
-            f"--eval-episodes: expected an integer in [0, 100000], got {ns.eval_episodes}"
+            f"--eval-episodes: expected an integer in [0, {MAX_EVAL_EPISODES}], got "
+            f"{ns.eval_episodes}"
         )
     if ns.trainer == "benchmarl":
         from experiments.benchmarl_train import main as benchmarl_main
@@ -501,11 +503,11 @@ def main(ns: argparse.Namespace) -> int:
         if (
             isinstance(eval_episodes, bool)
             or not isinstance(eval_episodes, int)
-            or not 0 <= eval_episodes <= 100_000
+            or not 0 <= eval_episodes <= MAX_EVAL_EPISODES
         ):
             raise ValueError(
-                f"{out / 'config.json'}: eval_episodes: expected an integer in [0, 100000], got "
-                f"{eval_episodes!r}"
+                f"{out / 'config.json'}: eval_episodes: expected an integer in "
+                f"[0, {MAX_EVAL_EPISODES}], got {eval_episodes!r}"
             )
         flagged = ns.eval_episodes != EVAL_EPISODES or "eval_episodes" in _given(ns)
         if flagged and ns.eval_episodes != eval_episodes:
