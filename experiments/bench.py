@@ -1470,9 +1470,9 @@ def ranges_main(args: argparse.Namespace) -> int:
         raise ValueError(f"bench ranges: {twice} given twice; expected each folder once")
     runs = []
     for folder in args.runs:
-        if not (folder / "bench.json").is_file():
-            raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
         path = folder / "bench.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{folder}: no bench.json (not an `aimem bench env` folder)")
         runs.append((str(folder), _check_numbers(read_json(path), path)))
     with _bench_json(f"bench ranges: one of {', '.join(str(f) for f in args.runs)}"):
         text = ranges_report(runs)
@@ -1503,29 +1503,28 @@ BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
 }
 
 
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
 def check_flags(args: argparse.Namespace) -> None:
     """Refuse, before anything runs, a flag the target does not use (set to other than its
     default) and a count out of its range, one line naming the flag."""
     from experiments import soak
+    from experiments.common import flag_of
 
     target = args.target
     uses = USES[target]
     for name, default in DEFAULTS.items():
         value = getattr(args, name)
         if name not in uses and value != default:
-            takes = ", ".join(_flag(n) for n in uses) or "no flags: it writes into its DIR"
+            takes = ", ".join(flag_of(n) for n in uses) or "no flags: it writes into its DIR"
             raise ValueError(
-                f"{_flag(name)} {value}: not used by bench {target} (it takes {takes}); "
+                f"{flag_of(name)} {value}: not used by bench {target} (it takes {takes}); "
                 "expected it left out"
             )
 
     def count(name: str, value: int, high: int, low: int = 1) -> None:
         if not low <= value <= high:
-            raise ValueError(f"{_flag(name)}: expected an integer in [{low}, {high}], got {value}")
+            raise ValueError(
+                f"{flag_of(name)}: expected an integer in [{low}, {high}], got {value}"
+            )
 
     if "steps" in uses:
         count("steps", args.steps, soak.MAX_STEPS if target == "soak" else MAX_STEPS)

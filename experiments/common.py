@@ -268,11 +268,19 @@ def counted(n: int, noun: str) -> str:
     return f"{n} {noun}{'s' * (n != 1)}"
 
 
-def check_label(label: str | None) -> None:
-    """Refuse a ``--label`` that would break the tables it names a row of (Markdown, CSV)."""
-    if label is not None and (not label.strip() or any(c in label for c in "|\n\r")):
+def flag_of(name: str) -> str:
+    """The command-line flag of an argument's name (``eval_episodes`` -> ``--eval-episodes``)."""
+    return "--" + name.replace("_", "-")
+
+
+def check_label(label: Any, where: str = "--label") -> None:
+    """Refuse a label (``--label``, or the one a run folder records, named by ``where``) that
+    would break the tables it names a row of (Markdown, CSV): None passes."""
+    if label is not None and (
+        not isinstance(label, str) or not label.strip() or any(c in label for c in "|\n\r")
+    ):
         raise ValueError(
-            f"--label: expected a non-empty name without '|' or line breaks, got {label!r}"
+            f"{where}: expected a non-empty name without '|' or line breaks, got {label!r}"
         )
 
 

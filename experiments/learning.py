@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.common import atomic_write_text
+from experiments.common import atomic_write_text, read_csv_rows
 
 WINDOW = 20
 """Episodes per success window."""
@@ -188,38 +188,27 @@ def read_heldout(path: Path) -> list[dict[str, Any]]:
     that is not whole or outside ``[0, episodes]``, or a ``success_rate`` that is not
     ``successes / episodes`` raises a ValueError naming the file and line."""
     rows = []
-    try:
-        text = Path(path).read_bytes().decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise ValueError(
-            f"{path}: not UTF-8 (byte {error.object[error.start]:#04x}); expected the UTF-8 "
-            "CSV file that aimem writes"
-        ) from None
-    with io.StringIO(text, newline="") as handle:
-        reader = csv.DictReader(handle)
-        missing = [f for f in HELDOUT_FIELDS if f not in (reader.fieldnames or [])]
-        if missing:
-            raise ValueError(f"{path}: lacks the column(s) {', '.join(missing)}")
-        for line, raw in enumerate(reader, start=2):
-            try:
-                row = {k: (v if k == "checkpoint" else float(v)) for k, v in raw.items()}
-            except (TypeError, ValueError) as error:
-                raise ValueError(f"{path}: line {line}: not a number ({error})") from error
-            if not (
-                all(math.isfinite(row[k]) for k in HELDOUT_FIELDS if k != "checkpoint")
-                and row["episodes"] >= 1
-                and row["episodes"] == int(row["episodes"])
-                and row["successes"] == int(row["successes"])
-                and 0 <= row["successes"] <= row["episodes"]
-                and abs(row["success_rate"] - row["successes"] / row["episodes"]) <= 1e-9
-                and row["env_steps"] >= 0
-            ):
-                raise ValueError(
-                    f"{path}: line {line}: expected env_steps >= 0, whole counts "
-                    f"0 <= successes <= episodes and success_rate = successes / episodes, "
-                    f"got {raw}"
-                )
-            rows.append(row)
+    # Its columns, UTF-8, rows cut short and CSV errors checked as for every CSV we write.
+    for line, raw in read_csv_rows(path, HELDOUT_FIELDS, exact=False):
+        try:
+            row = {k: (v if k == "checkpoint" else float(v)) for k, v in raw.items()}
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: line {line}: not a number ({error})") from error
+        if not (
+            all(math.isfinite(row[k]) for k in HELDOUT_FIELDS if k != "checkpoint")
+            and row["episodes"] >= 1
+            and row["episodes"] == int(row["episodes"])
+            and row["successes"] == int(row["successes"])
+            and 0 <= row["successes"] <= row["episodes"]
+            and abs(row["success_rate"] - row["successes"] / row["episodes"]) <= 1e-9
+            and row["env_steps"] >= 0
+        ):
+            raise ValueError(
+                f"{path}: line {line}: expected env_steps >= 0, whole counts "
+                f"0 <= successes <= episodes and success_rate = successes / episodes, "
+                f"got {raw}"
+            )
+        rows.append(row)
     return rows
 
 

@@ -855,12 +855,12 @@ def run_sweep(
             runner(todo, record, min(workers, len(todo)))
     finally:
         bar.close()
-    # Lines are appended as trials finish (in the pool's order); once every trial has run,
-    # the file is rewritten in the spec's order, so that a sweep's bytes do not depend on it.
-    ordered = [state.done[t.key] for t in trials if t.key in state.done]
-    written = [line["key"] for line in read_jsonl(out / "results.jsonl")]
-    if len(ordered) == len(trials) and written != [t.key for t in trials]:
-        write_jsonl(out / "results.jsonl", ordered)
+    # Lines are appended as trials finish (in the pool's order; state.done holds them in the
+    # file's order); once every trial has run, the file is rewritten in the spec's order, so
+    # that a sweep's bytes do not depend on it.
+    keys = [t.key for t in trials]
+    if list(state.done) != keys and set(state.done) == set(keys):
+        write_jsonl(out / "results.jsonl", [state.done[key] for key in keys])
     if report:
         with updated_folder(out) as folder:
             write_cells(out, trials, into=folder)

@@ -38,6 +38,7 @@ from experiments.common import (
     atomic_write_text,
     check_label,
     claim_run_folder,
+    flag_of,
     read_csv_rows,
     read_json,
     save_figure,
@@ -60,10 +61,6 @@ MAX_EVAL_EPISODES = 100_000  # --eval-episodes' bound (and a resumed run's confi
 # Short flags for some fields of Args, and the fields that take one of a few values.
 ALIASES: dict[str, tuple[str, ...]] = {"num_envs": ("--envs",)}
 CHOICES: dict[str, tuple[str, ...]] = {"vector": VECTORS}
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
 
 
 # The namespace attribute that holds the dests of the flags given on the command line (not
@@ -170,7 +167,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if f.name in ("algo", "env", "curriculum_env"):
             continue
         default = getattr(defaults, f.name)
-        flags = [_flag(f.name), *ALIASES.get(f.name, ())]
+        flags = [flag_of(f.name), *ALIASES.get(f.name, ())]
         doc = docs.get(f.name)
         if isinstance(default, bool):
             parser.add_argument(*flags, action=_BooleanGiven, default=default, help=doc)
@@ -351,7 +348,7 @@ def _resumed_args(ns: argparse.Namespace, saved: Any) -> None:
         given, default = getattr(ns, f.name), getattr(defaults, f.name)
         if (given != default or f.name in named) and given != getattr(saved, f.name):
             raise ValueError(
-                f"{_flag(f.name)} {given}: the run in --resume has {getattr(saved, f.name)!r} "
+                f"{flag_of(f.name)} {given}: the run in --resume has {getattr(saved, f.name)!r} "
                 "(a resumed run keeps its arguments)"
             )
 
@@ -362,7 +359,7 @@ def _discard_unstarted(out: Path, created: bool, folders: tuple[str, ...] = ()) 
     no state: the folder is left as claim_run_folder made it (empty, or absent where it was
     absent), so that the same command with sane values is not refused as another
     configuration's folder."""
-    from controllers.baselines.ppo import TRAIN_STATE_FILE
+    from controllers.baselines import TRAIN_STATE_FILE
 
     if (out / TRAIN_STATE_FILE).exists():
         return
@@ -439,13 +436,14 @@ def _run_config(args: Any, torch_version: str, label: str) -> dict[str, Any]:
     }
 
 
+def _check_eval_episodes(value: Any, where: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_EVAL_EPISODES:
+        raise ValueError(f"{where}: expected an integer in [0, {MAX_EVAL_EPISODES}], got {value!r}")
+
+
 def main(ns: argparse.Namespace) -> int:
     check_label(ns.label)
-    if not 0 <= ns.eval_episodes <= MAX_EVAL_EPISODES:
-        raise ValueError(
-            f"--eval-episodes: expected an integer in [0, {MAX_EVAL_EPISODES}], got "
-            f"{ns.eval_episodes}"
-        )
+    _check_eval_episodes(ns.eval_episodes, "--eval-episodes")
     if ns.trainer == "benchmarl":
         from experiments.benchmarl_train import main as benchmarl_main
 
@@ -486,29 +484,14 @@ def main(ns: argparse.Namespace) -> int:
         if not isinstance(saved, dict):
             raise ValueError(f"{out / 'config.json'}: expected a JSON object")
         saved_label = saved.get("label")
-        if saved_label is not None:
-            try:
-                check_label(saved_label if isinstance(saved_label, str) else "|")
-            except ValueError:
-                raise ValueError(
-                    f"{out / 'config.json'}: label: expected a non-empty name without '|' or "
-                    f"line breaks, got {saved_label!r}"
-                ) from None
+        check_label(saved_label, f"{out / 'config.json'}: label")
         if ns.label is not None and saved_label is not None and ns.label != saved_label:
             raise ValueError(f"--label {ns.label}: the run in --resume is labelled {saved_label}")
         label = saved_label or ns.label or args.algo.upper()
         # The greedy evaluation at the end is the run's too (runs from before it was
         # recorded take the flag).
         eval_episodes = saved.get("eval_episodes", ns.eval_episodes)
-        if (
-            isinstance(eval_episodes, bool)
-            or not isinstance(eval_episodes, int)
-            or not 0 <= eval_episodes <= MAX_EVAL_EPISODES
-        ):
-            raise ValueError(
-                f"{out / 'config.json'}: eval_episodes: expected an integer in "
-                f"[0, {MAX_EVAL_EPISODES}], got {eval_episodes!r}"
-            )
+        _check_eval_episodes(eval_episodes, f"{out / 'config.json'}: eval_episodes")
         flagged = ns.eval_episodes != EVAL_EPISODES or "eval_episodes" in _given(ns)
         if flagged and ns.eval_episodes != eval_episodes:
             raise ValueError(

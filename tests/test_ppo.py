@@ -127,6 +127,23 @@ def test_same_seed_gives_the_same_curve(algo):
     assert list(first[0]) == list(CURVE_FIELDS)
 
 
+def test_the_same_run_writes_the_same_checkpoint_bytes(tmp_path):
+    # torch names the archive inside a file after the file it writes: checkpoints are saved
+    # through a handle, so no temporary file name (random) reaches their bytes.
+    args = Args(algo="ippo", total_steps=128, seed=3, env={"max_cycles": 20}, **TINY)
+    for name in ("a", "b"):
+        train(args, out_dir=tmp_path / name, progress=False)
+    # The training state aside: it records the run's wall time.
+    files = sorted(
+        p.relative_to(tmp_path / "a")
+        for p in (tmp_path / "a").rglob("*.pt")
+        if p.name != "train_state.pt"
+    )
+    assert [f.name for f in files if f.name == "final.pt"] == ["final.pt"]
+    for file in files:
+        assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes(), file
+
+
 def test_the_curve_does_not_depend_on_the_workers_stepping_the_worlds():
     # 32 worlds fill two spaces: --workers 2 steps them in two processes (aimem_marl.shards).
     args = {"algo": "mappo", "total_steps": 32 * 8 * 2, "num_envs": 32, "num_steps": 8}

@@ -632,7 +632,8 @@ def test_compare_bounds_heldout_episodes_before_any_evaluation(
         ("10240,step_1.pt,2,5,2.5,0\n", "0 <= successes <= episodes"),
         ("10240,step_1.pt,100,0,5.0,0\n", "success_rate = successes / episodes"),
         ("10240,step_1.pt,100,2.5,0.025,0\n", "whole counts"),
-        ("10240,step_1.pt,2,1\n", "not a number"),
+        ("10240,step_1.pt,2,1\n", "line 2 is cut short"),
+        ("10240,step_1.pt,x,1,0.5,0\n", "line 2: not a number"),
     ],
 )
 def test_compare_on_a_damaged_heldout_cache_is_one_line(capsys, trained, tmp_path, rows, needle):

@@ -346,6 +346,25 @@ def test_a_sweep_killed_with_sigkill_and_rerun_has_every_trial_exactly_once(tmp_
 
 
 @pytest.mark.slow
+def test_trials_that_finish_out_of_order_leave_their_lines_in_the_spec_order(tmp_path, monkeypatch):
+    # A pool that finishes the last trial first: the file ends in the spec's order all the
+    # same, byte for byte what one process writes.
+    from experiments import sweep
+
+    spec = load_spec(write_spec(tmp_path))
+    run_sweep(spec, tmp_path / "one", workers=1, progress=False)
+
+    def backwards(trials, record, workers):
+        for trial in reversed(trials):
+            record(trial, sweep.run_trial(trial.fields))
+
+    monkeypatch.setattr(sweep, "run_local", backwards)
+    run_sweep(spec, tmp_path / "backwards", workers=2, progress=False)
+    one, back = ((tmp_path / name / "results.jsonl").read_bytes() for name in ("one", "backwards"))
+    assert back == one
+    assert [json.loads(line)["key"] for line in one.splitlines()] == [t.key for t in spec.trials()]
+
+
 def test_the_local_pool_and_ray_write_the_same_lines(tmp_path):
     # The same bytes, in the spec's order, whichever trial of the pool finished first.
     spec = load_spec(write_spec(tmp_path))

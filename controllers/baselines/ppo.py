@@ -1085,6 +1085,8 @@ def train(
     actor, critic, value_norm = nets.actor, nets.critic, nets.value_norm
     actor_opt = torch.optim.Adam(actor.parameters(), lr=args.lr, eps=args.adam_eps)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=args.lr, eps=args.adam_eps)
+    # As a TrainingState holds them (NETWORK_PARTS, OPTIMIZER_PARTS).
+    networks, optimizers = (actor, critic, value_norm), (actor_opt, critic_opt)
 
     # Rollout storage, time first: (T, N, A, ...).
     actor_in_dim = policy_input_dim(args) + n_agents
@@ -1121,9 +1123,9 @@ def train(
         phase, env_steps, done_iterations = resume.phase, resume.env_steps, resume.iteration
         curve, elapsed = list(resume.curve), resume.wall_time_s
         source = out / TRAIN_STATE_FILE if out is not None else Path("the training state")
-        for part, module in zip(NETWORK_PARTS, (actor, critic, value_norm), strict=True):
+        for part, module in zip(NETWORK_PARTS, networks, strict=True):
             _load_module_state(module, resume.networks[part], source, f"networks.{part}")
-        for part, optimizer in zip(OPTIMIZER_PARTS, (actor_opt, critic_opt), strict=True):
+        for part, optimizer in zip(OPTIMIZER_PARTS, optimizers, strict=True):
             _load_optimizer_state(optimizer, resume.optimizers[part], source, f"optimizers.{part}")
     vec, observations, states = start_worlds(args.curriculum_config() if phase == 0 else cfg, phase)
     bearings = team_situation(observations)[0] if args.reward == "objective" else None
@@ -1170,12 +1172,10 @@ def train(
                 phase=phase,
                 wall_time_s=time.perf_counter() - start,
                 curve=curve,
-                networks={
-                    "actor": actor.state_dict(),
-                    "critic": critic.state_dict(),
-                    "value_norm": value_norm.state_dict(),
-                },
-                optimizers={"actor": actor_opt.state_dict(), "critic": critic_opt.state_dict()},
+                networks=dict(zip(NETWORK_PARTS, (m.state_dict() for m in networks), strict=True)),
+                optimizers=dict(
+                    zip(OPTIMIZER_PARTS, (o.state_dict() for o in optimizers), strict=True)
+                ),
                 torch_rng=torch.get_rng_state(),
                 actions=torch.from_numpy(log.astype(np.uint8 if discrete else np.float32)),
                 actor_in=actor_in,
