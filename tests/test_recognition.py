@@ -281,3 +281,38 @@ def test_capacity_places_the_orthogonal_patterns_among_random_memories() -> None
     assert capacity(seed=0, sizes=(4,), memories=5, reps=50) == capacity(
         seed=0, sizes=(4,), memories=5, reps=50
     )
+
+
+def test_capacity_entries_are_the_bootstrap_of_each_memorys_own_recall_rate() -> None:
+    """One capacity cell recomputed without the module's probe and rate helpers: each seeded
+    memory of random pairs stores its p pairs, every one-bit flip of each stored antigen is
+    recalled one probe at a time, and the cell is the mean of those per-memory rates with
+    the percentile bootstrap over memories."""
+    from controllers.memory import HeteroAssociativeMemory
+    from experiments.recognition import MEMORIES, capacity
+    from experiments.stats import interval_estimate, mean
+
+    seed, p, memories, reps = 3, 16, 6, 300
+    cap = capacity(seed=seed, sizes=(p,), memories=memories, reps=reps)
+    rates = []
+    for m in range(memories):
+        rng = np.random.default_rng([seed, 1, p, m])  # kind 1: "random"
+        index = rng.choice(256, p, replace=False)
+        antigens = ((index[:, None] >> np.arange(8)[None, :]) & 1).astype(np.int8)
+        behaviours = rng.integers(0, 4, size=p)
+        memory = HeteroAssociativeMemory(MEMORIES["binary"])
+        for x, b in zip(antigens, behaviours, strict=True):
+            memory.memorize(x, int(b))
+        hits = 0
+        for x, b in zip(antigens, behaviours, strict=True):
+            for bit in range(8):
+                probe = x.copy()
+                probe[bit] ^= 1
+                hits += memory.recall(probe) == b
+        rates.append(hits / (8 * p))
+    cell = cap["random"][str(p)]["binary"]["1"]
+    assert len(set(rates)) > 1  # the memories differ, so the interval has width
+    estimate = interval_estimate(np.array(rates), mean, reps=reps, seed=seed + 7919 * p + 1)
+    assert cell == {"mean": estimate.point, "ci_low": estimate.low, "ci_high": estimate.high}
+    assert cell["mean"] == pytest.approx(sum(rates) / memories, abs=1e-15)
+    assert cell["ci_low"] < cell["mean"] < cell["ci_high"]
