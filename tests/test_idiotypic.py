@@ -62,7 +62,10 @@ def test_matvec_sums_each_row_in_index_order() -> None:
     ordered = [((r[0] * vector[0] + r[1] * vector[1]) + r[2] * vector[2]) + r[3] * vector[3]
                for r in matrix.tolist()]  # fmt: skip
     assert _matvec(matrix, vector).tolist() == ordered  # bit for bit
-    assert _matvec(matrix.T, vector).tolist() == _matvec(matrix.T.copy(), vector).tolist()
+    # A transposed (non-contiguous) matrix is summed in the same index order, bit for bit.
+    ordered_t = [((r[0] * vector[0] + r[1] * vector[1]) + r[2] * vector[2]) + r[3] * vector[3]
+                 for r in matrix.T.tolist()]  # fmt: skip
+    assert _matvec(matrix.T, vector).tolist() == ordered_t
     np.testing.assert_allclose(_matvec(matrix.T, vector), matrix.T @ vector, rtol=1e-12)
 
 
@@ -245,12 +248,17 @@ def test_reinforce_averages_the_gain_as_measured_when_clipping_is_off() -> None:
 def test_eq9_read_literally_squashes_the_state_itself() -> None:
     """squash_feedback: each Euler step moves the concentration c by dt * rate(c) and then
     sets c <- squash(c); the state is the concentration, in (0, 1), and selection reads it."""
-    config = IdiotypicConfig(squash_feedback=True, normalise=False, substeps=1)
+    config = IdiotypicConfig(
+        squash_feedback=True, normalise=False, substeps=1, dt=0.5, k4=1.0, k5=0.1
+    )
     m = np.array([1.0, -1.0, 0.0, 0.5])
     c = np.full(4, 0.5)
     new = integrate_stimulus(c, m, np.zeros((4, 4)), config)
     expected = squash(c + config.dt * simplified_rate(c, m, config.k4, config.k5))
     np.testing.assert_array_equal(new, expected)
+    # By hand (dt 0.5, k4 1, k5 0.1): c + 0.5 (m - 0.1) 0.5, then eq. 9.
+    moved = [0.725, 0.225, 0.475, 0.6]
+    np.testing.assert_allclose(new, [1 / (1 + math.exp(0.5 - x)) for x in moved], rtol=1e-14)
     net = IdiotypicNetwork(dataclasses.replace(config, substeps=2), seed=0)
     net.reinforce(ANTIGEN, 3, 1.0)
     for _ in range(50):
