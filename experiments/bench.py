@@ -116,6 +116,21 @@ USES: dict[str, tuple[str, ...]] = {
 }
 
 
+class _Given(argparse.Action):
+    """Stores the flag's value and notes that it was given (``args.given``), so that a flag a
+    target does not use is refused even when typed at its default."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, self.dest, values)
+        namespace.given = {*getattr(namespace, "given", ()), self.dest}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "target",
@@ -126,25 +141,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ranges: each figure's lowest and highest over several bench folders",
     )
     parser.add_argument(
-        "--steps", type=int, default=DEFAULTS["steps"], help="env steps per measurement"
+        "--steps",
+        type=int,
+        action=_Given,
+        default=DEFAULTS["steps"],
+        help="env steps per measurement",
     )
-    parser.add_argument("--seed", type=int, default=DEFAULTS["seed"])
+    parser.add_argument("--seed", type=int, action=_Given, default=DEFAULTS["seed"])
     parser.add_argument(
-        "--repeats", type=int, default=DEFAULTS["repeats"], help="best of this many runs"
+        "--repeats",
+        type=int,
+        action=_Given,
+        default=DEFAULTS["repeats"],
+        help="best of this many runs",
     )
     parser.add_argument(
         "--train-frames",
         type=int,
+        action=_Given,
         default=DEFAULTS["train_frames"],
         help="frames per training measurement (default: twice --steps, whole iterations)",
     )
     parser.add_argument(
-        "--train-envs", type=int, default=DEFAULTS["train_envs"], help="--envs of training"
+        "--train-envs",
+        type=int,
+        action=_Given,
+        default=DEFAULTS["train_envs"],
+        help="--envs of training",
     )
     parser.add_argument(
         "--out",
         type=Path,
         default=DEFAULTS["out"],
+        action=_Given,
         help="results folder, e.g. docs/bench (without --out: print only)",
     )
     parser.add_argument(
@@ -1504,16 +1533,17 @@ BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
 
 
 def check_flags(args: argparse.Namespace) -> None:
-    """Refuse, before anything runs, a flag the target does not use (set to other than its
-    default) and a count out of its range, one line naming the flag."""
+    """Refuse, before anything runs, a flag the target does not use (given, or set to other
+    than its default) and a count out of its range, one line naming the flag."""
     from experiments import soak
     from experiments.common import flag_of
 
     target = args.target
     uses = USES[target]
+    given = getattr(args, "given", set())
     for name, default in DEFAULTS.items():
         value = getattr(args, name)
-        if name not in uses and value != default:
+        if name not in uses and (name in given or value != default):
             takes = ", ".join(flag_of(n) for n in uses) or "no flags: it writes into its DIR"
             raise ValueError(
                 f"{flag_of(name)} {value}: not used by bench {target} (it takes {takes}); "

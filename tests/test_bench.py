@@ -486,6 +486,10 @@ def test_bench_counts_beyond_their_bounds_are_refused_before_any_measurement(
         (["learning", "A", "B", "--seed", "3"], "--seed 3: not used by bench learning"),
         (["ranges", "A", "B", "--repeats", "5"], "--repeats 5: not used by bench ranges"),
         (["soak", "--train-envs", "8"], "--train-envs 8: not used by bench soak"),
+        # Typed at its default, a flag the target ignores is refused all the same.
+        (["report", "DIR", "--seed", "0"], "--seed 0: not used by bench report"),
+        (["learning", "A", "B", "--steps", "10000"], "--steps 10000: not used by bench learning"),
+        (["soak", "--train-envs", "64"], "--train-envs 64: not used by bench soak"),
     ],
 )
 def test_a_flag_the_bench_target_does_not_use_is_refused_naming_it(
