@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import glob
 import io
 import json
 import math
 import os
 import shutil
 import stat
+import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -410,6 +412,22 @@ def updated_folder(out: Path) -> Iterator[Path]:
         yield staging
 
 
+def note_leftovers(out: Path) -> list[Path]:
+    """Hidden siblings of ``out`` that a killed command left (``.NAME.partial-*``: a write
+    cut short; ``.NAME.old-*``: what ``out`` held, set aside to be replaced), each named in
+    one line on stderr; nothing is removed: a command still running may own one."""
+    found: list[Path] = []
+    for suffix, what in (
+        ("partial", "a write cut short; remove it once no command is writing there"),
+        ("old", "what it held before, set aside to be replaced; move it back or remove it"),
+    ):
+        for path in sorted(out.parent.glob(f".{glob.escape(out.name)}.{suffix}-*")):
+            print(f"note: {path} beside {out} was left by a command that stopped: {what}",
+                  file=sys.stderr)  # fmt: skip
+            found.append(path)
+    return found
+
+
 @contextmanager
 def _staged(out: Path, copy_old: bool) -> Iterator[Path]:
     """A hidden sibling of ``out``, renamed onto it when the block ends (:func:`_swap_in`);
@@ -417,6 +435,8 @@ def _staged(out: Path, copy_old: bool) -> Iterator[Path]:
     that a refused command leaves no empty folders behind). ``copy_old``: it starts as a
     copy of ``out`` (:func:`_link_entry`), with its permissions."""
     created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    if not created:
+        note_leftovers(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         staging = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
@@ -508,6 +528,8 @@ def claim_run_folder(
             reason = detail or "it holds no run to resume"
             raise ValueError(f"--resume {out}: {reason}")
         return None
+    if out.parent.is_dir():
+        note_leftovers(out)
     replaced: Path | None = None
     if status != "empty":
         if not overwrite:

@@ -1155,6 +1155,27 @@ def test_updated_folder_writes_its_files_as_one_set_and_keeps_the_rest(tmp_path)
     assert (tmp_path / "new" / "bench" / "a.json").read_text() == "a"
 
 
+def test_siblings_a_killed_command_left_are_named_and_kept(tmp_path, capsys):
+    # A SIGKILL leaves a hidden .NAME.partial-* (a write cut short) or .NAME.old-* (what the
+    # folder held, set aside); the next command into that folder names each, removes none.
+    from experiments.common import claim_run_folder, updated_folder
+
+    out = tmp_path / "run"
+    left = [tmp_path / ".run.partial-k1", tmp_path / ".run.old-k2"]
+    for path in left:
+        path.mkdir()
+    (tmp_path / ".other.partial-k3").mkdir()  # another folder's: not named
+    with updated_folder(out) as folder:
+        (folder / "a.json").write_text("a")
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2, err
+    assert err[0].startswith(f"note: {left[0]} beside {out} was left by a command that stopped")
+    assert "write cut short" in err[0] and "set aside" in err[1] and str(left[1]) in err[1]
+    claim_run_folder(tmp_path / "train", "train", {})
+    assert capsys.readouterr().err == ""
+    assert all(path.is_dir() for path in left)
+
+
 def test_a_sweep_killed_between_its_two_first_files_runs_when_given_again(tmp_path, capsys):
     # sweep.json is written first: a folder with it alone is this sweep's, and its spec.toml
     # comes when the sweep is given again.
