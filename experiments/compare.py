@@ -440,6 +440,7 @@ def sample_cost_rows(
         before = np.array([learning.steps_before_window(c) for c in curves])
         auc = np.array([learning.auc(c, horizon) for c in curves])
         auc_log = np.array([learning.auc(c, horizon, log=True) for c in curves])
+        ceiling = np.array([learning.auc_ceiling(c, horizon, log=True) for c in curves])
         last = np.array([c.success[-1] for c in curves])
         rows.append(
             {
@@ -455,6 +456,7 @@ def sample_cost_rows(
                 },
                 "auc": interval_estimate(auc, iqm, reps=reps, seed=seed),
                 "auc_log": interval_estimate(auc_log, iqm, reps=reps, seed=seed),
+                "auc_log_ceiling": float(iqm(ceiling)),
                 "budget": float(np.mean([c.budget for c in curves])),
                 "final_success": interval_estimate(last, mean, reps=reps, seed=seed),
             }
@@ -480,6 +482,7 @@ def _cost_cells(row: dict[str, Any]) -> dict[str, str]:
         ),
         "auc_ci": row["auc"].format(3),
         "auc_log_ci": row["auc_log"].format(3),
+        "auc_log_ceiling": f"{row['auc_log_ceiling']:.3f}",
         "budget": f"{row['budget']:,.0f}",
         "final_success": row["final_success"].format(2),
     }
@@ -603,6 +606,7 @@ COST_HEADER = {
     "before_window_iqm_ci": "learning steps before that window, IQM [CI]",
     "auc_ci": "AUC, linear [CI]",
     "auc_log_ci": "AUC, log [CI]",
+    "auc_log_ceiling": "its ceiling (IQM)",
     "budget": "learning steps run (mean)",
     "final_success": "last success, mean [CI]",
 }
@@ -637,9 +641,14 @@ def cost_report(
         f"A seed that never got there counts with its whole budget (a lower bound, "
         f"marked >=). AUC: area under success against learning steps over [0, "
         f"{horizon:,.0f}] (linear) and over [{learning.LOG_FLOOR:g}, {horizon:,.0f}] in log10 "
-        f"steps, normalised to [0, 1]; success is 0 before a curve's first point and keeps its "
-        f"last value after its last one. Last success: the success of a curve's last point "
-        f"(online learners: their last {learning.WINDOW} episodes), mean over seeds. "
+        f"steps, normalised to [0, 1], from the full windows alone (as the sample cost); "
+        f"success is 0 before a curve's first full window and keeps its last value after its "
+        f"last one. So a curve's first full window caps its AUC: *its ceiling* is the log "
+        f"AUC it would have at 100% success from that window on (a trained policy's first "
+        f"checkpoint, an online learner's 20th episode). Log AUCs of learners with different "
+        f"ceilings are not comparable with each other; read each against its ceiling, and "
+        f"the sample cost for which learns sooner. Last success: the success of a curve's "
+        f"last point (online learners: their last {learning.WINDOW} episodes), mean over seeds. "
         f"Intervals: IQM over seeds (last success: the mean), 95% percentile bootstrap.",
         "",
         "![learning curves](learning_curves.png)",
@@ -964,7 +973,7 @@ def main(args: argparse.Namespace) -> int:
         print(
             f"{cells['controller']:>24}: {cells['sample_cost_iqm_ci']} env steps "
             f"({cells['reached_90']} seeds reached), AUC {cells['auc_ci']}, "
-            f"log AUC {cells['auc_log_ci']}"
+            f"log AUC {cells['auc_log_ci']} (ceiling {cells['auc_log_ceiling']})"
         )
     print(f"wrote {args.out}/")
     return 0

@@ -24,8 +24,13 @@ online learner the window's own 20 episodes are part of that cost (it learns in 
 :func:`steps_before_window` also gives the steps spent before the window began, the
 measure that matches a trained policy's free evaluation.
 **AUC** (:func:`auc`): the area under success against learning steps, normalised by the
-horizon, on a linear axis over ``[0, H]`` and on a log axis over ``[LOG_FLOOR, H]``, success
-held at 0 before the first point and at its last value after the last one.
+horizon, on a linear axis over ``[0, H]`` and on a log axis over ``[LOG_FLOOR, H]``, from the
+full windows alone (as the sample cost), success held at 0 before the first one and at its
+last value after the last one. A curve's first full window bounds its AUC
+(:func:`auc_ceiling`): on the log axis a trained policy's first checkpoint (10,240 frames)
+caps it at about 0.5 over a 1M-step horizon, where an online learner's first 20 episodes
+(~700 steps) cap it near 0.8, so log AUCs of learners measured from different first points
+are read against their ceilings, not against each other.
 """
 
 from __future__ import annotations
@@ -115,14 +120,26 @@ def steps_before_window(curve: Curve, window: int = WINDOW) -> float:
 
 
 def step_function(curve: Curve, grid: np.ndarray) -> np.ndarray:
-    """Success at each grid point: 0 before the first point, the latest point's value after."""
+    """Success at each grid point: 0 before the first point, the latest point's value after
+    (0 everywhere for a curve of no points)."""
+    if not curve.steps.size:
+        return np.zeros(len(grid))
     index = np.searchsorted(curve.steps, grid, side="right") - 1
     return np.where(index >= 0, curve.success[np.clip(index, 0, None)], 0.0)
 
 
+def full_windows(curve: Curve) -> Curve:
+    """``curve`` at its full windows alone (:attr:`Curve.full`): what its AUC reads."""
+    full = np.asarray(curve.full, dtype=bool)
+    return Curve(
+        curve.steps[full], curve.success[full], full[full], curve.budget, curve.window_learns
+    )
+
+
 def auc(curve: Curve, horizon: float, log: bool = False, points: int = 4001) -> float:
     """Normalised area under success vs learning steps over ``[0, horizon]`` (``log``: over
-    ``log10`` steps from :data:`LOG_FLOOR` to ``horizon``); in [0, 1]."""
+    ``log10`` steps from :data:`LOG_FLOOR` to ``horizon``), from the curve's full windows
+    (:func:`full_windows`; 0 where it has none); in [0, 1]."""
     if not horizon > (LOG_FLOOR if log else 0.0):
         raise ValueError(f"auc: horizon must exceed {LOG_FLOOR if log else 0}, got {horizon}")
     if log:
@@ -131,8 +148,16 @@ def auc(curve: Curve, horizon: float, log: bool = False, points: int = 4001) -> 
     else:
         grid = np.linspace(0.0, horizon, points)
         x = grid
-    y = step_function(curve, grid)
+    y = step_function(full_windows(curve), grid)
     return float(np.trapezoid(y, x) / (x[-1] - x[0]))
+
+
+def auc_ceiling(curve: Curve, horizon: float, log: bool = False, points: int = 4001) -> float:
+    """The most :func:`auc` can give ``curve``'s learner: its AUC had every full window been
+    at 100% success, so the area before its first full window is all it misses."""
+    full = np.asarray(curve.full, dtype=bool)
+    perfect = Curve(curve.steps, np.ones(len(curve.steps)), full, curve.budget)
+    return auc(perfect, horizon, log, points)
 
 
 # ----------------------------------------------------------- trained policies

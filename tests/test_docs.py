@@ -31,13 +31,17 @@ def _at_least(text: str) -> str:
 
 
 def _log_auc(controller: str) -> str:
-    """A learner's log AUC as the README quotes it: two decimals of comparison.json's IQM and
-    interval (not of the report's three-decimal text, which would round twice)."""
+    """A learner's log AUC as the README quotes it: two decimals of comparison.json's IQM,
+    interval and ceiling (not of the report's three-decimal text, which would round twice)."""
     import json
 
     comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
-    [auc] = [r["auc_log"] for r in comparison["sample_cost"] if r["controller"] == controller]
-    return f"{auc['iqm']:.2f} [{auc['ci_low']:.2f}, {auc['ci_high']:.2f}]"
+    [row] = [r for r in comparison["sample_cost"] if r["controller"] == controller]
+    auc = row["auc_log"]
+    return (
+        f"{auc['iqm']:.2f} [{auc['ci_low']:.2f}, {auc['ci_high']:.2f}] "
+        f"({row['auc_log_ceiling']:.2f})"
+    )
 
 
 # Per README table of the comparison: its header line, the docs/comparison CSV it quotes, and
@@ -45,7 +49,8 @@ def _log_auc(controller: str) -> str:
 COMPARISON_TABLES = {
     "sample cost": (
         "| learner | what it learns from | seeds | reached 90% | sample cost (env steps) "
-        "| learning steps before that window | log AUC | last success (mean [95% CI]) |",
+        "| learning steps before that window | log AUC (its ceiling) "
+        "| last success (mean [95% CI]) |",
         "sample_cost.csv",
         lambda row: [
             None,

@@ -47,6 +47,25 @@ def test_auc_is_the_normalised_area_under_the_step_curve():
         learning.auc(curve, 50.0, log=True)
 
 
+def test_auc_reads_full_windows_alone_and_its_ceiling_is_the_area_after_the_first():
+    # An online learner that wins from its first episode: its windows of 1..19 episodes are
+    # at 100% too, but only the full ones (from the 20th episode, step 200) count.
+    curve = learning.online_curve(_rows([True] * 30))
+    assert curve.success[0] == 1.0 and not curve.full[0]
+    assert learning.auc(curve, 400.0) == pytest.approx(200 / 400, abs=1e-3)
+    assert learning.auc_ceiling(curve, 400.0) == pytest.approx(200 / 400, abs=1e-3)
+    expected = (math.log10(1e4) - math.log10(200)) / 2  # log axis, 100 to 10^4
+    assert learning.auc(curve, 1e4, log=True) == pytest.approx(expected, abs=1e-3)
+    # A checkpointed curve first evaluated at 10^3 of a 10^4 horizon: at most half.
+    trained = learning.Curve(
+        np.array([1e3, 2e3]), np.array([0.0, 0.5]), np.array([True, True]), 2e3
+    )
+    assert learning.auc_ceiling(trained, 1e4, log=True) == pytest.approx(0.5, abs=1e-3)
+    assert learning.auc(trained, 1e4, log=True) < learning.auc_ceiling(trained, 1e4, log=True)
+    # No full window: nothing to read.
+    assert learning.auc(learning.online_curve(_rows([True] * 19)), 400.0) == 0.0
+
+
 def test_trained_curve_takes_the_run_budget_and_sorts_its_points():
     points = [
         {"env_steps": 2048, "episodes": 20, "success_rate": 0.95},
