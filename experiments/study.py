@@ -12,8 +12,9 @@ The report (``DIR/REPORT.md``, ``DIR/study.json``, ``DIR/pairs.csv`` and two fig
 :mod:`experiments.aggregate` for every figure:
 
 * per cell and scenario, the pooled success with its 95% bootstrap interval over seeds;
-* per cell over all scenarios, the IQM of each measure with rliable's stratified bootstrap
-  (seeds resampled within each scenario, the scenarios being the strata);
+* per cell over the pooled scenarios (``[report] pool``; by default all), the IQM of each
+  measure with rliable's stratified bootstrap (seeds resampled within each scenario, the
+  scenarios being the strata), and the mean success beside it;
 * for each named pair ``[A, B]`` of ``[report] pairs``: the probability that A improves on B
   (rliable's, over the same strata) with its interval, the difference of mean per-seed scores
   and the smallest difference that many seeds can detect (two-sided 5%, power 80%,
@@ -46,6 +47,7 @@ from experiments.common import (
 )
 from experiments.stats import (
     interval_estimate,
+    mean,
     minimum_detectable_difference,
     probability_of_improvement,
 )
@@ -110,8 +112,9 @@ def shipped_spec_text() -> str:
     return importlib.resources.files("experiments").joinpath("specs/study.toml").read_text("utf-8")
 
 
-def load_study(text: str, source: str) -> tuple[Spec, list[list[str]]]:
-    """The sweep spec and the report's pairs of a study spec's text."""
+def load_study(text: str, source: str) -> tuple[Spec, list[list[str]], list[str] | None]:
+    """The sweep spec, the report's pairs and the scenarios its figures over scenarios pool
+    (``[report] pool``; None: every scenario) of a study spec's text."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -119,9 +122,9 @@ def load_study(text: str, source: str) -> tuple[Spec, list[list[str]]]:
     report = data.get("report", {})
     if not isinstance(report, dict):
         raise ValueError(f"{source}: report: expected a [report] table, got {report!r}")
-    unknown = sorted(set(report) - {"pairs"})
+    unknown = sorted(set(report) - {"pairs", "pool"})
     if unknown:
-        raise ValueError(f"{source}: [report]: unknown key(s) {unknown}; known: ['pairs']")
+        raise ValueError(f"{source}: [report]: unknown key(s) {unknown}; known: ['pairs', 'pool']")
     spec = parse_spec(data, source)
     if not any(axis.name == CELL_AXIS for axis in spec.axes):
         raise ValueError(f"{source}: a study needs a [[grid.{CELL_AXIS}]] axis of named cells")
@@ -137,7 +140,21 @@ def load_study(text: str, source: str) -> tuple[Spec, list[list[str]]]:
             raise ValueError(f"{source}: [report] pairs: {pair!r} compares a cell with itself")
         if pair in pairs[:index]:
             raise ValueError(f"{source}: [report] pairs: {pair!r} is listed twice")
-    return spec, pairs
+    pool = report.get("pool")
+    if pool is not None:
+        scenarios = list(dict.fromkeys(scenario_of(trial, spec) for trial in spec.trials()))
+        if not (
+            isinstance(pool, list)
+            and pool
+            and all(isinstance(name, str) and name in scenarios for name in pool)
+            and len(set(pool)) == len(pool)
+        ):
+            raise ValueError(
+                f"{source}: [report] pool: expected a list of distinct scenarios of "
+                f"{scenarios}, got {pool!r}"
+            )
+        pool = [name for name in scenarios if name in pool]  # in the spec's order
+    return spec, pairs, pool
 
 
 # ===================================================================== layout
@@ -170,10 +187,14 @@ def layout(
 
 
 # ===================================================================== analysis
-def analyse(out: Path, spec: Spec, pairs: list[list[str]], reps: int) -> dict[str, Any]:
-    """Every figure of the report, as plain data (``study.json``)."""
+def analyse(
+    out: Path, spec: Spec, pairs: list[list[str]], reps: int, pool: list[str] | None = None
+) -> dict[str, Any]:
+    """Every figure of the report, as plain data (``study.json``); the figures over
+    scenarios (``overall``, ``pairs``) pool ``pool`` (None: every scenario)."""
     trials = spec.trials()
     cells, scenarios, runs = layout(out, spec, trials)
+    pooled = scenarios if pool is None else [s for s in scenarios if s in pool]
     by_scenario = {}
     for cell in cells:
         for scenario in scenarios:
@@ -183,18 +204,22 @@ def analyse(out: Path, spec: Spec, pairs: list[list[str]], reps: int) -> dict[st
     for cell in cells:
         overall[cell] = {}
         for measure, _, _ in REPORTED:
-            matrix, seeds = score_matrix([runs[cell, s] for s in scenarios], measure)
+            matrix, seeds = score_matrix([runs[cell, s] for s in pooled], measure)
             est = interval_estimate(matrix, reps=reps) if len(seeds) else None
             overall[cell][measure] = {
                 "iqm": None if est is None else est.as_dict(),
                 "seeds": len(seeds),
             }
+            if measure == "success":
+                # Beside the IQM, which trims a zero-inflated cell's failing quarter away.
+                est = interval_estimate(matrix, mean, reps=reps) if len(seeds) else None
+                overall[cell][measure]["mean"] = None if est is None else est.as_dict()
     compared = []
     for a, b in pairs:
         entry: dict[str, Any] = {"a": a, "b": b}
         for measure in PAIR_MEASURES:
-            xa, _ = score_matrix([runs[a, s] for s in scenarios], measure)
-            xb, _ = score_matrix([runs[b, s] for s in scenarios], measure)
+            xa, _ = score_matrix([runs[a, s] for s in pooled], measure)
+            xb, _ = score_matrix([runs[b, s] for s in pooled], measure)
             if not (xa.size and xb.size):
                 entry[measure] = None
                 continue
@@ -218,6 +243,7 @@ def analyse(out: Path, spec: Spec, pairs: list[list[str]], reps: int) -> dict[st
     return {
         "cells": cells,
         "scenarios": scenarios,
+        "pooled": pooled,
         "seeds": len(spec.seeds),
         "episodes": sorted({int(t.fields["episodes"]) for t in trials}),
         "trials": len(trials),
@@ -283,7 +309,9 @@ def plot_intervals(path: Path, analysis: dict[str, Any]) -> Path:
         ax.invert_yaxis()
         ax.set_title(title + " (IQM)", fontsize=9)
         ax.grid(alpha=0.3, axis="x")
-    fig.suptitle("IQM over seeds, all scenarios as strata, 95% stratified bootstrap intervals")
+    pooled = analysis.get("pooled", analysis["scenarios"])
+    strata = "all scenarios" if pooled == analysis["scenarios"] else ", ".join(pooled)
+    fig.suptitle(f"IQM over seeds, {strata} as strata, 95% stratified bootstrap intervals")
     return save_figure(fig, path)
 
 
@@ -297,6 +325,19 @@ def report(
 ) -> str:
     """REPORT.md; ``seeds_flag``: the run's ``--seeds``, which its command repeats."""
     cells, scenarios = analysis["cells"], analysis["scenarios"]
+    pooled = analysis.get("pooled", scenarios)
+    if pooled == scenarios:
+        over, over_title = "over scenarios", "over all scenarios"
+        pool_note = []
+    else:
+        over = over_title = "over " + ", ".join(pooled)
+        left = [s for s in scenarios if s not in pooled]
+        pool_note = [
+            "",
+            f"The figures over scenarios pool {', '.join(pooled)} (the spec's `[report] pool`); "
+            f"{', '.join(left)} appear{'s' if len(left) == 1 else ''} in the table per "
+            "scenario only.",
+        ]
     episodes = ", ".join(str(k) for k in analysis["episodes"])
     if spec.source == SHIPPED_SOURCE:
         title, command = SHIPPED_TITLE, "aimem study --out DIR"
@@ -339,15 +380,16 @@ def report(
             est = analysis["by_scenario"][f"{cell} | {scenario}"]["success"]["pooled"]
             row.append(_fmt_dict(est, 2))
         lines.append("| " + " | ".join(row) + " |")
+    lines += pool_note
     lines += [
         "",
-        "## Every measure over all scenarios (IQM over seeds, scenarios as strata)",
+        f"## Every measure {over_title} (IQM over seeds, scenarios as strata)",
         "",
-        "| cell | " + " | ".join(title for _, title, _ in REPORTED) + " |",
-        "| --- |" + " --- |" * len(REPORTED),
+        "| cell | success (mean) | " + " | ".join(title for _, title, _ in REPORTED) + " |",
+        "| --- | --- |" + " --- |" * len(REPORTED),
     ]
     for cell in cells:
-        row = [cell]
+        row = [cell, _fmt_dict(analysis["overall"][cell]["success"].get("mean"), 2)]
         for measure, _, digits in REPORTED:
             entry = analysis["overall"][cell][measure]
             text = _fmt_dict(entry["iqm"], digits)  # one seed left: says so itself
@@ -358,6 +400,10 @@ def report(
         lines.append("| " + " | ".join(row) + " |")
     lines += [
         "",
+        "Success (mean): the mean of the seeds' success rates, stratified bootstrap "
+        "interval; beside the IQM, which leaves out each cell's lowest and highest quarter "
+        "of seed-scenario scores (a cell that fails in most seeds can have an IQM of 0 and a "
+        "mean above it). "
         "Steps to target: successful episodes only; a seed without a success in some "
         "scenario is left out (the count says how many remain). Path efficiency: oracle "
         "steps / steps on the same start, 0 for a failure, undefined where the oracle fails. "
@@ -389,17 +435,19 @@ def report(
     lines += [
         "",
         "P(A better): rliable's probability of improvement, the chance that a seed of A "
-        "scores above a seed of B in the same scenario (ties count one half), averaged over "
-        "scenarios, with a stratified-bootstrap 95% interval; 0.5 is no difference. "
-        "A - B: difference of the mean per-seed scores averaged over scenarios. Smallest "
+        "scores above a seed of B in the same scenario (ties count one half), averaged "
+        f"{over}, with a stratified-bootstrap 95% interval; 0.5 is no difference. "
+        f"A - B: difference of the mean per-seed scores averaged {over}. Smallest "
         "detectable: the difference a two-sided test at 5% would find with 80% power at "
         "this many seeds, from the seeds' spread (normal approximation); a difference "
         "smaller than it is not evidence either way. 0.00 means both cells' seeds scored "
-        "alike, not that any difference is certain.",
+        "alike, not that any difference is certain. The pairs are not corrected for their "
+        f"number ({len(analysis['pairs'])} pairs x {len(PAIR_MEASURES)} measures); a P whose "
+        "interval only just excludes 0.5 is weak evidence among them. Cells share their "
+        "reset seeds, and the bootstrap resamples each cell's seeds independently.",
         "",
         "What this does not show: every scenario here is one arena, one target and two "
-        "robots; the scenarios and values of the spec were fixed before the study was run; "
-        "intervals are over seeds of these scenarios, not over worlds.",
+        "robots; intervals are over seeds of these scenarios, not over worlds.",
         "",
         "![success by episode](success_by_episode.png)",
         "",
@@ -416,11 +464,18 @@ def _fmt_dict(est: dict[str, Any] | None, digits: int) -> str:
     return text + (" (1 seed: degenerate)" if est.get("degenerate") else "")
 
 
-def write_report(out: Path, spec: Spec, pairs: list[list[str]], reps: int, **timing: Any) -> dict:
+def write_report(
+    out: Path,
+    spec: Spec,
+    pairs: list[list[str]],
+    reps: int,
+    pool: list[str] | None = None,
+    **timing: Any,
+) -> dict:
     """Analyse a finished study folder and write its report files, with the sweep's
     ``cells.json`` and ``cells.csv``, as one set (:func:`~experiments.common.updated_folder`);
     returns the analysis."""
-    analysis = analyse(out, spec, pairs, reps)
+    analysis = analyse(out, spec, pairs, reps, pool)
     analysis["wall_s"] = timing.get("wall_s")
     analysis["cpu_s"] = timing.get("cpu_s")
     analysis["workers"] = timing.get("workers")
@@ -484,7 +539,7 @@ def main(args: argparse.Namespace) -> int:
         text, source = shipped_spec_text(), SHIPPED_SOURCE
     if not 1 <= args.reps <= MAX_REPS:  # checked before the trials run, not after
         raise ValueError(f"--reps: expected an integer in [1, {MAX_REPS}], got {args.reps}")
-    spec, pairs = load_study(text, source)
+    spec, pairs, pool = load_study(text, source)
     if args.seeds is not None:
         if not 1 <= args.seeds <= MAX_SEEDS:
             raise ValueError(f"--seeds: expected an integer in [1, {MAX_SEEDS}], got {args.seeds}")
@@ -514,6 +569,7 @@ def main(args: argparse.Namespace) -> int:
         spec,
         pairs,
         args.reps,
+        pool,
         wall_s=wall,
         cpu_s=cpu,
         workers=workers,

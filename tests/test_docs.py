@@ -100,7 +100,8 @@ def test_the_readme_study_tables_are_docs_study():
 
     header = (
         "| cell | cardinal | held-out random | obstacle | held-out random, noisy "
-        "| path efficiency (IQM) | episodes until memory stops growing (IQM) |"
+        "| success over the three (mean) | path efficiency over the three (IQM) "
+        "| episodes until memory stops growing (IQM) |"
     )
     readme = _readme_rows(header)
     assert list(readme) == study["cells"]
@@ -110,6 +111,9 @@ def test_the_readme_study_tables_are_docs_study():
         "obstacle",
         "held-out random, noisy",
     ]
+    # The figures over scenarios pool the three in which every cell reads the same
+    # information (the joint cells read noise-free infos in the noisy one).
+    assert study["pooled"] == study["scenarios"][:3]
     for name, cells in readme.items():
         overall = study["overall"][name]
         memory = overall.get("memory_episodes", {}).get("iqm")
@@ -118,6 +122,7 @@ def test_the_readme_study_tables_are_docs_study():
             for scenario in study["scenarios"]
         ]
         expected += [
+            interval(overall["success"]["mean"]),
             interval(overall["path_efficiency"]["iqm"]),
             interval(memory, 1) if memory else "n/a",
         ]

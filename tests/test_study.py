@@ -1,6 +1,7 @@
 """``aimem study``: the shipped spec, and a small study's report end to end."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -33,7 +34,7 @@ pairs = [["joint", "private"], ["oracle", "joint"]]
 
 
 def test_the_shipped_study_has_every_cell_scenario_and_at_least_20_seeds():
-    spec, pairs = load_study(shipped_spec_text(), "study.toml")
+    spec, pairs, _ = load_study(shipped_spec_text(), "study.toml")
     cells = {label for label, _ in next(a for a in spec.axes if a.name == "cell").choices()}
     assert {"joint", "per-robot", "per-robot common-seed", "per-robot private"} <= cells
     assert {"per-robot coupled", "per-robot lossy", "joint no-network", "random", "oracle"} <= cells
@@ -88,6 +89,41 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
     assert again["overall"] == analysis["overall"] and again["pairs"] == analysis["pairs"]
 
 
+def test_the_report_pools_only_the_scenarios_its_pool_names(tmp_path):
+    """``[report] pool``: the figures over scenarios (IQMs, means, pairs) take the named
+    scenarios alone; the per-scenario table keeps every scenario."""
+    from experiments.aggregate import score_matrix
+    from experiments.study import analyse, layout
+
+    spec_file = tmp_path / "pool.toml"
+    spec_file.write_text(SMALL.replace("[report]\n", '[report]\npool = ["random"]\n'))
+    out = tmp_path / "study"
+    argv = ["study", "--spec", str(spec_file), "--out", str(out), "--workers", "1"]
+    assert cli.main([*argv, "--reps", "200"]) == 0
+    analysis = json.loads((out / "study.json").read_text())
+    assert analysis["scenarios"] == ["cardinal", "random"] and analysis["pooled"] == ["random"]
+    spec, pairs, pool = load_study(spec_file.read_text(), "pool.toml")
+    assert pool == ["random"]
+    _, _, runs = layout(out, spec, spec.trials())
+    for cell in analysis["cells"]:
+        matrix, _ = score_matrix([runs[cell, "random"]], "success")
+        entry = analysis["overall"][cell]["success"]
+        assert entry["mean"]["point"] == pytest.approx(matrix.mean()) and entry["iqm"]["tasks"] == 1
+    everything = analyse(out, spec, pairs, 200)
+    assert everything["pooled"] == ["cardinal", "random"]
+    assert everything["overall"]["joint"]["success"]["iqm"]["tasks"] == 2
+    report = (out / "REPORT.md").read_text()
+    assert "## Every measure over random (IQM" in report
+    assert "cardinal appears in the table per scenario only" in report
+
+
+@pytest.mark.parametrize("pool", ['["nowhere"]', "[]", '["random", "random"]', '"random"', "[1]"])
+def test_a_pool_of_other_than_distinct_scenarios_is_refused_naming_it(pool):
+    text = SMALL.replace("[report]\n", f"[report]\npool = {pool}\n")
+    with pytest.raises(ValueError, match=r"\[report\] pool: expected a list of distinct scen"):
+        load_study(text, "x.toml")
+
+
 def test_the_tuning_set_shares_no_episode_with_any_reported_result():
     """experiments/specs/tuning.toml, where a default is checked, against the study's
     episodes, the reproduction's (base seed 0: Fig. 7 and the cardinal rows draw from
@@ -109,7 +145,7 @@ def test_the_tuning_set_shares_no_episode_with_any_reported_result():
         return trial_seeds, resets
 
     tuning_text = files("experiments").joinpath("specs/tuning.toml").read_text("utf-8")
-    tuning, pairs = load_study(tuning_text, "tuning.toml")
+    tuning, pairs, _ = load_study(tuning_text, "tuning.toml")
     # Each pair is a default cell against that cell with one default switched, and every
     # alternative cell is in a pair.
     cells = dict(next(a for a in tuning.axes if a.name == "cell").choices())
@@ -120,14 +156,20 @@ def test_the_tuning_set_shares_no_episode_with_any_reported_result():
         assert cells[alternative]["controller"] == cells[default]["controller"]
         assert len(switched) == 1, (alternative, switched)
     assert {b for _, b in pairs} == set(cells) - {"joint", "per-robot"}
-    study, _ = load_study(shipped_spec_text(), "study.toml")
+    study, _, _ = load_study(shipped_spec_text(), "study.toml")
     tuning_trials, tuning_resets = seeds_of(tuning)
     study_trials, study_resets = seeds_of(study)
     reproduction = set(range(fig7.SEEDS_PER_BASE))
     reproduction |= {ablations.HELDOUT_PAIR_SEED + k for k in range(ablations.N_HELDOUT)}
-    # docs/comparison: evaluations of seeds 0..4 of up to 60 episodes, and the learners'
-    # held-out starts of training seeds 0..4.
-    comparison = {s for seed in range(20) for s in episode_seeds(seed, 60)}
+    # docs/comparison: every shipped evaluation's episode seeds, as its config.json lists
+    # them (and as its seed and episode count draw them), and the learners' held-out starts.
+    root = Path(__file__).resolve().parents[1] / "docs" / "comparison-runs" / "eval"
+    comparison = set()
+    for path in sorted(root.glob("*/config.json")):
+        run = json.loads(path.read_text())
+        assert run["episode_seeds"] == episode_seeds(run["seed"], run["episodes"]), path
+        comparison |= set(run["episode_seeds"])
+    assert len(comparison) >= 20 * 100  # joint-immune: 20 seeds of 100 episodes
     comparison |= {s for seed in range(20) for s in learning.heldout_seeds(seed)}
     used = study_trials | study_resets | reproduction | comparison
     assert len(tuning_resets) == len(tuning.seeds) * tuning.fixed["episodes"]
@@ -143,13 +185,13 @@ def test_a_measure_left_with_one_seed_says_so_once():
 
     docs = Path(__file__).resolve().parents[1] / "docs" / "study"
     analysis = json.loads((docs / "study.json").read_text())
-    spec, _ = load_study(shipped_spec_text(), "study.toml")
+    spec, _, _ = load_study(shipped_spec_text(), "study.toml")
     steps = {cell: analysis["overall"][cell]["steps_to_target"] for cell in analysis["cells"]}
     one = [cell for cell, entry in steps.items() if entry["seeds"] == 1]
     some = [cell for cell, entry in steps.items() if 1 < entry["seeds"] < analysis["seeds"]]
     assert one and some  # the shipped study has both kinds
-    rows = {
-        line.split(" | ")[0][2:]: line.split(" | ")[2]
+    rows = {  # cell -> its steps to target (after success (mean) and success)
+        line.split(" | ")[0][2:]: line.split(" | ")[3]
         for line in report(analysis, spec, None, 2).split("\n## Pairs")[0].splitlines()
         if line.startswith("| ") and " | " in line
     }
