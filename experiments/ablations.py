@@ -221,6 +221,17 @@ ABLATIONS: tuple[Setting, ...] = (
     Setting("default", "the defaults: persistent idiotypic network and every heuristic on"),
     Setting("table (no network)", "greedy table of learned m_i, seeded ties", {"primary": "table"}),
     Setting("bearing term off", "the paper's objective D alone", {"bearing_weight": 0.0}),
+    # kappa's size, about half and twice the derived default (0.203 m/rad, controllers.teams).
+    Setting(
+        "bearing weight 0.1",
+        "J = D + 0.1 |bearing| (kappa about half its default)",
+        {"bearing_weight": 0.1},
+    ),
+    Setting(
+        "bearing weight 0.4",
+        "J = D + 0.4 |bearing| (kappa about twice its default)",
+        {"bearing_weight": 0.4},
+    ),
     Setting("priming off", "unseen antigens start at m = 0", {"prime_from_memory": False}),
     Setting(
         "memorise any fulfilling",

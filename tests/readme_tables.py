@@ -10,6 +10,8 @@ HEURISTIC_ROWS = (
     "table (no network)",
     "eq. 9 on c",
     "bearing term off",
+    "bearing weight 0.1",
+    "bearing weight 0.4",
     "failure proportional",
     "failed recall retried",
     "memory does not train",
