@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ import aimem_marl
 from aimem_marl.config import RodBearingConfig
 from controllers.teams import ImmuneConfig, with_overrides
 from experiments import fig7
+from experiments.common import check_workers, die_with_parent
 from experiments.stats import mcnemar_exact
 
 DEFAULT_SEEDS = 20
@@ -493,8 +495,7 @@ def run_study(
     scenario (identical distance traces). ``workers > 1`` runs tasks in that many
     processes; the rows are the same.
     """
-    if workers < 1:
-        raise ValueError(f"workers: expected >= 1, got {workers}")
+    check_workers(workers, "workers")
     results: list[tuple[dict[str, Any], list[str]]] = []
     if workers == 1:
         for task in tasks:
@@ -502,7 +503,10 @@ def run_study(
             if on_task is not None:
                 on_task(task)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        pool = ProcessPoolExecutor(
+            max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
+        )
+        with pool:
             try:
                 for task, result in zip(tasks, pool.map(run_task, tasks), strict=True):
                     results.append(result)

@@ -412,6 +412,42 @@ def updated_folder(out: Path) -> Iterator[Path]:
         yield staging
 
 
+# Local worker processes beyond this many per core only cost memory (each builds its own
+# envs and controllers): a larger --workers is refused.
+WORKERS_PER_CORE = 4
+
+
+def check_workers(workers: Any, flag: str = "--workers") -> int:
+    """``workers`` for a local process pool: an integer in [1, WORKERS_PER_CORE x cores]."""
+    cores = os.cpu_count() or 1
+    top = WORKERS_PER_CORE * cores
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= top:
+        raise ValueError(
+            f"{flag}: expected an integer in [1, {top}] ({WORKERS_PER_CORE} per core of this "
+            f"machine's {cores}), got {workers!r}"
+        )
+    return workers
+
+
+def die_with_parent(parent: int) -> None:
+    """A pool worker's initializer: on Linux the worker is killed when the process that
+    started it (pid ``parent``) dies, so that a parent killed outright (SIGKILL) leaves no
+    worker behind (a forked worker holds its siblings' pipe ends and would wait forever).
+    Elsewhere nothing is done."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 def note_leftovers(out: Path) -> list[Path]:
     """Hidden siblings of ``out`` that a killed command left (``.NAME.partial-*``: a write
     cut short; ``.NAME.old-*``: what ``out`` held, set aside to be replaced), each named in

@@ -58,6 +58,7 @@ from experiments.common import (
     add_immune_argument,
     add_overwrite_argument,
     atomic_write_text,
+    check_workers,
     immune_config,
     parse_overrides,
     staged_run_folder,
@@ -305,8 +306,7 @@ def run(
         raise ValueError(f"--seeds: expected 1..{fig7.SEEDS_PER_BASE // 4}, got {seeds}")
     if seed < 0:
         raise ValueError(f"--seed: expected >= 0, got {seed}")
-    if workers < 1:
-        raise ValueError(f"--workers: expected >= 1, got {workers}")
+    check_workers(workers)
     immune = list(immune or [])
     controller_config = immune_config(immune)
     study_seeds = QUICK_STUDY_SEEDS if quick else ablations.DEFAULT_SEEDS

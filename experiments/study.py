@@ -554,7 +554,7 @@ def main(args: argparse.Namespace) -> int:
                 f"--seeds {args.seeds}: {source} lists {len(listed)} seeds ({listed[0]}, ..., "
                 f"{listed[-1]}); give at most {len(listed)}, or list more in the spec"
             )
-    check_run_arguments(spec, args.out, args.workers, files=REPORT_FILES)
+    check_run_arguments(spec, args.out, args.workers, files=REPORT_FILES, backend=args.backend)
     if args.dry_run:
         print(describe(spec, args.out))
         return 0

@@ -73,8 +73,10 @@ from tqdm import tqdm
 from experiments.common import (
     append_jsonl,
     atomic_write_text,
+    check_workers,
     check_writable_folder,
     counted,
+    die_with_parent,
     read_json,
     read_jsonl,
     updated_folder,
@@ -770,7 +772,13 @@ def run_local(
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=context,
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
+    with pool:
         pending = {pool.submit(run_trial, t.fields): t for t in trials}
         try:
             while pending:
@@ -831,8 +839,7 @@ def run_sweep(
     if backend not in BACKENDS:
         raise ValueError(f"--backend: expected one of {BACKENDS}, got {backend!r}")
     workers = workers if workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ValueError(f"--workers: expected an integer >= 1, got {workers}")
+    _check_workers_for(backend, workers)
     state = open_run_folder(spec, out, spec_text)
     trials = spec.trials()
     todo = [t for t in trials if t.key not in state.done]
@@ -925,13 +932,26 @@ def write_cells(
     return table
 
 
+def _check_workers_for(backend: str, workers: int) -> None:
+    """``--workers`` bounded where it sizes processes on this machine: the local pool, and
+    the local Ray cluster started without ``RAY_ADDRESS`` (a cluster's own size rules there)."""
+    if backend == "local" or not os.environ.get("RAY_ADDRESS"):
+        check_workers(workers)
+    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {workers!r}")
+
+
 def check_run_arguments(
-    spec: Spec, out: Path | None, workers: int | None, files: tuple[str, ...] = ()
+    spec: Spec,
+    out: Path | None,
+    workers: int | None,
+    files: tuple[str, ...] = (),
+    backend: str = "local",
 ) -> None:
     """Refuse, writing nothing, an ``--out`` or ``--workers`` the run would refuse (so that
     ``--dry-run`` refuses them too); ``files``: more files the run writes in ``--out``."""
-    if workers is not None and workers < 1:
-        raise ValueError(f"--workers: expected an integer >= 1, got {workers}")
+    if workers is not None:
+        _check_workers_for(backend, workers)
     if out is not None:
         open_run_folder(spec, out, None, write=False, warn=False, files=files)
         check_writable_folder(out, staged=True)
@@ -957,7 +977,7 @@ def describe(spec: Spec, out: Path | None) -> str:
 
 def main(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
-    check_run_arguments(spec, args.out, args.workers)
+    check_run_arguments(spec, args.out, args.workers, backend=args.backend)
     if args.dry_run:
         print(describe(spec, args.out))
         return 0

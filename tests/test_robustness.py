@@ -341,6 +341,60 @@ def test_sigterm_stops_reproduce_at_once_and_leaves_no_folder(tmp_path):
         assert not Path(f"/proc/{pid}").exists(), f"worker {pid} outlived the run"
 
 
+@pytest.mark.skipif(
+    not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists(),
+    reason="finds the workers through /proc/PID/task/PID/children (Linux)",
+)
+def test_a_pool_whose_parent_is_killed_outright_leaves_no_worker(tmp_path):
+    """SIGKILL of a process running ablations.run_study's pool (forked workers, which hold
+    each other's pipe ends and would wait forever): its workers die with it."""
+    import signal
+    import subprocess
+    import sys
+
+    code = (
+        "from experiments import ablations\n"
+        "rows = ablations.ABLATIONS[:4]\n"
+        "tasks = ablations.tasks_for('ablations', rows, ['cardinal'], 20, 0, 0)\n"
+        "ablations.run_study(tasks, workers=2)\n"
+    )
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    process = subprocess.Popen([sys.executable, "-c", code], cwd=root, env=env)
+    children = Path(f"/proc/{process.pid}/task/{process.pid}/children")
+    deadline = time.monotonic() + 120
+    while len(children.read_text().split()) < 2:  # both workers started
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    workers = [int(pid) for pid in children.read_text().split()]
+    process.send_signal(signal.SIGKILL)
+    process.wait(timeout=60)
+    for pid in workers:
+        for _ in range(300):  # bounds the wait; no timed assert
+            if not Path(f"/proc/{pid}").exists():
+                break
+            time.sleep(0.1)
+        assert not Path(f"/proc/{pid}").exists(), f"worker {pid} outlived its killed parent"
+
+
+@pytest.mark.parametrize("command", ["reproduce", "sweep SPEC", "study"])
+def test_more_workers_than_the_machine_can_use_are_refused_naming_the_bound(
+    capsys, tmp_path, command
+):
+    from experiments.common import WORKERS_PER_CORE
+
+    top = WORKERS_PER_CORE * (os.cpu_count() or 1)
+    spec = tmp_path / "s.toml"
+    spec.write_text('name = "s"\nseeds = 1\n[fixed]\ncontroller = "random"\nepisodes = 1\n')
+    argv = command.replace("SPEC", str(spec))
+    assert_one_line_error(
+        capsys,
+        f"{argv} --out {tmp_path / 'R'} --workers {top + 1}",
+        f"--workers: expected an integer in [1, {top}]",
+    )
+    assert not (tmp_path / "R").exists()
+
+
 # -------------------------------------------------------- 5./6. one line, exit 2
 def test_an_unknown_env_field_is_one_line(capsys, tmp_path):
     assert_one_line_error(
