@@ -17,7 +17,8 @@ The report (``DIR/REPORT.md``, ``DIR/study.json``, ``DIR/pairs.csv`` and two fig
   scenarios being the strata), and the mean success beside it;
 * for each named pair ``[A, B]`` of ``[report] pairs``: the probability that A improves on B
   (rliable's, over the same strata) with its interval, the difference of mean per-seed scores
-  and the smallest difference that many seeds can detect (two-sided 5%, power 80%,
+  with a paired interval (seed ``s`` of A and of B start alike: resampled together) and the
+  smallest difference that many seeds can detect (two-sided 5%, power 80%,
   :func:`experiments.stats.minimum_detectable_difference`);
 * ``success_by_episode.png`` (success rate at each episode index per cell, one panel per
   scenario) and ``intervals.png`` (the IQMs with their intervals).
@@ -229,6 +230,7 @@ def analyse(
             entry[measure] = {
                 "probability_of_improvement": poi.as_dict(),
                 "difference": float(ma.mean() - mb.mean()),
+                "paired_difference": paired_difference(runs, a, b, pooled, measure, reps),
                 "minimum_detectable_difference": minimum_detectable_difference(ma, mb),
                 "seeds": [int(ma.size), int(mb.size)],
             }
@@ -253,6 +255,32 @@ def analyse(
         "pairs": compared,
         "success_by_episode": by_episode,
     }
+
+
+def paired_difference(
+    runs: dict[tuple[str, str], dict[int, Any]],
+    a: str,
+    b: str,
+    scenarios: Sequence[str],
+    measure: str,
+    reps: int,
+) -> dict[str, Any] | None:
+    """A's mean score minus B's, seed by seed, with a paired 95% bootstrap interval.
+
+    A trial's episodes are seeded by its seed alone (:func:`experiments.sweep.run_trial`), so
+    seed ``s`` of A and seed ``s`` of B start from the same places: the interval resamples
+    the seeds of the ``(seeds, scenarios)`` matrix of differences within each scenario
+    (stratified, as the IQMs), A and B together. Only seeds that both cells scored in every
+    scenario count (``seeds`` says how many); None where none is left.
+    """
+    matrix, seeds = score_matrix(
+        [runs[a, s] for s in scenarios] + [runs[b, s] for s in scenarios], measure
+    )
+    if not seeds:
+        return None
+    half = len(scenarios)
+    est = interval_estimate(matrix[:, :half] - matrix[:, half:], mean, reps=reps)
+    return {**est.as_dict(), "seeds": len(seeds)}
 
 
 # ===================================================================== figures
@@ -414,8 +442,9 @@ def report(
         "",
         "## Pairs",
         "",
-        "| A vs B | P(A better on success) [CI] | success A - B | smallest detectable "
-        "| P(A better on path efficiency) [CI] | efficiency A - B | smallest detectable |",
+        "| A vs B | P(A better on success) [CI] | success A - B [paired CI] | smallest "
+        "detectable | P(A better on path efficiency) [CI] | efficiency A - B [paired CI] "
+        "| smallest detectable |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for pair in analysis["pairs"]:
@@ -428,7 +457,7 @@ def report(
             mdd = entry["minimum_detectable_difference"]
             row += [
                 _fmt_dict(entry["probability_of_improvement"], 2),
-                f"{entry['difference']:+.2f}",
+                format_paired(entry),
                 "n/a" if mdd is None else f"{mdd:.2f}",
             ]
         lines.append("| " + " | ".join(row) + " |")
@@ -437,14 +466,21 @@ def report(
         "P(A better): rliable's probability of improvement, the chance that a seed of A "
         "scores above a seed of B in the same scenario (ties count one half), averaged "
         f"{over}, with a stratified-bootstrap 95% interval; 0.5 is no difference. "
-        f"A - B: difference of the mean per-seed scores averaged {over}. Smallest "
+        f"A - B: difference of the mean per-seed scores averaged {over}, with a paired "
+        "95% bootstrap interval: the episodes of a seed start from the same places in every "
+        "cell, so seed s of A and seed s of B are resampled together, within each scenario "
+        "(a point after the interval, `(... over N seeds)`, is over the N seeds both cells "
+        "scored, where fewer than all). Smallest "
         "detectable: the difference a two-sided test at 5% would find with 80% power at "
         "this many seeds, from the seeds' spread (normal approximation); a difference "
         "smaller than it is not evidence either way. 0.00 means both cells' seeds scored "
         "alike, not that any difference is certain. The pairs are not corrected for their "
         f"number ({len(analysis['pairs'])} pairs x {len(PAIR_MEASURES)} measures); a P whose "
-        "interval only just excludes 0.5 is weak evidence among them. Cells share their "
-        "reset seeds, and the bootstrap resamples each cell's seeds independently.",
+        "interval only just excludes 0.5 is weak evidence among them. P's bootstrap (rliable's, "
+        "for independent runs) resamples each cell's seeds independently, and the smallest "
+        "detectable difference treats them as independent samples: both ignore the pairing, "
+        "which makes them wider than a paired figure; the paired interval uses it (and, a "
+        "percentile bootstrap over this many seeds, runs slightly narrow).",
         "",
         "What this does not show: every scenario here is one arena, one target and two "
         "robots; intervals are over seeds of these scenarios, not over worlds.",
@@ -455,6 +491,19 @@ def report(
         "",
     ]
     return "\n".join(lines)
+
+
+def format_paired(entry: dict[str, Any]) -> str:
+    """``+0.44 [+0.35, +0.53]``: A - B with its paired interval (and the paired point over
+    the seeds both scored, where fewer than all)."""
+    text = f"{entry['difference']:+.2f}"
+    paired = entry.get("paired_difference")
+    if paired is None:
+        return text + " [n/a]"
+    text += f" [{paired['ci_low']:+.2f}, {paired['ci_high']:+.2f}]"
+    if paired["seeds"] < min(entry["seeds"]):
+        text += f" ({paired['point']:+.2f} over {paired['seeds']} seeds)"
+    return text
 
 
 def _fmt_dict(est: dict[str, Any] | None, digits: int) -> str:
@@ -496,6 +545,7 @@ def _write_report_files(
             if entry is None:
                 continue
             poi = entry["probability_of_improvement"]
+            paired = entry.get("paired_difference")
             rows.append(
                 {
                     "a": pair["a"],
@@ -505,6 +555,9 @@ def _write_report_files(
                     "ci_low": poi["ci_low"],
                     "ci_high": poi["ci_high"],
                     "difference": entry["difference"],
+                    "paired_ci_low": None if paired is None else paired["ci_low"],
+                    "paired_ci_high": None if paired is None else paired["ci_high"],
+                    "paired_seeds": None if paired is None else paired["seeds"],
                     "minimum_detectable_difference": entry["minimum_detectable_difference"],
                     "seeds_a": entry["seeds"][0],
                     "seeds_b": entry["seeds"][1],

@@ -129,16 +129,18 @@ def test_the_readme_study_tables_are_docs_study():
         assert cells[1:] == expected, name
 
     pairs = _readme_rows(
-        "| A vs B | P(A better on success) [95% CI] | success A - B "
+        "| A vs B | P(A better on success) [95% CI] | success A - B [paired 95% CI] "
         "| smallest detectable difference |"
     )
     committed = {f"{p['a']} vs {p['b']}": p["success"] for p in study["pairs"]}
     assert set(pairs) == set(committed)
     for name, cells in pairs.items():
         success = committed[name]
+        paired = success["paired_difference"]
+        assert paired["seeds"] == min(success["seeds"])  # every seed scored: one point
         expected = [
             interval(success["probability_of_improvement"]),
-            f"{success['difference']:+.2f}",
+            f"{success['difference']:+.2f} [{paired['ci_low']:+.2f}, {paired['ci_high']:+.2f}]",
             f"{success['minimum_detectable_difference']:.2f}",
         ]
         assert cells[1:] == expected, name

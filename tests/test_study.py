@@ -3,9 +3,11 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments import cli
+from experiments.stats import interval_estimate, mean
 from experiments.study import load_study, shipped_spec_text
 
 SMALL = """
@@ -77,8 +79,29 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
     # P(joint > private) over the 3 x 3 pairs of runs of each of the 2 tasks: 31 of 36.
     improvement = joint_vs_private["probability_of_improvement"]
     assert improvement["point"] == pytest.approx(31 / 36) and improvement["runs"] == 3
+    # A - B's interval pairs seed s of A with seed s of B (their episodes start alike),
+    # resampled within each scenario: recomputed from the trials' own scores.
+    scores = {}
+    for line in (out / "results.jsonl").read_text().splitlines():
+        result = json.loads(line)
+        key = (result["labels"]["cell"], result["labels"]["scenario"], result["fields"]["seed"])
+        scores[key] = result["scores"]["success"]
+    differences = np.array(
+        [
+            [scores["joint", c, s] - scores["private", c, s] for c in ("cardinal", "random")]
+            for s in range(3)
+        ]
+    )
+    paired = joint_vs_private["paired_difference"]
+    expected = interval_estimate(differences, mean, reps=500)
+    assert paired["point"] == pytest.approx(joint_vs_private["difference"])
+    assert (paired["point"], paired["ci_low"], paired["ci_high"]) == pytest.approx(
+        (expected.point, expected.low, expected.high)
+    )
+    assert paired["seeds"] == 3
     report = (out / "REPORT.md").read_text()
     assert "| oracle | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in report
+    assert f"{paired['point']:+.2f} [{paired['ci_low']:+.2f}, {paired['ci_high']:+.2f}]" in report
     assert "joint vs private" in report
     # The report names its own spec, not the shipped study's.
     assert report.startswith("# Study `small study`\n")
