@@ -170,13 +170,15 @@ def tuning_table(study: Mapping[str, Any]) -> list[str]:
     """The README's table of docs/tuning/study.json: every default against its alternative."""
     lines = [
         "| default | alternative | success, default | success, alternative "
-        "| P(default better) | difference (detectable) | holds on the tuning set |",
+        "| P(default better) | difference [paired 95% CI] (detectable) "
+        "| holds on the tuning set |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     scenario = study["scenarios"][0]
     for pair in study["pairs"]:
         default, alternative = TUNING_ROWS[pair["b"]]
         success = pair["success"]
+        paired = success["paired_difference"]
         cells = [
             _interval(study["by_scenario"][f"{pair[k]} | {scenario}"]["success"]["pooled"])
             for k in ("a", "b")
@@ -184,7 +186,8 @@ def tuning_table(study: Mapping[str, Any]) -> list[str]:
         lines.append(
             f"| {default} | {alternative} | {cells[0]} | {cells[1]} | "
             f"{_interval(success['probability_of_improvement'])} | "
-            f"{_signed(success['difference'])} "
+            f"{_signed(success['difference'])} [{_signed(paired['ci_low'])}, "
+            f"{_signed(paired['ci_high'])}] "
             f"({success['minimum_detectable_difference']:.2f}) | {tuning_verdict(pair)} |"
         )
     return lines
