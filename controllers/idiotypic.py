@@ -509,6 +509,19 @@ class IdiotypicNetwork:
         self._stimulation[key] = m.copy()
         return True
 
+    def set_stimulation(
+        self, antigen: np.ndarray | tuple[int, ...], stimulation: np.ndarray
+    ) -> None:
+        """Set the antigen stimulation ``m`` of ``antigen``, learned or not (a stimulation
+        computed outside the network, e.g. from ``D``: ``ImmuneConfig.stimulation``)."""
+        m = np.asarray(stimulation, dtype=np.float64)
+        if m.shape != (self.config.n_antibodies,) or not np.isfinite(m).all():
+            raise ValueError(
+                f"stimulation: expected {self.config.n_antibodies} finite values, "
+                f"got {stimulation!r}"
+            )
+        self._stimulation[antigen_key(antigen)] = m.copy()
+
     def select(self) -> int:
         """The selected antibody (behaviour index).
 

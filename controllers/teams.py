@@ -57,6 +57,7 @@ PRIMARIES: tuple[str, ...] = ("network", "table")
 FAILURE_REINFORCEMENTS: tuple[str, ...] = ("minus_one", "proportional")
 UPDATE_ORDERS: tuple[str, ...] = ("before_selection", "after_selection")
 SITUATIONS: tuple[str, ...] = ("heading", "location")
+STIMULATIONS: tuple[str, ...] = ("learned", "distance", "objective")
 
 
 def is_probability(p: Any) -> bool:
@@ -137,6 +138,14 @@ class ImmuneConfig:
             ``"location"``: the paper's words read as places, where the team lies seen from
             the target and where the target lies seen from the team, in the arena's frame
             (:func:`~aimem_marl.encoding.location_statuses`), blind to the heading.
+        stimulation: where the antigen's stimulation ``m_i`` of eqs. 7-8 comes from.
+            ``"learned"`` (default): each behaviour's measured gains, averaged
+            (:meth:`~controllers.idiotypic.IdiotypicNetwork.reinforce`). ``"distance"``: the
+            paper's words, ``D`` the affinity of antigen and antibody, computed at every
+            control step as the fall of ``D`` that behaviour ``i`` would give in one control
+            step on the team's kinematic model (:func:`predicted_gains`), in forward steps,
+            clipped to [-1, 1]; nothing is learned into ``m``. ``"objective"``: the same
+            with the fall of ``J`` (so a turn towards the target counts).
     """
 
     network: IdiotypicConfig = field(default_factory=IdiotypicConfig)
@@ -158,6 +167,7 @@ class ImmuneConfig:
     failed_recall_unsuitable: bool = True
     fulfil_needs_distance: bool = True
     situation: str = "heading"
+    stimulation: str = "learned"
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, IdiotypicConfig):
@@ -226,6 +236,11 @@ class ImmuneConfig:
             raise ValueError(
                 f"ImmuneConfig.situation: expected one of {SITUATIONS}, got {self.situation!r}"
             )
+        if self.stimulation not in STIMULATIONS:
+            raise ValueError(
+                f"ImmuneConfig.stimulation: expected one of {STIMULATIONS}, "
+                f"got {self.stimulation!r}"
+            )
 
 
 def with_overrides(config: Any, overrides: dict[str, Any], _path: str = "") -> Any:
@@ -278,6 +293,34 @@ def objective(distance: float, bearing: float, bearing_weight: float) -> float:
     return distance + bearing_weight * abs(bearing)
 
 
+def predicted_gains(
+    distance: float, bearing: float, drive_step: float, turn_angle: float, bearing_weight: float
+) -> np.ndarray:
+    """The fall of ``J = D + kappa |bearing|`` each behaviour (Table I, by action) would give
+    in one control step, in forward steps, clipped to [-1, 1]: ``m`` computed, not learned
+    (``ImmuneConfig.stimulation``; ``bearing_weight = 0`` is the fall of ``D`` alone).
+
+    The model is the team's kinematics with the rod's centre as one differential-drive body
+    (what both robots executing the behaviour would give): a turn rotates the heading by
+    ``turn_angle`` in place (``D`` unchanged; left: the bearing falls by it), forward and
+    backward move ``drive_step`` along the heading. In the team's frame the target lies at
+    ``D (cos b, sin b)``.
+    """
+    x, y = distance * math.cos(bearing), distance * math.sin(bearing)
+    before = distance + bearing_weight * abs(bearing)
+
+    def wrapped(angle: float) -> float:
+        return math.atan2(math.sin(angle), math.cos(angle))
+
+    after = (
+        distance + bearing_weight * abs(wrapped(bearing - turn_angle)),  # turn left
+        distance + bearing_weight * abs(wrapped(bearing + turn_angle)),  # turn right
+        math.hypot(x - drive_step, y) + bearing_weight * abs(math.atan2(y, x - drive_step)),
+        math.hypot(x + drive_step, y) + bearing_weight * abs(math.atan2(y, x + drive_step)),
+    )
+    return np.clip((before - np.array(after)) / drive_step, -1.0, 1.0)
+
+
 @dataclass
 class Decision:
     """One B-cell's choice in one control step, kept until its effect is known."""
@@ -303,12 +346,14 @@ class BCell:
         config: ImmuneConfig,
         bearing_weight: float,
         drive_step: float,
+        turn_angle: float,
     ) -> None:
         self.network = network
         self.memory = memory
         self.config = config
         self.bearing_weight = bearing_weight
         self.drive_step = drive_step
+        self.turn_angle = turn_angle
         self.decision: Decision | None = None
         self._last_key: bytes | None = None
         # Antigens whose recalled response failed this episode: not "suitable" (step 3).
@@ -332,11 +377,17 @@ class BCell:
         before = objective(distance, bearing, self.bearing_weight)
         key = antigen_key(antigen)
         config = self.config
+        computed = config.stimulation != "learned"
+        if computed:
+            # m computed from the situation (D, or J), at every step: nothing to prime.
+            weight = self.bearing_weight if config.stimulation == "objective" else 0.0
+            gains = predicted_gains(distance, bearing, self.drive_step, self.turn_angle, weight)
+            self.network.set_stimulation(antigen, gains)
         if key != self._last_key:
             self._last_key = key
             # An antigen the network has not met is primed with the memory's closest-match
             # suggestion (its net input, eq. 12), when the memory holds anything.
-            if config.prime_from_memory and config.use_memory and len(self.memory):
+            if not computed and config.prime_from_memory and config.use_memory and len(self.memory):
                 y_net = self.memory.recall_net(antigen)
                 scale = float(np.abs(y_net).max())
                 if scale > 0:
@@ -397,7 +448,8 @@ class BCell:
         # and suppresses one that did not (fully, or in proportion to the loss:
         # failure_reinforcement).
         config = self.config
-        if decision.source == "network" or config.learn_from_memory:
+        learns = config.stimulation == "learned"
+        if learns and (decision.source == "network" or config.learn_from_memory):
             if fulfilled:
                 reinforcement = improvement
             elif config.failure_reinforcement == "minus_one":
@@ -471,7 +523,14 @@ class _ImmuneController:
 
     def _cell(self, seed: int, memory: HeteroAssociativeMemory) -> BCell:
         network = IdiotypicNetwork(self.config.network, seed=seed)
-        return BCell(network, memory, self.config, self.bearing_weight, self.drive_step)
+        return BCell(
+            network,
+            memory,
+            self.config,
+            self.bearing_weight,
+            self.drive_step,
+            self.env_config.turn_angle,
+        )
 
     def reset(self) -> None:
         """Start an episode: networks afresh, memory kept."""

@@ -320,6 +320,19 @@ ABLATIONS: tuple[Setting, ...] = (
         "the paper's \"location\" read as places in the arena's frame, blind to the heading",
         {"situation": "location"},
     ),
+    # m_i computed rather than learned (ImmuneConfig.stimulation): from a one-step look-ahead
+    # on the team's kinematic model, which the learned m_i does not need.
+    Setting(
+        "m_i from D",
+        "m_i computed, not learned: each behaviour's predicted one-step fall of D (the "
+        "paper's affinity) on the team's kinematic model",
+        {"stimulation": "distance"},
+    ),
+    Setting(
+        "m_i from J",
+        "m_i computed, not learned: each behaviour's predicted one-step fall of J",
+        {"stimulation": "objective"},
+    ),
     Setting("paper literal", "every heuristic at the paper's choice", PAPER_LITERAL),
     Setting(
         "paper literal, eq. 9 on c",

@@ -29,6 +29,8 @@ HEURISTIC_ROWS = (
     "memory of 4 pairs",
     "tie at theta on",
     "antigen from location",
+    "m_i from D",
+    "m_i from J",
     "paper literal",
     "paper literal, eq. 9 on c",
     "paper literal, limit 600",

@@ -17,6 +17,7 @@ from controllers.teams import (
     PerRobotController,
     default_bearing_weight,
     objective,
+    predicted_gains,
 )
 from experiments.common import run_episode
 
@@ -318,3 +319,82 @@ def test_a_location_antigen_is_blind_to_the_heading_a_heading_antigen_is_not():
     assert len(antigens["location"]) == 1 and len(antigens["heading"]) == 4
     with pytest.raises(ValueError, match="ImmuneConfig.situation"):
         ImmuneConfig(situation="place")
+
+
+def test_predicted_gains_by_hand():
+    """m computed from D (or J): the fall each behaviour gives in one step, in forward steps."""
+    step, turn = 0.1, math.radians(20)
+    # Target straight ahead at 2 m: forward gains one step, backward loses one, a turn in
+    # place leaves D (weight 0) as it is and, with the bearing term, loses kappa * turn.
+    assert predicted_gains(2.0, 0.0, step, turn, 0.0).tolist() == [0.0, 0.0, 1.0, -1.0]
+    kappa = 0.2
+    loss = -kappa * turn / step
+    np.testing.assert_allclose(predicted_gains(2.0, 0.0, step, turn, kappa), [loss, loss, 1, -1])
+    # Target 90 degrees to the left: forward and backward both move away (D' = sqrt(D^2 +
+    # s^2)); with the bearing term, turning left gains kappa * turn, right loses as much.
+    away = (2.0 - math.hypot(2.0, step)) / step
+    np.testing.assert_allclose(
+        predicted_gains(2.0, math.pi / 2, step, turn, 0.0), [0, 0, away, away], atol=1e-12
+    )
+    gains = predicted_gains(2.0, math.pi / 2, step, turn, kappa)
+    assert gains[0] == pytest.approx(kappa * turn / step)
+    assert gains[1] == pytest.approx(-kappa * turn / step)
+    # Forward also turns the bearing: atan2(2, -0.1) - pi/2 more of it.
+    forward_bearing = math.atan2(2.0, -step)
+    assert gains[2] == pytest.approx(
+        (2.0 + kappa * math.pi / 2 - math.hypot(2.0, step) - kappa * forward_bearing) / step
+    )
+    # Clipped to [-1, 1]: a large kappa would make a turn worth more than a step.
+    assert predicted_gains(2.0, math.pi / 2, step, turn, 10.0).max() == 1.0
+
+
+def test_the_predicted_fall_of_d_is_what_the_physics_gives():
+    """The kinematic model the computed m reads, against a step of the env (both robots
+    execute the behaviour), after three steps of each behaviour from two poses: exact where
+    the behaviour goes on, within a quarter of a step where it changes (the model leaves out
+    acceleration: from rest a step falls ~10% short, a reversal ~20%), never of the wrong
+    sign where it predicts a quarter of a step or more."""
+    env = aimem_marl.parallel_env(start="N")
+    step = env.config.drive_speed * env.config.control_dt
+    for pose in ((0.0, 2.2, -1.0), (1.0, 1.5, 2.5)):
+        for before_it in range(4):
+            for behaviour in range(4):
+                observations, infos = env.reset(seed=0, options={"pose": pose})
+                for _ in range(3):
+                    _, _, _, _, infos = env.step(dict.fromkeys(env.agents, before_it))
+                before = infos["robot_0"]
+                gains = predicted_gains(
+                    before["distance"], before["bearing"], step, env.config.turn_angle, 0.0
+                )
+                _, _, _, _, infos = env.step(dict.fromkeys(env.agents, behaviour))
+                measured = (before["distance"] - infos["robot_0"]["distance"]) / step
+                error = abs(measured - gains[behaviour])
+                case = (pose, before_it, behaviour, measured, gains[behaviour])
+                assert error < (1e-3 if behaviour == before_it else 0.25), case
+                if abs(gains[behaviour]) >= 0.25:
+                    assert measured * gains[behaviour] > 0, case
+
+
+@pytest.mark.parametrize("stimulation", ["distance", "objective"])
+def test_a_computed_stimulation_is_the_prediction_and_learns_nothing(stimulation):
+    env = aimem_marl.parallel_env(start="E")
+    config = ImmuneConfig(stimulation=stimulation)
+    controller = JointTeamController(env, config, seed=0)
+    network = controller.cells[0].network
+    observations, infos = env.reset(seed=0)
+    weight = default_bearing_weight(env.config) if stimulation == "objective" else 0.0
+    step = env.config.drive_speed * env.config.control_dt
+    for _ in range(20):
+        info = infos["robot_0"]
+        actions = controller(observations, infos)
+        antigen = controller.cells[0].decision.antigen
+        expected = predicted_gains(
+            info["distance"], info["bearing"], step, env.config.turn_angle, weight
+        )
+        assert network.stimulation(antigen).tolist() == expected.tolist()
+        observations, _, _, _, infos = env.step(actions)
+        controller.observe(actions, {}, infos)
+        # learn() reinforced nothing: m is still the prediction made at the decision.
+        assert network.stimulation(antigen).tolist() == expected.tolist()
+    with pytest.raises(ValueError, match="ImmuneConfig.stimulation: expected one of"):
+        ImmuneConfig(stimulation="D")
