@@ -445,3 +445,26 @@ def test_the_readme_recognition_table_is_docs_reproduce() -> None:
         digits = shown.split("e")[0].split(".")[-1]
         exponent = int(shown.split("e")[1]) if "e" in shown else 0
         assert abs(float(shown) - cell["binomial_p"]) <= 0.5 * 10.0 ** (exponent - len(digits))
+
+
+def test_the_readme_counts_docs_reproduces_rows_and_cells() -> None:
+    """The README's "N rows ..., M row-scenario cells" and wall time are the committed run's."""
+    import json
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    docs = root / "docs" / "reproduce"
+    metrics = json.loads((docs / "metrics.json").read_text())
+    tables = [metrics[name] for name in ("sensitivity", "ablations", "channel")]
+    rows = sum(len(table) for table in tables)
+    cells = sum(len(row) for table in tables for row in table.values())
+    readme = " ".join((root / "README.md").read_text().split())
+    found = re.search(
+        r"then (\d+) rows of sensitivity, ablations and channel study, (\d+) "
+        r"row-scenario cells",
+        readme,
+    )
+    assert found is not None
+    assert (int(found[1]), int(found[2])) == (rows, cells)
+    wall = json.loads((docs / "timing.json").read_text())["wall_time_s"]
+    assert f"The committed run took {wall:.1f} s wall" in readme
