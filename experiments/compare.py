@@ -97,6 +97,8 @@ class Evaluation:
     setting: Any = None
     """What played it: the world, the controller, the immune fields it set and whether it
     sampled (the runs of one row agree on all of it)."""
+    frozen: list[dict[str, Any]] | None = None
+    """Its ``frozen.csv`` rows (``aimem evaluate --frozen``), None where it has none."""
 
 
 @dataclass
@@ -242,6 +244,10 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             if seed < 0:
                 raise ValueError(f"{config_path}: seed is {seed}, expected >= 0")
             rows = read_episodes_csv(path / "episodes.csv", expected=episodes)
+            frozen = None
+            if config.get("frozen"):
+                count = _seed(config, config_path, "frozen")
+                frozen = read_episodes_csv(path / "frozen.csv", expected=count, frozen=True)
             evaluations.append(
                 Evaluation(
                     name,
@@ -261,6 +267,7 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                         "immune_overrides": config.get("immune_overrides") or {},
                         "stochastic": bool(config.get("stochastic")),
                     },
+                    frozen,
                 )
             )
         elif kind == "training":
@@ -396,6 +403,9 @@ class Learner:
     source: str
     """``online`` (its own evaluation episodes) or ``trained`` (held-out checkpoints)."""
     curves: dict[int, learning.Curve]
+    frozen: dict[int, float] | None = None
+    """Per seed, success frozen on held-out starts: an online learner's ``frozen.csv`` (None
+    unless every seed has one), a trained policy's final checkpoint."""
 
 
 def learners(
@@ -410,7 +420,13 @@ def learners(
     for name, runs in groups.items():
         if learns_online(runs[0].kind):
             curves = {run.seed: learning.online_curve(run.rows) for run in runs}
-            out.append(Learner(name, "online", dict(sorted(curves.items()))))
+            frozen = None
+            if all(run.frozen for run in runs):
+                frozen = {
+                    run.seed: float(np.mean([r["success"] for r in run.frozen])) for run in runs
+                }
+                frozen = dict(sorted(frozen.items()))
+            out.append(Learner(name, "online", dict(sorted(curves.items())), frozen))
     by_label: dict[str, dict[int, learning.Curve]] = {}
     for training in trainings:
         points = learning.heldout_curve(training.path, heldout_episodes, progress=progress)
@@ -419,7 +435,8 @@ def learners(
             points, budget
         )
     for label, curves in sorted(by_label.items()):
-        out.append(Learner(label, "trained", dict(sorted(curves.items()))))
+        finals = {seed: float(curve.success[-1]) for seed, curve in sorted(curves.items())}
+        out.append(Learner(label, "trained", dict(sorted(curves.items())), finals))
     return out
 
 
@@ -442,6 +459,13 @@ def sample_cost_rows(
         auc_log = np.array([learning.auc(c, horizon, log=True) for c in curves])
         ceiling = np.array([learning.auc_ceiling(c, horizon, log=True) for c in curves])
         last = np.array([c.success[-1] for c in curves])
+        frozen = (
+            None
+            if learner.frozen is None
+            else interval_estimate(
+                np.array(list(learner.frozen.values())), mean, reps=reps, seed=seed
+            )
+        )
         rows.append(
             {
                 "controller": learner.name,
@@ -459,6 +483,7 @@ def sample_cost_rows(
                 "auc_log_ceiling": float(iqm(ceiling)),
                 "budget": float(np.mean([c.budget for c in curves])),
                 "final_success": interval_estimate(last, mean, reps=reps, seed=seed),
+                "frozen_success": frozen,
             }
         )
     return rows, float(horizon)
@@ -485,6 +510,7 @@ def _cost_cells(row: dict[str, Any]) -> dict[str, str]:
         "auc_log_ceiling": f"{row['auc_log_ceiling']:.3f}",
         "budget": f"{row['budget']:,.0f}",
         "final_success": row["final_success"].format(2),
+        "frozen_success": _fmt(row.get("frozen_success")),
     }
 
 
@@ -609,6 +635,7 @@ COST_HEADER = {
     "auc_log_ceiling": "its ceiling (IQM)",
     "budget": "learning steps run (mean)",
     "final_success": "last success, mean [CI]",
+    "frozen_success": "frozen success, held-out starts, mean [CI]",
 }
 
 
@@ -649,7 +676,13 @@ def cost_report(
         f"ceilings are not comparable with each other; read each against its ceiling, and "
         f"the sample cost for which learns sooner. Last success: the success of a curve's "
         f"last point (online learners: their last {learning.WINDOW} episodes), mean over seeds. "
-        f"Intervals: IQM over seeds (last success: the mean), 95% percentile bootstrap.",
+        f"Frozen success: every learner on the same held-out starts of its seed, learning "
+        f"frozen (trained policies: the final checkpoint's greedy evaluation, its last "
+        f"point; online learners: `aimem evaluate --frozen`, each episode from what their "
+        f"learning left, nothing carried from one to the next, exploration off; n/a where "
+        f"a run has none). "
+        f"Intervals: IQM over seeds (last and frozen success: the mean), 95% percentile "
+        f"bootstrap.",
         "",
         "![learning curves](learning_curves.png)",
         "",
@@ -853,8 +886,11 @@ def _jsonable_costs(cost_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for key in ("sample_cost", "before_window", "auc", "auc_log"):
             est = row[key]
             item[key] = {"iqm": est.point, "ci_low": est.low, "ci_high": est.high}
-        last = row["final_success"]
-        item["final_success"] = {"mean": last.point, "ci_low": last.low, "ci_high": last.high}
+        for key in ("final_success", "frozen_success"):
+            est = row[key]
+            item[key] = (
+                None if est is None else {"mean": est.point, "ci_low": est.low, "ci_high": est.high}
+            )
         out.append(item)
     return out
 

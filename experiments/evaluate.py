@@ -21,13 +21,23 @@ folder gives the same numbers.
 **Path efficiency** is the oracle's steps on the same start over this controller's steps for a
 successful episode, 0 for a failed one (success-weighted, as SPL is): the oracle scores 1.0.
 
+**Frozen** (``--frozen N``, online learners only): after its episodes, the learner plays
+``N`` more from the held-out starts a training run of the same seed is evaluated on
+(:func:`experiments.learning.heldout_seeds`), each from a copy of the state its learning
+left, so nothing one of them learns reaches the next, and with exploration off (Q-learning's
+``epsilon`` 0). What an episode adapts within itself (the immune network's primary
+response) is the controller's way of acting and is kept; what it carries across episodes
+(memory, table) is frozen. They are scored like a trained policy's final checkpoint
+(``frozen.csv``, ``summary.json``'s ``frozen``) and are not counted as learning steps.
+
 Writes to ``--out``: ``config.json``, ``episodes.csv``, ``summary.json``, ``distances.png`` (D
-per step of every episode) and ``REPORT.md``.
+per step of every episode), ``REPORT.md`` and, with ``--frozen``, ``frozen.csv``.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import math
 from pathlib import Path
@@ -94,6 +104,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "benchmarl: an `aimem train --trainer benchmarl` run folder",
     )
     parser.add_argument("--episodes", type=int, default=20, help="episodes (primary + secondary)")
+    parser.add_argument(
+        "--frozen",
+        type=int,
+        default=0,
+        metavar="N",
+        help="online learners: then N episodes from the held-out starts, each from what the "
+        "learning left (nothing carried between them, exploration off), in frozen.csv",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seeds the start states and controller")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument(
@@ -217,32 +235,77 @@ def evaluate(
         if hasattr(controller, "reset"):
             controller.reset()
         result, _ = run_episode(env, controller, seed=seed, on_step=on_step, on_end=on_end)
-        best = reference[index]
-        efficiency = (
-            (best / result.steps if best is not None else math.nan) if result.success else 0.0
-        )
-        rows.append(
-            {
-                "episode": index,
-                "phase": "primary" if index == 0 else "secondary",
-                "episode_seed": seed,
-                "start": result.start,
-                "success": bool(result.success),
-                "steps": result.steps,
-                "steps_to_target": result.steps if result.success else None,
-                "oracle_steps": best,
-                "path_efficiency": efficiency,
-                "path_length": result.path_length,
-                "rod_dropped": bool(result.rod_dropped),
-                "hazard": bool(result.hazard),
-                "distance_increases": result.distance_increases,
-                "final_distance": result.final_distance,
-                "episode_return": result.episode_return,
-                "memory_size": memory_size(controller),
-            }
-        )
+        phase = "primary" if index == 0 else "secondary"
+        rows.append(_episode_row(index, phase, seed, result, reference[index], controller))
         traces.append(result.distances)
     return rows, traces
+
+
+def frozen_copy(controller: Any) -> Any:
+    """A copy of an online learner as its learning left it, exploration off: its own
+    ``frozen()`` where it has one (Q-learning: ``epsilon`` 0), else a deep copy."""
+    frozen = getattr(controller, "frozen", None)
+    return frozen() if callable(frozen) else copy.deepcopy(controller)
+
+
+def evaluate_frozen(
+    controller: Any,
+    config: RodBearingConfig,
+    seeds: list[int],
+    progress: bool = False,
+    desc: str = "frozen",
+) -> list[dict[str, Any]]:
+    """Play each episode of ``seeds`` from a fresh copy of :func:`frozen_copy` of
+    ``controller`` (which is left as it is): nothing one episode learns reaches another."""
+    env = RodBearingEnv(config=config)
+    reference = oracle_steps(config, seeds)
+    learned = frozen_copy(controller)
+    rows: list[dict[str, Any]] = []
+    for index, seed in enumerate(tqdm(seeds, desc=desc, unit="episode", disable=not progress)):
+        player = copy.deepcopy(learned)
+        if hasattr(player, "reset"):
+            player.reset()
+        result, _ = run_episode(
+            env, player, seed=seed, on_step=observer(player), on_end=finisher(player)
+        )
+        rows.append(_episode_row(index, "frozen", seed, result, reference[index], player))
+    return rows
+
+
+def _episode_row(
+    index: int, phase: str, seed: int, result: Any, best: int | None, controller: Any
+) -> dict[str, Any]:
+    efficiency = (best / result.steps if best is not None else math.nan) if result.success else 0.0
+    return {
+        "episode": index,
+        "phase": phase,
+        "episode_seed": seed,
+        "start": result.start,
+        "success": bool(result.success),
+        "steps": result.steps,
+        "steps_to_target": result.steps if result.success else None,
+        "oracle_steps": best,
+        "path_efficiency": efficiency,
+        "path_length": result.path_length,
+        "rod_dropped": bool(result.rod_dropped),
+        "hazard": bool(result.hazard),
+        "distance_increases": result.distance_increases,
+        "final_distance": result.final_distance,
+        "episode_return": result.episode_return,
+        "memory_size": memory_size(controller),
+    }
+
+
+def frozen_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The frozen episodes' figures (:mod:`experiments.aggregate`'s run scores)."""
+    scores = run_scores(rows)
+    return {
+        "episodes": len(rows),
+        "success_rate": scores["success"],
+        "steps_to_target": scores["steps_to_target"],
+        "path_efficiency": scores["path_efficiency"],
+        "rod_drop_rate": scores["rod_drops"],
+    }
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -299,10 +362,13 @@ def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     return write_csv(path, rows, EPISODE_FIELDS)
 
 
-def _check_episode_row(path: Path, line: int, index: int, row: dict[str, Any]) -> None:
+def _check_episode_row(
+    path: Path, line: int, index: int, row: dict[str, Any], frozen: bool = False
+) -> None:
     """Refuse a typed ``episodes.csv`` row that :func:`evaluate` could not have written (the
     ``index``-th row): its episode index, phase, start, and the figures derived from its
-    steps and success. A ValueError names the file, the line and the column."""
+    steps and success (``frozen``: a ``frozen.csv`` row, of :func:`evaluate_frozen`). A
+    ValueError names the file, the line and the column."""
 
     def refuse(column: str, expected: str) -> None:
         raise ValueError(
@@ -311,7 +377,10 @@ def _check_episode_row(path: Path, line: int, index: int, row: dict[str, Any]) -
 
     if row["episode"] != index:
         refuse("episode", f"{index} (episodes 0, 1, 2, ... in order, each once)")
-    if row["phase"] != ("primary" if index == 0 else "secondary"):
+    if frozen:
+        if row["phase"] != "frozen":
+            refuse("phase", "'frozen' (a frozen.csv row)")
+    elif row["phase"] != ("primary" if index == 0 else "secondary"):
         refuse("phase", "'primary' for episode 0, 'secondary' for the others")
     if row["start"] not in START_NAMES:
         refuse("start", f"one of {list(START_NAMES)}")
@@ -333,7 +402,9 @@ def _check_episode_row(path: Path, line: int, index: int, row: dict[str, Any]) -
         )
 
 
-def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str, Any]]:
+def read_episodes_csv(
+    path: Path, expected: int | None = None, frozen: bool = False
+) -> list[dict[str, Any]]:
     """Rows of an ``episodes.csv`` with their types back (empty cells: None).
 
     The header must be :data:`EPISODE_FIELDS` (``memory_size`` may be missing), every row
@@ -342,7 +413,7 @@ def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str,
     (:func:`_check_episode_row`: episodes ``0, 1, ...`` in order, phase ``primary`` then
     ``secondary``, a start of :data:`~aimem_marl.rod_bearing.START_NAMES`, path efficiency
     ``oracle_steps / steps`` or 0): anything else raises a ValueError naming the file, and
-    the line.
+    the line. ``frozen``: a ``frozen.csv``, every phase ``frozen``.
     """
     ints = {
         "episode",
@@ -391,7 +462,7 @@ def read_episodes_csv(path: Path, expected: int | None = None) -> list[dict[str,
                     f"{path}: line {line}, column {key}: {value!r} is out of range "
                     "(counts and lengths are finite and >= 0)"
                 )
-        _check_episode_row(path, line, len(rows), row)
+        _check_episode_row(path, line, len(rows), row, frozen)
         rows.append(row)
     if expected is not None and len(rows) != expected:
         raise ValueError(
@@ -456,6 +527,14 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes: expected an integer in [1, 1000000], got {args.episodes}")
     if not 0 <= args.seed < 2**63:
         raise ValueError(f"--seed: expected an integer in [0, 2**63), got {args.seed}")
+    if not 0 <= args.frozen <= 1_000_000:
+        raise ValueError(f"--frozen: expected an integer in [0, 1000000], got {args.frozen}")
+    if args.frozen and not REGISTRY[args.controller].learns_online:
+        online = ", ".join(n for n, spec in REGISTRY.items() if spec.learns_online)
+        raise ValueError(
+            f"--frozen: controller {args.controller!r} does not learn online (a trained "
+            f"policy's final checkpoint is its frozen evaluation); online learners: {online}"
+        )
     overrides = parse_env_overrides(args.env)
     if args.checkpoint is not None and args.controller not in LEARNERS:
         raise ValueError(
@@ -491,6 +570,11 @@ def main(args: argparse.Namespace) -> int:
         "immune_overrides": parse_overrides(args.immune, "--immune"),
         "immune": dataclasses.asdict(immune) if immune is not None else None,
     }
+    if args.frozen:
+        from experiments.learning import heldout_seeds
+
+        run_config["frozen"] = args.frozen
+        run_config["frozen_seeds"] = heldout_seeds(args.seed, args.frozen)
     out: Path = args.out
     # The folder is checked (and refused) before any episode runs, and appears whole.
     with staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder:
@@ -499,6 +583,12 @@ def main(args: argparse.Namespace) -> int:
         summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
             args.controller, rows, checkpoint
         )
+        if args.frozen:
+            frozen = evaluate_frozen(
+                controller, config, run_config["frozen_seeds"], progress=True, desc="frozen"
+            )
+            summary["frozen"] = frozen_summary(frozen)
+            write_episodes_csv(folder / "frozen.csv", frozen)
         write_json(folder / "config.json", run_config)
         write_episodes_csv(folder / "episodes.csv", rows)
         write_json(
@@ -512,6 +602,12 @@ def main(args: argparse.Namespace) -> int:
         f"{'n/a' if steps is None else f'{steps:.1f}'}, "
         f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"
+        + (
+            f"; frozen, {args.frozen} held-out starts: success "
+            f"{summary['frozen']['success_rate']:.2%}"
+            if args.frozen
+            else ""
+        )
     )
     print(f"wrote {out}/")
     return 0

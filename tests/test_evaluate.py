@@ -196,3 +196,75 @@ def test_compare_refuses_a_folder_that_is_not_a_run(tmp_path):
 
     with pytest.raises(FileNotFoundError, match="config.json"):
         load_runs([tmp_path])
+
+
+def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp_path):
+    """``--frozen N``: N more episodes from the held-out starts of the same seed, each from a
+    copy of the learned state (exploration off), the learning episodes untouched."""
+    from experiments.evaluate import evaluate_frozen, frozen_copy
+    from experiments.learning import heldout_seeds
+
+    argv = ["evaluate", "--controller", "q-learning", "--episodes", "12", "--seed", "2"]
+    assert cli.main([*argv, "--out", str(tmp_path / "plain")]) == 0
+    assert cli.main([*argv, "--frozen", "4", "--out", str(tmp_path / "frozen")]) == 0
+    plain, frozen = tmp_path / "plain", tmp_path / "frozen"
+    # The learning episodes are the same with or without the frozen ones after them.
+    assert (plain / "episodes.csv").read_bytes() == (frozen / "episodes.csv").read_bytes()
+    assert not (plain / "frozen.csv").exists()
+    rows = read_episodes_csv(frozen / "frozen.csv", expected=4, frozen=True)
+    assert [r["episode_seed"] for r in rows] == heldout_seeds(2, 4)
+    assert all(r["phase"] == "frozen" for r in rows)
+    summary = json.loads((frozen / "summary.json").read_text())
+    assert summary["frozen"]["success_rate"] == np.mean([r["success"] for r in rows])
+    config = json.loads((frozen / "config.json").read_text())
+    assert config["frozen"] == 4 and config["frozen_seeds"] == heldout_seeds(2, 4)
+    # In process: a frozen episode plays the same alone as after the others (nothing is
+    # carried), and the learner itself is left as it was.
+    env = RodBearingEnv(config=DEFAULT)
+    controller = make_controller("q-learning", env, seed=2)
+    evaluate(controller, DEFAULT, episode_seeds(2, 12))
+    table = {key: q.copy() for key, q in controller.table.items()}
+    seeds = heldout_seeds(2, 4)
+    together = evaluate_frozen(controller, DEFAULT, seeds)
+    alone = evaluate_frozen(controller, DEFAULT, seeds[3:])
+    assert {k: v for k, v in together[3].items() if k != "episode"} == {
+        k: v for k, v in alone[0].items() if k != "episode"
+    }
+    assert [(r["steps"], r["success"]) for r in together] == [
+        (r["steps"], r["success"]) for r in rows
+    ]
+    assert controller.table.keys() == table.keys()
+    assert all(np.array_equal(controller.table[k], table[k]) for k in table)
+    assert frozen_copy(controller).config.epsilon == 0.0 and controller.config.epsilon == 0.05
+
+
+@pytest.mark.parametrize("name", ["random", "oracle"])
+def test_frozen_is_refused_for_a_controller_that_does_not_learn_online(capsys, tmp_path, name):
+    out = tmp_path / "run"
+    code = cli.main(["evaluate", "--controller", name, "--frozen", "2", "--out", str(out)])
+    assert code == 2 and not out.exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--frozen: controller" in err[0] and "online learners:" in err[0]
+
+
+def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
+    from experiments.compare import compare
+
+    runs = []
+    for seed in (0, 1):
+        out = tmp_path / f"q_{seed}"
+        argv = f"evaluate --controller q-learning --episodes 20 --seed {seed} --frozen 3"
+        assert cli.main([*argv.split(), "--out", str(out)]) == 0
+        runs.append(out)
+    _, costs = compare(runs, tmp_path / "cmp", reps=500)
+    (cost,) = costs
+    expected = np.mean(
+        [
+            np.mean([r["success"] for r in read_episodes_csv(run / "frozen.csv", frozen=True)])
+            for run in runs
+        ]
+    )
+    assert cost["frozen_success"].point == pytest.approx(expected)
+    report = (tmp_path / "cmp" / "REPORT.md").read_text()
+    assert "frozen success, held-out starts, mean [CI]" in report
+    assert f"| {cost['frozen_success'].format(2)} |" in report

@@ -27,7 +27,9 @@ is a learning step.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from copy import deepcopy
 from dataclasses import dataclass
 from typing import Any
 
@@ -111,6 +113,14 @@ class QLearningController:
     def reset(self) -> None:
         """A new episode: the table is kept."""
         self._last = None
+
+    def frozen(self) -> QLearningController:
+        """A copy with the table as it stands and exploration off (``epsilon`` 0), for a
+        frozen evaluation (:func:`experiments.evaluate.evaluate_frozen`)."""
+        copy = QLearningController.__new__(QLearningController)
+        copy.__dict__.update(deepcopy(self.__dict__))
+        copy.config = dataclasses.replace(self.config, epsilon=0.0)
+        return copy
 
     def __call__(
         self, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]]
