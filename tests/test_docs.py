@@ -50,7 +50,7 @@ COMPARISON_TABLES = {
     "sample cost": (
         "| learner | what it learns from | seeds | reached 90% | sample cost (env steps) "
         "| learning steps before that window | log AUC (its ceiling) "
-        "| last success (mean [95% CI]) |",
+        "| last success (mean [95% CI]) | frozen success, held-out starts (mean [95% CI]) |",
         "sample_cost.csv",
         lambda row: [
             None,
@@ -60,6 +60,7 @@ COMPARISON_TABLES = {
             _at_least(row["before_window_iqm_ci"]),
             _log_auc(row["controller"]),
             row["final_success"],
+            row["frozen_success"],
         ],
     ),
     "final performance": (
