@@ -364,7 +364,10 @@ def run_folder_status(
     differ = _differences(_normalised(found, ignore), _normalised(config, ignore))
     if differ:
         shown = ", ".join(differ[:5]) + (" ..." if len(differ) > 5 else "")
-        return "other", f"it holds a {kind} run of another configuration (differs in {shown})"
+        return (
+            "other",
+            f"it holds {a_or_an(kind)} {kind} run of another configuration (differs in {shown})",
+        )
     return "same", ""
 
 

@@ -219,6 +219,10 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
     trainings: list[Training] = []
     for path in paths:
         config_path = path / "config.json"
+        if not path.exists():
+            raise FileNotFoundError(
+                f"{path}: does not exist (expected an evaluate or train run folder)"
+            )
         if not config_path.is_file():
             raise FileNotFoundError(f"{path}: no config.json (not an evaluate or train run folder)")
         config = read_json(config_path)
@@ -895,6 +899,19 @@ def _jsonable_costs(cost_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _check_one_run_per_seed(label: str, runs: list[tuple[int, Path]]) -> None:
+    """A row's seeds are its replicates: two runs of one seed under one label are refused
+    (they would count as two seeds)."""
+    first: dict[int, Path] = {}
+    for seed, path in runs:
+        if seed in first:
+            raise ValueError(
+                f"{path}: seed {seed} of {label!r} again ({first[seed]} is that seed too); "
+                "give each seed of a label once"
+            )
+        first[seed] = path
+
+
 def compare(
     paths: list[Path],
     out: Path,
@@ -917,6 +934,12 @@ def compare(
                 f"{other.path}: its {', '.join(differs)} differs from {runs[0].path}'s under "
                 f"the one label {name!r}; give each world or setting its own --label"
             )
+        _check_one_run_per_seed(name, [(run.seed, run.path) for run in runs])
+    by_label: dict[str, list[tuple[int, Path]]] = {}
+    for training in trainings:
+        by_label.setdefault(training.label, []).append((training.seed, training.path))
+    for label, seeds in by_label.items():
+        _check_one_run_per_seed(label, seeds)
     table = [
         summarise_controller(name, runs, reps, seed, trainings) for name, runs in groups.items()
     ]

@@ -152,9 +152,14 @@ def main(args: argparse.Namespace) -> int:
     immune = immune_config(args.immune) if args.immune else None
     if immune is not None and spec.kind != "immune":
         raise ValueError(f"--immune: --controller {name} is not an immune controller")
-    env = aimem_marl.parallel_env(
-        render_mode="rgb_array", start=args.start, max_cycles=args.max_cycles
-    )
+    try:
+        env = aimem_marl.parallel_env(
+            render_mode="rgb_array", start=args.start, max_cycles=args.max_cycles
+        )
+    except ValueError as error:
+        if str(error).startswith("RodBearingConfig.start"):
+            raise ValueError(f"--start: {error}") from error
+        raise
     options: dict[str, Any] = {}
     if args.seeding is not None:
         if "seeding" not in spec.options:

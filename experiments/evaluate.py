@@ -507,12 +507,32 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
         "| --- | --- |",
     ]
     for key, value in summary.items():
-        lines.append(f"| {key} | {fmt(value)} |")
+        if key != "frozen":
+            lines.append(f"| {key} | {fmt(value)} |")
+    frozen = summary.get("frozen")
+    if frozen:
+        lines += [
+            "",
+            f"Frozen (`frozen.csv`): {frozen['episodes']} episodes from the held-out starts of "
+            "seed "
+            f"{config['seed']}, each from what the learning left, nothing carried from one to "
+            "the next, exploration off.",
+            "",
+            "| metric | value |",
+            "| --- | --- |",
+        ]
+        lines += [f"| {key} | {fmt(value)} |" for key, value in frozen.items()]
+    online = REGISTRY[config["controller"]].learns_online
     lines += [
         "",
         "Path efficiency: oracle steps / steps on the same start, 0 for a failed episode.",
-        "Episode 0 is the primary response (an immune controller learns there); "
-        "`sample_cost` is what the controller spent learning, in env steps "
+        (
+            "Episode 0 is the primary response (the controller learns there and in every "
+            "episode after it); "
+            if online
+            else "The controller learns nothing while it is evaluated; "
+        )
+        + "`sample_cost` is what the controller spent learning, in env steps "
         f"({summary['sample_cost_kind']}).",
         "",
         "![distance per step](distances.png)",
@@ -547,7 +567,10 @@ def main(args: argparse.Namespace) -> int:
     if args.controller in LEARNERS and checkpoint is not None:
         # Evaluate in the default scenario, with the checkpoint's action type.
         overrides.setdefault("action_type", learner_config(checkpoint).action_type)
-    config = RodBearingConfig.from_kwargs(**overrides)
+    try:
+        config = RodBearingConfig.from_kwargs(**overrides)
+    except ValueError as error:
+        raise ValueError(f"--env: {error}") from error
     seeds = episode_seeds(args.seed, args.episodes)
     env = RodBearingEnv(config=config)
     label = args.label or args.controller

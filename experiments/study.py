@@ -458,7 +458,8 @@ def report(
             row += [
                 _fmt_dict(entry["probability_of_improvement"], 2),
                 format_paired(entry),
-                "n/a" if mdd is None else f"{mdd:.2f}",
+                # Both measures are rates in [0, 1]: no difference of one is >= 1.
+                "n/a" if mdd is None else f"{mdd:.2f}" if mdd < 1 else ">= 1 (none detectable)",
             ]
         lines.append("| " + " | ".join(row) + " |")
     lines += [

@@ -206,6 +206,10 @@ def build_args(ns: argparse.Namespace) -> Any:
         # A bad field of the curriculum's world is the --curriculum-env flag's, not --env's.
         if str(error).startswith("Args.curriculum_env") and ns.curriculum_env:
             raise ValueError(f"--curriculum-env: {error}") from error
+        # Args.total_steps: ... is the --total-steps flag's.
+        field = str(error).split(":", 1)[0].removeprefix("Args.")
+        if str(error).startswith("Args.") and field.isidentifier():
+            raise ValueError(f"--{field.replace('_', '-')}: {error}") from error
         raise
 
 

@@ -218,6 +218,9 @@ def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp
     assert summary["frozen"]["success_rate"] == np.mean([r["success"] for r in rows])
     config = json.loads((frozen / "config.json").read_text())
     assert config["frozen"] == 4 and config["frozen_seeds"] == heldout_seeds(2, 4)
+    report = (frozen / "REPORT.md").read_text()
+    assert "Frozen (`frozen.csv`): 4 episodes" in report and "{" not in report
+    assert f"| success_rate | {summary['frozen']['success_rate']:.3f} |" in report
     # In process: a frozen episode plays the same alone as after the others (nothing is
     # carried), and the learner itself is left as it was.
     env = RodBearingEnv(config=DEFAULT)

@@ -1319,3 +1319,36 @@ def test_a_csv_that_is_not_utf8_is_refused_naming_it(tmp_path):
     path.write_bytes(b"a,b\n1,\xff\n")
     with pytest.raises(ValueError, match=r"episodes\.csv: not UTF-8 \(byte 0xff\)"):
         read_csv_rows(path, ("a", "b"))
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        ("train --algo mappo --total-steps -5 --out OUT", "--total-steps: "),
+        ("train --algo mappo --total-steps 100 --env nosuch=1 --out OUT", "--env: "),
+        ("evaluate --controller oracle --env nosuch=1 --out OUT", "--env: "),
+        ("demo --start Q --out OUT", "--start: "),
+        ("compare MISSING --out OUT", "MISSING: does not exist"),
+    ],
+)
+def test_a_bad_flag_value_is_named_by_its_flag(capsys, tmp_path, argv, flag):
+    """The error starts from the flag the user typed, not from the config class it feeds."""
+    argv = argv.replace("OUT", str(tmp_path / "out")).replace("MISSING", str(tmp_path / "no"))
+    line = assert_one_line_error(capsys, argv, flag.replace("MISSING", str(tmp_path / "no")))
+    assert line.split("error: ", 1)[1].startswith(flag.replace("MISSING", str(tmp_path / "no")))
+    assert not (tmp_path / "out").exists()
+
+
+def test_compare_refuses_two_runs_of_one_seed_under_one_label(capsys, tmp_path):
+    """Two folders of seed 0 would count as two seeds of the row."""
+    for name in ("a", "b"):
+        argv = f"evaluate --controller oracle --episodes 2 --seed 0 --out {tmp_path / name}"
+        assert cli.main(argv.split()) == 0
+    capsys.readouterr()
+    assert_one_line_error(
+        capsys,
+        f"compare {tmp_path / 'a'} {tmp_path / 'b'} --out {tmp_path / 'cmp'}",
+        "seed 0 of 'oracle' again",
+        "give each seed of a label once",
+    )
+    assert not (tmp_path / "cmp").exists()

@@ -276,7 +276,10 @@ class Args:
             "num_minibatches",
             f"a divisor of the batch size num_envs * num_steps * 2 = {samples}",
         )
-        self.env_config()  # names a bad env field
+        try:
+            self.env_config()  # names a bad env field
+        except ValueError as error:
+            raise ValueError(f"Args.env: {error}") from error
         require(
             self.algo != "joint-ppo" or self.env_config().action_type == "discrete",
             "algo",
