@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from copy import deepcopy
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -241,6 +242,22 @@ class ImmuneConfig:
                 f"ImmuneConfig.stimulation: expected one of {STIMULATIONS}, "
                 f"got {self.stimulation!r}"
             )
+        if self.stimulation != "learned":
+            # Fields that act only on a learned m: refused off their defaults, not unused.
+            learned_only = {
+                "network.learning_rate": (self.network.learning_rate, 0.5),
+                "network.clip_reinforcement": (self.network.clip_reinforcement, True),
+                "network.learn_idiotypic": (self.network.learn_idiotypic, False),
+                "failure_reinforcement": (self.failure_reinforcement, "minus_one"),
+                "learn_from_memory": (self.learn_from_memory, True),
+                "prime_from_memory": (self.prime_from_memory, True),
+            }
+            for name, (value, default) in learned_only.items():
+                if value != default:
+                    raise ValueError(
+                        f"ImmuneConfig.{name}: acts on a learned m only; with stimulation="
+                        f"{self.stimulation!r} expected its default {default!r}, got {value!r}"
+                    )
 
 
 def with_overrides(config: Any, overrides: dict[str, Any], _path: str = "") -> Any:
@@ -359,6 +376,9 @@ class BCell:
         # Antigens whose recalled response failed this episode: not "suitable" (step 3).
         self._unsuitable: set[bytes] = set()
         self.counts = {"memory": 0, "network": 0, "memorized": 0, "fulfilled": 0}
+        # False in a frozen copy (_ImmuneController.frozen): nothing is reinforced or
+        # memorised; the network's dynamics and the memory's recall act as they stand.
+        self.learning = True
 
     def reset(self) -> None:
         """A new episode: memory kept; the network's stimuli start level and, unless
@@ -448,7 +468,7 @@ class BCell:
         # and suppresses one that did not (fully, or in proportion to the loss:
         # failure_reinforcement).
         config = self.config
-        learns = config.stimulation == "learned"
+        learns = self.learning and config.stimulation == "learned"
         if learns and (decision.source == "network" or config.learn_from_memory):
             if fulfilled:
                 reinforcement = improvement
@@ -467,7 +487,8 @@ class BCell:
         # memorize_threshold forward steps and (memorize_only_best) it is the network's best
         # for this antigen (one association per antigen: the latest replaces the old one).
         strong = improvement >= config.memorize_threshold
-        if fulfilled and strong and config.memorize and decision.source == "network":
+        writes = self.learning and config.memorize
+        if fulfilled and strong and writes and decision.source == "network":
             stimulation = self.network.stimulation(decision.antigen)
             best = stimulation[decision.behaviour] >= stimulation.max()
             if best or not config.memorize_only_best:
@@ -545,6 +566,15 @@ class _ImmuneController:
             if all(cell.memory is not m for m in distinct):
                 distinct.append(cell.memory)
         return distinct
+
+    def frozen(self) -> _ImmuneController:
+        """A copy as its learning left it that learns nothing: no stimulation reinforced,
+        nothing memorised (a fixed policy, for a frozen evaluation:
+        :func:`experiments.evaluate.evaluate_frozen`)."""
+        copy = deepcopy(self)
+        for cell in copy.cells:
+            cell.learning = False
+        return copy
 
     def memory_size(self) -> int:
         """Stored associations, summed over the distinct memories."""

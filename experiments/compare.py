@@ -683,7 +683,8 @@ def cost_report(
         f"Frozen success: every learner on the same held-out starts of its seed, learning "
         f"frozen (trained policies: the final checkpoint's greedy evaluation, its last "
         f"point; online learners: `aimem evaluate --frozen`, each episode from what their "
-        f"learning left, nothing carried from one to the next, exploration off; n/a where "
+        f"learning left, learning nothing: Q-learning greedy from its table, an immune "
+        f"controller reinforcing and memorising nothing; n/a where "
         f"a run has none). "
         f"Intervals: IQM over seeds (last and frozen success: the mean), 95% percentile "
         f"bootstrap.",

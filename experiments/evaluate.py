@@ -24,11 +24,12 @@ successful episode, 0 for a failed one (success-weighted, as SPL is): the oracle
 **Frozen** (``--frozen N``, online learners only): after its episodes, the learner plays
 ``N`` more from the held-out starts a training run of the same seed is evaluated on
 (:func:`experiments.learning.heldout_seeds`), each from a copy of the state its learning
-left, so nothing one of them learns reaches the next, and with exploration off (Q-learning's
-``epsilon`` 0). What an episode adapts within itself (the immune network's primary
-response) is the controller's way of acting and is kept; what it carries across episodes
-(memory, table) is frozen. They are scored like a trained policy's final checkpoint
-(``frozen.csv``, ``summary.json``'s ``frozen``) and are not counted as learning steps.
+left, learning nothing: a fixed policy, as a trained policy's checkpoint is. Q-learning
+plays greedily from its table (``epsilon`` 0, no update); an immune controller reinforces no
+stimulation and memorises nothing (its memory recalls, primes and is left as it was, its
+network's dynamics run on the stimulations it holds). They are scored like a trained
+policy's final checkpoint (``frozen.csv``, ``summary.json``'s ``frozen``) and are not
+counted as learning steps.
 
 Writes to ``--out``: ``config.json``, ``episodes.csv``, ``summary.json``, ``distances.png`` (D
 per step of every episode), ``REPORT.md`` and, with ``--frozen``, ``frozen.csv``.
@@ -110,7 +111,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0,
         metavar="N",
         help="online learners: then N episodes from the held-out starts, each from what the "
-        "learning left (nothing carried between them, exploration off), in frozen.csv",
+        "learning left, learning nothing (a fixed policy), in frozen.csv",
     )
     parser.add_argument("--seed", type=int, default=0, help="seeds the start states and controller")
     parser.add_argument("--out", type=Path, required=True)
@@ -242,10 +243,13 @@ def evaluate(
 
 
 def frozen_copy(controller: Any) -> Any:
-    """A copy of an online learner as its learning left it, exploration off: its own
-    ``frozen()`` where it has one (Q-learning: ``epsilon`` 0), else a deep copy."""
+    """A copy of an online learner as its learning left it that learns nothing: its own
+    ``frozen()`` (Q-learning: greedy, its table fixed; the immune controllers: nothing
+    reinforced or memorised)."""
     frozen = getattr(controller, "frozen", None)
-    return frozen() if callable(frozen) else copy.deepcopy(controller)
+    if not callable(frozen):
+        raise ValueError(f"{type(controller).__name__}: has no frozen() (learns nothing online?)")
+    return frozen()
 
 
 def evaluate_frozen(
@@ -515,8 +519,8 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
             "",
             f"Frozen (`frozen.csv`): {frozen['episodes']} episodes from the held-out starts of "
             "seed "
-            f"{config['seed']}, each from what the learning left, nothing carried from one to "
-            "the next, exploration off.",
+            f"{config['seed']}, each from what the learning left, learning nothing (a fixed "
+            "policy).",
             "",
             "| metric | value |",
             "| --- | --- |",

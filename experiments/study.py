@@ -502,7 +502,7 @@ def format_paired(entry: dict[str, Any]) -> str:
     if paired is None:
         return text + " [n/a]"
     text += f" [{paired['ci_low']:+.2f}, {paired['ci_high']:+.2f}]"
-    if paired["seeds"] < min(entry["seeds"]):
+    if paired["seeds"] < max(entry["seeds"]):
         text += f" ({paired['point']:+.2f} over {paired['seeds']} seeds)"
     return text
 

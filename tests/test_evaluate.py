@@ -200,7 +200,8 @@ def test_compare_refuses_a_folder_that_is_not_a_run(tmp_path):
 
 def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp_path):
     """``--frozen N``: N more episodes from the held-out starts of the same seed, each from a
-    copy of the learned state (exploration off), the learning episodes untouched."""
+    copy of the learned state that learns nothing (Q-learning: greedy, its table fixed),
+    the learning episodes untouched."""
     from experiments.evaluate import evaluate_frozen, frozen_copy
     from experiments.learning import heldout_seeds
 
@@ -239,6 +240,14 @@ def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp
     assert controller.table.keys() == table.keys()
     assert all(np.array_equal(controller.table[k], table[k]) for k in table)
     assert frozen_copy(controller).config.epsilon == 0.0 and controller.config.epsilon == 0.05
+    # A frozen Q-learner is a greedy policy: its table does not change within an episode.
+    from controllers import observer
+    from experiments.common import run_episode
+
+    player = frozen_copy(controller)
+    fixed = {key: q.copy() for key, q in player.table.items()}
+    run_episode(RodBearingEnv(config=DEFAULT), player, seed=seeds[0], on_step=observer(player))
+    assert all(np.array_equal(player.table[k], fixed[k]) for k in fixed)
 
 
 @pytest.mark.parametrize("name", ["random", "oracle"])
@@ -271,3 +280,26 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     report = (tmp_path / "cmp" / "REPORT.md").read_text()
     assert "frozen success, held-out starts, mean [CI]" in report
     assert f"| {cost['frozen_success'].format(2)} |" in report
+
+
+@pytest.mark.parametrize("name", ["joint-immune", "per-robot-shared"])
+def test_a_frozen_immune_controller_memorises_and_reinforces_nothing(name):
+    from experiments.common import run_episode
+    from experiments.evaluate import evaluate_frozen, frozen_copy
+    from experiments.learning import heldout_seeds
+
+    env = RodBearingEnv(config=DEFAULT)
+    controller = make_controller(name, env, seed=1)
+    rows, _ = evaluate(controller, DEFAULT, episode_seeds(1, 8))
+    learned = rows[-1]["memory_size"]
+    pairs = [(a.tobytes(), b) for memory in controller.memories for a, b in memory.pairs]
+    frozen = evaluate_frozen(controller, DEFAULT, heldout_seeds(1, 4))
+    assert [r["memory_size"] for r in frozen] == [learned] * 4  # nothing memorised
+    assert [(a.tobytes(), b) for m in controller.memories for a, b in m.pairs] == pairs
+    player = frozen_copy(controller)
+    assert all(not cell.learning for cell in player.cells)
+    reinforced = []
+    for cell in player.cells:
+        cell.network.reinforce = lambda *args: reinforced.append(args)
+    run_episode(RodBearingEnv(config=DEFAULT), player, seed=0, on_step=player.observe)
+    assert reinforced == [] and player.memory_size() == learned

@@ -398,3 +398,6 @@ def test_a_computed_stimulation_is_the_prediction_and_learns_nothing(stimulation
         assert network.stimulation(antigen).tolist() == expected.tolist()
     with pytest.raises(ValueError, match="ImmuneConfig.stimulation: expected one of"):
         ImmuneConfig(stimulation="D")
+    # A field that acts only on a learned m is refused off its default, not left unused.
+    with pytest.raises(ValueError, match="ImmuneConfig.prime_from_memory: acts on a learned m"):
+        ImmuneConfig(stimulation=stimulation, prime_from_memory=False)

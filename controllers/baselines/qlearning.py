@@ -102,6 +102,8 @@ class QLearningController:
         self.rng = np.random.default_rng(seed)
         self.table: dict[bytes, np.ndarray] = {}
         self._last: tuple[bytes, int, float] | None = None
+        # False in a frozen copy: observe() then updates nothing.
+        self.learning = True
 
     def values(self, antigen: np.ndarray) -> np.ndarray:
         """The row of Q-values of ``antigen`` (zeros for an antigen not met yet)."""
@@ -115,11 +117,13 @@ class QLearningController:
         self._last = None
 
     def frozen(self) -> QLearningController:
-        """A copy with the table as it stands and exploration off (``epsilon`` 0), for a
-        frozen evaluation (:func:`experiments.evaluate.evaluate_frozen`)."""
+        """A copy with the table as it stands, fixed (no update), and exploration off
+        (``epsilon`` 0): a greedy policy, for a frozen evaluation
+        (:func:`experiments.evaluate.evaluate_frozen`)."""
         copy = QLearningController.__new__(QLearningController)
         copy.__dict__.update(deepcopy(self.__dict__))
         copy.config = dataclasses.replace(self.config, epsilon=0.0)
+        copy.learning = False
         return copy
 
     def __call__(
@@ -140,7 +144,7 @@ class QLearningController:
     def observe(
         self, actions: dict[str, Any], rewards: dict[str, float], infos: dict[str, dict[str, Any]]
     ) -> None:
-        if self._last is None:
+        if self._last is None or not self.learning:
             return
         key, behaviour, before = self._last
         info = next(iter(infos.values()))
