@@ -216,3 +216,21 @@ def test_the_readme_benchmarl_speed_is_docs_benchmarl_speed():
         f"({rates[0] / rates[1]:.1f}× slower"
     )
     assert expected in readme
+
+
+def test_the_readme_summary_quotes_figures_the_sections_below_give():
+    """Every interval of "What it finds" appears again further down the README, in the
+    tables and text the other tests check against docs/ (a summary that drifts fails)."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("## What it finds")
+    end = readme.index("\n## ", start + 1)
+    summary, rest = readme[start:end], readme[end:]
+    figures = re.findall(
+        r"[-+]?[\d,.]+%? \[[-+]?[\d,.]+, [-+]?[\d,.]+\]", " ".join(summary.split())
+    )
+    assert len(figures) >= 10
+    flat = " ".join(rest.split())
+    missing = [f for f in figures if f not in flat]
+    assert not missing, missing
