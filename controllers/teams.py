@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from aimem_marl.config import RodBearingConfig
-from aimem_marl.encoding import ANTIGEN_SIZE, DEFAULT_CODE, location_statuses
+from aimem_marl.encoding import ANTIGEN_SIZE, DEFAULT_CODE, location_statuses, wrap_angle
 from aimem_marl.physics import DISTANCE_JITTER
 from controllers import finisher
 from controllers.idiotypic import (
@@ -59,6 +59,18 @@ FAILURE_REINFORCEMENTS: tuple[str, ...] = ("minus_one", "proportional")
 UPDATE_ORDERS: tuple[str, ...] = ("before_selection", "after_selection")
 SITUATIONS: tuple[str, ...] = ("heading", "location")
 STIMULATIONS: tuple[str, ...] = ("learned", "distance", "objective")
+# The fields that act on a learned m only: a computed m (stimulation != "learned") refuses
+# them off their defaults.
+LEARNED_M_NETWORK_FIELDS: tuple[str, ...] = (
+    "learning_rate",
+    "clip_reinforcement",
+    "learn_idiotypic",
+)
+LEARNED_M_FIELDS: tuple[str, ...] = (
+    "failure_reinforcement",
+    "learn_from_memory",
+    "prime_from_memory",
+)
 
 
 def is_probability(p: Any) -> bool:
@@ -244,15 +256,13 @@ class ImmuneConfig:
             )
         if self.stimulation != "learned":
             # Fields that act only on a learned m: refused off their defaults, not unused.
-            learned_only = {
-                "network.learning_rate": (self.network.learning_rate, 0.5),
-                "network.clip_reinforcement": (self.network.clip_reinforcement, True),
-                "network.learn_idiotypic": (self.network.learn_idiotypic, False),
-                "failure_reinforcement": (self.failure_reinforcement, "minus_one"),
-                "learn_from_memory": (self.learn_from_memory, True),
-                "prime_from_memory": (self.prime_from_memory, True),
-            }
-            for name, (value, default) in learned_only.items():
+            defaults, network = ImmuneConfig(), IdiotypicConfig()
+            learned_only = [
+                *((f"network.{n}", self.network, network, n) for n in LEARNED_M_NETWORK_FIELDS),
+                *((n, self, defaults, n) for n in LEARNED_M_FIELDS),
+            ]
+            for name, config, default_config, field_name in learned_only:
+                value, default = getattr(config, field_name), getattr(default_config, field_name)
                 if value != default:
                     raise ValueError(
                         f"ImmuneConfig.{name}: acts on a learned m only; with stimulation="
@@ -324,18 +334,15 @@ def predicted_gains(
     ``D (cos b, sin b)``.
     """
     x, y = distance * math.cos(bearing), distance * math.sin(bearing)
-    before = distance + bearing_weight * abs(bearing)
-
-    def wrapped(angle: float) -> float:
-        return math.atan2(math.sin(angle), math.cos(angle))
-
     after = (
-        distance + bearing_weight * abs(wrapped(bearing - turn_angle)),  # turn left
-        distance + bearing_weight * abs(wrapped(bearing + turn_angle)),  # turn right
-        math.hypot(x - drive_step, y) + bearing_weight * abs(math.atan2(y, x - drive_step)),
-        math.hypot(x + drive_step, y) + bearing_weight * abs(math.atan2(y, x + drive_step)),
+        (distance, wrap_angle(bearing - turn_angle)),  # turn left
+        (distance, wrap_angle(bearing + turn_angle)),  # turn right
+        (math.hypot(x - drive_step, y), math.atan2(y, x - drive_step)),  # forward
+        (math.hypot(x + drive_step, y), math.atan2(y, x + drive_step)),  # backward
     )
-    return np.clip((before - np.array(after)) / drive_step, -1.0, 1.0)
+    before = objective(distance, bearing, bearing_weight)
+    falls = [before - objective(d, b, bearing_weight) for d, b in after]
+    return np.clip(np.array(falls) / drive_step, -1.0, 1.0)
 
 
 @dataclass

@@ -427,9 +427,9 @@ def learners(
             frozen = None
             if all(run.frozen for run in runs):
                 frozen = {
-                    run.seed: float(np.mean([r["success"] for r in run.frozen])) for run in runs
+                    run.seed: float(np.mean([r["success"] for r in run.frozen]))
+                    for run in sorted(runs, key=lambda run: run.seed)
                 }
-                frozen = dict(sorted(frozen.items()))
             out.append(Learner(name, "online", dict(sorted(curves.items())), frozen))
     by_label: dict[str, dict[int, learning.Curve]] = {}
     for training in trainings:

@@ -40,7 +40,9 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import itertools
 import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -227,19 +229,8 @@ def evaluate(
     desc: str = "evaluate",
 ) -> tuple[list[dict[str, Any]], list[list[float]]]:
     """Play ``controller`` on the episodes of ``seeds`` in order; ``(rows, distance traces)``."""
-    env = RodBearingEnv(config=config)
-    reference = oracle_steps(config, seeds)
-    on_step, on_end = observer(controller), finisher(controller)
-    rows: list[dict[str, Any]] = []
-    traces: list[list[float]] = []
-    for index, seed in enumerate(tqdm(seeds, desc=desc, unit="episode", disable=not progress)):
-        if hasattr(controller, "reset"):
-            controller.reset()
-        result, _ = run_episode(env, controller, seed=seed, on_step=on_step, on_end=on_end)
-        phase = "primary" if index == 0 else "secondary"
-        rows.append(_episode_row(index, phase, seed, result, reference[index], controller))
-        traces.append(result.distances)
-    return rows, traces
+    phases = ["primary" if index == 0 else "secondary" for index in range(len(seeds))]
+    return _play(itertools.repeat(controller), config, seeds, phases, progress, desc)
 
 
 def frozen_copy(controller: Any) -> Any:
@@ -261,19 +252,36 @@ def evaluate_frozen(
 ) -> list[dict[str, Any]]:
     """Play each episode of ``seeds`` from a fresh copy of :func:`frozen_copy` of
     ``controller`` (which is left as it is): nothing one episode learns reaches another."""
+    learned = frozen_copy(controller)
+    players = (copy.deepcopy(learned) for _ in seeds)
+    return _play(players, config, seeds, ["frozen"] * len(seeds), progress, desc)[0]
+
+
+def _play(
+    players: Iterable[Any],
+    config: RodBearingConfig,
+    seeds: list[int],
+    phases: list[str],
+    progress: bool,
+    desc: str,
+) -> tuple[list[dict[str, Any]], list[list[float]]]:
+    """Episode ``i`` of ``seeds``, played by the ``i``-th of ``players`` (one controller
+    repeated, or a fresh one each): its row (phase ``phases[i]``) and distance trace."""
     env = RodBearingEnv(config=config)
     reference = oracle_steps(config, seeds)
-    learned = frozen_copy(controller)
     rows: list[dict[str, Any]] = []
-    for index, seed in enumerate(tqdm(seeds, desc=desc, unit="episode", disable=not progress)):
-        player = copy.deepcopy(learned)
+    traces: list[list[float]] = []
+    episodes = tqdm(seeds, desc=desc, unit="episode", disable=not progress)
+    # players may be endless (itertools.repeat): the seeds bound the loop.
+    for index, (seed, player) in enumerate(zip(episodes, players, strict=False)):
         if hasattr(player, "reset"):
             player.reset()
         result, _ = run_episode(
             env, player, seed=seed, on_step=observer(player), on_end=finisher(player)
         )
-        rows.append(_episode_row(index, "frozen", seed, result, reference[index], player))
-    return rows
+        rows.append(_episode_row(index, phases[index], seed, result, reference[index], player))
+        traces.append(result.distances)
+    return rows, traces
 
 
 def _episode_row(

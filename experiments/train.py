@@ -209,7 +209,7 @@ def build_args(ns: argparse.Namespace) -> Any:
         # Args.total_steps: ... is the --total-steps flag's.
         field = str(error).split(":", 1)[0].removeprefix("Args.")
         if str(error).startswith("Args.") and field.isidentifier():
-            raise ValueError(f"--{field.replace('_', '-')}: {error}") from error
+            raise ValueError(f"{flag_of(field)}: {error}") from error
         raise
 
 

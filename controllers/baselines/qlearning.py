@@ -120,8 +120,7 @@ class QLearningController:
         """A copy with the table as it stands, fixed (no update), and exploration off
         (``epsilon`` 0): a greedy policy, for a frozen evaluation
         (:func:`experiments.evaluate.evaluate_frozen`)."""
-        copy = QLearningController.__new__(QLearningController)
-        copy.__dict__.update(deepcopy(self.__dict__))
+        copy = deepcopy(self)
         copy.config = dataclasses.replace(self.config, epsilon=0.0)
         copy.learning = False
         return copy
