@@ -289,3 +289,14 @@ def test_a_folder_in_the_place_of_a_report_file_is_refused_before_the_trials_run
     argv = ["study", "--spec", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]
     _refused(argv, capsys, "pairs.csv: not a file")
     assert (out / "results.jsonl").read_bytes() == results and not (out / "study.json").exists()
+
+
+def test_a_paired_difference_over_fewer_seeds_than_either_cell_says_so():
+    from experiments.study import format_paired
+
+    paired = {"point": 0.25, "ci_low": 0.1, "ci_high": 0.4, "seeds": 18}
+    entry = {"difference": 0.3, "paired_difference": paired, "seeds": [18, 20]}
+    assert format_paired(entry) == "+0.30 [+0.10, +0.40] (+0.25 over 18 seeds)"
+    entry = {"difference": 0.3, "paired_difference": {**paired, "seeds": 20}, "seeds": [20, 20]}
+    assert format_paired(entry) == "+0.30 [+0.10, +0.40]"
+    assert format_paired({**entry, "paired_difference": None}) == "+0.30 [n/a]"
