@@ -36,3 +36,24 @@ def _flat_infos_everywhere(monkeypatch):
         return infos
 
     monkeypatch.setattr(RodBearingEnv, "_infos", checked)
+
+
+@pytest.fixture
+def in_new_process():
+    """``run(code) -> str``: what ``code`` prints, run by a new Python process from the
+    repository root with a hash seed of its own (stripped of the last newline)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+
+    def run(code: str) -> str:
+        env = {**os.environ, "PYTHONHASHSEED": "4321"}
+        done = subprocess.run(
+            [sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr
+        return done.stdout.rstrip("\n")
+
+    return run

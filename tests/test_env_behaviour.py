@@ -1,6 +1,7 @@
 """Determinism, physics and bad input of RodBearing-v0."""
 
 import math
+import re
 import subprocess
 import sys
 
@@ -360,7 +361,8 @@ def test_bad_config_fields_raise_naming_the_field(field, value):
 
 
 def test_unknown_keyword_is_named():
-    with pytest.raises(ValueError, match="max_cycle"):
+    # The unknown key itself, not the known 'max_cycles' the message lists after it.
+    with pytest.raises(ValueError, match=re.escape("unknown argument(s) ['max_cycle']")):
         aimem_marl.parallel_env(max_cycle=3)
 
 

@@ -66,8 +66,12 @@ def test_every_controller_sees_the_same_start_states_in_the_same_order():
     assert summary["rod_drops"] >= 8
 
 
-def test_episode_seeds_depend_only_on_the_seed_and_a_longer_list_extends_a_shorter_one():
-    assert episode_seeds(3, 5) == episode_seeds(3, 5)
+def test_episode_seeds_depend_only_on_the_seed_and_a_longer_list_extends_a_shorter_one(
+    in_new_process,
+):
+    # The same in a new process, whatever its hash seed.
+    code = "from experiments.evaluate import episode_seeds; print(episode_seeds(3, 5))"
+    assert in_new_process(code) == repr(episode_seeds(3, 5))
     assert episode_seeds(3, 8)[:5] == episode_seeds(3, 5)
     assert episode_seeds(3, 5) != episode_seeds(4, 5)
     with pytest.raises(ValueError, match="episodes"):
@@ -80,7 +84,6 @@ def test_learners_need_a_checkpoint():
 
 
 def test_immune_controllers_carry_their_memory_from_the_primary_episode():
-    pytest.importorskip("controllers.teams")
     env = RodBearingEnv(config=DEFAULT)
     seeds = episode_seeds(0, 3)
     for name in ("joint-immune", "per-robot-shared"):

@@ -76,11 +76,13 @@ def test_trained_curve_takes_the_run_budget_and_sorts_its_points():
     assert learning.sample_cost(curve) == (2048.0, True)
 
 
-def test_heldout_seeds_are_disjoint_from_the_evaluation_seeds_of_the_same_seed():
+def test_heldout_seeds_are_disjoint_from_the_evaluation_seeds_of_the_same_seed(in_new_process):
     from experiments.evaluate import episode_seeds
 
     assert not set(learning.heldout_seeds(0)) & set(episode_seeds(0, 100))
-    assert learning.heldout_seeds(3) == learning.heldout_seeds(3)
+    # The same in a new process, whatever its hash seed.
+    code = "from experiments import learning; print(learning.heldout_seeds(3))"
+    assert in_new_process(code) == repr(learning.heldout_seeds(3))
 
 
 # --- the baselines ---------------------------------------------------------------------------

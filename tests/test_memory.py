@@ -442,5 +442,5 @@ def test_saved_file_is_a_plain_npz_without_pickles(tmp_path: Path) -> None:
         assert str(data["format"]) == "aimem_marl.hetero_associative_memory"
         assert str(data["config.storage"]) == "hybrid"
         assert data["X"].dtype == np.int8
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="absent.npz"):
         HeteroAssociativeMemory.load(tmp_path / "absent.npz")

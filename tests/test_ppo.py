@@ -13,6 +13,7 @@ from controllers.baselines import ppo
 from controllers.baselines.ppo import (
     CURVE_FIELDS,
     Args,
+    PPOController,
     ValueNorm,
     build_networks,
     compute_gae,
@@ -303,9 +304,31 @@ def test_checkpoint_round_trip_restores_every_weight_and_the_same_actions(tmp_pa
     initial = build_networks(args).actor.state_dict()
     restored = nets.actor.state_dict()
     assert any(not torch.equal(initial[k], restored[k]) for k in restored)
+    # The checkpoint's controller is the trained actor: the same distribution over behaviours
+    # and the same actions, step by step through an episode, as a controller built on the
+    # trained weights themselves (and not the initial weights' distribution).
+    trained_actor = build_networks(args).actor
+    trained_actor.load_state_dict(trained["actor"])
+    expected = PPOController(args, trained_actor)
+    loaded = load_policy(result.checkpoint)
     env = RodBearingEnv(config=args.env_config())
     obs, infos = env.reset(seed=0)
-    assert load_policy(result.checkpoint)(obs, infos) == load_policy(result.checkpoint)(obs, infos)
+    torch.manual_seed(args.seed)
+    untrained = build_networks(args).actor.eval()
+    steps = 0
+    while env.agents:
+        x = torch.from_numpy(
+            ppo.with_agent_id(ppo.policy_inputs(args, np.stack([obs[a] for a in env.agents])))
+        )
+        with torch.no_grad():
+            probs = loaded.actor.distribution(x).probs
+            assert torch.equal(probs, expected.actor.distribution(x).probs)
+            assert not torch.equal(probs, untrained.distribution(x).probs)
+        actions = loaded(obs, infos)
+        assert actions == expected(obs, infos)
+        obs, _, _, _, infos = env.step(actions)
+        steps += 1
+    assert steps > 1
 
 
 def test_curriculum_trains_first_in_the_forgiving_world_then_in_the_default_one():

@@ -58,6 +58,7 @@ def test_readme_has_the_blocks_the_issue_asks_for():
 def test_readme_shell_commands_run_from_a_fresh_shell():
     """After ``python3 -m venv .venv`` and the pip install, nothing is on PATH: commands name
     the venv's executables (or ``make``)."""
+    assert len(BASH_BLOCKS) >= 4  # the fences are ```bash: a renamed one would check nothing
     for block in BASH_BLOCKS:
         for line in block.replace("\\\n", " ").splitlines():
             command = line.split("#")[0].strip()

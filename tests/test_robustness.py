@@ -400,7 +400,7 @@ def test_an_unknown_env_field_is_one_line(capsys, tmp_path):
     assert_one_line_error(
         capsys,
         f"evaluate --controller random --episodes 1 --out {tmp_path / 'e'} --env max_cycle=3",
-        "max_cycle",
+        "--env: RodBearingConfig: unknown argument(s) ['max_cycle']",
     )
 
 
@@ -1135,15 +1135,21 @@ def test_staged_run_folder_removes_only_the_parents_it_created(tmp_path):
 
     (tmp_path / "kept").mkdir()
     out = tmp_path / "kept" / "new" / "deeper" / "run"
-    with pytest.raises(RuntimeError), staged_run_folder(out, "evaluation", {}) as folder:
+    with (
+        pytest.raises(RuntimeError, match="refused inside the run"),
+        staged_run_folder(out, "evaluation", {}) as folder,
+    ):
         (folder / "x.txt").write_text("partial")
         raise RuntimeError("refused inside the run")
     assert sorted(tmp_path.iterdir()) == [tmp_path / "kept"]
     assert list((tmp_path / "kept").iterdir()) == []
     # A parent that something else wrote into meanwhile stays, with what it holds.
-    with pytest.raises(RuntimeError), staged_run_folder(out, "evaluation", {}) as folder:
+    with (
+        pytest.raises(RuntimeError, match="refused by the test"),
+        staged_run_folder(out, "evaluation", {}) as folder,
+    ):
         (tmp_path / "kept" / "new" / "theirs.txt").write_text("theirs")
-        raise RuntimeError("refused")
+        raise RuntimeError("refused by the test")
     assert sorted(p.name for p in (tmp_path / "kept" / "new").iterdir()) == ["theirs.txt"]
     # On success the parents stay, holding the run.
     with staged_run_folder(out, "evaluation", {}) as folder:
@@ -1187,7 +1193,7 @@ def test_updated_folder_writes_its_files_as_one_set_and_keeps_the_rest(tmp_path)
     (out / "sub" / "deep.txt").write_text("deep")
     os.symlink("kept.json", out / "link")
     out.chmod(0o750)
-    with pytest.raises(RuntimeError), updated_folder(out) as folder:
+    with pytest.raises(RuntimeError, match="stopped before b.md"), updated_folder(out) as folder:
         (folder / "a.json").unlink()
         (folder / "a.json").write_text("new a")
         raise RuntimeError("stopped before b.md")

@@ -90,8 +90,11 @@ def test_a_spec_is_the_product_of_its_axes_times_its_seeds(tmp_path):
             'seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "oracle"\nenv.max_cycles = -3',
             "max_cycles",
         ),
-        ('seeds = 2\nseed = 1\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "seed"),
-        ('seeds = 0\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "seeds"),
+        (
+            'seeds = 2\nseed = 1\n[fixed]\nepisodes = 2\ncontroller = "oracle"',
+            "spec.toml: unknown top-level key(s) ['seed']",
+        ),
+        ('seeds = 0\n[fixed]\nepisodes = 2\ncontroller = "oracle"', "spec.toml: seeds: expected"),
         ('seeds = 2\n[fixed]\nepisodes = 2\ncontroller = "mappo"\ntrain.lr = -1.0', "lr"),
         # Values of the wrong type, refused where they are (they used to crash: unhashable).
         (
@@ -127,8 +130,14 @@ def test_a_spec_is_the_product_of_its_axes_times_its_seeds(tmp_path):
             "expected at most 1,000,000",
         ),
         # The spec's name and description are strings.
-        ('name = {a = 1}\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"', "name"),
-        ('name = 5\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"', "name"),
+        (
+            'name = {a = 1}\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"',
+            "spec.toml: name: expected a non-empty string",
+        ),
+        (
+            'name = 5\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"',
+            "spec.toml: name: expected a non-empty string",
+        ),
         (
             'description = [1, 2]\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"',
             "description: expected a string",
