@@ -410,6 +410,25 @@ class Learner:
     frozen: dict[int, float] | None = None
     """Per seed, success frozen on held-out starts: an online learner's ``frozen.csv`` (None
     unless every seed has one), a trained policy's final checkpoint."""
+    frozen_outcomes: dict[str, int] | None = None
+    """An online learner's frozen episodes over all its seeds, by how they ended
+    (:func:`frozen_outcomes`); None for trained policies and where a seed has none."""
+
+
+def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """How ``frozen.csv`` rows ended: ``episodes``, ``success``, ``rod_dropped`` (the rod
+    dropped, no success), ``hazard`` (a hazard entered, neither) and ``timeout`` (the
+    episode limit reached with none of them)."""
+    success = sum(bool(r["success"]) for r in rows)
+    dropped = sum(bool(r["rod_dropped"]) and not r["success"] for r in rows)
+    hazard = sum(bool(r["hazard"]) and not (r["success"] or r["rod_dropped"]) for r in rows)
+    return {
+        "episodes": len(rows),
+        "success": success,
+        "rod_dropped": dropped,
+        "hazard": hazard,
+        "timeout": len(rows) - success - dropped - hazard,
+    }
 
 
 def learners(
@@ -424,13 +443,14 @@ def learners(
     for name, runs in groups.items():
         if learns_online(runs[0].kind):
             curves = {run.seed: learning.online_curve(run.rows) for run in runs}
-            frozen = None
+            frozen, outcomes = None, None
             if all(run.frozen for run in runs):
                 frozen = {
                     run.seed: float(np.mean([r["success"] for r in run.frozen]))
                     for run in sorted(runs, key=lambda run: run.seed)
                 }
-            out.append(Learner(name, "online", dict(sorted(curves.items())), frozen))
+                outcomes = frozen_outcomes([r for run in runs for r in run.frozen or []])
+            out.append(Learner(name, "online", dict(sorted(curves.items())), frozen, outcomes))
     by_label: dict[str, dict[int, learning.Curve]] = {}
     for training in trainings:
         points = learning.heldout_curve(training.path, heldout_episodes, progress=progress)
@@ -488,6 +508,7 @@ def sample_cost_rows(
                 "budget": float(np.mean([c.budget for c in curves])),
                 "final_success": interval_estimate(last, mean, reps=reps, seed=seed),
                 "frozen_success": frozen,
+                "frozen_outcomes": learner.frozen_outcomes,
             }
         )
     return rows, float(horizon)
@@ -690,6 +711,34 @@ def cost_report(
         f"bootstrap.",
         "",
         "![learning curves](learning_curves.png)",
+        "",
+    ]
+    return lines + frozen_report(cost_rows)
+
+
+def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
+    """How the online learners' frozen episodes ended (none: no section)."""
+    counted = [row for row in cost_rows if row.get("frozen_outcomes")]
+    if not counted:
+        return []
+    lines = [
+        "### How the online learners' frozen episodes ended",
+        "",
+        "| learner | seeds | frozen episodes | succeed | run out of time | drop the rod "
+        "| enter a hazard |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in counted:
+        n = row["frozen_outcomes"]
+        lines.append(
+            f"| {row['controller']} | {row['seeds']} | {n['episodes']} | {n['success']} | "
+            f"{n['timeout']} | {n['rod_dropped']} | {n['hazard']} |"
+        )
+    lines += [
+        "",
+        "Counts over all seeds' `frozen.csv` episodes, each episode once: *drop the rod* "
+        "or *enter a hazard* without reaching the target, *run out of time* at the episode "
+        "limit with none of these.",
         "",
     ]
     return lines

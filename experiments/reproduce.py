@@ -30,8 +30,8 @@ Files: ``metrics.json`` (deterministic: the same ``--seed`` gives the same bytes
 ``config.json``,
 ``episodes.csv`` and ``traces.csv`` (raw data), ``rules.csv``, ``fig7_distance.png``,
 ``fig8_binary.png``, ``fig9_bipolar.png``, ``episode_primary.gif``,
-``episode_secondary.gif``, ``REPORT.md``, and ``timing.json`` (wall time: the one
-non-deterministic file).
+``episode_secondary.gif``, ``REPORT.md``, and ``timing.json`` (wall time, and the
+``--workers`` it ran with: the one non-deterministic file).
 
 The memories the recognition tables call "binary" and "bipolar"
 (:data:`~experiments.recognition.MEMORIES`) are described in :mod:`experiments.recognition`.
@@ -449,10 +449,10 @@ def main(args: argparse.Namespace) -> int:
         write_json(folder / "config.json", run_config)
         metrics = run(folder, seeds, args.seed, args.quick, args.immune, args.workers)
         wall = time.perf_counter() - start
-        # Wall time stays out of metrics.json, which must be byte-identical for a given --seed.
-        atomic_write_text(
-            folder / "timing.json", json.dumps({"wall_time_s": round(wall, 2)}, indent=2) + "\n"
-        )
+        # Wall time stays out of metrics.json, which must be byte-identical for a given --seed
+        # (and for any --workers: the processes it took are the wall time's, beside it).
+        timing = {"wall_time_s": round(wall, 2), "workers": args.workers}
+        atomic_write_text(folder / "timing.json", json.dumps(timing, indent=2) + "\n")
     print_summary(metrics, args.out)
     print(f"wall time {wall:.1f} s")
     return 0

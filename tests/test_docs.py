@@ -234,3 +234,20 @@ def test_the_readme_summary_quotes_figures_the_sections_below_give():
     flat = " ".join(rest.split())
     missing = [f for f in figures if f not in flat]
     assert not missing, missing
+
+
+def test_the_readme_frozen_counts_are_docs_comparison():
+    """The README's count of how Q-learning's frozen episodes ended is the comparison
+    report's (``aimem compare``'s table of them)."""
+    import re
+
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    found = re.search(
+        r"of its (\d+) frozen episodes (\d+) succeed, (\d+) run out of time and (\d+) drop "
+        r"the rod",
+        readme,
+    )
+    assert found is not None
+    episodes, success, timeout, dropped = found.groups()
+    report = (ROOT / "docs" / "comparison" / "REPORT.md").read_text()
+    assert f"| q-learning | 20 | {episodes} | {success} | {timeout} | {dropped} | 0 |" in report

@@ -283,6 +283,33 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     report = (tmp_path / "cmp" / "REPORT.md").read_text()
     assert "frozen success, held-out starts, mean [CI]" in report
     assert f"| {cost['frozen_success'].format(2)} |" in report
+    # How the frozen episodes ended, each counted once, over both seeds.
+    rows = [r for run in runs for r in read_episodes_csv(run / "frozen.csv", frozen=True)]
+    ended = cost["frozen_outcomes"]
+    assert ended["episodes"] == 6 and ended["success"] == sum(r["success"] for r in rows)
+    assert ended["rod_dropped"] == sum(r["rod_dropped"] and not r["success"] for r in rows)
+    assert ended["success"] + ended["rod_dropped"] + ended["hazard"] + ended["timeout"] == 6
+    assert (
+        f"| q-learning | 2 | 6 | {ended['success']} | {ended['timeout']} | "
+        f"{ended['rod_dropped']} | {ended['hazard']} |"
+    ) in report
+
+
+def test_frozen_outcomes_count_each_episode_once_by_how_it_ended():
+    from experiments.compare import frozen_outcomes
+
+    def row(success, dropped, hazard):
+        return {"success": success, "rod_dropped": dropped, "hazard": hazard}
+
+    rows = [row(True, False, False), row(False, True, True), row(False, False, True)]
+    rows += [row(False, False, False)] * 2
+    assert frozen_outcomes(rows) == {
+        "episodes": 5,
+        "success": 1,
+        "rod_dropped": 1,
+        "hazard": 1,
+        "timeout": 2,
+    }
 
 
 @pytest.mark.parametrize("name", ["joint-immune", "per-robot-shared"])

@@ -466,5 +466,7 @@ def test_the_readme_counts_docs_reproduces_rows_and_cells() -> None:
     )
     assert found is not None
     assert (int(found[1]), int(found[2])) == (rows, cells)
-    wall = json.loads((docs / "timing.json").read_text())["wall_time_s"]
-    assert f"The committed run took {wall:.1f} s wall" in readme
+    timing = json.loads((docs / "timing.json").read_text())
+    assert f"The committed run took {timing['wall_time_s']:.1f} s wall" in readme
+    words = {1: "one worker process", 2: "two worker processes"}
+    assert f"{cells} row-scenario cells of 20 pairs each, in {words[timing['workers']]}" in readme
