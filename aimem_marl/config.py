@@ -243,11 +243,12 @@ class RodBearingConfig:
     def _check_tunnelling(self) -> None:
         """Rule out a physics step long enough for a body to pass through a wall or obstacle.
 
-        A robot's centre moves at most ``max_wheel_speed`` (eq. 2's ``v``), so at most
-        ``max_wheel_speed * control_dt / substeps`` per substep. That must stay within
-        :data:`TUNNEL_SAFETY` of the robot's radius plus the wall's half-thickness, and of
-        the rod's radius plus half the thinnest obstacle's side (the rod sweeps between the
-        robots, which hold its ends, so the walls stop it whenever they stop the robots).
+        A robot's centre moves at most ``max_wheel_speed`` (its speed ``v = (V_l + V_r) / 2``,
+        from eqs. 1-2), so at most ``max_wheel_speed * control_dt / substeps`` per substep.
+        That must stay within :data:`TUNNEL_SAFETY` of the robot's radius plus the wall's
+        half-thickness, and of the rod's radius plus half the thinnest obstacle's side (the
+        rod sweeps between the robots, which hold its ends, so the walls stop it whenever
+        they stop the robots).
         """
         step = self.max_wheel_speed * self.substep_dt
         limits = [

@@ -26,12 +26,21 @@ import numpy as np
 STRAIGHT_EPS = 1e-9
 
 
-def wheel_speeds_from_arc(omega: float, radius: float, wheel_base: float) -> tuple[float, float]:
-    """Eqs. (1)-(2): wheel speeds ``(V_l, V_r)`` of a rotation ``omega`` about an ICC at ``radius``.
+def wheel_speeds(speed: Any, omega: Any, wheel_base: float) -> tuple[Any, Any]:
+    """Eqs. (1)-(2): wheel speeds ``(V_l, V_r)`` of a rotation ``omega`` about an ICC at ``R``,
+    written with the axle midpoint's speed ``v = omega R``, so that straight motion
+    (``omega = 0``, ``R`` infinite) is one of them.
 
-    ``V_r = omega (R + l/2)`` (eq. 1), ``V_l = omega (R - l/2)`` (eq. 2).
+    ``V_r = omega (R + l/2) = v + omega l/2`` (eq. 1), ``V_l = omega (R - l/2) = v - omega l/2``
+    (eq. 2).
     """
-    return omega * (radius - wheel_base / 2.0), omega * (radius + wheel_base / 2.0)
+    half = wheel_base / 2.0
+    return speed - omega * half, speed + omega * half
+
+
+def wheel_speeds_from_arc(omega: float, radius: float, wheel_base: float) -> tuple[float, float]:
+    """:func:`wheel_speeds` (eqs. 1-2) of a rotation ``omega`` about an ICC at ``radius``."""
+    return wheel_speeds(omega * radius, omega, wheel_base)
 
 
 def icc_radius(v_left: Any, v_right: Any, wheel_base: float) -> Any:

@@ -276,7 +276,9 @@ def _matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
 def squash(stimulus: np.ndarray | float) -> np.ndarray:
     """Eq. (9): the concentration ``a = 1 / (1 + exp(0.5 - A))`` of a stimulus ``A``.
 
-    Applied to the stimulus, never to its own output (see the module docstring).
+    By default applied to the stimulus, never to its own output (see the module
+    docstring); ``squash_feedback=True`` applies it to the concentration itself, as the
+    paper's notation reads.
     """
     return 1.0 / (1.0 + libm.exp(0.5 - np.asarray(stimulus, dtype=np.float64)))
 
@@ -298,9 +300,15 @@ def idiotypic_rate(
     Perelson (1986, Physica D 22:187), the source of the equation, antibody ``i`` is
     stimulated in proportion to its own concentration times that of ``j`` (``m_ji c_i c_j``).
     """
-    stimulation = _matvec(m_ij.T, a)  # sum_j m_ji a_j
-    suppression = k3 * _matvec(m_ij, a)  # k3 sum_k m_ik a_k
-    return (stimulation - suppression + k4 * m - k5) * a
+    return (_interaction(m_ij, a, k3) + k4 * m - k5) * a
+
+
+def _interaction(m_ij: np.ndarray, b: np.ndarray, k3: float) -> np.ndarray:
+    """Eq. (7)'s idiotypic terms over ``a_i``: ``sum_j m_ji b_j - k3 sum_k m_ik b_k``, with ``b``
+    the concentrations of the antibodies acting (this network's, or its partner's)."""
+    stimulation = _matvec(m_ij.T, b)  # sum_j m_ji b_j
+    suppression = k3 * _matvec(m_ij, b)  # k3 sum_k m_ik b_k
+    return stimulation - suppression
 
 
 def coupling_rate(a: np.ndarray, partner: np.ndarray, m_cross: np.ndarray, k3: float) -> np.ndarray:
@@ -312,7 +320,7 @@ def coupling_rate(a: np.ndarray, partner: np.ndarray, m_cross: np.ndarray, k3: f
     The paper switched these off ("neither stimulation nor suppression is allowed to happen
     between" the robots); the per-robot controllers offer them as an option.
     """
-    return (_matvec(m_cross.T, partner) - k3 * _matvec(m_cross, partner)) * a
+    return _interaction(m_cross, partner, k3) * a
 
 
 def simplified_rate(a: np.ndarray, m: np.ndarray, k4: float, k5: float) -> np.ndarray:

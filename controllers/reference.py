@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from aimem_marl import libm
+from aimem_marl import kinematics, libm
 from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
 
 
@@ -179,6 +179,6 @@ class OracleController:
         omega = float(np.clip(error / cfg.control_dt, -omega_max, omega_max))
         speed = (v_max - abs(omega) * half_base) * max(0.0, math.cos(error))
         v = speed if forward else -speed
-        wheels = np.array([v - omega * half_base, v + omega * half_base], dtype=np.float32)
+        wheels = np.array(kinematics.wheel_speeds(v, omega, cfg.wheel_base), dtype=np.float32)
         wheels = np.clip(wheels, -v_max, v_max)
         return {agent: wheels.copy() for agent in observations}

@@ -328,7 +328,8 @@ def predicted_gains(
     (``ImmuneConfig.stimulation``; ``bearing_weight = 0`` is the fall of ``D`` alone).
 
     The model is the team's kinematics with the rod's centre as one differential-drive body
-    (what both robots executing the behaviour would give): a turn rotates the heading by
+    (what both robots executing the behaviour would give), in eq. (6)'s two limits that
+    the behaviours are, ``R = 0`` and ``R -> inf`` (eq. 3): a turn rotates the heading by
     ``turn_angle`` in place (``D`` unchanged; left: the bearing falls by it), forward and
     backward move ``drive_step`` along the heading. In the team's frame the target lies at
     ``D (cos b, sin b)``.

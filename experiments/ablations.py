@@ -282,7 +282,8 @@ ABLATIONS: tuple[Setting, ...] = (
     ),
     Setting(
         "eq. 9 on c",
-        "eq. 9 read literally, c <- squash(c) after each Euler step (squash_feedback)",
+        "eq. 9 on the concentration, c <- squash(c) after each Euler step (squash_feedback; "
+        "the stimuli still re-centred as by default, so c can leave (0, 1))",
         {"network.squash_feedback": True},
     ),
     Setting(

@@ -135,6 +135,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "target",
         choices=tuple(BENCHES),
+        # Named as the usage line shows it, so that "required" names what to give.
+        metavar="{" + ",".join(BENCHES) + "}",
         help="env: rates and ratios; learning: loop vs batched training runs; "
         "soak: a long random run counting broken physics invariants; "
         "report: REPORT.md and LEARNING.md again from a bench folder's JSON; "
@@ -180,6 +182,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "runs",
         nargs="*",
         type=Path,
+        default=[],  # none: not listed as required where the target takes none
+        metavar="FOLDER",
         help="learning: the `aimem train` folders to compare; report: the bench folder; "
         "ranges: the bench folders",
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import glob
 import io
@@ -310,6 +311,7 @@ def check_writable_folder(
         where = "is a file" if found == out else f"lies under {found}, a file"
         raise ValueError(f"{flag} {out}: {where}; expected a folder")
     probe_in = nearest_existing(out.parent if staged else out)
+    before = probe_in.stat()
     try:
         fd, probe = tempfile.mkstemp(dir=probe_in, prefix=".aimem-write-test-")
         os.close(fd)
@@ -318,6 +320,9 @@ def check_writable_folder(
         raise ValueError(
             f"{flag} {out}: cannot write in {probe_in} ({error.strerror or error})"
         ) from error
+    # The probe leaves the folder as it found it, its modification time included.
+    with contextlib.suppress(OSError):
+        os.utime(probe_in, ns=(before.st_atime_ns, before.st_mtime_ns))
 
 
 def _normalised(config: Any, ignore: tuple[str, ...]) -> Any:
@@ -413,6 +418,18 @@ def updated_folder(out: Path) -> Iterator[Path]:
     """
     with _staged(Path(out), copy_old=True) as staging:
         yield staging
+
+
+# Seeds are integers in [0, SEED_LIMIT): numpy takes any, torch's manual_seed 64 bits, and
+# every command takes the same range.
+SEED_LIMIT = 2**63
+
+
+def check_seed(seed: Any, flag: str = "--seed") -> int:
+    """``seed``: an integer in [0, 2**63) (every command's range)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"{flag}: expected an integer in [0, 2**63), got {seed!r}")
+    return seed
 
 
 # Local worker processes beyond this many per core only cost memory (each builds its own
@@ -571,6 +588,13 @@ def claim_run_folder(
         note_leftovers(out)
     replaced: Path | None = None
     if status != "empty":
+        here = Path.cwd().resolve()
+        if not overwrite and (out.resolve() == here or out.resolve() in here.parents):
+            # --overwrite would be refused for it (check_writable_folder): no hint towards it.
+            raise ValueError(
+                f"--out {out}: the current folder or one above it, and not empty; expected a "
+                "folder of its own"
+            )
         if not overwrite:
             hint = (
                 f"it holds this {kind} run already; pass --resume {out} to continue it or "

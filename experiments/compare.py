@@ -45,6 +45,7 @@ from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
     check_label,
+    check_seed,
     read_json,
     repeated,
     save_figure,
@@ -1027,8 +1028,7 @@ def main(args: argparse.Namespace) -> int:
         )
     if not 1 <= args.reps <= 10_000_000:
         raise ValueError(f"--reps: expected an integer in [1, 10000000], got {args.reps}")
-    if args.seed < 0:
-        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
+    check_seed(args.seed)
     # The same folder under two spellings (r, ./r/, /abs/r, a link to it) is one run.
     twice = repeated(args.runs)
     if twice is not None:

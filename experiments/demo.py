@@ -26,6 +26,7 @@ from experiments.common import (
     EpisodeResult,
     add_immune_argument,
     add_overwrite_argument,
+    check_seed,
     immune_config,
     parse_overrides,
     run_episode,
@@ -143,8 +144,7 @@ def failure_reason(
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.seed < 0:
-        raise ValueError(f"--seed: expected an integer >= 0, got {args.seed}")
+    check_seed(args.seed)
     if args.max_cycles < 1:
         raise ValueError(f"--max-cycles: expected an integer >= 1, got {args.max_cycles}")
     name = resolve_name(args.controller, args.memory)

@@ -59,6 +59,7 @@ from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
     check_label,
+    check_seed,
     immune_config,
     parse_overrides,
     read_csv_rows,
@@ -154,10 +155,17 @@ def resolve_checkpoint(path: Path) -> Path:
     from controllers.baselines.benchmarl import POLICY_FILE, run_folder
 
     path = Path(path)
-    if path.is_dir():
-        path = path / (POLICY_FILE if run_folder(path) else Path("checkpoints") / "final.pt")
+    folder = path if path.is_dir() else None
+    if folder is not None:
+        path = folder / (POLICY_FILE if run_folder(folder) else Path("checkpoints") / "final.pt")
     if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
+        where = (
+            ""
+            if folder is None
+            else f" ({folder} is no `aimem train` run with it, and its config.json does not "
+            f"name the benchmarl trainer)"
+        )
+        raise FileNotFoundError(f"checkpoint not found: {path}{where}")
     return path
 
 
@@ -557,8 +565,7 @@ def main(args: argparse.Namespace) -> int:
     check_label(args.label)
     if not 1 <= args.episodes <= 1_000_000:
         raise ValueError(f"--episodes: expected an integer in [1, 1000000], got {args.episodes}")
-    if not 0 <= args.seed < 2**63:
-        raise ValueError(f"--seed: expected an integer in [0, 2**63), got {args.seed}")
+    check_seed(args.seed)
     if not 0 <= args.frozen <= 1_000_000:
         raise ValueError(f"--frozen: expected an integer in [0, 1000000], got {args.frozen}")
     if args.frozen and not REGISTRY[args.controller].learns_online:

@@ -58,6 +58,7 @@ from experiments.common import (
     add_immune_argument,
     add_overwrite_argument,
     atomic_write_text,
+    check_seed,
     check_workers,
     immune_config,
     parse_overrides,
@@ -293,6 +294,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_overwrite_argument(parser)
 
 
+def check_arguments(seeds: int, seed: int, immune: list[str], workers: int) -> Any:
+    """Refuse a bad ``--seeds``, ``--seed``, ``--immune`` or ``--workers`` (naming it); the
+    controller's config of ``--immune``."""
+    if not 1 <= seeds <= fig7.SEEDS_PER_BASE // len(fig7.STARTS):
+        raise ValueError(f"--seeds: expected 1..{fig7.SEEDS_PER_BASE // 4}, got {seeds}")
+    check_seed(seed)
+    check_workers(workers)
+    return immune_config(immune)
+
+
 def run(
     out: Path,
     seeds: int,
@@ -302,13 +313,8 @@ def run(
     workers: int = 1,
 ) -> dict[str, Any]:
     """Run everything into ``out``; returns the metrics (as written to metrics.json)."""
-    if not 1 <= seeds <= fig7.SEEDS_PER_BASE // len(fig7.STARTS):
-        raise ValueError(f"--seeds: expected 1..{fig7.SEEDS_PER_BASE // 4}, got {seeds}")
-    if seed < 0:
-        raise ValueError(f"--seed: expected >= 0, got {seed}")
-    check_workers(workers)
     immune = list(immune or [])
-    controller_config = immune_config(immune)
+    controller_config = check_arguments(seeds, seed, immune, workers)
     study_seeds = QUICK_STUDY_SEEDS if quick else ablations.DEFAULT_SEEDS
     n_heldout = QUICK_STUDY_SEEDS if quick else ablations.N_HELDOUT
     # --quick: the first QUICK_STUDY_ROWS rows of each table (default first), a smoke run.
@@ -437,6 +443,8 @@ def print_summary(metrics: Mapping[str, Any], out: Path) -> None:
 def main(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     start = time.perf_counter()
+    # The arguments are checked before --out is: a bad one is named, not the folder.
+    check_arguments(seeds, args.seed, list(args.immune or []), args.workers)
     run_config = {
         "kind": "reproduce",
         "seed": args.seed,

@@ -586,6 +586,8 @@ def main(args: argparse.Namespace) -> int:
     import os
 
     if args.spec is not None:
+        if args.spec.is_dir():
+            raise ValueError(f"--spec {args.spec}: a folder; expected a TOML spec file")
         if not args.spec.is_file():
             raise FileNotFoundError(f"--spec: not found: {args.spec}")
         text, source = read_spec_text(args.spec), str(args.spec)

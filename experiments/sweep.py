@@ -71,6 +71,7 @@ from typing import Any
 from tqdm import tqdm
 
 from experiments.common import (
+    SEED_LIMIT,
     append_jsonl,
     atomic_write_text,
     check_workers,
@@ -267,7 +268,7 @@ class Spec:
 
 def _parse_seeds(value: Any, where: str) -> tuple[int, ...]:
     def integer(v: Any) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+        return isinstance(v, int) and not isinstance(v, bool) and 0 <= v < SEED_LIMIT
 
     if integer(value) and value >= 1:
         if value > MAX_SEEDS:
@@ -277,7 +278,7 @@ def _parse_seeds(value: Any, where: str) -> tuple[int, ...]:
         if len(set(value)) != len(value):
             raise ValueError(f"{where}: the seeds repeat: {value}")
         return tuple(value)
-    raise ValueError(f"{where}: expected a count >= 1 or a list of distinct integers >= 0")
+    raise ValueError(f"{where}: expected a count >= 1 or a list of distinct integers in [0, 2**63)")
 
 
 def _integer(value: Any) -> bool:

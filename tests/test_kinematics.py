@@ -133,3 +133,18 @@ def test_the_physics_follows_eq_6_while_a_behaviour_repeats_and_lags_a_substep_a
                 assert turn <= 0.11 * cfg.turn_angle
                 assert off > 1e-3 or turn > 1e-3  # the lag is there: not eq. 6 exactly
         last = behaviour
+
+
+@given(speed=speeds, omega=st.floats(-4, 4), wheel_base=st.floats(0.1, 1.0))
+def test_wheel_speeds_invert_the_speed_and_eq_4(speed, omega, wheel_base):
+    v_left, v_right = kinematics.wheel_speeds(speed, omega, wheel_base)
+    assert kinematics.linear_velocity(v_left, v_right) == pytest.approx(speed, abs=1e-12)
+    assert kinematics.angular_velocity(v_left, v_right, wheel_base) == pytest.approx(
+        omega, abs=1e-9
+    )
+
+
+def test_wheel_speeds_of_straight_motion_and_of_a_turn_in_place():
+    assert kinematics.wheel_speeds(0.4, 0.0, 0.3) == (0.4, 0.4)
+    # A turn in place (R = 0): the wheels opposite, as Table I's turns (aimem_marl.behaviours).
+    assert kinematics.wheel_speeds_from_arc(2.0, 0.0, 0.3) == (-0.3, 0.3)

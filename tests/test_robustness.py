@@ -1019,7 +1019,7 @@ def test_a_file_the_system_refuses_is_one_line(capsys, tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "argv, needle",
     [
-        ("demo --seed -1", "--seed: expected an integer >= 0"),
+        ("demo --seed -1", "--seed: expected an integer in [0, 2**63)"),
         ("demo --controller per-robot-shared --memory private", "--memory private: only with"),
         (
             "evaluate --controller joint-immune --episodes 1 --out e --immune coupling=1",
@@ -1358,3 +1358,102 @@ def test_compare_refuses_two_runs_of_one_seed_under_one_label(capsys, tmp_path):
         "give each seed of a label once",
     )
     assert not (tmp_path / "cmp").exists()
+
+
+# ------------------------------------------------ a bad argument is named before the folder
+def test_reproduce_names_a_bad_argument_not_the_out_folder_of_another_run(capsys, tmp_path):
+    out = tmp_path / "R"
+    out.mkdir()
+    (out / "config.json").write_text('{"kind": "reproduce", "seed": 5}')
+    before = sorted(p.name for p in out.iterdir())
+    assert_one_line_error(
+        capsys, f"reproduce --quick --out {out} --immune zzz=1", "--immune", "zzz"
+    )
+    assert_one_line_error(capsys, f"reproduce --quick --out {out} --workers 0", "--workers")
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        "reproduce --quick --seed {big} --out {out}",
+        "demo --seed {big} --out {out}",
+        "compare {out} --seed {big} --out {out}2",
+        "evaluate --controller random --seed {big} --out {out}",
+    ],
+)
+def test_every_command_takes_seeds_in_the_same_range(capsys, tmp_path, argv):
+    out = tmp_path / "o"
+    line = assert_one_line_error(
+        capsys, argv.format(big=2**63, out=out), "--seed: expected an integer in [0, 2**63)"
+    )
+    assert str(2**63) in line
+    assert not out.exists() and not (tmp_path / "o2").exists()
+
+
+def test_a_sweep_seed_outside_the_range_is_refused(capsys, tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'seeds = [{2**63}]\n[fixed]\nepisodes = 1\ncontroller = "random"')
+    assert_one_line_error(
+        capsys, f"sweep {spec} --out {tmp_path / 'o'}", "seeds: expected", "[0, 2**63)"
+    )
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_run_folder_whose_config_is_not_json_is_named_as_a_checkpoint(capsys, tmp_path):
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text("{not json")
+    (run / "checkpoints" / "policy.pt").write_bytes(b"")
+    for checkpoint in (run, run / "checkpoints" / "policy.pt"):
+        assert_one_line_error(
+            capsys,
+            f"evaluate --controller benchmarl --checkpoint {checkpoint} --out {tmp_path / 'e'}",
+            f"{run / 'config.json'}: not JSON",
+        )
+    # A folder with no run of either trainer: what was looked for, and why there.
+    (run / "config.json").write_text("{}")
+    assert_one_line_error(
+        capsys,
+        f"evaluate --controller mappo --checkpoint {run} --out {tmp_path / 'e'}",
+        f"checkpoint not found: {run / 'checkpoints' / 'final.pt'}",
+        "does not name the benchmarl trainer",
+    )
+    assert not (tmp_path / "e").exists()
+
+
+def test_study_names_a_spec_that_is_a_folder(capsys, tmp_path):
+    assert_one_line_error(
+        capsys, f"study --spec {tmp_path} --out {tmp_path / 'o'}", "a folder; expected a TOML"
+    )
+
+
+def test_train_into_the_current_folder_is_refused_without_a_hint_to_overwrite(
+    capsys, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.txt").write_text("kept")
+    line = assert_one_line_error(
+        capsys, "train --algo mappo --total-steps 64 --out .", "the current folder"
+    )
+    assert "--overwrite" not in line
+    assert (tmp_path / "mine.txt").read_text() == "kept"
+
+
+def test_a_refused_training_leaves_its_out_folder_untouched_to_the_timestamp(capsys, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "theirs.txt").write_text("theirs")
+    os.utime(out, ns=(1_000_000_000_000_000_000, 1_000_000_000_000_000_000))
+    assert_one_line_error(capsys, f"train --algo mappo --total-steps 64 --out {out}", "--out")
+    assert out.stat().st_mtime_ns == 1_000_000_000_000_000_000  # (reading it sets atime)
+    assert [p.name for p in out.iterdir()] == ["theirs.txt"]
+
+
+def test_bench_with_nothing_given_names_what_it_takes(capsys):
+    with pytest.raises(SystemExit) as stopped:
+        cli.main(["bench"])
+    assert stopped.value.code == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert "the following arguments are required: {env,learning,soak,report,ranges}" in line
+    assert "FOLDER" not in line and "runs" not in line

@@ -124,15 +124,21 @@ def build_experiment(args: Any, save_folder: Path, callbacks: list[Any]) -> Any:
 def run_folder(path: str | os.PathLike[str]) -> Path | None:
     """The ``--trainer benchmarl`` run folder of ``path`` (the folder itself or its
     :data:`POLICY_FILE`), or None where ``path`` is neither (a run of our own trainer, a
-    ``.pt`` file elsewhere)."""
+    ``.pt`` file elsewhere). A run folder's ``config.json`` that is there but not JSON is
+    refused (ValueError naming it): it cannot say which trainer wrote the run."""
     path = Path(path)
     folder = path if path.is_dir() else path.parent.parent
     if not path.is_dir() and Path(*path.parts[-2:]) != POLICY_FILE:
         return None
+    where = folder / "config.json"
     try:
-        config = json.loads((folder / "config.json").read_text())
-    except (OSError, ValueError):
+        text = where.read_text()
+    except OSError:
         return None
+    try:
+        config = json.loads(text)
+    except ValueError as error:
+        raise ValueError(f"{where}: not JSON ({error}); expected a training run's config") from None
     return folder if isinstance(config, dict) and config.get("trainer") == "benchmarl" else None
 
 
