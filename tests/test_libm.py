@@ -96,3 +96,21 @@ def test_both_trig_paths_give_the_batched_env_the_same_bits(monkeypatch):
     monkeypatch.setattr(libm, "NUMPY_TRIG_IS_LIBM", False)
     slow = run_batched(120)
     assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
+
+
+def test_the_numpy_path_is_numpys_own_sin_and_cos_on_every_cpu(monkeypatch):
+    """Where numpy's are libm's, cos and sin hand the array to numpy as it is (checked here
+    whatever this CPU's numpy does: the path, not the probe)."""
+    monkeypatch.setattr(libm, "NUMPY_TRIG_IS_LIBM", True)
+    x = np.random.default_rng(1).uniform(-30.0, 30.0, (5, 4))
+    view = x[:, ::2]
+    for ours, numpys in ((libm.cos, np.cos), (libm.sin, np.sin)):
+        assert ours(x).tobytes() == numpys(x).tobytes() and ours(x).shape == x.shape
+        assert ours(view).tobytes() == numpys(view).tobytes()
+        assert ours([0.5, 1.0]).dtype == np.float64
+
+
+@pytest.mark.parametrize("avx512", [True, None])
+def test_numpy_trig_is_not_taken_for_libm_where_avx512_is_or_may_be_there(monkeypatch, avx512):
+    monkeypatch.setattr(libm, "cpu_has_avx512", lambda: avx512)
+    assert libm._numpy_trig_is_libm() is False
