@@ -1,8 +1,26 @@
 """The README's tables of docs/reproduce/metrics.json, as the README prints them (the tests
 compare the README with these; a table that changes is regenerated from them)."""
 
+import re
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def readme_prose() -> str:
+    """The README with every run of whitespace one space (its sentences across line breaks)."""
+    return " ".join(README.read_text().split())
+
+
+def readme_figures(pattern: str) -> tuple[str, ...]:
+    """The groups of ``pattern``'s first match in :func:`readme_prose` (the sentence must be
+    there: a reworded one fails its test rather than checking nothing)."""
+    found = re.search(pattern, readme_prose())
+    assert found is not None, pattern
+    return found.groups()
+
 
 # The ablation rows of the README's heuristics table, in its order.
 HEURISTIC_ROWS = (

@@ -239,15 +239,11 @@ def test_the_readme_summary_quotes_figures_the_sections_below_give():
 def test_the_readme_frozen_counts_are_docs_comparison():
     """The README's count of how Q-learning's frozen episodes ended is the comparison
     report's (``aimem compare``'s table of them)."""
-    import re
+    from readme_tables import readme_figures
 
-    readme = " ".join((ROOT / "README.md").read_text().split())
-    found = re.search(
+    episodes, success, timeout, dropped = readme_figures(
         r"of its (\d+) frozen episodes (\d+) succeed, (\d+) run out of time and (\d+) drop "
-        r"the rod",
-        readme,
+        r"the rod"
     )
-    assert found is not None
-    episodes, success, timeout, dropped = found.groups()
     report = (ROOT / "docs" / "comparison" / "REPORT.md").read_text()
     assert f"| q-learning | 20 | {episodes} | {success} | {timeout} | {dropped} | 0 |" in report

@@ -450,7 +450,6 @@ def test_the_readme_recognition_table_is_docs_reproduce() -> None:
 def test_the_readme_counts_docs_reproduces_rows_and_cells() -> None:
     """The README's "N rows ..., M row-scenario cells" and wall time are the committed run's."""
     import json
-    import re
 
     root = Path(__file__).resolve().parents[1]
     docs = root / "docs" / "reproduce"
@@ -458,14 +457,13 @@ def test_the_readme_counts_docs_reproduces_rows_and_cells() -> None:
     tables = [metrics[name] for name in ("sensitivity", "ablations", "channel")]
     rows = sum(len(table) for table in tables)
     cells = sum(len(row) for table in tables for row in table.values())
-    readme = " ".join((root / "README.md").read_text().split())
-    found = re.search(
-        r"then (\d+) rows of sensitivity, ablations and channel study, (\d+) "
-        r"row-scenario cells",
-        readme,
+    from readme_tables import readme_figures, readme_prose
+
+    readme = readme_prose()
+    quoted = readme_figures(
+        r"then (\d+) rows of sensitivity, ablations and channel study, (\d+) row-scenario cells"
     )
-    assert found is not None
-    assert (int(found[1]), int(found[2])) == (rows, cells)
+    assert tuple(map(int, quoted)) == (rows, cells)
     timing = json.loads((docs / "timing.json").read_text())
     assert f"The committed run took {timing['wall_time_s']:.1f} s wall" in readme
     words = {1: "one worker process", 2: "two worker processes"}
