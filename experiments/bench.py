@@ -955,6 +955,17 @@ def _by_n(rates: dict[Any, float] | None) -> dict[int, float]:
     return {int(n): rate for n, rate in sorted((rates or {}).items(), key=lambda kv: int(kv[0]))}
 
 
+def _round_sizes(r: dict[str, Any]) -> str:
+    """The rounds whose size is not ``--steps``: training's frames, recall's probes, mpe2's."""
+    sizes = [
+        f"training: {r['training']['frames']:,} frames",
+        f"recall: {r['recall']['probes']:,} probes",
+    ]
+    if r.get("mpe2_simple_spread") is not None:
+        sizes.append(f"mpe2: {min(r['steps'], MPE2_STEPS):,} steps")
+    return "; ".join(sizes)
+
+
 def report(r: dict[str, Any]) -> str:
     """REPORT.md from the results of :func:`env_main`, or from the bench.json it wrote."""
     by_n = ("batched", "batched_sharded", "batched_single", "vmas_balance")
@@ -971,10 +982,10 @@ def report(r: dict[str, Any]) -> str:
     lines = [
         "# Benchmark",
         "",
-        "`aimem bench env` (experiments/bench.py): every figure from one process, one after",
-        "the other, best of "
-        f"{r['repeats']} runs of {r['steps']} steps. On a shared machine the ratios hold better",
-        "than the absolute rates.",
+        "`aimem bench env` (experiments/bench.py): every figure from one run, one measurement "
+        "after another (the rows of several processes: those processes at once), each rate "
+        f"the best of {r['repeats']} rounds of {r['steps']} env steps ({_round_sizes(r)}). On "
+        "a shared machine the ratios hold better than the absolute rates.",
         "",
         *machine,
         "| what | rate | ratio |",
@@ -1092,9 +1103,10 @@ def _report_limits(r: dict[str, Any]) -> list[str]:
         "## What this does not show",
         "",
         f"- **Other machines, other runs.** One run on one {r['cores']}-core machine (the CPU "
-        f"above), each rate the best of {r['repeats']} rounds of {r['steps']} steps: another "
-        "machine, or this one under another load, gives other absolute rates; the ratios, "
-        "each from rates measured in the same rounds, move less.",
+        f"above), each rate the best of {r['repeats']} rounds of {r['steps']} env steps "
+        f"({_round_sizes(r)}): another machine, or this one under another load, gives other "
+        "absolute rates; the ratios move less, most of them from rates measured in the same "
+        "rounds (mpe2's and VMAS's against the env's rates of the rounds before theirs).",
         "- **Every load.** *Kept* says "
         + ("the processes at once got the cores and " if "concurrent_physics" in r else "")
         + "the single env's rate held still over the batched rows' rounds; a load that slows "

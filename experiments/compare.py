@@ -364,8 +364,8 @@ def summarise_controller(
         "episodes": sum(len(run.rows) for run in runs),
         "figures": figures,
         "success": figures["success"].iqm,
-        # The IQM over seeds drops the worst quarter of seeds; the pooled mean counts every
-        # episode once.
+        # The IQM over seeds drops the lowest and the highest quarter of seeds; the pooled
+        # mean counts every episode once.
         "success_mean": figures["success"].pooled,
         "steps_to_target": figures["steps_to_target"].iqm,
         "steps_seeds": figures["steps_to_target"].runs,
@@ -867,13 +867,14 @@ def report(
     lines += [
         "",
         "Figures as `experiments/aggregate.py` defines them: a seed is one run; IQM: "
-        "interquartile mean of the seeds' scores (it drops the worst quarter of seeds: the "
-        "mean column keeps them); mean: pooled over episodes, every episode once; intervals: "
-        "95% percentile bootstrap over seeds (rliable's method, `experiments/stats.py`). "
-        "Steps to target: successful episodes only. Path efficiency: oracle steps / steps on "
-        "the same start, 0 for a failure. Learning steps: online learners, the env steps of "
-        "every episode of the evaluation (they learn on each); trained policies, the training "
-        "frames of the checkpoint. The sample cost to 90% is in the next section.",
+        "interquartile mean of the seeds' scores (it drops the lowest and the highest "
+        "quarter of seeds: the mean column keeps every one); mean: pooled over episodes, "
+        "every episode once; intervals: 95% percentile bootstrap over seeds (rliable's "
+        "method, `experiments/stats.py`). Steps to target: successful episodes only. Path "
+        "efficiency: oracle steps / steps on the same start, 0 for a failure. Learning "
+        "steps: online learners, the env steps of every episode of the evaluation (they "
+        "learn on each); trained policies, the training frames of the checkpoint. The "
+        "sample cost to 90% is in the next section.",
         "",
     ]
     for row in table:

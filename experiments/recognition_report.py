@@ -17,6 +17,7 @@ from experiments.recognition import (
     MEMORIES,
     NOISE_LEVELS,
     NOISE_READINGS,
+    PAPER_RATES,
     PAPER_TRIALS,
     THETA_SWEEP,
 )
@@ -95,13 +96,37 @@ def _noise_readings_lines(readings: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def _binary_below_bipolar(rec: Mapping[str, Any]) -> str:
+    """Where binary recognition is below bipolar with noise, ours (exhaustive) and the paper's."""
+
+    def below(binary: Mapping[Any, float], bipolar: Mapping[Any, float]) -> list[int]:
+        return [k for k in NOISE_LEVELS if k and binary[k] < bipolar[k]]
+
+    def levels(found: list[int]) -> str:
+        return " and ".join(map(str, found)) + " flipped bit" + ("s" if found != [1] else "")
+
+    ours = below(
+        {k: rec["binary"]["exhaustive"][str(k)] for k in NOISE_LEVELS},
+        {k: rec["bipolar"]["exhaustive"][str(k)] for k in NOISE_LEVELS},
+    )
+    paper = below(PAPER_RATES["binary"], PAPER_RATES["bipolar"])
+    said = [
+        f"Binary recognition is below bipolar at {levels(ours) if ours else 'no noise level'} here",
+        f"the paper's at {levels(paper) if paper else 'none'}",
+    ]
+    equal = [k for k in NOISE_LEVELS if k and k not in paper]
+    if equal:
+        said[-1] += f" (equal at {levels(equal)})"
+    return "; ".join(said) + "."
+
+
 def _capacity_lines(cap: Mapping[str, Any]) -> list[str]:
     names = list(cap["paper_patterns"])
     lines = [
         "### Memory capacity: PAPER_PATTERNS in context",
         "",
-        "PAPER_PATTERNS are orthogonal (bipolar) and four bits apart, the easiest set of four "
-        f"there is. Beside them, random associations at p = {', '.join(map(str, cap['sizes']))}: "
+        "PAPER_PATTERNS are orthogonal (bipolar) and four bits apart. Beside them, random "
+        f"associations at p = {', '.join(map(str, cap['sizes']))}: "
         f"{cap['memories']} seeded memories per size and kind, each pattern recalled clean and "
         "under every 1- and 2-bit flip (exhaustive within a memory). Random memories are a "
         "sample of memories, so each entry is the mean over them with a 95% percentile "
@@ -214,7 +239,8 @@ def recognition_section(metrics: Mapping[str, Any]) -> list[str]:
         *_capacity_lines(rec["capacity"]),
         "### On the rules the primary response learned",
         "",
-        f"The four associations learned most often (one per antigen; section 2): "
+        f"The four associations learned most often (one per antigen, ties broken by team, "
+        f"target and behaviour order; section 2): "
         f"{learned_names} (minimum distance {learned['minimum_distance']}; the commonest "
         f"behaviour is {pct(learned['majority_behaviour_fraction'])} of the set).",
         "",
@@ -344,8 +370,8 @@ def differences(metrics: Mapping[str, Any]) -> list[str]:
         "read a net input exactly at theta as off, which gives "
         f"{rates_cell(rec['bipolar']['exhaustive'])} (bipolar) and "
         f"{rates_cell(rec['binary']['exhaustive'])} (binary): the departure is what lifts the "
-        "noisy rates. Binary recognition stays below bipolar, as the paper found, but much "
-        "further below. Tuning the threshold closes the gap rather than reproducing it: the "
+        f"noisy rates. {_binary_below_bipolar(rec)} Tuning the threshold closes the gap "
+        "rather than reproducing it: the "
         f"best binary setting of the sweep ({sweep_best['binary'][0]}) reaches "
         f"{rates_cell(sweep_best['binary'][1])}, the best bipolar ({sweep_best['bipolar'][0]}) "
         f"{rates_cell(sweep_best['bipolar'][1])}.",

@@ -196,6 +196,7 @@ def _differences_section(metrics: Mapping[str, Any]) -> list[str]:
         f"{p['steps']['mean']:.1f}."
     )
     behaviours = sorted({r["behaviour"] for r in metrics["rules"]})
+    learned = rec["pattern_sets"]["learned"]
     never = [b for b in BEHAVIOUR_LABELS if b not in behaviours]
     sectors = p["decisions_by_target_status"]
     rear = (
@@ -221,12 +222,13 @@ def _differences_section(metrics: Mapping[str, Any]) -> list[str]:
         "45 degrees bearing); section 7's *bearing term off* row is the paper's D alone.",
         f"- **Undefined rules and patterns.** The text we have does not list the rules of "
         f"Fig. 6 nor the p = 4 pairs of the recognition experiment, so no rule-by-rule "
-        f"comparison is possible. `PAPER_PATTERNS` is the most favourable one-hot set "
-        f"(minimum distance {rec['pattern_sets']['paper']['minimum_distance']}). The rules our "
-        f"primary responses learned form a crowded set (minimum distance "
-        f"{rec['pattern_sets']['learned']['minimum_distance']}; its commonest behaviour "
-        f"covers {_pct(rec['pattern_sets']['learned']['majority_behaviour_fraction'])} of it) "
-        f"and use only {', '.join(behaviours)}{rear}.",
+        f"comparison is possible. `PAPER_PATTERNS` is a one-hot set with every behaviour once "
+        f"(minimum distance {rec['pattern_sets']['paper']['minimum_distance']}). The four "
+        f"rules our primary responses learned most often (section 2) form a crowded set "
+        f"(minimum distance {learned['minimum_distance']}; its commonest behaviour covers "
+        f"{_pct(learned['majority_behaviour_fraction'])} of it: "
+        f"{', '.join(sorted({pair['behaviour'] for pair in learned['pairs']}))} only); the "
+        f"{len(metrics['rules'])} rules they learned in all use {', '.join(behaviours)}{rear}.",
         "- **Eq. 7's typo.** The paper's stimulation term `m_ji c_j c_j` is Farmer's "
         "`m_ji c_i c_j`; our full mode uses Farmer's. The paper ran the simplified eq. 8; "
         f'Fig. 7 here runs mode "{metrics["config"]["controller"]["network"]["mode"]}" '

@@ -181,8 +181,9 @@ def report(result: SoakResult, seed: int, cpu_s: float, lines: list[str]) -> str
             "and one with three obstacles and a hazard). Each control step counts a NaN "
             "(observation, reward or body position not finite), a robot or the rod's centre "
             "outside the arena, and, while the rod is held, the robots' centres (the rod's "
-            f"pivots) further than {ROD_TOLERANCE:.0%} from `rod_length` apart. It reads the "
-            "pymunk bodies, not the observations (which are clipped to the observation space).",
+            f"pivots) further than {ROD_TOLERANCE:.0%} from `rod_length` apart. Positions and "
+            "distances are read off the pymunk bodies, not the observations (which are "
+            "clipped to the observation space).",
             "",
             "```",
             *lines,

@@ -81,6 +81,8 @@ REPORTED: tuple[tuple[str, str, int], ...] = (
 PAIR_MEASURES: tuple[str, ...] = ("success", "path_efficiency")
 # The most bootstrap replicates (as ``aimem compare --reps``).
 MAX_REPS = 10_000_000
+# P(A better)'s bootstrap replicates at most (its stratified bootstrap is the slow one).
+POI_REPS = 5_000
 # The files the report writes in the run folder (besides the sweep's).
 REPORT_FILES = (
     "REPORT.md",
@@ -225,7 +227,7 @@ def analyse(
                 entry[measure] = None
                 continue
             sign = 1.0 if HIGHER_IS_BETTER[measure] else -1.0
-            poi = probability_of_improvement(sign * xa, sign * xb, reps=min(reps, 5_000))
+            poi = probability_of_improvement(sign * xa, sign * xb, reps=min(reps, POI_REPS))
             ma, mb = xa.mean(axis=1), xb.mean(axis=1)
             entry[measure] = {
                 "probability_of_improvement": poi.as_dict(),
@@ -394,7 +396,8 @@ def report(
         "Every figure is defined once in `experiments/aggregate.py`: a seed is one run; "
         "*pooled* means count every episode once; *IQM* is the interquartile mean of the "
         f"seeds' scores; intervals are 95% percentile bootstrap intervals over seeds "
-        f"({analysis['reps']} replicates), stratified by scenario where scenarios are pooled "
+        f"({analysis['reps']} replicates; P(A better)'s {min(analysis['reps'], POI_REPS)}), "
+        "stratified by scenario where scenarios are pooled "
         "(rliable's method, `experiments/stats.py`).",
         "",
         "## Success per scenario (pooled over episodes, 95% CI over seeds)",
@@ -473,9 +476,11 @@ def report(
         "(a point after the interval, `(... over N seeds)`, is over the N seeds both cells "
         "scored, where fewer than all). Smallest "
         "detectable: the difference a two-sided test at 5% would find with 80% power at "
-        "this many seeds, from the seeds' spread (normal approximation); a difference "
-        "smaller than it is not evidence either way. 0.00 means both cells' seeds scored "
-        "alike, not that any difference is certain. The pairs are not corrected for their "
+        "this many seeds, from the seeds' spread (normal approximation): that test cannot "
+        "tell a smaller difference from none, while the paired interval, narrower, can (one "
+        "that excludes 0 shows a difference at 95%, uncorrected). A difference printed as "
+        "±0.00 is under 0.005, not shown to be none: its interval says how large it could "
+        "be. The pairs are not corrected for their "
         f"number ({len(analysis['pairs'])} pairs x {len(PAIR_MEASURES)} measures); a P whose "
         "interval only just excludes 0.5 is weak evidence among them. P's bootstrap (rliable's, "
         "for independent runs) resamples each cell's seeds independently, and the smallest "
