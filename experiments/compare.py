@@ -892,27 +892,43 @@ def report(
     lines += ["", "![intervals](intervals.png)", ""]
     lines += cost_report(cost_rows or [], horizon, heldout_episodes)
     if trainings:
-        lines += [
-            "## Training runs",
-            "",
-            "| training | seed | env steps | wall time (min) | frames/s "
-            "| final training success | greedy success |",
-            "| --- | --- | --- | --- | --- | --- | --- |",
-        ]
-        for t in sorted(trainings, key=lambda t: (t.label, t.seed)):
-            s = t.summary
-            final = (s.get("final_training") or {}).get("success_rate")
-            greedy = (s.get("greedy_evaluation") or {}).get("success_rate")
-            minutes = s.get("wall_time_s", math.nan) / 60
-            lines.append(
-                f"| {t.label} | {t.seed} | {s.get('env_steps', t.curve[-1]['env_steps']):.0f} | "
-                f"{minutes:.1f} | {s.get('frames_per_s', math.nan):.0f} | "
-                f"{'n/a' if final is None else f'{final:.1%}'} | "
-                f"{'n/a' if greedy is None else f'{greedy:.1%}'} |"
-            )
-        lines += [""]
+        lines += training_lines(trainings)
     lines += limits_report(table, trainings, cost_rows or [], envs)
     return "\n".join(lines)
+
+
+def training_lines(trainings: list[Training]) -> list[str]:
+    """The "Training runs" section: one row per run; the greedy success of ``aimem train``'s
+    own final evaluation only where some run has one (``--eval-episodes 0`` gives none)."""
+    ordered = sorted(trainings, key=lambda t: (t.label, t.seed))
+
+    def greedy_of(t: Training) -> float | None:
+        return (t.summary.get("greedy_evaluation") or {}).get("success_rate")
+
+    greedy = any(greedy_of(t) is not None for t in ordered)
+    header = "| training | seed | env steps | wall time (min) | frames/s | final training success |"
+    lines = ["## Training runs", "", header + (" greedy success |" if greedy else "")]
+    lines.append("|" + " --- |" * (7 if greedy else 6))
+    for t in ordered:
+        s = t.summary
+        final = (s.get("final_training") or {}).get("success_rate")
+        minutes = s.get("wall_time_s", math.nan) / 60
+        row = (
+            f"| {t.label} | {t.seed} | {s.get('env_steps', t.curve[-1]['env_steps']):.0f} | "
+            f"{minutes:.1f} | {s.get('frames_per_s', math.nan):.0f} | "
+            f"{'n/a' if final is None else f'{final:.1%}'} |"
+        )
+        if greedy:
+            value = greedy_of(t)
+            row += f" {'n/a' if value is None else f'{value:.1%}'} |"
+        lines.append(row)
+    if not greedy:
+        lines += [
+            "",
+            "No run has `aimem train`'s own greedy evaluation (`--eval-episodes 0`): the "
+            "held-out checkpoint evaluations of the sample-cost section score them.",
+        ]
+    return lines + [""]
 
 
 def _jsonable_table(table: list[dict[str, Any]]) -> list[dict[str, Any]]:

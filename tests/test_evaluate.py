@@ -333,3 +333,26 @@ def test_a_frozen_immune_controller_memorises_and_reinforces_nothing(name):
         cell.network.reinforce = lambda *args: reinforced.append(args)
     run_episode(RodBearingEnv(config=DEFAULT), player, seed=0, on_step=player.observe)
     assert reinforced == [] and player.memory_size() == learned
+
+
+def test_the_training_table_has_a_greedy_column_only_where_a_run_was_evaluated():
+    from pathlib import Path
+
+    from experiments.compare import Training, training_lines
+
+    def run(seed, greedy):
+        summary = {"env_steps": 100, "wall_time_s": 60.0, "frames_per_s": 5.0}
+        summary["final_training"] = {"success_rate": 0.5}
+        summary["greedy_evaluation"] = None if greedy is None else {"success_rate": greedy}
+        return Training("mappo", "m", seed, [{"env_steps": 100}], Path("r"), summary)
+
+    shown = training_lines([run(1, None), run(0, 0.75)])
+    assert shown[2].endswith("| final training success | greedy success |")
+    assert shown[4:6] == [
+        "| m | 0 | 100 | 1.0 | 5 | 50.0% | 75.0% |",
+        "| m | 1 | 100 | 1.0 | 5 | 50.0% | n/a |",
+    ]
+    unevaluated = training_lines([run(0, None)])
+    assert unevaluated[2].endswith("| final training success |")
+    assert unevaluated[4] == "| m | 0 | 100 | 1.0 | 5 | 50.0% |"
+    assert "--eval-episodes 0" in " ".join(unevaluated)
