@@ -705,7 +705,10 @@ class PerRobotController(_ImmuneController):
     the robots' midpoint), the team's distance ``D`` and that bearing, all from its own
     observation row, noised when ``obs_noise > 0``. It never reads ``infos`` (which the env
     computes from the true poses): the controller works with every ``infos[agent]`` empty,
-    and a robot's decision does not depend on its partner's observation. Each robot learns
+    and a robot's decision depends on its partner's observation only through the channels
+    configured: the shared memory (what the partner memorised, this step included), the
+    lossy copies of its writes, and with ``coupling`` the partner network's concentrations.
+    Each robot learns
     the effect of its last behaviour at its next decision, from the new observation; the
     step that ends an episode is learned from only with ``config.learn_last_step``, in
     :meth:`finish`.

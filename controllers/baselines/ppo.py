@@ -18,11 +18,11 @@ UPDATE, LOGGING. :func:`load_policy` turns a checkpoint into a controller for ev
 Two options put a learner on the immune controllers' footing (:mod:`controllers.teams`):
 ``antigen=True`` appends the paper's 8-element antigen (bipolar) to each policy input, each
 robot's own antigen computed from its own observation (:func:`controllers.observation.
-robot_view`; joint PPO: the team's antigen from the infos, as the joint immune controller
-reads it); ``reward="objective"`` replaces the distance term of the env's reward with the
-immune controllers' objective ``J = D + kappa |bearing|``
-(:func:`controllers.teams.objective`): ``progress_reward * (J_prev - J)`` each step, success,
-drop and step terms unchanged.
+robot_view`; joint PPO: the team's antigen from both robots' observations, noised with
+them where the joint immune controller reads the noise-free infos); ``reward="objective"``
+replaces the distance term of the env's reward with the immune controllers' objective
+``J = D + kappa |bearing|`` (:func:`controllers.teams.objective`): ``progress_reward *
+(J_prev - J)`` each step, success, drop and step terms unchanged.
 
 Both share one actor (and one critic) between the two robots, told apart by the agent id;
 normalise values with running statistics; use GAE, the clipped surrogate, a clipped Huber
