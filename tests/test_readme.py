@@ -66,3 +66,20 @@ def test_readme_shell_commands_run_from_a_fresh_shell():
                 continue
             first = command.split()[0]
             assert first in {"make", "python3"} or first.startswith(".venv/bin/"), line
+
+
+def test_the_contents_list_every_section_and_each_link_finds_its_heading():
+    import re
+
+    def anchor(heading: str) -> str:  # GitHub's: lower case, punctuation dropped, - for space
+        return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+    headings = [line[3:] for line in TEXT.splitlines() if line.startswith("## ")]
+    start = TEXT.index("**Contents**")
+    listed = re.findall(r"^- \[(.+)\]\(#([^)]+)\)$", TEXT[start : TEXT.index("\n## ", start)], re.M)
+    assert [title for title, _ in listed] == headings
+    assert all(link == anchor(title) for title, link in listed)
+    # Every in-page link of the README finds a heading (of any level).
+    anchors = {anchor(line.lstrip("#")) for line in TEXT.splitlines() if line.startswith("#")}
+    missing = [link for link in re.findall(r"\]\(#([^)]+)\)", TEXT) if link not in anchors]
+    assert not missing, missing
