@@ -86,6 +86,8 @@ KEEP_SPREAD = 1.10
 RECALL_PROBES = 1_000_000
 # mpe2 steps ~10x slower than our env: fewer steps keep the run short.
 MPE2_STEPS = 2000
+# Team decisions the joint-immune controller's rate is timed over (one run).
+IMMUNE_DECISIONS = 5000
 INSTALL_BENCH = "pip install -c constraints.txt '.[bench]'"
 # Upper bounds of the counts that drive a bench's work or memory, checked before anything is
 # measured: generous (the README's runs use --steps 10000, --repeats 5), low enough that a
@@ -882,7 +884,7 @@ def env_main(args: argparse.Namespace) -> int:
         f"{threaded:8.0f} frames/s ({threaded / loop:4.2f} x the 1-thread loop)"
     )
 
-    decisions = immune_decision_rate(min(steps, 5000), seed)
+    decisions = immune_decision_rate(min(steps, IMMUNE_DECISIONS), seed)
     results["immune_decisions"] = decisions
     print(f"joint-immune controller      : {decisions:10.0f} team decisions/s")
     recall, bare = _best_pair(lambda: recall_rates(RECALL_PROBES, seed), repeats)
@@ -956,10 +958,12 @@ def _by_n(rates: dict[Any, float] | None) -> dict[int, float]:
 
 
 def _round_sizes(r: dict[str, Any]) -> str:
-    """The rounds whose size is not ``--steps``: training's frames, recall's probes, mpe2's."""
+    """The measurements that are not rounds of ``--steps`` env steps (as env_main runs them)."""
     sizes = [
+        f"the single env beside each batched row: {max(1, r['steps'] // 2):,} steps",
         f"training: {r['training']['frames']:,} frames",
         f"recall: {r['recall']['probes']:,} probes",
+        f"the joint-immune controller: one run of {min(r['steps'], IMMUNE_DECISIONS):,} decisions",
     ]
     if r.get("mpe2_simple_spread") is not None:
         sizes.append(f"mpe2: {min(r['steps'], MPE2_STEPS):,} steps")
@@ -984,7 +988,8 @@ def report(r: dict[str, Any]) -> str:
         "",
         "`aimem bench env` (experiments/bench.py): every figure from one run, one measurement "
         "after another (the rows of several processes: those processes at once), each rate "
-        f"the best of {r['repeats']} rounds of {r['steps']} env steps ({_round_sizes(r)}). On "
+        f"the best of {r['repeats']} rounds of {r['steps']} env steps, except: "
+        f"{_round_sizes(r)}. On "
         "a shared machine the ratios hold better than the absolute rates.",
         "",
         *machine,
@@ -1104,9 +1109,10 @@ def _report_limits(r: dict[str, Any]) -> list[str]:
         "",
         f"- **Other machines, other runs.** One run on one {r['cores']}-core machine (the CPU "
         f"above), each rate the best of {r['repeats']} rounds of {r['steps']} env steps "
-        f"({_round_sizes(r)}): another machine, or this one under another load, gives other "
-        "absolute rates; the ratios move less, most of them from rates measured in the same "
-        "rounds (mpe2's and VMAS's against the env's rates of the rounds before theirs).",
+        f"(except: {_round_sizes(r)}): another machine, or this one under another load, "
+        "gives other absolute rates; the ratios move less, most of them from rates measured "
+        "in the same rounds (mpe2's, VMAS's and the concurrent physics' against the single "
+        "env's rate of earlier rounds).",
         "- **Every load.** *Kept* says "
         + ("the processes at once got the cores and " if "concurrent_physics" in r else "")
         + "the single env's rate held still over the batched rows' rounds; a load that slows "

@@ -588,20 +588,19 @@ def claim_run_folder(
         note_leftovers(out)
     replaced: Path | None = None
     if status != "empty":
-        here = Path.cwd().resolve()
-        if not overwrite and (out.resolve() == here or out.resolve() in here.parents):
-            # --overwrite would be refused for it (check_writable_folder): no hint towards it.
-            raise ValueError(
-                f"--out {out}: the current folder or one above it, and not empty; expected a "
-                "folder of its own"
-            )
         if not overwrite:
-            hint = (
-                f"it holds this {kind} run already; pass --resume {out} to continue it or "
-                "--overwrite to start again"
-                if status == "same"
-                else f"{detail}; pass --overwrite to replace it"
-            )
+            # --overwrite is refused for the current folder or one above it
+            # (check_writable_folder): no hint towards it there.
+            here = Path.cwd().resolve()
+            replaceable = not (out.resolve() == here or out.resolve() in here.parents)
+            if status == "same":
+                hint = f"it holds this {kind} run already; pass --resume {out} to continue it"
+                hint += " or --overwrite to start again" if replaceable else ""
+            elif replaceable:
+                hint = f"{detail}; pass --overwrite to replace it"
+            else:
+                hint = f"{detail}, and it is the current folder or one above it; expected a "
+                hint += "folder of its own"
             raise ValueError(f"--out {out}: {hint}")
         if out.is_symlink():
             _clear(out)

@@ -114,9 +114,17 @@ def _binary_below_bipolar(rec: Mapping[str, Any]) -> str:
         f"Binary recognition is below bipolar at {levels(ours) if ours else 'no noise level'} here",
         f"the paper's at {levels(paper) if paper else 'none'}",
     ]
-    equal = [k for k in NOISE_LEVELS if k and k not in paper]
-    if equal:
-        said[-1] += f" (equal at {levels(equal)})"
+    others = {
+        "equal": [
+            k for k in NOISE_LEVELS if k and PAPER_RATES["binary"][k] == PAPER_RATES["bipolar"][k]
+        ],
+        "above": [
+            k for k in NOISE_LEVELS if k and PAPER_RATES["binary"][k] > PAPER_RATES["bipolar"][k]
+        ],
+    }
+    shown = [f"{how} at {levels(found)}" for how, found in others.items() if found]
+    if shown:
+        said[-1] += f" ({'; '.join(shown)})"
     return "; ".join(said) + "."
 
 

@@ -74,12 +74,13 @@ def test_the_contents_list_every_section_and_each_link_finds_its_heading():
     def anchor(heading: str) -> str:  # GitHub's: lower case, punctuation dropped, - for space
         return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
 
-    headings = [line[3:] for line in TEXT.splitlines() if line.startswith("## ")]
+    prose = re.sub(r"```.*?```", "", TEXT, flags=re.S)  # a "# comment" in a block is no heading
+    headings = [line[3:] for line in prose.splitlines() if line.startswith("## ")]
     start = TEXT.index("**Contents**")
     listed = re.findall(r"^- \[(.+)\]\(#([^)]+)\)$", TEXT[start : TEXT.index("\n## ", start)], re.M)
     assert [title for title, _ in listed] == headings
     assert all(link == anchor(title) for title, link in listed)
     # Every in-page link of the README finds a heading (of any level).
-    anchors = {anchor(line.lstrip("#")) for line in TEXT.splitlines() if line.startswith("#")}
+    anchors = {anchor(line.lstrip("#")) for line in prose.splitlines() if line.startswith("#")}
     missing = [link for link in re.findall(r"\]\(#([^)]+)\)", TEXT) if link not in anchors]
     assert not missing, missing

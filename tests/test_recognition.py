@@ -316,3 +316,20 @@ def test_capacity_entries_are_the_bootstrap_of_each_memorys_own_recall_rate() ->
     assert cell == {"mean": estimate.point, "ci_low": estimate.low, "ci_high": estimate.high}
     assert cell["mean"] == pytest.approx(sum(rates) / memories, abs=1e-15)
     assert cell["ci_low"] < cell["mean"] < cell["ci_high"]
+
+
+def test_the_report_says_where_binary_is_below_bipolar_ours_and_the_papers(monkeypatch):
+    from experiments import recognition_report
+
+    def rec(binary, bipolar):
+        rates = lambda r: {str(k): v for k, v in enumerate(r)}  # noqa: E731
+        return {"binary": {"exhaustive": rates(binary)}, "bipolar": {"exhaustive": rates(bipolar)}}
+
+    said = recognition_report._binary_below_bipolar(rec((1, 0.25, 0), (1, 0.75, 0.43)))
+    assert said.startswith("Binary recognition is below bipolar at 1 and 2 flipped bits here;")
+    assert "the paper's at 2 flipped bits (equal at 1 flipped bit)" in said
+    papers = {"binary": {0: 1.0, 1: 0.9, 2: 0.5}, "bipolar": {0: 1.0, 1: 0.875, 2: 0.5}}
+    monkeypatch.setattr(recognition_report, "PAPER_RATES", papers)
+    said = recognition_report._binary_below_bipolar(rec((1, 0.8, 0.5), (1, 0.75, 0.5)))
+    assert "below bipolar at no noise level here" in said
+    assert "the paper's at none (equal at 2 flipped bits; above at 1 flipped bit)" in said

@@ -1413,12 +1413,12 @@ def test_a_run_folder_whose_config_is_not_json_is_named_as_a_checkpoint(capsys, 
         )
     # A folder with no run of either trainer: what was looked for, and why there.
     (run / "config.json").write_text("{}")
-    assert_one_line_error(
-        capsys,
-        f"evaluate --controller mappo --checkpoint {run} --out {tmp_path / 'e'}",
-        f"checkpoint not found: {run / 'checkpoints' / 'final.pt'}",
-        "does not name the benchmarl trainer",
-    )
+    argv = f"evaluate --controller mappo --checkpoint {run} --out {tmp_path / 'e'}"
+    found = f"checkpoint not found: {run / 'checkpoints' / 'final.pt'}"
+    assert_one_line_error(capsys, argv, found, "does not name the benchmarl trainer")
+    (run / "config.json").unlink()
+    line = assert_one_line_error(capsys, argv, found, "has no config.json")
+    assert "benchmarl" not in line
     assert not (tmp_path / "e").exists()
 
 
@@ -1438,6 +1438,16 @@ def test_train_into_the_current_folder_is_refused_without_a_hint_to_overwrite(
     )
     assert "--overwrite" not in line
     assert (tmp_path / "mine.txt").read_text() == "kept"
+
+
+def test_a_run_in_the_current_folder_is_pointed_to_resume_not_overwrite(
+    capsys, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    argv = "train --algo mappo --total-steps 64 --num-steps 32 --eval-episodes 0 --out ."
+    assert cli.main(argv.split()) == 0
+    line = assert_one_line_error(capsys, argv, "holds this training run already", "--resume .")
+    assert "--overwrite" not in line
 
 
 def test_a_refused_training_leaves_its_out_folder_untouched_to_the_timestamp(capsys, tmp_path):
