@@ -113,6 +113,7 @@ USES: dict[str, tuple[str, ...]] = {
     "env": ("steps", "seed", "repeats", "train_frames", "train_envs", "out"),
     "learning": ("out",),
     "soak": ("steps", "seed", "out"),
+    "equivalence": ("seed", "out"),
     "report": (),
     "ranges": ("out",),
 }
@@ -141,6 +142,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="{" + ",".join(BENCHES) + "}",
         help="env: rates and ratios; learning: loop vs batched training runs; "
         "soak: a long random run counting broken physics invariants; "
+        "equivalence: the batched env's first episodes against the single env's; "
         "report: REPORT.md and LEARNING.md again from a bench folder's JSON; "
         "ranges: each figure's lowest and highest over several bench folders",
     )
@@ -680,6 +682,7 @@ def plot_batched(path: Path, r: dict[str, Any]) -> Path:
 # LEARNING.md and RANGES.md; `bench soak`'s REPORT.md would replace `bench env`'s).
 BENCH_MARKERS = ("bench.json", "learning.json", "RANGES.md")
 SOAK_MARKERS = ("soak.json",)
+EQUIVALENCE_MARKERS = ("equivalence.json",)
 
 
 def check_bench_out(out: Path | None, written: tuple[str, ...]) -> None:
@@ -1544,11 +1547,21 @@ def soak_main(args: argparse.Namespace) -> int:
     return soak.main(args.steps, args.seed, args.out)
 
 
+def equivalence_main(args: argparse.Namespace) -> int:
+    from experiments import equivalence
+
+    check_bench_out(args.out, EQUIVALENCE_MARKERS)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    return equivalence.main(args.seed, args.out)
+
+
 # Each bench target: ``aimem bench TARGET`` runs ``BENCHES[TARGET](args)``.
 BENCHES: dict[str, Callable[[argparse.Namespace], int]] = {
     "env": env_main,
     "learning": learning_main,
     "soak": soak_main,
+    "equivalence": equivalence_main,
     "report": report_main,
     "ranges": ranges_main,
 }
@@ -1594,7 +1607,7 @@ def check_flags(args: argparse.Namespace) -> None:
         frames = args.train_frames if args.train_frames is not None else 2 * args.steps
         # The trainer's own checks, as the training rows will meet them.
         training_args(frames, args.train_envs, "batched", args.seed)
-    if target in ("env", "soak") and args.runs:
+    if target in ("env", "soak", "equivalence") and args.runs:
         raise ValueError(
             f"bench {target}: takes no folders, got {args.runs[0]}; expected --out DIR "
             "for its results"

@@ -2,6 +2,7 @@
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -536,3 +537,29 @@ def test_bench_learning_refuses_a_run_folder_given_twice(tmp_path, capsys):
     _refused(capsys, ["bench", "learning", *runs, again, "--out", str(out)], "given twice")
     assert not out.exists()
     assert main(["bench", "learning", *runs]) == 0  # once each: the table
+
+
+def test_bench_equivalence_writes_its_counts_and_refuses_what_it_does_not_use(tmp_path, capsys):
+    out = tmp_path / "eq"
+    assert main(["bench", "equivalence", "--seed", "1000", "--out", str(out)]) == 0
+    result = json.loads((out / "equivalence.json").read_text())
+    printed = capsys.readouterr().out
+    assert f"agree: outcome in {result['same_outcome']} of 200" in printed
+    report = (out / "REPORT.md").read_text()
+    assert "`aimem bench equivalence --seed 1000 --out DIR`" in report
+    # The committed copy is this run's, but for the wall time.
+    shipped = Path(__file__).resolve().parents[1] / "docs" / "equivalence" / "equivalence.json"
+    committed = json.loads(shipped.read_text())
+    assert {k: v for k, v in result.items() if k != "wall_time_s"} == {
+        k: v for k, v in committed.items() if k != "wall_time_s"
+    }
+    for argv, named in (
+        (["--steps", "5"], "--steps 5: not used by bench equivalence"),
+        (["--seed", "-1"], "--seed: expected an integer in [0, "),
+    ):
+        assert main(["bench", "equivalence", *argv]) == 2
+        assert named in capsys.readouterr().err
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "theirs.txt").write_text("theirs")
+    assert main(["bench", "equivalence", "--out", str(tmp_path / "other")]) == 2
+    assert "not a bench folder" in capsys.readouterr().err

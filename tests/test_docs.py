@@ -179,7 +179,13 @@ def _reproduce_report(tmp_path: Path) -> str:
 
 @pytest.mark.parametrize(
     "report",
-    ["reproduce/REPORT.md", "comparison/REPORT.md", "bench/REPORT.md", "bench/LEARNING.md"],
+    [
+        "reproduce/REPORT.md",
+        "comparison/REPORT.md",
+        "bench/REPORT.md",
+        "bench/LEARNING.md",
+        "equivalence/REPORT.md",
+    ],
 )
 def test_every_report_ends_with_what_it_does_not_show(report, tmp_path):
     """Each report's last section says what it does not show, in 3 to 6 bullets. The bench's
@@ -247,3 +253,20 @@ def test_the_readme_frozen_counts_are_docs_comparison():
     )
     report = (ROOT / "docs" / "comparison" / "REPORT.md").read_text()
     assert f"| q-learning | 20 | {episodes} | {success} | {timeout} | {dropped} | 0 |" in report
+
+
+def test_the_readme_equivalence_figures_are_docs_equivalence():
+    import json
+
+    from readme_tables import readme_figures
+
+    result = json.loads((ROOT / "docs" / "equivalence" / "equivalence.json").read_text())
+    agree, successes, rate = readme_figures(
+        r"finds every one of the (\d+) episodes the same in outcome and length, with (\d+) "
+        r"successes in both, ([\d.]+)%"
+    )
+    n = result["episodes"]
+    assert int(agree) == n == result["same_outcome"] == result["same_length"]
+    assert int(successes) == result["successes"]["batched"] == result["successes"]["single"]
+    assert rate == f"{100 * int(successes) / n:.1f}"
+    assert result["seeds"][0] == 1000  # the README's --seed

@@ -223,47 +223,20 @@ def test_the_apart_layout_keeps_to_the_single_env_within_its_tolerance_over_whol
     assert ends >= 20
 
 
-def greedy_towards_target(observations):
-    """A fixed controller: the team turns towards the target, then drives at it.
-
-    The target is seen from the rod's centre (the mean of the robots' views of it); both robots
-    take the same behaviour.
-    """
-    dx, dy = observations[..., 11].mean(axis=1), observations[..., 12].mean(axis=1)
-    bearing = np.arctan2(dy, dx)
-    team = np.where(np.abs(bearing) < 0.35, 2, np.where(bearing > 0, 0, 1))
-    return np.repeat(team[:, None], 2, axis=1).astype(np.int64)
-
-
-def first_episode_outcomes(vec, seeds):
-    """Success and length of each world's first episode under :func:`greedy_towards_target`."""
-    obs, _ = vec.reset(seed=seeds)
-    outcome = np.full(len(seeds), -1)
-    length = np.zeros(len(seeds), dtype=int)
-    while (outcome < 0).any():
-        obs, _, terminated, truncated, infos = vec.step(greedy_towards_target(obs))
-        for i in np.flatnonzero(infos["_final"] & (outcome < 0)):
-            outcome[i] = int(infos["final_info"][i]["success"])
-            length[i] = infos["final_info"][i]["step"]
-    return outcome, length
-
-
 @pytest.mark.slow
 def test_the_apart_layout_succeeds_as_often_as_the_single_env_over_200_seeded_episodes():
-    seeds = list(range(1000, 1200))
-    # Obstacles to push against, and a budget that leaves some episodes short of the target.
-    kwargs = {
-        "start": "random",
-        "max_cycles": 30,
-        "obstacles": ((-1.0, 0.5, 0.8, 0.8), (1.2, -0.8, 0.8, 0.8)),
-    }
-    batched, batched_steps = first_episode_outcomes(RodBearingVecEnv(len(seeds), **kwargs), seeds)
-    single, single_steps = first_episode_outcomes(RodBearingLoopVecEnv(len(seeds), **kwargs), seeds)
+    """``aimem bench equivalence``'s comparison (experiments.equivalence), as it must hold on
+    any CPU: the same successes, at most 1% of the episodes apart in outcome or length."""
+    from experiments import equivalence
+
+    result = equivalence.measure(seed=1000)
+    assert result["episodes"] == equivalence.EPISODES == 200
     # A real mix of outcomes, or the comparison says nothing.
-    assert 0.2 < single.mean() < 0.9, single.mean()
-    assert batched.sum() == single.sum()
-    assert (batched == single).mean() >= 0.99
-    assert (batched_steps == single_steps).mean() >= 0.99
+    assert 0.2 < result["successes"]["single"] / 200 < 0.9, result["successes"]
+    assert result["successes"]["batched"] == result["successes"]["single"]
+    assert result["same_outcome"] >= 198 and result["same_length"] >= 198
+    assert equivalence.agrees(result)
+    assert not equivalence.agrees({**result, "same_length": 197})
 
 
 def test_world_batch_rejects_bad_layouts():
