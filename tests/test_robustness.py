@@ -1465,5 +1465,7 @@ def test_bench_with_nothing_given_names_what_it_takes(capsys):
         cli.main(["bench"])
     assert stopped.value.code == 2
     [line] = capsys.readouterr().err.splitlines()
-    assert "the following arguments are required: {env,learning,soak,report,ranges}" in line
+    from experiments.bench import BENCHES
+
+    assert f"the following arguments are required: {{{','.join(BENCHES)}}}" in line
     assert "FOLDER" not in line and "runs" not in line
