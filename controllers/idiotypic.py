@@ -505,16 +505,9 @@ class IdiotypicNetwork:
         cannot recall exactly (clipped to [-1, 1]). Returns False, changing nothing, when the
         network has already learned this antigen.
         """
-        key = antigen_key(antigen)
-        if key in self._stimulation:
+        if antigen_key(antigen) in self._stimulation:
             return False
-        m = np.clip(np.asarray(stimulation, dtype=np.float64), -1.0, 1.0)
-        if m.shape != (self.config.n_antibodies,) or not np.isfinite(m).all():
-            raise ValueError(
-                f"stimulation: expected {self.config.n_antibodies} finite values, "
-                f"got {stimulation!r}"
-            )
-        self._stimulation[key] = m.copy()
+        self.set_stimulation(antigen, np.clip(np.asarray(stimulation, dtype=np.float64), -1, 1))
         return True
 
     def set_stimulation(

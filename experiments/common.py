@@ -287,6 +287,12 @@ def check_label(label: Any, where: str = "--label") -> None:
         )
 
 
+def holds_the_current_folder(out: Path) -> bool:
+    """Whether ``out`` is the current folder or one above it (a run must not replace it)."""
+    here = Path.cwd().resolve()
+    return out.resolve() == here or out.resolve() in here.parents
+
+
 def check_writable_folder(
     out: Path, flag: str = "--out", staged: bool = False, replaces: bool = False
 ) -> None:
@@ -295,8 +301,7 @@ def check_writable_folder(
     take new files. ``staged`` or ``replaces`` (a run that clears ``out`` first): ``out``
     must not be the current folder or one above it, which the run would replace."""
     out = Path(out)
-    here = Path.cwd().resolve()
-    if (staged or replaces) and (out.resolve() == here or out.resolve() in here.parents):
+    if (staged or replaces) and holds_the_current_folder(out):
         raise ValueError(
             f"{flag} {out}: the current folder or one above it; expected a folder of its own"
         )
@@ -591,8 +596,7 @@ def claim_run_folder(
         if not overwrite:
             # --overwrite is refused for the current folder or one above it
             # (check_writable_folder): no hint towards it there.
-            here = Path.cwd().resolve()
-            replaceable = not (out.resolve() == here or out.resolve() in here.parents)
+            replaceable = not holds_the_current_folder(out)
             if status == "same":
                 hint = f"it holds this {kind} run already; pass --resume {out} to continue it"
                 hint += " or --overwrite to start again" if replaceable else ""

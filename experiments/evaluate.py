@@ -159,17 +159,12 @@ def resolve_checkpoint(path: Path) -> Path:
     if folder is not None:
         path = folder / (POLICY_FILE if run_folder(folder) else Path("checkpoints") / "final.pt")
     if not path.is_file():
-        config = None if folder is None else folder / "config.json"
-        where = (
-            ""
-            if config is None
-            else f" ({folder} is no `aimem train` run with it, and "
-            + (
-                "its config.json does not name the benchmarl trainer)"
-                if config.is_file()
-                else "has no config.json)"
-            )
-        )
+        where = ""
+        if folder is not None:
+            config = "its config.json does not name the benchmarl trainer"
+            if not (folder / "config.json").is_file():
+                config = "has no config.json"
+            where = f" ({folder} is no `aimem train` run with it, and {config})"
         raise FileNotFoundError(f"checkpoint not found: {path}{where}")
     return path
 

@@ -97,35 +97,34 @@ def _noise_readings_lines(readings: Mapping[str, Any]) -> list[str]:
 
 
 def _binary_below_bipolar(rec: Mapping[str, Any]) -> str:
-    """Where binary recognition is below bipolar with noise, ours (exhaustive) and the paper's."""
+    """Where binary recognition is below bipolar with noise, ours (exhaustive) and the paper's
+    (and where the paper's is equal or above)."""
 
-    def below(binary: Mapping[Any, float], bipolar: Mapping[Any, float]) -> list[int]:
-        return [k for k in NOISE_LEVELS if k and binary[k] < bipolar[k]]
+    def relation(binary: Mapping[int, float], bipolar: Mapping[int, float]) -> dict[str, list]:
+        found: dict[str, list[int]] = {"below": [], "equal": [], "above": []}
+        for k in [level for level in NOISE_LEVELS if level]:  # the noisy ones
+            how = (
+                "below"
+                if binary[k] < bipolar[k]
+                else "equal"
+                if binary[k] == bipolar[k]
+                else "above"
+            )
+            found[how].append(k)
+        return found
 
     def levels(found: list[int]) -> str:
         return " and ".join(map(str, found)) + " flipped bit" + ("s" if found != [1] else "")
 
-    ours = below(
+    ours = relation(
         {k: rec["binary"]["exhaustive"][str(k)] for k in NOISE_LEVELS},
         {k: rec["bipolar"]["exhaustive"][str(k)] for k in NOISE_LEVELS},
-    )
-    paper = below(PAPER_RATES["binary"], PAPER_RATES["bipolar"])
-    said = [
-        f"Binary recognition is below bipolar at {levels(ours) if ours else 'no noise level'} here",
-        f"the paper's at {levels(paper) if paper else 'none'}",
-    ]
-    others = {
-        "equal": [
-            k for k in NOISE_LEVELS if k and PAPER_RATES["binary"][k] == PAPER_RATES["bipolar"][k]
-        ],
-        "above": [
-            k for k in NOISE_LEVELS if k and PAPER_RATES["binary"][k] > PAPER_RATES["bipolar"][k]
-        ],
-    }
-    shown = [f"{how} at {levels(found)}" for how, found in others.items() if found]
-    if shown:
-        said[-1] += f" ({'; '.join(shown)})"
-    return "; ".join(said) + "."
+    )["below"]
+    paper = relation(PAPER_RATES["binary"], PAPER_RATES["bipolar"])
+    said = f"Binary recognition is below bipolar at {levels(ours) if ours else 'no noise level'}"
+    said += f" here; the paper's at {levels(paper['below']) if paper['below'] else 'none'}"
+    others = [f"{how} at {levels(paper[how])}" for how in ("equal", "above") if paper[how]]
+    return said + (f" ({'; '.join(others)})" if others else "") + "."
 
 
 def _capacity_lines(cap: Mapping[str, Any]) -> list[str]:

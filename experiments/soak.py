@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 import aimem_marl
+from experiments.common import SEED_LIMIT
 
 ROD_TOLERANCE = 0.01
 SOAK_WORLDS: tuple[tuple[str, dict[str, Any]], ...] = (
@@ -43,7 +44,7 @@ SOAK_WORLDS: tuple[tuple[str, dict[str, Any]], ...] = (
 # thousand times the README's run; more is refused before any step, not left running.
 MAX_STEPS = 10**9
 # Seeds as the trainer takes them (Args.seed: torch's generators take 64 bits).
-MAX_SEED = 2**63 - 1
+MAX_SEED = SEED_LIMIT - 1  # every command's seed range
 
 
 @dataclass

@@ -1,5 +1,6 @@
 """The evaluation harness: one loop and one seeded list of start states for every controller."""
 
+import copy
 import json
 
 import numpy as np
@@ -333,6 +334,55 @@ def test_a_frozen_immune_controller_memorises_and_reinforces_nothing(name):
         cell.network.reinforce = lambda *args: reinforced.append(args)
     run_episode(RodBearingEnv(config=DEFAULT), player, seed=0, on_step=player.observe)
     assert reinforced == [] and player.memory_size() == learned
+    # With its memory emptied the frozen network decides every step, and its fulfilling
+    # behaviours (which a learning one memorises) are written nowhere.
+    from controllers.memory import HeteroAssociativeMemory
+
+    player = frozen_copy(controller)
+    for memory in player.memories:
+        memory.clear()
+    written = []
+    real = HeteroAssociativeMemory.memorize
+    HeteroAssociativeMemory.memorize = lambda self, *args: written.append(args)
+    try:
+        run_episode(RodBearingEnv(config=DEFAULT), player, seed=0, on_step=player.observe)
+        frozen_writes = list(written)
+        # The same, learning: the episode does reach the memory's writes.
+        learner = copy.deepcopy(controller)
+        for memory in learner.memories:
+            memory.clear()
+        run_episode(RodBearingEnv(config=DEFAULT), learner, seed=0, on_step=learner.observe)
+    finally:
+        HeteroAssociativeMemory.memorize = real
+    assert frozen_writes == [] and player.memory_size() == 0
+    assert sum(cell.counts["fulfilled"] for cell in player.cells) > 0
+    assert len(written) > 0
+
+
+def test_each_frozen_episode_is_played_by_its_own_copy():
+    """Nothing one frozen episode does reaches the next: each starts from a new copy of what
+    the learning left (a player that counts its episodes sees 0 in every one)."""
+    from experiments.evaluate import evaluate_frozen
+
+    class Player:
+        seen: list[int] = []  # the class's, shared by every copy
+
+        def __init__(self):
+            self.played = 0
+
+        def reset(self):
+            Player.seen.append(self.played)
+            self.played += 1
+
+        def __call__(self, observations, infos):
+            return {agent: 2 for agent in observations}
+
+    class Learner:
+        def frozen(self):
+            return Player()
+
+    rows = evaluate_frozen(Learner(), DEFAULT, episode_seeds(0, 3))
+    assert len(rows) == 3 and Player.seen == [0, 0, 0]
 
 
 def test_the_training_table_has_a_greedy_column_only_where_a_run_was_evaluated():
