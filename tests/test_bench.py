@@ -39,7 +39,12 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
         assert budget["ratio"] == 4.5 and budget["step_ms"] > 0 and budget["physics_ms"] > 0
         assert "| a step of N = 64 at 4.5x the single env |" in (out / "REPORT.md").read_text()
         assert results["batched_physics"]["with_io"] > 0
-        assert results["least_step"]["least_ms"] > budget["physics_ms"] * 0.5
+        # The least step is the physics of all processes times what the commands and the
+        # bulk read add in one (exactly as computed from the run's own rates; a bound on the
+        # rates themselves would depend on how busy the machine was).
+        physics = results["batched_physics"]
+        least = budget["physics_ms"] * physics["rate"] / physics["with_io"]
+        assert results["least_step"]["least_ms"] == pytest.approx(least, rel=1e-12)
         row = r"\| the same physics with its commands and bulk read, \d+ processes at once \|"
         assert re.search(row, (out / "REPORT.md").read_text())
     assert results["floor_end"] > 0
