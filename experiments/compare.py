@@ -100,6 +100,9 @@ class Evaluation:
     sampled (the runs of one row agree on all of it)."""
     frozen: list[dict[str, Any]] | None = None
     """Its ``frozen.csv`` rows (``aimem evaluate --frozen``), None where it has none."""
+    heldout_learning: list[dict[str, Any]] | None = None
+    """Its ``heldout_learning.csv`` rows (the frozen episodes' starts played learning on),
+    None where it has none (no ``--frozen``, or a folder written before the file existed)."""
 
 
 @dataclass
@@ -213,7 +216,7 @@ def _summary(path: Path, numbers: tuple[str, ...] = (), rates: tuple[str, ...] =
 def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
     """Read every folder; a folder that is neither kind, or whose files are incomplete or
     malformed, raises naming the file."""
-    from experiments.evaluate import read_episodes_csv
+    from experiments.evaluate import HELDOUT_LEARNING, read_episodes_csv
     from experiments.train import read_curve_csv
 
     evaluations: list[Evaluation] = []
@@ -249,10 +252,15 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
             if seed < 0:
                 raise ValueError(f"{config_path}: seed is {seed}, expected >= 0")
             rows = read_episodes_csv(path / "episodes.csv", expected=episodes)
-            frozen = None
+            frozen = heldout = None
             if config.get("frozen"):
                 count = _seed(config, config_path, "frozen")
-                frozen = read_episodes_csv(path / "frozen.csv", expected=count, frozen=True)
+                frozen = read_episodes_csv(path / "frozen.csv", expected=count, phase="frozen")
+                heldout_path = path / f"{HELDOUT_LEARNING}.csv"
+                if heldout_path.exists():
+                    heldout = read_episodes_csv(
+                        heldout_path, expected=count, phase=HELDOUT_LEARNING
+                    )
             evaluations.append(
                 Evaluation(
                     name,
@@ -273,6 +281,7 @@ def load_runs(paths: list[Path]) -> tuple[list[Evaluation], list[Training]]:
                         "stochastic": bool(config.get("stochastic")),
                     },
                     frozen,
+                    heldout,
                 )
             )
         elif kind == "training":
@@ -414,6 +423,9 @@ class Learner:
     frozen_outcomes: dict[str, int] | None = None
     """An online learner's frozen episodes over all its seeds, by how they ended
     (:func:`frozen_outcomes`); None for trained policies and where a seed has none."""
+    heldout_learning: dict[int, float] | None = None
+    """Per seed, an online learner's success on the frozen episodes' starts played learning
+    on (``heldout_learning.csv``; None unless every seed has one)."""
 
 
 def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
@@ -444,14 +456,22 @@ def learners(
     for name, runs in groups.items():
         if learns_online(runs[0].kind):
             curves = {run.seed: learning.online_curve(run.rows) for run in runs}
-            frozen, outcomes = None, None
+            frozen, outcomes, heldout = None, None, None
+            ordered = sorted(runs, key=lambda run: run.seed)
             if all(run.frozen for run in runs):
                 frozen = {
-                    run.seed: float(np.mean([r["success"] for r in run.frozen]))
-                    for run in sorted(runs, key=lambda run: run.seed)
+                    run.seed: float(np.mean([r["success"] for r in run.frozen or []]))
+                    for run in ordered
                 }
                 outcomes = frozen_outcomes([r for run in runs for r in run.frozen or []])
-            out.append(Learner(name, "online", dict(sorted(curves.items())), frozen, outcomes))
+            if all(run.heldout_learning for run in runs):
+                heldout = {
+                    run.seed: float(np.mean([r["success"] for r in run.heldout_learning or []]))
+                    for run in ordered
+                }
+            out.append(
+                Learner(name, "online", dict(sorted(curves.items())), frozen, outcomes, heldout)
+            )
     by_label: dict[str, dict[int, learning.Curve]] = {}
     for training in trainings:
         points = learning.heldout_curve(training.path, heldout_episodes, progress=progress)
@@ -484,12 +504,11 @@ def sample_cost_rows(
         auc_log = np.array([learning.auc(c, horizon, log=True) for c in curves])
         ceiling = np.array([learning.auc_ceiling(c, horizon, log=True) for c in curves])
         last = np.array([c.success[-1] for c in curves])
-        frozen = (
+        frozen, heldout = (
             None
-            if learner.frozen is None
-            else interval_estimate(
-                np.array(list(learner.frozen.values())), mean, reps=reps, seed=seed
-            )
+            if per_seed is None
+            else interval_estimate(np.array(list(per_seed.values())), mean, reps=reps, seed=seed)
+            for per_seed in (learner.frozen, learner.heldout_learning)
         )
         rows.append(
             {
@@ -510,6 +529,7 @@ def sample_cost_rows(
                 "final_success": interval_estimate(last, mean, reps=reps, seed=seed),
                 "frozen_success": frozen,
                 "frozen_outcomes": learner.frozen_outcomes,
+                "heldout_learning_success": heldout,
             }
         )
     return rows, float(horizon)
@@ -718,11 +738,32 @@ def cost_report(
 
 
 def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
-    """How the online learners' frozen episodes ended (none: no section)."""
+    """The online learners' held-out starts played learning on and frozen, and how their
+    frozen episodes ended (none: no section)."""
     counted = [row for row in cost_rows if row.get("frozen_outcomes")]
     if not counted:
         return []
     lines = [
+        "### The online learners on the held-out starts: learning on, then frozen",
+        "",
+        "| learner | seeds | last success, its own episodes | held-out starts, learning on "
+        "| held-out starts, frozen |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    lines += [
+        f"| {row['controller']} | {row['seeds']} | {row['final_success'].format(2)} | "
+        f"{_fmt(row.get('heldout_learning_success'))} | {_fmt(row.get('frozen_success'))} |"
+        for row in counted
+    ]
+    lines += [
+        "",
+        "*Learning on*: the frozen episodes' starts, each played from its own copy of what "
+        "the learner's episodes left, learning as it did in them (`heldout_learning.csv` of "
+        "`aimem evaluate --frozen`; n/a where a run has none); nothing one episode learns "
+        "reaches another, as in the frozen ones. Against the last success it shows what the "
+        "held-out starts change; the frozen success against it shows what freezing changes. "
+        "Mean over seeds [95% percentile bootstrap].",
+        "",
         "### How the online learners' frozen episodes ended",
         "",
         "| learner | seeds | frozen episodes | succeed | run out of time | drop the rod "
@@ -958,7 +999,7 @@ def _jsonable_costs(cost_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for key in ("sample_cost", "before_window", "auc", "auc_log"):
             est = row[key]
             item[key] = {"iqm": est.point, "ci_low": est.low, "ci_high": est.high}
-        for key in ("final_success", "frozen_success"):
+        for key in ("final_success", "frozen_success", "heldout_learning_success"):
             est = row[key]
             item[key] = (
                 None if est is None else {"mean": est.point, "ci_low": est.low, "ci_high": est.high}

@@ -29,10 +29,14 @@ plays greedily from its table (``epsilon`` 0, no update); an immune controller r
 stimulation and memorises nothing (its memory recalls, primes and is left as it was, its
 network's dynamics run on the stimulations it holds). They are scored like a trained
 policy's final checkpoint (``frozen.csv``, ``summary.json``'s ``frozen``) and are not
-counted as learning steps.
+counted as learning steps. The same ``N`` starts are then played once more, each from its own
+copy of that state, *learning on* as in its episodes (``heldout_learning.csv``,
+``summary.json``'s ``heldout_learning``): the frozen success against it is what freezing
+changes, and it against the last learning episodes' success is what the starts change.
 
 Writes to ``--out``: ``config.json``, ``episodes.csv``, ``summary.json``, ``distances.png`` (D
-per step of every episode), ``REPORT.md`` and, with ``--frozen``, ``frozen.csv``.
+per step of every episode), ``REPORT.md`` and, with ``--frozen``, ``frozen.csv`` and
+``heldout_learning.csv``.
 """
 
 from __future__ import annotations
@@ -79,6 +83,9 @@ IMMUNE: tuple[str, ...] = controller_names("immune")
 LEARNERS: tuple[str, ...] = tuple(
     n for n in controller_names("learner") if "checkpoint" in REGISTRY[n].options
 )
+# The name of the held-out episodes played learning on: their rows' phase, their file's stem
+# and their key in summary.json.
+HELDOUT_LEARNING = "heldout_learning"
 EPISODE_FIELDS: tuple[str, ...] = (
     "episode",
     "phase",
@@ -114,7 +121,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0,
         metavar="N",
         help="online learners: then N episodes from the held-out starts, each from what the "
-        "learning left, learning nothing (a fixed policy), in frozen.csv",
+        "learning left, learning nothing (a fixed policy), in frozen.csv; and the same N "
+        "starts each from its own copy, learning on, in heldout_learning.csv",
     )
     parser.add_argument("--seed", type=int, default=0, help="seeds the start states and controller")
     parser.add_argument("--out", type=Path, required=True)
@@ -265,6 +273,21 @@ def evaluate_frozen(
     return _play(players, config, seeds, ["frozen"] * len(seeds), progress, desc)[0]
 
 
+def evaluate_learning_copies(
+    controller: Any,
+    config: RodBearingConfig,
+    seeds: list[int],
+    progress: bool = False,
+    desc: str = "held-out, learning",
+) -> list[dict[str, Any]]:
+    """Play each episode of ``seeds`` from its own copy of ``controller`` as it is (which is
+    left so), learning on: what :func:`evaluate_frozen`'s episodes give when the learner
+    goes on learning within each, and nothing one episode learns reaches another."""
+    players = (copy.deepcopy(controller) for _ in seeds)
+    phases = [HELDOUT_LEARNING] * len(seeds)
+    return _play(players, config, seeds, phases, progress, desc)[0]
+
+
 def _play(
     players: Iterable[Any],
     config: RodBearingConfig,
@@ -317,7 +340,8 @@ def _episode_row(
 
 
 def frozen_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The frozen episodes' figures (:mod:`experiments.aggregate`'s run scores)."""
+    """The frozen (or held-out, learning on) episodes' figures (:mod:`experiments.aggregate`'s
+    run scores)."""
     scores = run_scores(rows)
     return {
         "episodes": len(rows),
@@ -383,12 +407,13 @@ def write_episodes_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
 
 
 def _check_episode_row(
-    path: Path, line: int, index: int, row: dict[str, Any], frozen: bool = False
+    path: Path, line: int, index: int, row: dict[str, Any], phase: str | None = None
 ) -> None:
     """Refuse a typed ``episodes.csv`` row that :func:`evaluate` could not have written (the
     ``index``-th row): its episode index, phase, start, and the figures derived from its
-    steps and success (``frozen``: a ``frozen.csv`` row, of :func:`evaluate_frozen`). A
-    ValueError names the file, the line and the column."""
+    steps and success (``phase``: a row of a file whose every row has it, ``frozen.csv``'s
+    ``frozen`` or ``heldout_learning.csv``'s). A ValueError names the file, the line and the
+    column."""
 
     def refuse(column: str, expected: str) -> None:
         raise ValueError(
@@ -397,9 +422,9 @@ def _check_episode_row(
 
     if row["episode"] != index:
         refuse("episode", f"{index} (episodes 0, 1, 2, ... in order, each once)")
-    if frozen:
-        if row["phase"] != "frozen":
-            refuse("phase", "'frozen' (a frozen.csv row)")
+    if phase is not None:
+        if row["phase"] != phase:
+            refuse("phase", f"{phase!r} (every row of {path.name})")
     elif row["phase"] != ("primary" if index == 0 else "secondary"):
         refuse("phase", "'primary' for episode 0, 'secondary' for the others")
     if row["start"] not in START_NAMES:
@@ -423,7 +448,7 @@ def _check_episode_row(
 
 
 def read_episodes_csv(
-    path: Path, expected: int | None = None, frozen: bool = False
+    path: Path, expected: int | None = None, phase: str | None = None
 ) -> list[dict[str, Any]]:
     """Rows of an ``episodes.csv`` with their types back (empty cells: None).
 
@@ -433,7 +458,8 @@ def read_episodes_csv(
     (:func:`_check_episode_row`: episodes ``0, 1, ...`` in order, phase ``primary`` then
     ``secondary``, a start of :data:`~aimem_marl.rod_bearing.START_NAMES`, path efficiency
     ``oracle_steps / steps`` or 0): anything else raises a ValueError naming the file, and
-    the line. ``frozen``: a ``frozen.csv``, every phase ``frozen``.
+    the line. ``phase``: every row's phase is this one instead (``"frozen"`` for a
+    ``frozen.csv``, :data:`HELDOUT_LEARNING` for a ``heldout_learning.csv``).
     """
     ints = {
         "episode",
@@ -482,7 +508,7 @@ def read_episodes_csv(
                     f"{path}: line {line}, column {key}: {value!r} is out of range "
                     "(counts and lengths are finite and >= 0)"
                 )
-        _check_episode_row(path, line, len(rows), row, frozen)
+        _check_episode_row(path, line, len(rows), row, phase)
         rows.append(row)
     if expected is not None and len(rows) != expected:
         raise ValueError(
@@ -527,7 +553,7 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
         "| --- | --- |",
     ]
     for key, value in summary.items():
-        if key != "frozen":
+        if key not in ("frozen", HELDOUT_LEARNING):
             lines.append(f"| {key} | {fmt(value)} |")
     frozen = summary.get("frozen")
     if frozen:
@@ -542,6 +568,18 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
             "| --- | --- |",
         ]
         lines += [f"| {key} | {fmt(value)} |" for key, value in frozen.items()]
+    heldout = summary.get(HELDOUT_LEARNING)
+    if heldout:
+        lines += [
+            "",
+            f"Held-out, learning on (`heldout_learning.csv`): the same {heldout['episodes']} "
+            "starts, each from its own copy of what the learning left, learning as in its "
+            "episodes: against the frozen figures, what freezing changes.",
+            "",
+            "| metric | value |",
+            "| --- | --- |",
+        ]
+        lines += [f"| {key} | {fmt(value)} |" for key, value in heldout.items()]
     online = REGISTRY[config["controller"]].learns_online
     lines += [
         "",
@@ -631,6 +669,11 @@ def main(args: argparse.Namespace) -> int:
             )
             summary["frozen"] = frozen_summary(frozen)
             write_episodes_csv(folder / "frozen.csv", frozen)
+            heldout = evaluate_learning_copies(
+                controller, config, run_config["frozen_seeds"], progress=True
+            )
+            summary[HELDOUT_LEARNING] = frozen_summary(heldout)
+            write_episodes_csv(folder / f"{HELDOUT_LEARNING}.csv", heldout)
         write_json(folder / "config.json", run_config)
         write_episodes_csv(folder / "episodes.csv", rows)
         write_json(
@@ -646,7 +689,8 @@ def main(args: argparse.Namespace) -> int:
         f"sample cost {summary['sample_cost']} steps"
         + (
             f"; frozen, {args.frozen} held-out starts: success "
-            f"{summary['frozen']['success_rate']:.2%}"
+            f"{summary['frozen']['success_rate']:.2%} (learning on: "
+            f"{summary[HELDOUT_LEARNING]['success_rate']:.2%})"
             if args.frozen
             else ""
         )

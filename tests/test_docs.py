@@ -255,6 +255,50 @@ def test_the_readme_frozen_counts_are_docs_comparison():
     assert f"| q-learning | 20 | {episodes} | {success} | {timeout} | {dropped} | 0 |" in report
 
 
+def test_the_readme_learning_on_figures_are_docs_comparison():
+    """The README's held-out-starts-learning-on figures are the comparison's, and what it
+    says of them holds there: the rows it does not quote within 0.01 of their last success,
+    every learning-on interval overlapping the last success's, and none of the quoted four
+    overlapping its frozen one."""
+    import json
+
+    from readme_tables import readme_figures
+
+    quoted = {
+        "q-learning": "Q-learning",
+        "q-learning-distance": "`q-learning-distance`",
+        "joint-immune-transient": "`joint-immune-transient`",
+        "joint-immune-nomemory": "`joint-immune-nomemory`",
+    }
+    pattern = r"once more with learning on, .*?report's table \"The online learners on the " + (
+        r"held-out starts\"\): (.*?), every other row within 0\.01 of its last success"
+    )
+    (passage,) = readme_figures(pattern)
+    comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
+    rows = {row["controller"]: row for row in comparison["sample_cost"]}
+    on_rows = {name: row for name, row in rows.items() if row["heldout_learning_success"]}
+    assert set(quoted) < set(on_rows)
+
+    def interval(est):
+        return f"{est['mean']:.2f} [{est['ci_low']:.2f}, {est['ci_high']:.2f}]"
+
+    def overlap(a, b):
+        return a["ci_low"] <= b["ci_high"] and b["ci_low"] <= a["ci_high"]
+
+    for name, row in on_rows.items():
+        on, last, frozen = (
+            row["heldout_learning_success"],
+            row["final_success"],
+            row["frozen_success"],
+        )
+        assert overlap(on, last), name
+        if name in quoted:
+            assert f"{quoted[name]} {interval(on)}" in passage, name
+            assert not overlap(on, frozen), name
+        else:
+            assert abs(on["mean"] - last["mean"]) <= 0.01, name
+
+
 def test_the_readme_equivalence_figures_are_docs_equivalence():
     import json
 

@@ -216,7 +216,7 @@ def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp
     # The learning episodes are the same with or without the frozen ones after them.
     assert (plain / "episodes.csv").read_bytes() == (frozen / "episodes.csv").read_bytes()
     assert not (plain / "frozen.csv").exists()
-    rows = read_episodes_csv(frozen / "frozen.csv", expected=4, frozen=True)
+    rows = read_episodes_csv(frozen / "frozen.csv", expected=4, phase="frozen")
     assert [r["episode_seed"] for r in rows] == heldout_seeds(2, 4)
     assert all(r["phase"] == "frozen" for r in rows)
     summary = json.loads((frozen / "summary.json").read_text())
@@ -226,6 +226,15 @@ def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp
     report = (frozen / "REPORT.md").read_text()
     assert "Frozen (`frozen.csv`): 4 episodes" in report and "{" not in report
     assert f"| success_rate | {summary['frozen']['success_rate']:.3f} |" in report
+    # The same starts, learning on: each from its own copy of the learned state.
+    heldout = read_episodes_csv(
+        frozen / "heldout_learning.csv", expected=4, phase="heldout_learning"
+    )
+    assert [r["episode_seed"] for r in heldout] == heldout_seeds(2, 4)
+    learning_rate = np.mean([r["success"] for r in heldout])
+    assert summary["heldout_learning"]["success_rate"] == learning_rate
+    assert "Held-out, learning on (`heldout_learning.csv`): the same 4 starts" in report
+    assert f"| success_rate | {learning_rate:.3f} |" in report
     # In process: a frozen episode plays the same alone as after the others (nothing is
     # carried), and the learner itself is left as it was.
     env = RodBearingEnv(config=DEFAULT)
@@ -241,6 +250,16 @@ def test_frozen_episodes_start_from_what_the_learning_left_and_carry_nothing(tmp
     assert [(r["steps"], r["success"]) for r in together] == [
         (r["steps"], r["success"]) for r in rows
     ]
+    from experiments.evaluate import evaluate_learning_copies
+
+    learning = evaluate_learning_copies(controller, DEFAULT, seeds)
+    assert [(r["steps"], r["success"]) for r in learning] == [
+        (r["steps"], r["success"]) for r in heldout
+    ]
+    alone = evaluate_learning_copies(controller, DEFAULT, seeds[3:])
+    assert {k: v for k, v in learning[3].items() if k != "episode"} == {
+        k: v for k, v in alone[0].items() if k != "episode"
+    }
     assert controller.table.keys() == table.keys()
     assert all(np.array_equal(controller.table[k], table[k]) for k in table)
     assert frozen_copy(controller).config.epsilon == 0.0 and controller.config.epsilon == 0.05
@@ -276,7 +295,7 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     (cost,) = costs
     expected = np.mean(
         [
-            np.mean([r["success"] for r in read_episodes_csv(run / "frozen.csv", frozen=True)])
+            np.mean([r["success"] for r in read_episodes_csv(run / "frozen.csv", phase="frozen")])
             for run in runs
         ]
     )
@@ -285,7 +304,7 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     assert "frozen success, held-out starts, mean [CI]" in report
     assert f"| {cost['frozen_success'].format(2)} |" in report
     # How the frozen episodes ended, each counted once, over both seeds.
-    rows = [r for run in runs for r in read_episodes_csv(run / "frozen.csv", frozen=True)]
+    rows = [r for run in runs for r in read_episodes_csv(run / "frozen.csv", phase="frozen")]
     ended = cost["frozen_outcomes"]
     assert ended["episodes"] == 6 and ended["success"] == sum(r["success"] for r in rows)
     assert ended["rod_dropped"] == sum(r["rod_dropped"] and not r["success"] for r in rows)
@@ -294,6 +313,39 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
         f"| q-learning | 2 | 6 | {ended['success']} | {ended['timeout']} | "
         f"{ended['rod_dropped']} | {ended['hazard']} |"
     ) in report
+    # The held-out starts learning on, beside the frozen success and the last success.
+    learning_on = np.mean(
+        [
+            np.mean(
+                [
+                    r["success"]
+                    for r in read_episodes_csv(
+                        run / "heldout_learning.csv", phase="heldout_learning"
+                    )
+                ]
+            )
+            for run in runs
+        ]
+    )
+    assert cost["heldout_learning_success"].point == pytest.approx(learning_on)
+    assert (
+        f"| q-learning | 2 | {cost['final_success'].format(2)} | "
+        f"{cost['heldout_learning_success'].format(2)} | {cost['frozen_success'].format(2)} |"
+    ) in report
+    saved = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    (written,) = [r for r in saved["sample_cost"] if r["controller"] == "q-learning"]
+    assert written["heldout_learning_success"]["mean"] == pytest.approx(learning_on)
+    # A heldout_learning.csv whose rows are another file's is refused by name.
+    (runs[0] / "heldout_learning.csv").write_bytes((runs[0] / "frozen.csv").read_bytes())
+    with pytest.raises(ValueError, match=r"heldout_learning.csv: line 2, column phase: 'frozen'"):
+        compare(runs, tmp_path / "mixed", reps=500)
+    assert not (tmp_path / "mixed").exists()
+    (runs[0] / "heldout_learning.csv").unlink()
+    # A run folder written before heldout_learning.csv existed: the column is n/a.
+    _, costs = compare(runs, tmp_path / "older", reps=500)
+    assert costs[0]["heldout_learning_success"] is None
+    older = (tmp_path / "older" / "REPORT.md").read_text()
+    assert f"| q-learning | 2 | {costs[0]['final_success'].format(2)} | n/a |" in older
 
 
 def test_frozen_outcomes_count_each_episode_once_by_how_it_ended():
@@ -383,6 +435,39 @@ def test_each_frozen_episode_is_played_by_its_own_copy():
 
     rows = evaluate_frozen(Learner(), DEFAULT, episode_seeds(0, 3))
     assert len(rows) == 3 and Player.seen == [0, 0, 0]
+
+
+def test_each_held_out_learning_episode_is_played_learning_by_its_own_copy():
+    """The held-out starts played learning on: each by a new copy of the learner itself (not
+    its frozen self), which learns through ``observe``; the learner is left as it was."""
+    from experiments.evaluate import evaluate_learning_copies
+
+    class Learner:
+        seen: list[int] = []  # the class's, shared by every copy
+        updates: list[int] = []
+
+        def __init__(self):
+            self.played = 0
+
+        def frozen(self):
+            raise AssertionError("learning on: the frozen copy is not the player")
+
+        def reset(self):
+            Learner.seen.append(self.played)
+            self.played += 1
+
+        def __call__(self, observations, infos):
+            return {agent: 2 for agent in observations}
+
+        def observe(self, actions, rewards, infos):
+            Learner.updates.append(self.played)
+
+    learner = Learner()
+    rows = evaluate_learning_copies(learner, DEFAULT, episode_seeds(0, 3))
+    assert len(rows) == 3 and Learner.seen == [0, 0, 0]
+    assert all(r["phase"] == "heldout_learning" for r in rows)
+    assert len(Learner.updates) == sum(r["steps"] for r in rows)
+    assert learner.played == 0
 
 
 def test_the_training_table_has_a_greedy_column_only_where_a_run_was_evaluated():
