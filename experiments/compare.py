@@ -426,6 +426,11 @@ class Learner:
     heldout_learning: dict[int, float] | None = None
     """Per seed, an online learner's success on the frozen episodes' starts played learning
     on (``heldout_learning.csv``; None unless every seed has one)."""
+    still: dict[str, list[int]] | None = None
+    """An online learner's episodes that ran out of time without the rod moving
+    (:func:`still_episodes`), ``[still, episodes]`` over all its seeds, for its own episodes
+    (``own``) and, where every seed has them, ``heldout_learning`` and ``frozen``; None for
+    trained policies."""
 
 
 def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
@@ -444,6 +449,21 @@ def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
+# An episode that runs out of time with its rod centre's path under this (m) never left its
+# start (a joint forward or backward step moves the centre by about drive_speed * control_dt
+# = 0.1 m).
+STILL_PATH = 0.01
+
+
+def still_episodes(rows: list[dict[str, Any]]) -> int:
+    """How many of ``rows`` ran out of time without moving the rod: no success, no drop, no
+    hazard, and a rod-centre path shorter than :data:`STILL_PATH`."""
+    return sum(
+        not (r["success"] or r["rod_dropped"] or r["hazard"]) and r["path_length"] < STILL_PATH
+        for r in rows
+    )
+
+
 def learners(
     groups: dict[str, list[Evaluation]],
     trainings: list[Training],
@@ -453,6 +473,8 @@ def learners(
     """Every learner's curves: online learners from their evaluations, trained policies from
     their training runs' held-out checkpoints."""
     out = []
+    from experiments.evaluate import HELDOUT_LEARNING
+
     for name, runs in groups.items():
         if learns_online(runs[0].kind):
             curves = {run.seed: learning.online_curve(run.rows) for run in runs}
@@ -469,8 +491,22 @@ def learners(
                     run.seed: float(np.mean([r["success"] for r in run.heldout_learning or []]))
                     for run in ordered
                 }
+            phases = {"own": [run.rows for run in runs]}
+            if heldout is not None:
+                phases[HELDOUT_LEARNING] = [run.heldout_learning or [] for run in runs]
+            if frozen is not None:
+                phases["frozen"] = [run.frozen or [] for run in runs]
+            still = {
+                phase: [
+                    still_episodes([r for rows in per_run for r in rows]),
+                    sum(len(rows) for rows in per_run),
+                ]
+                for phase, per_run in phases.items()
+            }
             out.append(
-                Learner(name, "online", dict(sorted(curves.items())), frozen, outcomes, heldout)
+                Learner(
+                    name, "online", dict(sorted(curves.items())), frozen, outcomes, heldout, still
+                )
             )
     by_label: dict[str, dict[int, learning.Curve]] = {}
     for training in trainings:
@@ -530,6 +566,7 @@ def sample_cost_rows(
                 "frozen_success": frozen,
                 "frozen_outcomes": learner.frozen_outcomes,
                 "heldout_learning_success": heldout,
+                "still_episodes": learner.still,
             }
         )
     return rows, float(horizon)
@@ -763,6 +800,30 @@ def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
         "reaches another, as in the frozen ones. Against the last success it shows what the "
         "held-out starts change; the frozen success against it shows what freezing changes. "
         "Mean over seeds [95% percentile bootstrap].",
+        "",
+        "### The online learners' episodes that never leave their start",
+        "",
+        "| learner | seeds | its own episodes | held-out starts, learning on "
+        "| held-out starts, frozen |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+
+    def still(row: dict[str, Any], phase: str) -> str:
+        count = (row.get("still_episodes") or {}).get(phase)
+        return "n/a" if count is None else f"{count[0]} of {count[1]}"
+
+    lines += [
+        f"| {row['controller']} | {row['seeds']} | {still(row, 'own')} | "
+        f"{still(row, 'heldout_learning')} | {still(row, 'frozen')} |"
+        for row in counted
+    ]
+    lines += [
+        "",
+        "Episodes, over all seeds, that ran out of time with the rod centre's path under "
+        f"{STILL_PATH:g} m (no success, no drop, no hazard): the rod ended where it "
+        "started, turned about its centre at most (a joint forward or backward step moves "
+        "the centre by about 0.1 m). *Its own episodes*: every episode of `episodes.csv`, "
+        "the first included.",
         "",
         "### How the online learners' frozen episodes ended",
         "",

@@ -299,6 +299,30 @@ def test_the_readme_learning_on_figures_are_docs_comparison():
             assert abs(on["mean"] - last["mean"]) <= 0.01, name
 
 
+def test_the_readme_still_counts_are_docs_comparison():
+    """The README's counts of episodes that never leave their start are the comparison's."""
+    import json
+
+    from readme_tables import readme_figures
+
+    comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
+    rows = {row["controller"]: row for row in comparison["sample_cost"]}
+    for name, label in (
+        ("joint-immune-nomemory", "`joint-immune-nomemory` in"),
+        ("per-robot-shared", "`per-robot-shared` in"),
+        ("q-learning", "Q-learning in"),
+    ):
+        found = readme_figures(
+            "fail without leaving the start .*?"
+            + label
+            + r" (\d+) of (?:its )?(\d+)(?: own episodes)?, (\d+) of (\d+)(?: held-out "
+            r"learning on)? and (\d+) of (\d+)"
+        )
+        still = rows[name]["still_episodes"]
+        expected = [still[p] for p in ("own", "heldout_learning", "frozen")]
+        assert [int(f) for f in found] == [n for pair in expected for n in pair], name
+
+
 def test_the_readme_equivalence_figures_are_docs_equivalence():
     import json
 

@@ -335,6 +335,20 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     saved = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
     (written,) = [r for r in saved["sample_cost"] if r["controller"] == "q-learning"]
     assert written["heldout_learning_success"]["mean"] == pytest.approx(learning_on)
+    # The episodes that never left their start, by phase, over both seeds' files.
+    from experiments.compare import still_episodes
+
+    files = {"own": "episodes.csv", "heldout_learning": "heldout_learning.csv"}
+    files["frozen"] = "frozen.csv"
+    still = {}
+    for phase, name in files.items():
+        kept = None if phase == "own" else phase
+        rows = [r for run in runs for r in read_episodes_csv(run / name, phase=kept)]
+        still[phase] = [still_episodes(rows), len(rows)]
+    assert cost["still_episodes"] == written["still_episodes"] == still
+    assert [n for _, n in still.values()] == [40, 6, 6]
+    cells = " | ".join(f"{k} of {n}" for k, n in still.values())
+    assert f"| q-learning | 2 | {cells} |" in report
     # A heldout_learning.csv whose rows are another file's is refused by name.
     (runs[0] / "heldout_learning.csv").write_bytes((runs[0] / "frozen.csv").read_bytes())
     with pytest.raises(ValueError, match=r"heldout_learning.csv: line 2, column phase: 'frozen'"):
@@ -346,6 +360,21 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     assert costs[0]["heldout_learning_success"] is None
     older = (tmp_path / "older" / "REPORT.md").read_text()
     assert f"| q-learning | 2 | {costs[0]['final_success'].format(2)} | n/a |" in older
+    assert set(costs[0]["still_episodes"]) == {"own", "frozen"}
+    own, frozen = (f"{k} of {n}" for k, n in costs[0]["still_episodes"].values())
+    assert f"| q-learning | 2 | {own} | n/a | {frozen} |" in older
+
+
+def test_a_still_episode_runs_out_of_time_with_the_rod_where_it_started():
+    from experiments.compare import STILL_PATH, still_episodes
+
+    def row(path, success=False, dropped=False, hazard=False):
+        return {"success": success, "rod_dropped": dropped, "hazard": hazard, "path_length": path}
+
+    assert still_episodes([row(0.0), row(STILL_PATH / 2), row(STILL_PATH), row(3.0)]) == 2
+    # An episode that ends otherwise is not still, however short its path.
+    ended = [row(0.0, success=True), row(0.0, dropped=True), row(0.0, hazard=True)]
+    assert still_episodes(ended) == 0
 
 
 def test_frozen_outcomes_count_each_episode_once_by_how_it_ended():
