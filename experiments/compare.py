@@ -428,7 +428,8 @@ class Learner:
     on (``heldout_learning.csv``; None unless every seed has one)."""
     still: dict[str, list[int]] | None = None
     """An online learner's episodes that ran out of time without the rod moving
-    (:func:`still_episodes`), ``[still, episodes]`` over all its seeds, for its own episodes
+    (:func:`still_episodes`), ``[still, failed, episodes]`` over all its seeds (failed: no
+    success), for its own episodes
     (``own``) and, where every seed has them, ``heldout_learning`` and ``frozen``; None for
     trained policies."""
 
@@ -491,17 +492,14 @@ def learners(
                     run.seed: float(np.mean([r["success"] for r in run.heldout_learning or []]))
                     for run in ordered
                 }
-            phases = {"own": [run.rows for run in runs]}
+            phases = {"own": [r for run in runs for r in run.rows]}
             if heldout is not None:
-                phases[HELDOUT_LEARNING] = [run.heldout_learning or [] for run in runs]
+                phases[HELDOUT_LEARNING] = [r for run in runs for r in run.heldout_learning or []]
             if frozen is not None:
-                phases["frozen"] = [run.frozen or [] for run in runs]
+                phases["frozen"] = [r for run in runs for r in run.frozen or []]
             still = {
-                phase: [
-                    still_episodes([r for rows in per_run for r in rows]),
-                    sum(len(rows) for rows in per_run),
-                ]
-                for phase, per_run in phases.items()
+                phase: [still_episodes(rows), sum(not r["success"] for r in rows), len(rows)]
+                for phase, rows in phases.items()
             }
             out.append(
                 Learner(
@@ -810,7 +808,7 @@ def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
 
     def still(row: dict[str, Any], phase: str) -> str:
         count = (row.get("still_episodes") or {}).get(phase)
-        return "n/a" if count is None else f"{count[0]} of {count[1]}"
+        return "n/a" if count is None else f"{count[0]} of {count[1]} failed ({count[2]})"
 
     lines += [
         f"| {row['controller']} | {row['seeds']} | {still(row, 'own')} | "
@@ -822,8 +820,8 @@ def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
         "Episodes, over all seeds, that ran out of time with the rod centre's path under "
         f"{STILL_PATH:g} m (no success, no drop, no hazard): the rod ended where it "
         "started, turned about its centre at most (a joint forward or backward step moves "
-        "the centre by about 0.1 m). *Its own episodes*: every episode of `episodes.csv`, "
-        "the first included.",
+        "the centre by about 0.1 m). A cell: such episodes of the failed ones (all episodes). "
+        "*Its own episodes*: every episode of `episodes.csv`, the first included.",
         "",
         "### How the online learners' frozen episodes ended",
         "",

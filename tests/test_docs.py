@@ -300,7 +300,8 @@ def test_the_readme_learning_on_figures_are_docs_comparison():
 
 
 def test_the_readme_still_counts_are_docs_comparison():
-    """The README's counts of episodes that never leave their start are the comparison's."""
+    """The README's counts of failed episodes that never leave their start are the
+    comparison's."""
     import json
 
     from readme_tables import readme_figures
@@ -308,18 +309,18 @@ def test_the_readme_still_counts_are_docs_comparison():
     comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
     rows = {row["controller"]: row for row in comparison["sample_cost"]}
     for name, label in (
-        ("joint-immune-nomemory", "`joint-immune-nomemory` in"),
-        ("per-robot-shared", "`per-robot-shared` in"),
-        ("q-learning", "Q-learning in"),
+        ("joint-immune-nomemory", "of `joint-immune-nomemory`'s failed episodes,"),
+        ("per-robot-shared", "of `per-robot-shared`'s,"),
+        ("q-learning", "of Q-learning's,"),
     ):
         found = readme_figures(
-            "fail without leaving the start .*?"
+            "episodes that never leave their start.*?"
             + label
-            + r" (\d+) of (?:its )?(\d+)(?: own episodes)?, (\d+) of (\d+)(?: held-out "
-            r"learning on)? and (\d+) of (\d+)"
+            + r" (\d+) of (\d+)(?: of its own)?, (\d+) of (\d+)(?: held-out learning on)? "
+            r"and (\d+) of (\d+)"
         )
         still = rows[name]["still_episodes"]
-        expected = [still[p] for p in ("own", "heldout_learning", "frozen")]
+        expected = [still[p][:2] for p in ("own", "heldout_learning", "frozen")]
         assert [int(f) for f in found] == [n for pair in expected for n in pair], name
 
 

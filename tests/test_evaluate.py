@@ -344,10 +344,10 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     for phase, name in files.items():
         kept = None if phase == "own" else phase
         rows = [r for run in runs for r in read_episodes_csv(run / name, phase=kept)]
-        still[phase] = [still_episodes(rows), len(rows)]
+        still[phase] = [still_episodes(rows), sum(not r["success"] for r in rows), len(rows)]
     assert cost["still_episodes"] == written["still_episodes"] == still
-    assert [n for _, n in still.values()] == [40, 6, 6]
-    cells = " | ".join(f"{k} of {n}" for k, n in still.values())
+    assert [n for _, _, n in still.values()] == [40, 6, 6]
+    cells = " | ".join(f"{k} of {f} failed ({n})" for k, f, n in still.values())
     assert f"| q-learning | 2 | {cells} |" in report
     # A heldout_learning.csv whose rows are another file's is refused by name.
     (runs[0] / "heldout_learning.csv").write_bytes((runs[0] / "frozen.csv").read_bytes())
@@ -361,7 +361,7 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     older = (tmp_path / "older" / "REPORT.md").read_text()
     assert f"| q-learning | 2 | {costs[0]['final_success'].format(2)} | n/a |" in older
     assert set(costs[0]["still_episodes"]) == {"own", "frozen"}
-    own, frozen = (f"{k} of {n}" for k, n in costs[0]["still_episodes"].values())
+    own, frozen = (f"{k} of {f} failed ({n})" for k, f, n in costs[0]["still_episodes"].values())
     assert f"| q-learning | 2 | {own} | n/a | {frozen} |" in older
 
 
