@@ -303,6 +303,7 @@ def test_the_readme_still_counts_are_docs_comparison():
     """The README's counts of failed episodes that never leave their start are the
     comparison's."""
     import json
+    import re
 
     from readme_tables import readme_figures
 
@@ -322,6 +323,12 @@ def test_the_readme_still_counts_are_docs_comparison():
         still = rows[name]["still_episodes"]
         expected = [still[p][:2] for p in ("own", "heldout_learning", "frozen")]
         assert [int(f) for f in found] == [n for pair in expected for n in pair], name
+    (others,) = readme_figures(r"own failures are mostly of other kinds: (.*?)\. Why")
+    quoted = re.findall(r"`([a-z-]+)` (\d+) of (\d+)", others)
+    assert len(quoted) == 3
+    for name, still, failed in quoted:
+        own = rows[name]["still_episodes"]["own"]
+        assert [int(still), int(failed)] == own[:2] and 2 * own[0] < own[1], name
 
 
 def test_the_readme_equivalence_figures_are_docs_equivalence():
