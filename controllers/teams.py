@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from copy import deepcopy
 from dataclasses import dataclass, field
 from typing import Any
@@ -387,6 +388,9 @@ class BCell:
         # False in a frozen copy (_ImmuneController.frozen): nothing is reinforced or
         # memorised; the network's dynamics and the memory's recall act as they stand.
         self.learning = True
+        # Called with (self, decision, bearing) after every decision (experiments.decisions,
+        # aimem evaluate --trace); it reads the cell and changes nothing. None: no trace.
+        self.tracer: Callable[[BCell, Decision, float], None] | None = None
 
     def reset(self) -> None:
         """A new episode: memory kept; the network's stimuli start level and, unless
@@ -401,7 +405,14 @@ class BCell:
         self.counts = {"memory": 0, "network": 0, "memorized": 0, "fulfilled": 0}
 
     def respond(self, antigen: np.ndarray, distance: float, bearing: float) -> Decision:
-        """Choose a behaviour for ``antigen`` (the algorithm's steps 2-11)."""
+        """Choose a behaviour for ``antigen`` (the algorithm's steps 2-11), and hand it to
+        :attr:`tracer` where one is set."""
+        decision = self._respond(antigen, distance, bearing)
+        if self.tracer is not None:
+            self.tracer(self, decision, bearing)
+        return decision
+
+    def _respond(self, antigen: np.ndarray, distance: float, bearing: float) -> Decision:
         before = objective(distance, bearing, self.bearing_weight)
         key = antigen_key(antigen)
         config = self.config

@@ -450,19 +450,12 @@ def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
-# An episode that runs out of time with its rod centre's path under this (m) never left its
-# start (a joint forward or backward step moves the centre by about drive_speed * control_dt
-# = 0.1 m).
-STILL_PATH = 0.01
-
-
 def still_episodes(rows: list[dict[str, Any]]) -> int:
-    """How many of ``rows`` ran out of time without moving the rod: no success, no drop, no
-    hazard, and a rod-centre path shorter than :data:`STILL_PATH`."""
-    return sum(
-        not (r["success"] or r["rod_dropped"] or r["hazard"]) and r["path_length"] < STILL_PATH
-        for r in rows
-    )
+    """How many of ``rows`` ran out of time without moving the rod
+    (:func:`experiments.evaluate.is_still`)."""
+    from experiments.evaluate import is_still
+
+    return sum(is_still(r) for r in rows)
 
 
 def learners(
@@ -775,6 +768,8 @@ def cost_report(
 def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
     """The online learners' held-out starts played learning on and frozen, and how their
     frozen episodes ended (none: no section)."""
+    from experiments.evaluate import STILL_PATH
+
     counted = [row for row in cost_rows if row.get("frozen_outcomes")]
     if not counted:
         return []

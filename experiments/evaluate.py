@@ -35,8 +35,11 @@ copy of that state, *learning on* as in its episodes (``heldout_learning.csv``,
 changes, and it against the last learning episodes' success is what the starts change.
 
 Writes to ``--out``: ``config.json``, ``episodes.csv``, ``summary.json``, ``distances.png`` (D
-per step of every episode), ``REPORT.md`` and, with ``--frozen``, ``frozen.csv`` and
-``heldout_learning.csv``.
+per step of every episode), ``REPORT.md``, with ``--frozen``, ``frozen.csv`` and
+``heldout_learning.csv``, and with ``--trace`` (immune controllers), ``trace.csv`` (every
+B-cell decision of every episode: :mod:`experiments.decisions`), its summary in
+``summary.json``'s ``trace`` and ``REPORT.md``, and ``trace.png`` (the first episode that never
+left its start, else the last episode).
 """
 
 from __future__ import annotations
@@ -73,6 +76,13 @@ from experiments.common import (
     write_csv,
     write_json,
 )
+from experiments.decisions import (
+    DecisionTrace,
+    plot_trace,
+    trace_report,
+    trace_summary,
+    write_trace_csv,
+)
 
 HELP = (
     "Evaluate a controller (random, oracle, immune, IPPO, MAPPO, BenchMARL) on seeded start states."
@@ -86,6 +96,10 @@ LEARNERS: tuple[str, ...] = tuple(
 # The name of the held-out episodes played learning on: their rows' phase, their file's stem
 # and their key in summary.json.
 HELDOUT_LEARNING = "heldout_learning"
+# An episode that runs out of time with its rod centre's path under this (m) never left its
+# start (a joint forward or backward step moves the centre by about drive_speed * control_dt
+# = 0.1 m): is_still.
+STILL_PATH = 0.01
 EPISODE_FIELDS: tuple[str, ...] = (
     "episode",
     "phase",
@@ -123,6 +137,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="online learners: then N episodes from the held-out starts, each from what the "
         "learning left, learning nothing (a fixed policy), in frozen.csv; and the same N "
         "starts each from its own copy, learning on, in heldout_learning.csv",
+    )
+    parser.add_argument(
+        "--trace",
+        action="store_true",
+        help="immune controllers: every B-cell decision of every episode, with its "
+        "stimulations and concentrations, in trace.csv (summary in REPORT.md, one episode "
+        "drawn in trace.png); the episodes are the same as without",
     )
     parser.add_argument("--seed", type=int, default=0, help="seeds the start states and controller")
     parser.add_argument("--out", type=Path, required=True)
@@ -231,6 +252,13 @@ def oracle_steps(config: RodBearingConfig, seeds: list[int]) -> list[int | None]
     return [_ORACLE_STEPS[config, seed] for seed in seeds]
 
 
+def is_still(row: dict[str, Any]) -> bool:
+    """An episode row that ran out of time without moving the rod: no success, no drop, no
+    hazard, and a rod-centre path shorter than :data:`STILL_PATH`."""
+    ended = row["success"] or row["rod_dropped"] or row["hazard"]
+    return not ended and row["path_length"] < STILL_PATH
+
+
 def memory_size(controller: Any) -> int | None:
     """Associations the controller's memory holds now (None for a controller without one)."""
     size = getattr(controller, "memory_size", None)
@@ -243,10 +271,12 @@ def evaluate(
     seeds: list[int],
     progress: bool = False,
     desc: str = "evaluate",
+    trace: DecisionTrace | None = None,
 ) -> tuple[list[dict[str, Any]], list[list[float]]]:
-    """Play ``controller`` on the episodes of ``seeds`` in order; ``(rows, distance traces)``."""
+    """Play ``controller`` on the episodes of ``seeds`` in order; ``(rows, distance traces)``.
+    ``trace``: its decisions are recorded there (:mod:`experiments.decisions`)."""
     phases = ["primary" if index == 0 else "secondary" for index in range(len(seeds))]
-    return _play(itertools.repeat(controller), config, seeds, phases, progress, desc)
+    return _play(itertools.repeat(controller), config, seeds, phases, progress, desc, trace)
 
 
 def frozen_copy(controller: Any) -> Any:
@@ -265,12 +295,13 @@ def evaluate_frozen(
     seeds: list[int],
     progress: bool = False,
     desc: str = "frozen",
+    trace: DecisionTrace | None = None,
 ) -> list[dict[str, Any]]:
     """Play each episode of ``seeds`` from a fresh copy of :func:`frozen_copy` of
     ``controller`` (which is left as it is): nothing one episode learns reaches another."""
     learned = frozen_copy(controller)
     players = (copy.deepcopy(learned) for _ in seeds)
-    return _play(players, config, seeds, ["frozen"] * len(seeds), progress, desc)[0]
+    return _play(players, config, seeds, ["frozen"] * len(seeds), progress, desc, trace)[0]
 
 
 def evaluate_learning_copies(
@@ -279,13 +310,14 @@ def evaluate_learning_copies(
     seeds: list[int],
     progress: bool = False,
     desc: str = "held-out, learning",
+    trace: DecisionTrace | None = None,
 ) -> list[dict[str, Any]]:
     """Play each episode of ``seeds`` from its own copy of ``controller`` as it is (which is
     left so), learning on: what :func:`evaluate_frozen`'s episodes give when the learner
     goes on learning within each, and nothing one episode learns reaches another."""
     players = (copy.deepcopy(controller) for _ in seeds)
     phases = [HELDOUT_LEARNING] * len(seeds)
-    return _play(players, config, seeds, phases, progress, desc)[0]
+    return _play(players, config, seeds, phases, progress, desc, trace)[0]
 
 
 def _play(
@@ -295,9 +327,11 @@ def _play(
     phases: list[str],
     progress: bool,
     desc: str,
+    trace: DecisionTrace | None = None,
 ) -> tuple[list[dict[str, Any]], list[list[float]]]:
     """Episode ``i`` of ``seeds``, played by the ``i``-th of ``players`` (one controller
-    repeated, or a fresh one each): its row (phase ``phases[i]``) and distance trace."""
+    repeated, or a fresh one each): its row (phase ``phases[i]``) and distance trace; its
+    decisions recorded in ``trace``, where given."""
     env = RodBearingEnv(config=config)
     reference = oracle_steps(config, seeds)
     rows: list[dict[str, Any]] = []
@@ -307,9 +341,15 @@ def _play(
     for index, (seed, player) in enumerate(zip(episodes, players, strict=False)):
         if hasattr(player, "reset"):
             player.reset()
-        result, _ = run_episode(
-            env, player, seed=seed, on_step=observer(player), on_end=finisher(player)
-        )
+        if trace is not None:
+            trace.attach(player, phases[index], index)
+        try:
+            result, _ = run_episode(
+                env, player, seed=seed, on_step=observer(player), on_end=finisher(player)
+            )
+        finally:
+            if trace is not None:
+                trace.detach(player)
         rows.append(_episode_row(index, phases[index], seed, result, reference[index], player))
         traces.append(result.distances)
     return rows, traces
@@ -553,7 +593,7 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
         "| --- | --- |",
     ]
     for key, value in summary.items():
-        if key not in ("frozen", HELDOUT_LEARNING):
+        if key not in ("frozen", HELDOUT_LEARNING, "trace"):
             lines.append(f"| {key} | {fmt(value)} |")
     frozen = summary.get("frozen")
     if frozen:
@@ -580,6 +620,8 @@ def report(name: str, summary: dict[str, Any], config: dict[str, Any]) -> str:
             "| --- | --- |",
         ]
         lines += [f"| {key} | {fmt(value)} |" for key, value in heldout.items()]
+    if summary.get("trace"):
+        lines += trace_report(summary["trace"])
     online = REGISTRY[config["controller"]].learns_online
     lines += [
         "",
@@ -617,6 +659,11 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--checkpoint: controller {args.controller!r} takes no checkpoint "
             f"(only {', '.join(LEARNERS)} do)"
+        )
+    if args.trace and args.controller not in IMMUNE:
+        raise ValueError(
+            f"--trace: controller {args.controller!r} has no B-cells to trace; immune "
+            f"controllers: {', '.join(IMMUNE)}"
         )
     if args.stochastic and "stochastic" not in REGISTRY[args.controller].options:
         raise ValueError(f"--stochastic: controller {args.controller!r} has no stochastic mode")
@@ -658,28 +705,47 @@ def main(args: argparse.Namespace) -> int:
     out: Path = args.out
     # The folder is checked (and refused) before any episode runs, and appears whole.
     with staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder:
-        rows, traces = evaluate(controller, config, seeds, progress=True, desc=label)
+        decisions = DecisionTrace() if args.trace else None
+        rows, traces = evaluate(
+            controller, config, seeds, progress=True, desc=label, trace=decisions
+        )
+        played = {"episodes": rows}
         summary = summarise(rows)
         summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
             args.controller, rows, checkpoint
         )
         if args.frozen:
             frozen = evaluate_frozen(
-                controller, config, run_config["frozen_seeds"], progress=True, desc="frozen"
+                controller,
+                config,
+                run_config["frozen_seeds"],
+                progress=True,
+                desc="frozen",
+                trace=decisions,
             )
             summary["frozen"] = frozen_summary(frozen)
             write_episodes_csv(folder / "frozen.csv", frozen)
             heldout = evaluate_learning_copies(
-                controller, config, run_config["frozen_seeds"], progress=True
+                controller, config, run_config["frozen_seeds"], progress=True, trace=decisions
             )
             summary[HELDOUT_LEARNING] = frozen_summary(heldout)
             write_episodes_csv(folder / f"{HELDOUT_LEARNING}.csv", heldout)
+            played.update({"frozen": frozen, HELDOUT_LEARNING: heldout})
+        if decisions is not None:
+            summary["trace"] = trace_summary(decisions.rows, played)
         write_json(folder / "config.json", run_config)
         write_episodes_csv(folder / "episodes.csv", rows)
         write_json(
             folder / "summary.json", {"controller": args.controller, "seed": args.seed, **summary}
         )
         plot_distances(folder / "distances.png", traces, rows, label)
+        if decisions is not None:
+            write_trace_csv(folder / "trace.csv", decisions.rows)
+            # The first episode that never left its start, else the last one.
+            drawn = next((row for row in rows if is_still(row)), rows[-1])
+            plot_trace(
+                folder / "trace.png", decisions.rows, drawn["phase"], drawn["episode"], label
+            )
         atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
     steps = summary["steps_to_target"]
     print(

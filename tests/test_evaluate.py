@@ -366,7 +366,8 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
 
 
 def test_a_still_episode_runs_out_of_time_with_the_rod_where_it_started():
-    from experiments.compare import STILL_PATH, still_episodes
+    from experiments.compare import still_episodes
+    from experiments.evaluate import STILL_PATH
 
     def row(path, success=False, dropped=False, hazard=False):
         return {"success": success, "rod_dropped": dropped, "hazard": hazard, "path_length": path}

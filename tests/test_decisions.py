@@ -1,0 +1,128 @@
+"""`aimem evaluate --trace`: every B-cell decision, recorded without changing an episode."""
+
+import csv
+import json
+
+import pytest
+
+from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT
+from experiments import cli
+from experiments.decisions import TRACE_FIELDS, trace_summary
+from experiments.evaluate import read_episodes_csv
+
+
+def _trace_rows(path):
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.mark.parametrize("name, cells", [("joint-immune-nomemory", 1), ("per-robot-shared", 2)])
+def test_a_traced_run_plays_the_untraced_episodes_and_records_each_decision(tmp_path, name, cells):
+    base = ["evaluate", "--controller", name, "--episodes", "4", "--frozen", "2", "--seed", "3"]
+    assert cli.main([*base, "--out", str(tmp_path / "plain")]) == 0
+    assert cli.main([*base, "--trace", "--out", str(tmp_path / "traced")]) == 0
+    plain, traced = tmp_path / "plain", tmp_path / "traced"
+    for name_ in ("episodes.csv", "frozen.csv", "heldout_learning.csv"):
+        assert (plain / name_).read_bytes() == (traced / name_).read_bytes(), name_
+    assert not (plain / "trace.csv").exists() and (traced / "trace.png").stat().st_size > 0
+    rows = _trace_rows(traced / "trace.csv")
+    assert tuple(rows[0]) == TRACE_FIELDS
+    # One decision per B-cell per step, steps 0, 1, ... of each episode of each file.
+    for file, phases in (
+        ("episodes.csv", None),
+        ("frozen.csv", "frozen"),
+        ("heldout_learning.csv", "heldout_learning"),
+    ):
+        for episode in read_episodes_csv(traced / file, phase=phases):
+            for cell in range(cells):
+                steps = [
+                    int(r["step"])
+                    for r in rows
+                    if r["phase"] == episode["phase"]
+                    and int(r["episode"]) == episode["episode"]
+                    and int(r["cell"]) == cell
+                ]
+                assert steps == list(range(episode["steps"])), (file, episode["episode"], cell)
+    assert len(rows) == cells * sum(
+        e["steps"]
+        for f in ("episodes.csv", "frozen.csv", "heldout_learning.csv")
+        for e in read_episodes_csv(traced / f, phase=None if f == "episodes.csv" else f[:-4])
+    )
+    # A row's most stimulated behaviour is the argmax of its stimulations.
+    for r in rows:
+        stimulation = [float(r[f"stimulation_{i}"]) for i in range(4)]
+        assert int(r["most_stimulated"]) == stimulation.index(max(stimulation))
+        assert r["source"] in ("memory", "network")
+    summary = json.loads((traced / "summary.json").read_text())
+    assert sum(group["decisions"] for group in summary["trace"]) == len(rows)
+    assert "## Decisions (`trace.csv`, `--trace`)" in (traced / "REPORT.md").read_text()
+
+
+def test_trace_is_refused_for_a_controller_without_b_cells(capsys, tmp_path):
+    out = tmp_path / "run"
+    argv = ["evaluate", "--controller", "q-learning", "--trace", "--out", str(out)]
+    assert cli.main(argv) == 2 and not out.exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--trace: controller 'q-learning' has no B-cells" in err[0]
+
+
+def test_the_trace_summary_counts_decisions_by_how_their_episode_ended():
+    def episode(index, success, path):
+        return {
+            "phase": "secondary",
+            "episode": index,
+            "success": success,
+            "rod_dropped": False,
+            "hazard": False,
+            "path_length": path,
+        }
+
+    def decision(index, behaviour, stimulation, source="network"):
+        row = {"phase": "secondary", "episode": index, "source": source, "behaviour": behaviour}
+        row.update({f"stimulation_{i}": s for i, s in enumerate(stimulation)})
+        return row
+
+    forward_best = [0.1, 0.0, 0.5, -0.2]
+    decisions = [
+        decision(1, FORWARD, forward_best),  # the most stimulated
+        decision(1, TURN_LEFT, [0.5, 0.5, 0.0, 0.0]),  # tied for the highest: most stimulated
+        decision(2, TURN_LEFT, forward_best),  # a turn where forward is the highest
+        decision(2, TURN_LEFT, forward_best),
+        decision(2, BACKWARD, forward_best),  # not the most stimulated, not a turn
+        decision(2, TURN_LEFT, forward_best, source="memory"),  # the memory's: not counted
+        decision(3, BACKWARD, [0.0, 0.0, 0.0, 1.0]),
+    ]
+    episodes = [episode(1, True, 3.0), episode(2, False, 0.0), episode(3, False, 2.0)]
+    summary = trace_summary(decisions, {"episodes": episodes})
+    assert summary == [
+        {
+            "episodes": "episodes",
+            "outcome": "success",
+            "count": 1,
+            "decisions": 2,
+            "by_network": 2,
+            "turns": 1,
+            "not_most_stimulated": 0,
+            "turns_forward_most_stimulated": 0,
+        },
+        {
+            "episodes": "episodes",
+            "outcome": "still",
+            "count": 1,
+            "decisions": 4,
+            "by_network": 3,
+            "turns": 3,
+            "not_most_stimulated": 3,
+            "turns_forward_most_stimulated": 2,
+        },
+        {
+            "episodes": "episodes",
+            "outcome": "other failure",
+            "count": 1,
+            "decisions": 1,
+            "by_network": 1,
+            "turns": 0,
+            "not_most_stimulated": 0,
+            "turns_forward_most_stimulated": 0,
+        },
+    ]
