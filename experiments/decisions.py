@@ -3,13 +3,14 @@
 A :class:`DecisionTrace` sets each B-cell's ``tracer`` (:class:`controllers.teams.BCell`) for
 one episode at a time and records, per decision: who decided (the memory or the network), the
 behaviour, the antigen's most stimulated behaviour (its learned ``m_i``), ``D`` and the
-bearing before the step, and the cell's stimulations ``m_i`` and concentrations ``a_i`` (eqs.
-7-8) as the decision left them. It reads the cell and changes nothing: a traced run's
-episodes are the untraced run's, byte for byte (tested).
+bearing before the step, the antigen (its elements, space-separated), and the cell's
+stimulations ``m_i`` and concentrations ``a_i`` (eqs. 7-8) as the decision left them. It
+reads the cell and changes nothing: a traced run's episodes are the untraced run's, byte for
+byte (tested).
 
 :func:`trace_summary` groups the decisions by how their episode ended (success, never left
-the start, other failure): how many the network made, how many were turns, and how many
-chose a behaviour other than the antigen's most stimulated one, the concentrations' lag
+the start, other failure): how many, how many the network made, how many were turns, and how
+many chose a behaviour other than the antigen's most stimulated one, the concentrations' lag
 behind the stimulations. :func:`plot_trace` draws one episode's concentrations.
 """
 
@@ -82,7 +83,7 @@ class DecisionTrace:
                 "most_stimulated": int(np.argmax(stimulation)),
                 "distance": float(decision.distance_before),
                 "bearing": float(bearing),
-                "antigen": "".join(str(int(v)) for v in np.asarray(decision.antigen).ravel()),
+                "antigen": " ".join(str(int(v)) for v in np.asarray(decision.antigen).ravel()),
             }
             row.update({f"stimulation_{i}": float(v) for i, v in enumerate(stimulation)})
             row.update({f"concentration_{i}": float(v) for i, v in enumerate(concentration)})
@@ -218,5 +219,7 @@ def plot_trace(
     bottom.set_xlabel("control step")
     bottom.legend(fontsize=7, loc="upper right")
     bottom.grid(alpha=0.3)
-    top.set_title(f"{title}: {phase} episode {episode}")
+    cells = {d["cell"] for d in decisions}
+    of = f", B-cell 0 of {len(cells)}" if len(cells) > 1 else ""
+    top.set_title(f"{title}: {phase} episode {episode}{of}")
     return save_figure(fig, path)

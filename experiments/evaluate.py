@@ -697,6 +697,8 @@ def main(args: argparse.Namespace) -> int:
         "immune_overrides": parse_overrides(args.immune, "--immune"),
         "immune": dataclasses.asdict(immune) if immune is not None else None,
     }
+    if args.trace:
+        run_config["trace"] = True
     if args.frozen:
         from experiments.learning import heldout_seeds
 
