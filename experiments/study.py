@@ -237,6 +237,14 @@ def analyse(
                 "seeds": [int(ma.size), int(mb.size)],
             }
         compared.append(entry)
+    from experiments.evaluate import is_still
+
+    # Per cell and scenario, over its seeds: [never left the start, failed, episodes].
+    still = {}
+    for (cell, scenario), seeds in runs.items():
+        rows = [row for played in seeds.values() for row in played]
+        failed = sum(not row["success"] for row in rows)
+        still[f"{cell} | {scenario}"] = [sum(map(is_still, rows)), failed, len(rows)]
     by_episode = {}
     for (cell, scenario), seeds in runs.items():
         length = max(len(rows) for rows in seeds.values())
@@ -256,6 +264,7 @@ def analyse(
         "overall": overall,
         "pairs": compared,
         "success_by_episode": by_episode,
+        "still": still,
     }
 
 
@@ -487,6 +496,29 @@ def report(
         "detectable difference treats them as independent samples: both ignore the pairing, "
         "which makes them wider than a paired figure; the paired interval uses it (and, a "
         "percentile bootstrap over this many seeds, runs slightly narrow).",
+    ]
+    if analysis.get("still"):
+        lines += [
+            "",
+            "## Failed episodes that never leave their start",
+            "",
+            "| cell | " + " | ".join(scenarios) + " |",
+            "| --- |" + " --- |" * len(scenarios),
+        ]
+        for cell in cells:
+            row = [cell]
+            for scenario in scenarios:
+                count, failed, episodes = analysis["still"][f"{cell} | {scenario}"]
+                row.append(f"{count} of {failed} ({episodes})")
+            lines.append("| " + " | ".join(row) + " |")
+        lines += [
+            "",
+            "Episodes, over all seeds, that ran out of time with the rod centre's path under "
+            "1 cm (no success, no drop, no hazard: the rod ended where it started, turned about "
+            "its centre at most), of the failed episodes (all episodes). Counts, not "
+            "estimates: the failures' split, not a rate over worlds.",
+        ]
+    lines += [
         "",
         "What this does not show: every scenario here is one arena, one target and two "
         "robots; intervals are over seeds of these scenarios, not over worlds.",

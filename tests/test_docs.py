@@ -392,6 +392,38 @@ def test_docs_trace_is_what_its_readme_commands_write(tmp_path):
     assert still["turns"] == still["decisions"] and still["turns_forward_most_stimulated"] == 0
 
 
+def test_the_readme_study_still_counts_are_docs_study():
+    """The README's counts of the study's failed episodes that never leave their start."""
+    import json
+
+    from readme_tables import readme_figures
+
+    still = json.loads((ROOT / "docs" / "study" / "study.json").read_text())["still"]
+    count, failed = readme_figures(
+        r"where the joint team fails it moves \((\d+) of its (\d+) failed"
+    )
+    joint = [v for key, v in still.items() if key.startswith("joint | ")]
+    assert len(joint) == 4
+    assert [int(count), int(failed)] == [sum(v[0] for v in joint), sum(v[1] for v in joint)]
+    for cell, scenario, pattern in (
+        (
+            "per-robot coupled",
+            "cardinal",
+            r"coupled networks' failures \(cardinal (\d+) of (\d+)\)",
+        ),
+        (
+            "per-robot",
+            "cardinal",
+            r"shared-memory cell's on the cardinal starts \((\d+) of (\d+)\)",
+        ),
+        ("per-robot", "held-out random", r"few of its held-out ones \((\d+) of (\d+)\)"),
+        ("per-robot private", "cardinal", r"private memories' \(cardinal (\d+) of (\d+)\)"),
+        ("per-robot", "held-out random, noisy", r"almost none \(per-robot (\d+) of (\d+)\)"),
+    ):
+        found = readme_figures(pattern)
+        assert [int(f) for f in found] == still[f"{cell} | {scenario}"][:2], (cell, scenario)
+
+
 def test_the_readme_equivalence_figures_are_docs_equivalence():
     import json
 

@@ -106,6 +106,22 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
     # The report names its own spec, not the shipped study's.
     assert report.startswith("# Study `small study`\n")
     assert f"`aimem study --spec {spec} --out DIR` (spec: `{spec}`)" in report
+    # The failed episodes that never left their start, per cell and scenario, from the
+    # trials' own episodes.
+    from experiments.evaluate import is_still, read_episodes_csv
+
+    counts = {}
+    for line in (out / "results.jsonl").read_text().splitlines():
+        result = json.loads(line)
+        rows = read_episodes_csv(out / "trials" / result["key"] / "episodes.csv")
+        key = f"{result['labels']['cell']} | {result['labels']['scenario']}"
+        count = counts.setdefault(key, [0, 0, 0])
+        count[0] += sum(map(is_still, rows))
+        count[1] += sum(not r["success"] for r in rows)
+        count[2] += len(rows)
+    assert analysis["still"] == counts and len(counts) == 6
+    still, failed, played = counts["private | cardinal"]
+    assert f"| private | {still} of {failed} ({played}) |" in report
     # A second run finds every trial done and rewrites the same figures.
     assert cli.main(argv) == 0
     again = json.loads((out / "study.json").read_text())
