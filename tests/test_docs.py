@@ -424,6 +424,34 @@ def test_the_readme_study_still_counts_are_docs_study():
         assert [int(f) for f in found] == still[f"{cell} | {scenario}"][:2], (cell, scenario)
 
 
+def test_the_readme_persistence_figures_are_docs_comparison():
+    """The README's memory-off network with its stimuli restarted at each antigen: its cost,
+    episodes and steps, and the memory's, are the comparison's rows."""
+    import json
+
+    from readme_tables import readme_figures
+
+    costs = _rows(ROOT / "docs" / "comparison" / "sample_cost.csv")
+    final = _rows(ROOT / "docs" / "comparison" / "comparison.csv")
+    off_cost, seeds, episodes, off_steps, on_cost, on_steps = readme_figures(
+        r"the network with the memory off costs ([\d,]+ \[[\d,]+, [\d,]+\]) env steps "
+        r"\((\d+)/\d+ seeds\) and succeeds in every one of its (\d+) episodes \(steps to "
+        r"target ([\d.]+ \[[\d.]+, [\d.]+\])\), the joint controller with its memory "
+        r"([\d,]+ \[[\d,]+, [\d,]+\]) \(([\d.]+ \[[\d.]+, [\d.]+\])\)"
+    )
+    off, on = "joint-immune-nomemory-antigen", "joint-immune-antigen"
+    assert (
+        off_cost == costs[off]["sample_cost_iqm_ci"] and on_cost == costs[on]["sample_cost_iqm_ci"]
+    )
+    assert seeds == costs[off]["seeds"] and costs[off]["reached_90"] == f"{seeds}/{seeds}"
+    assert off_steps == final[off]["steps_to_target_iqm_ci"]
+    assert on_steps == final[on]["steps_to_target_iqm_ci"]
+    comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
+    (row,) = [r for r in comparison["sample_cost"] if r["controller"] == off]
+    assert row["still_episodes"]["own"][1:] == [0, int(episodes)]  # none failed
+    assert final[off]["episodes"] == episodes
+
+
 def test_the_readme_equivalence_figures_are_docs_equivalence():
     import json
 
