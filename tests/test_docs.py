@@ -450,6 +450,25 @@ def test_the_readme_persistence_figures_are_docs_comparison():
     (row,) = [r for r in comparison["sample_cost"] if r["controller"] == off]
     assert row["still_episodes"]["own"][1:] == [0, int(episodes)]  # none failed
     assert final[off]["episodes"] == episodes
+    restarted, cost, failed, default_still, default_failed, drops = readme_figures(
+        r"\(`per-robot-shared-antigen`\) they cost ([\d,]+ \[[\d,]+, [\d,]+\]) env steps "
+        r"\(20/20 seeds\) against ≥ ([\d,]+ \[[\d,]+, [\d,]+\]) \(14/20\), and none of "
+        r"their (\d+) failed episodes stays put \((\d+) of (\d+) by default\); their "
+        r"failures are rod drops \(([\d.]+ \[[\d.]+, [\d.]+\]) an episode\)"
+    )
+    shared = "per-robot-shared"
+    assert restarted == costs[f"{shared}-antigen"]["sample_cost_iqm_ci"]
+    assert ">= " + cost == costs[shared]["sample_cost_iqm_ci"]
+    assert costs[f"{shared}-antigen"]["reached_90"] == "20/20"
+    assert costs[shared]["reached_90"] == "14/20"
+    still = {
+        r["controller"]: r["still_episodes"]["own"]
+        for r in comparison["sample_cost"]
+        if r["still_episodes"]
+    }
+    assert still[f"{shared}-antigen"][:2] == [0, int(failed)]
+    assert still[shared][:2] == [int(default_still), int(default_failed)]
+    assert drops == final[f"{shared}-antigen"]["rod_drops_per_episode"]
 
 
 def test_the_readme_equivalence_figures_are_docs_equivalence():
