@@ -419,9 +419,30 @@ def test_the_readme_study_still_counts_are_docs_study():
         ("per-robot", "held-out random", r"few of its held-out ones \((\d+) of (\d+)\)"),
         ("per-robot private", "cardinal", r"private memories' \(cardinal (\d+) of (\d+)\)"),
         ("per-robot", "held-out random, noisy", r"almost none \(per-robot (\d+) of (\d+)\)"),
+        (
+            "per-robot antigen-restart",
+            "cardinal",
+            r"staying put \((\d+) of (\d+) on the cardinal starts, against \d+ of \d+\)",
+        ),
     ):
         found = readme_figures(pattern)
         assert [int(f) for f in found] == still[f"{cell} | {scenario}"][:2], (cell, scenario)
+
+
+def test_the_readme_study_findings_quote_docs_study():
+    """Every interval of the README's "What it shows" of the study is in its report."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("What it shows (every number from [`docs/study/REPORT.md`]")
+    end = readme.index("Every figure is defined once, in [`experiments/aggregate.py`]", start)
+    figures = re.findall(
+        r"[-+]?[\d,.]+ \[[-+]?[\d,.]+, [-+]?[\d,.]+\]", " ".join(readme[start:end].split())
+    )
+    assert len(figures) >= 40
+    report = " ".join((ROOT / "docs" / "study" / "REPORT.md").read_text().split())
+    missing = [figure for figure in figures if figure not in report]
+    assert not missing, missing
 
 
 def test_the_readme_persistence_figures_are_docs_comparison():
