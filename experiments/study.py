@@ -31,7 +31,7 @@ import importlib.resources
 import math
 import time
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -411,15 +411,11 @@ def report(
         "",
         "## Success per scenario (pooled over episodes, 95% CI over seeds)",
         "",
-        "| cell | " + " | ".join(scenarios) + " |",
-        "| --- |" + " --- |" * len(scenarios),
     ]
-    for cell in cells:
-        row = [cell]
-        for scenario in scenarios:
-            est = analysis["by_scenario"][f"{cell} | {scenario}"]["success"]["pooled"]
-            row.append(_fmt_dict(est, 2))
-        lines.append("| " + " | ".join(row) + " |")
+    lines += _scenario_table(
+        analysis,
+        lambda key: _fmt_dict(analysis["by_scenario"][key]["success"]["pooled"], 2),
+    )
     lines += pool_note
     lines += [
         "",
@@ -502,15 +498,11 @@ def report(
             "",
             "## Failed episodes that never leave their start",
             "",
-            "| cell | " + " | ".join(scenarios) + " |",
-            "| --- |" + " --- |" * len(scenarios),
         ]
-        for cell in cells:
-            row = [cell]
-            for scenario in scenarios:
-                count, failed, episodes = analysis["still"][f"{cell} | {scenario}"]
-                row.append(f"{count} of {failed} ({episodes})")
-            lines.append("| " + " | ".join(row) + " |")
+        lines += _scenario_table(
+            analysis,
+            lambda key: "{} of {} ({})".format(*analysis["still"][key]),
+        )
         lines += [
             "",
             "Episodes, over all seeds, that ran out of time with the rod centre's path under "
@@ -529,6 +521,17 @@ def report(
         "",
     ]
     return "\n".join(lines)
+
+
+def _scenario_table(analysis: dict[str, Any], cell_text: Callable[[str], str]) -> list[str]:
+    """A table of a row per cell and a column per scenario, each entry ``cell_text`` of its
+    ``"cell | scenario"`` key."""
+    scenarios = analysis["scenarios"]
+    lines = ["| cell | " + " | ".join(scenarios) + " |", "| --- |" + " --- |" * len(scenarios)]
+    for cell in analysis["cells"]:
+        entries = [cell_text(f"{cell} | {scenario}") for scenario in scenarios]
+        lines.append("| " + " | ".join([cell, *entries]) + " |")
+    return lines
 
 
 def format_paired(entry: dict[str, Any]) -> str:
