@@ -106,6 +106,14 @@ TUNING_ROWS = {
         "stimuli persist over the episode (`network.persistence`)",
         "reset per antigen",
     ),
+    "per-robot, stimuli reset per antigen": (
+        "the same, per-robot shared memory",
+        "reset per antigen",
+    ),
+    "joint, memory off, stimuli reset per antigen": (
+        "the same, joint, memory off, network kept",
+        "reset per antigen",
+    ),
     "joint, failure proportional": (
         "a failure teaches −1 (`failure_reinforcement`)",
         "in proportion to the loss",
@@ -174,11 +182,14 @@ def _signed(value: float) -> str:
 
 def tuning_verdict(pair: Mapping[str, Any]) -> str:
     """Whether a default holds against its alternative on the tuning set: its seeds beat the
-    alternative's on success (P's interval above 1/2), else it is as good, lost on path
-    efficiency (P's interval there below 1/2) or the same on both."""
+    alternative's on success (P's interval above 1/2), else it loses on success (P's interval
+    below 1/2), else it is as good, lost on path efficiency (P's interval there below 1/2) or
+    the same on both."""
     success, efficiency = pair["success"], pair["path_efficiency"]
     if success["probability_of_improvement"]["ci_low"] > 0.5:
         return "yes"
+    if success["probability_of_improvement"]["ci_high"] < 0.5:
+        return "**no**: worse on success"
     if efficiency["probability_of_improvement"]["ci_high"] < 0.5:
         return "**no**: as good on success, worse on path efficiency"
     if efficiency["probability_of_improvement"]["ci_low"] > 0.5:

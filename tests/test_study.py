@@ -194,7 +194,9 @@ def test_the_tuning_set_shares_no_episode_with_any_reported_result():
         switched = {k for k in cells[alternative] if k.startswith("immune.")}
         assert cells[alternative]["controller"] == cells[default]["controller"]
         assert len(switched) == 1, (alternative, switched)
-    assert {b for _, b in pairs} == set(cells) - {"joint", "per-robot"}
+    defaults = {a for a, _ in pairs}
+    assert defaults == {"joint", "per-robot", "joint, memory off"}
+    assert {b for _, b in pairs} == set(cells) - defaults
     study, _, _ = load_study(shipped_spec_text(), "study.toml")
     tuning_trials, tuning_resets = seeds_of(tuning)
     study_trials, study_resets = seeds_of(study)
