@@ -6,7 +6,8 @@ behaviour, the antigen's most stimulated behaviour (its learned ``m_i``), ``D`` 
 bearing before the step, the antigen (its elements, space-separated), and the cell's
 stimulations ``m_i`` and concentrations ``a_i`` (eqs. 7-8) as the decision left them. It
 reads the cell and changes nothing: a traced run's episodes are the untraced run's, byte for
-byte (tested).
+byte (tested). It writes each episode's decisions to ``trace.csv`` when the episode ends and
+keeps no more than two episodes' in memory, so a trace is as long as the run allows.
 
 :func:`trace_summary` groups the decisions by how their episode ended (success, never left
 the start, other failure): how many, how many the network made, how many were turns, and how
@@ -16,6 +17,7 @@ behind the stimulations. :func:`plot_trace` draws one episode's concentrations.
 
 from __future__ import annotations
 
+import csv
 import itertools
 from collections.abc import Callable
 from pathlib import Path
@@ -44,27 +46,62 @@ OUTCOMES: tuple[str, ...] = ("success", "still", "other failure")
 
 
 class DecisionTrace:
-    """The decisions of the B-cells of the controllers it is attached to, in order."""
+    """The decisions of the B-cells of the controllers it is attached to, written to ``path``
+    (CSV, :data:`TRACE_FIELDS`) an episode at a time and summarised by how each episode ended.
 
-    def __init__(self) -> None:
-        self.rows: list[dict[str, Any]] = []
+    Memory stays that of two episodes however long the run: the current one, and the one
+    :func:`plot_trace` will draw (:attr:`drawn`: the first episode of the learner's own that
+    never left its start, else its last). A context manager: the file is closed on exit."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._handle = open(path, "w", newline="")  # noqa: SIM115 (closed by close())
+        self._writer = csv.DictWriter(self._handle, TRACE_FIELDS, lineterminator="\n")
+        self._writer.writeheader()
+        self._episode: list[dict[str, Any]] = []
+        self._summary: dict[tuple[str, str], dict[str, Any]] = {}
+        self.drawn: list[dict[str, Any]] = []
+        self._drawn_still = False
+
+    def __enter__(self) -> DecisionTrace:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._handle.close()
 
     def attach(self, controller: Any, phase: str, episode: int) -> None:
         """Record ``controller``'s decisions as episode ``episode`` of ``phase`` until
-        :meth:`detach`; a controller without B-cells raises a ValueError."""
+        :meth:`finish`; a controller without B-cells raises a ValueError."""
         cells = getattr(controller, "cells", None)
         if not cells:
             raise ValueError(
                 f"--trace: {type(controller).__name__} has no B-cells to trace "
                 "(immune controllers only)"
             )
+        self._episode = []
         for index, cell in enumerate(cells):
             cell.tracer = self._recorder(phase, episode, index)
 
-    @staticmethod
-    def detach(controller: Any) -> None:
+    def finish(self, controller: Any, row: dict[str, Any] | None) -> None:
+        """Stop recording ``controller`` (its B-cells' tracers unset); with the episode's row
+        (None: the episode did not finish), write its decisions and count them."""
         for cell in controller.cells:
             cell.tracer = None
+        decisions, self._episode = self._episode, []
+        if row is None:
+            return
+        self._writer.writerows(decisions)
+        group, ended = group_of(row["phase"]), outcome(row)
+        _add(self._summary, group, ended, decisions)
+        if group == "episodes" and not self._drawn_still:
+            self.drawn, self._drawn_still = decisions, ended == "still"
+
+    def summary(self) -> list[dict[str, Any]]:
+        """The run's decisions per group and outcome, as :func:`trace_summary` gives them."""
+        return _ordered(self._summary)
 
     def _recorder(self, phase: str, episode: int, index: int) -> Callable[[Any, Any, float], None]:
         steps = itertools.count()
@@ -87,15 +124,15 @@ class DecisionTrace:
             }
             row.update({f"stimulation_{i}": float(v) for i, v in enumerate(stimulation)})
             row.update({f"concentration_{i}": float(v) for i, v in enumerate(concentration)})
-            self.rows.append(row)
+            self._episode.append(row)
 
         return record
 
 
-def write_trace_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
-    from experiments.common import write_csv
-
-    return write_csv(path, rows, TRACE_FIELDS)
+def group_of(phase: str) -> str:
+    """The summary's group of an episode's phase: ``episodes`` for the learner's own (primary,
+    secondary), else the phase (``frozen``, ``heldout_learning``)."""
+    return "episodes" if phase in ("primary", "secondary") else phase
 
 
 def outcome(row: dict[str, Any]) -> str:
@@ -115,6 +152,46 @@ def _most_stimulated(decision: dict[str, Any], behaviour: int, alone: bool = Fal
     return own > max(others) if alone else own >= max(others)
 
 
+def _add(
+    summary: dict[tuple[str, str], dict[str, Any]],
+    group: str,
+    ended: str,
+    decisions: list[dict[str, Any]],
+) -> None:
+    """Count one episode (of ``group``, ended ``ended``) and its ``decisions`` into
+    ``summary``."""
+    entry = summary.setdefault(
+        (group, ended),
+        {
+            "episodes": group,
+            "outcome": ended,
+            "count": 0,
+            "decisions": 0,
+            "by_network": 0,
+            "turns": 0,
+            "not_most_stimulated": 0,
+            "turns_forward_most_stimulated": 0,
+        },
+    )
+    network = [d for d in decisions if d["source"] == "network"]
+    lagging = [d for d in network if not _most_stimulated(d, d["behaviour"])]
+    entry["count"] += 1
+    entry["decisions"] += len(decisions)
+    entry["by_network"] += len(network)
+    entry["turns"] += sum(d["behaviour"] in (TURN_LEFT, TURN_RIGHT) for d in decisions)
+    entry["not_most_stimulated"] += len(lagging)
+    entry["turns_forward_most_stimulated"] += sum(
+        d["behaviour"] in (TURN_LEFT, TURN_RIGHT) and _most_stimulated(d, FORWARD, True)
+        for d in lagging
+    )
+
+
+def _ordered(summary: dict[tuple[str, str], dict[str, Any]]) -> list[dict[str, Any]]:
+    """The entries by group, in the order the groups came, then by :data:`OUTCOMES`."""
+    groups = list(dict.fromkeys(group for group, _ in summary))
+    return [summary[g, o] for g in groups for o in OUTCOMES if (g, o) in summary]
+
+
 def trace_summary(
     decisions: list[dict[str, Any]], episodes: dict[str, list[dict[str, Any]]]
 ) -> list[dict[str, Any]]:
@@ -122,34 +199,15 @@ def trace_summary(
     outcome (:data:`OUTCOMES`), the decisions of its episodes (matched by phase and episode):
     how many, made by the network, turns (A1, A2), network decisions of a behaviour whose
     stimulation is below the antigen's highest, and of these the turns where forward (A3)
-    has the antigen's highest stimulation alone."""
-    out = []
+    has the antigen's highest stimulation alone. :class:`DecisionTrace` counts the same an
+    episode at a time."""
+    summary: dict[tuple[str, str], dict[str, Any]] = {}
     for group, rows in episodes.items():
-        ended = {(row["phase"], row["episode"]): outcome(row) for row in rows}
-        for kind in OUTCOMES:
-            count = sum(end == kind for end in ended.values())
-            picked = [d for d in decisions if ended.get((d["phase"], d["episode"])) == kind]
-            if not count:
-                continue
-            network = [d for d in picked if d["source"] == "network"]
-            lagging = [d for d in network if not _most_stimulated(d, d["behaviour"])]
-            against_forward = sum(
-                d["behaviour"] in (TURN_LEFT, TURN_RIGHT) and _most_stimulated(d, FORWARD, True)
-                for d in lagging
-            )
-            out.append(
-                {
-                    "episodes": group,
-                    "outcome": kind,
-                    "count": count,
-                    "decisions": len(picked),
-                    "by_network": len(network),
-                    "turns": sum(d["behaviour"] in (TURN_LEFT, TURN_RIGHT) for d in picked),
-                    "not_most_stimulated": len(lagging),
-                    "turns_forward_most_stimulated": against_forward,
-                }
-            )
-    return out
+        for row in rows:
+            key = (row["phase"], row["episode"])
+            own = [d for d in decisions if (d["phase"], d["episode"]) == key]
+            _add(summary, group, outcome(row), own)
+    return _ordered(summary)
 
 
 def trace_report(summary: list[dict[str, Any]]) -> list[str]:
@@ -183,11 +241,9 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def plot_trace(
-    path: Path, decisions: list[dict[str, Any]], phase: str, episode: int, title: str
-) -> Path:
-    """Episode ``episode`` of ``phase``: each behaviour's concentration per step (B-cell 0),
-    the behaviour chosen, and D and the bearing."""
+def plot_trace(path: Path, decisions: list[dict[str, Any]], title: str) -> Path:
+    """One episode's ``decisions``: each behaviour's concentration per step (B-cell 0), the
+    behaviour chosen, and D and the bearing."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,9 +251,8 @@ def plot_trace(
 
     from experiments.common import save_figure
 
-    rows = [
-        d for d in decisions if d["phase"] == phase and d["episode"] == episode and d["cell"] == 0
-    ]
+    rows = [d for d in decisions if d["cell"] == 0]
+    phase, episode = rows[0]["phase"], rows[0]["episode"]  # an episode has a step at least
     steps = [d["step"] for d in rows]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     for i, label in enumerate(BEHAVIOUR_LABELS):

@@ -45,6 +45,7 @@ left its start, else the last episode).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import dataclasses
 import itertools
@@ -76,13 +77,7 @@ from experiments.common import (
     write_csv,
     write_json,
 )
-from experiments.decisions import (
-    DecisionTrace,
-    plot_trace,
-    trace_report,
-    trace_summary,
-    write_trace_csv,
-)
+from experiments.decisions import DecisionTrace, plot_trace, trace_report
 
 HELP = (
     "Evaluate a controller (random, oracle, immune, IPPO, MAPPO, BenchMARL) on seeded start states."
@@ -343,14 +338,16 @@ def _play(
             player.reset()
         if trace is not None:
             trace.attach(player, phases[index], index)
+        row = None
         try:
             result, _ = run_episode(
                 env, player, seed=seed, on_step=observer(player), on_end=finisher(player)
             )
+            row = _episode_row(index, phases[index], seed, result, reference[index], player)
         finally:
             if trace is not None:
-                trace.detach(player)
-        rows.append(_episode_row(index, phases[index], seed, result, reference[index], player))
+                trace.finish(player, row)
+        rows.append(row)
         traces.append(result.distances)
     return rows, traces
 
@@ -706,12 +703,15 @@ def main(args: argparse.Namespace) -> int:
         run_config["frozen_seeds"] = heldout_seeds(args.seed, args.frozen)
     out: Path = args.out
     # The folder is checked (and refused) before any episode runs, and appears whole.
-    with staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder:
-        decisions = DecisionTrace() if args.trace else None
+    with (
+        staged_run_folder(out, "evaluation", run_config, args.overwrite) as folder,
+        DecisionTrace(folder / "trace.csv")
+        if args.trace
+        else contextlib.nullcontext() as decisions,
+    ):
         rows, traces = evaluate(
             controller, config, seeds, progress=True, desc=label, trace=decisions
         )
-        played = {"episodes": rows}
         summary = summarise(rows)
         summary["sample_cost"], summary["sample_cost_kind"] = sample_cost(
             args.controller, rows, checkpoint
@@ -732,9 +732,8 @@ def main(args: argparse.Namespace) -> int:
             )
             summary[HELDOUT_LEARNING] = frozen_summary(heldout)
             write_episodes_csv(folder / f"{HELDOUT_LEARNING}.csv", heldout)
-            played.update({"frozen": frozen, HELDOUT_LEARNING: heldout})
         if decisions is not None:
-            summary["trace"] = trace_summary(decisions.rows, played)
+            summary["trace"] = decisions.summary()
         write_json(folder / "config.json", run_config)
         write_episodes_csv(folder / "episodes.csv", rows)
         write_json(
@@ -742,12 +741,8 @@ def main(args: argparse.Namespace) -> int:
         )
         plot_distances(folder / "distances.png", traces, rows, label)
         if decisions is not None:
-            write_trace_csv(folder / "trace.csv", decisions.rows)
             # The first episode that never left its start, else the last one.
-            drawn = next((row for row in rows if is_still(row)), rows[-1])
-            plot_trace(
-                folder / "trace.png", decisions.rows, drawn["phase"], drawn["episode"], label
-            )
+            plot_trace(folder / "trace.png", decisions.drawn, label)
         atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
     steps = summary["steps_to_target"]
     print(

@@ -126,3 +126,23 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended():
             "turns_forward_most_stimulated": 0,
         },
     ]
+
+
+def test_a_trace_holds_two_episodes_at_most_and_draws_the_first_still_one(tmp_path):
+    from aimem_marl.config import RodBearingConfig
+    from aimem_marl.rod_bearing import RodBearingEnv
+    from experiments.decisions import DecisionTrace
+    from experiments.evaluate import episode_seeds, evaluate, is_still, make_controller
+
+    config = RodBearingConfig()
+    controller = make_controller("joint-immune-nomemory", RodBearingEnv(config=config), seed=11)
+    with DecisionTrace(tmp_path / "trace.csv") as trace:
+        rows, _ = evaluate(controller, config, episode_seeds(11, 14), trace=trace)
+    assert trace._episode == []  # nothing held past its episode
+    still = [row for row in rows if is_still(row)]
+    assert still  # seed 11 stands still from its 12th episode on
+    drawn = {(d["phase"], d["episode"]) for d in trace.drawn}
+    assert drawn == {(still[0]["phase"], still[0]["episode"])}
+    assert len(trace.drawn) == still[0]["steps"]
+    assert all(cell.tracer is None for cell in controller.cells)
+    assert len(_trace_rows(tmp_path / "trace.csv")) == sum(row["steps"] for row in rows)
