@@ -428,10 +428,9 @@ class Learner:
     on (``heldout_learning.csv``; None unless every seed has one)."""
     still: dict[str, list[int]] | None = None
     """An online learner's episodes that ran out of time without the rod moving
-    (:func:`still_episodes`), ``[still, failed, episodes]`` over all its seeds (failed: no
-    success), for its own episodes
-    (``own``) and, where every seed has them, ``heldout_learning`` and ``frozen``; None for
-    trained policies."""
+    (:func:`experiments.evaluate.still_counts`: ``[still, failed, episodes]``) over all its
+    seeds, for its own episodes (``own``) and, where every seed has them,
+    ``heldout_learning`` and ``frozen``; None for trained policies."""
 
 
 def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
@@ -450,14 +449,6 @@ def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
-def still_episodes(rows: list[dict[str, Any]]) -> int:
-    """How many of ``rows`` ran out of time without moving the rod
-    (:func:`experiments.evaluate.is_still`)."""
-    from experiments.evaluate import is_still
-
-    return sum(is_still(r) for r in rows)
-
-
 def learners(
     groups: dict[str, list[Evaluation]],
     trainings: list[Training],
@@ -466,9 +457,9 @@ def learners(
 ) -> list[Learner]:
     """Every learner's curves: online learners from their evaluations, trained policies from
     their training runs' held-out checkpoints."""
-    out = []
-    from experiments.evaluate import HELDOUT_LEARNING
+    from experiments.evaluate import HELDOUT_LEARNING, still_counts
 
+    out = []
     for name, runs in groups.items():
         if learns_online(runs[0].kind):
             curves = {run.seed: learning.online_curve(run.rows) for run in runs}
@@ -490,10 +481,7 @@ def learners(
                 phases[HELDOUT_LEARNING] = [r for run in runs for r in run.heldout_learning or []]
             if frozen is not None:
                 phases["frozen"] = [r for run in runs for r in run.frozen or []]
-            still = {
-                phase: [still_episodes(rows), sum(not r["success"] for r in rows), len(rows)]
-                for phase, rows in phases.items()
-            }
+            still = {phase: still_counts(rows) for phase, rows in phases.items()}
             out.append(
                 Learner(
                     name, "online", dict(sorted(curves.items())), frozen, outcomes, heldout, still
@@ -768,7 +756,7 @@ def cost_report(
 def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
     """The online learners' held-out starts played learning on and frozen, and how their
     frozen episodes ended (none: no section)."""
-    from experiments.evaluate import STILL_PATH
+    from experiments.evaluate import STILL_MEANING
 
     counted = [row for row in cost_rows if row.get("frozen_outcomes")]
     if not counted:
@@ -812,10 +800,9 @@ def frozen_report(cost_rows: list[dict[str, Any]]) -> list[str]:
     ]
     lines += [
         "",
-        "Episodes, over all seeds, that ran out of time with the rod centre's path under "
-        f"{STILL_PATH:g} m (no success, no drop, no hazard): the rod ended where it "
-        "started, turned about its centre at most (a joint forward or backward step moves "
-        "the centre by about 0.1 m). A cell: such episodes of the failed ones (all episodes). "
+        f"Episodes, over all seeds, that {STILL_MEANING}; a joint forward or backward step "
+        "moves the centre by about 0.1 m. A cell: such episodes of the failed ones (all "
+        "episodes). "
         "*Its own episodes*: every episode of `episodes.csv`, the first included.",
         "",
         "### How the online learners' frozen episodes ended",

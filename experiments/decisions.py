@@ -9,7 +9,7 @@ reads the cell and changes nothing: a traced run's episodes are the untraced run
 byte (tested). It writes each episode's decisions to ``trace.csv`` when the episode ends and
 keeps no more than two episodes' in memory, so a trace is as long as the run allows.
 
-:func:`trace_summary` groups the decisions by how their episode ended (success, never left
+:meth:`DecisionTrace.summary` groups the decisions by how their episode ended (success, never left
 the start, other failure): how many, how many the network made, how many were turns, and how
 many chose a behaviour other than the antigen's most stimulated one, the concentrations' lag
 behind the stimulations. :func:`plot_trace` draws one episode's concentrations.
@@ -100,7 +100,11 @@ class DecisionTrace:
             self.drawn, self._drawn_still = decisions, ended == "still"
 
     def summary(self) -> list[dict[str, Any]]:
-        """The run's decisions per group and outcome, as :func:`trace_summary` gives them."""
+        """Per group (``episodes`` for the learner's own, ``frozen``, ``heldout_learning``)
+        and outcome (:data:`OUTCOMES`), in the order they came: the episodes, their
+        decisions, those the network made, the turns (A1, A2), the network's decisions of a
+        behaviour whose stimulation is below the antigen's highest, and of these the turns
+        where forward (A3) has the antigen's highest stimulation alone."""
         return _ordered(self._summary)
 
     def _recorder(self, phase: str, episode: int, index: int) -> Callable[[Any, Any, float], None]:
@@ -192,26 +196,10 @@ def _ordered(summary: dict[tuple[str, str], dict[str, Any]]) -> list[dict[str, A
     return [summary[g, o] for g in groups for o in OUTCOMES if (g, o) in summary]
 
 
-def trace_summary(
-    decisions: list[dict[str, Any]], episodes: dict[str, list[dict[str, Any]]]
-) -> list[dict[str, Any]]:
-    """Per group of ``episodes`` (a name to episode rows, e.g. ``episodes``, ``frozen``) and
-    outcome (:data:`OUTCOMES`), the decisions of its episodes (matched by phase and episode):
-    how many, made by the network, turns (A1, A2), network decisions of a behaviour whose
-    stimulation is below the antigen's highest, and of these the turns where forward (A3)
-    has the antigen's highest stimulation alone. :class:`DecisionTrace` counts the same an
-    episode at a time."""
-    summary: dict[tuple[str, str], dict[str, Any]] = {}
-    for group, rows in episodes.items():
-        for row in rows:
-            key = (row["phase"], row["episode"])
-            own = [d for d in decisions if (d["phase"], d["episode"]) == key]
-            _add(summary, group, outcome(row), own)
-    return _ordered(summary)
-
-
 def trace_report(summary: list[dict[str, Any]]) -> list[str]:
-    """The REPORT.md section of :func:`trace_summary`."""
+    """The REPORT.md section of :meth:`DecisionTrace.summary`."""
+    from experiments.evaluate import STILL_MEANING
+
     lines = [
         "",
         "## Decisions (`trace.csv`, `--trace`)",
@@ -231,10 +219,10 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
         )
     lines += [
         "",
-        "*still*: out of time with the rod centre's path under 1 cm. A decision of the network "
-        "is *not of the most stimulated behaviour* where its behaviour's stimulation `m_i` for "
-        "the antigen is below the antigen's highest: the concentrations (eqs. 7-8) chose "
-        "against the stimulations; *turns where forward is the most stimulated*: of those, a "
+        f"*still*: an episode that {STILL_MEANING}. A decision of the network is *not of "
+        "the most stimulated behaviour* where its behaviour's stimulation `m_i` for the "
+        "antigen is below the antigen's highest: the concentrations (eqs. 7-8) chose against "
+        "the stimulations; *turns where forward is the most stimulated*: of those, a "
         "turn chosen where forward's stimulation is the antigen's highest alone. Counts over "
         "the run's decisions, of every B-cell (`trace.png`: one episode's concentrations).",
     ]

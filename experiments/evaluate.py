@@ -95,6 +95,11 @@ HELDOUT_LEARNING = "heldout_learning"
 # start (a joint forward or backward step moves the centre by about drive_speed * control_dt
 # = 0.1 m): is_still.
 STILL_PATH = 0.01
+# What is_still means, for the reports that count such episodes.
+STILL_MEANING = (
+    f"ran out of time with the rod centre's path under {STILL_PATH * 100:g} cm (no success, "
+    "no drop, no hazard: the rod ended where it started, turned about its centre at most)"
+)
 EPISODE_FIELDS: tuple[str, ...] = (
     "episode",
     "phase",
@@ -252,6 +257,12 @@ def is_still(row: dict[str, Any]) -> bool:
     hazard, and a rod-centre path shorter than :data:`STILL_PATH`."""
     ended = row["success"] or row["rod_dropped"] or row["hazard"]
     return not ended and row["path_length"] < STILL_PATH
+
+
+def still_counts(rows: list[dict[str, Any]]) -> list[int]:
+    """``[still, failed, episodes]`` of episode ``rows``: how many never left their start
+    (:func:`is_still`), how many failed (no success), and how many there are."""
+    return [sum(map(is_still, rows)), sum(not row["success"] for row in rows), len(rows)]
 
 
 def memory_size(controller: Any) -> int | None:

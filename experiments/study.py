@@ -237,14 +237,13 @@ def analyse(
                 "seeds": [int(ma.size), int(mb.size)],
             }
         compared.append(entry)
-    from experiments.evaluate import is_still
+    from experiments.evaluate import still_counts
 
     # Per cell and scenario, over its seeds: [never left the start, failed, episodes].
-    still = {}
-    for (cell, scenario), seeds in runs.items():
-        rows = [row for played in seeds.values() for row in played]
-        failed = sum(not row["success"] for row in rows)
-        still[f"{cell} | {scenario}"] = [sum(map(is_still, rows)), failed, len(rows)]
+    still = {
+        f"{cell} | {scenario}": still_counts([row for rows in seeds.values() for row in rows])
+        for (cell, scenario), seeds in runs.items()
+    }
     by_episode = {}
     for (cell, scenario), seeds in runs.items():
         length = max(len(rows) for rows in seeds.values())
@@ -494,6 +493,8 @@ def report(
         "percentile bootstrap over this many seeds, runs slightly narrow).",
     ]
     if analysis.get("still"):
+        from experiments.evaluate import STILL_MEANING
+
         lines += [
             "",
             "## Failed episodes that never leave their start",
@@ -505,10 +506,8 @@ def report(
         )
         lines += [
             "",
-            "Episodes, over all seeds, that ran out of time with the rod centre's path under "
-            "1 cm (no success, no drop, no hazard: the rod ended where it started, turned about "
-            "its centre at most), of the failed episodes (all episodes). Counts, not "
-            "estimates: the failures' split, not a rate over worlds.",
+            f"Episodes, over all seeds, that {STILL_MEANING}, of the failed episodes (all "
+            "episodes). Counts, not estimates: the failures' split, not a rate over worlds.",
         ]
     lines += [
         "",

@@ -7,7 +7,7 @@ import pytest
 
 from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT
 from experiments import cli
-from experiments.decisions import TRACE_FIELDS, trace_summary
+from experiments.decisions import TRACE_FIELDS
 from experiments.evaluate import read_episodes_csv
 
 
@@ -48,11 +48,17 @@ def test_a_traced_run_plays_the_untraced_episodes_and_records_each_decision(tmp_
         for f in ("episodes.csv", "frozen.csv", "heldout_learning.csv")
         for e in read_episodes_csv(traced / f, phase=None if f == "episodes.csv" else f[:-4])
     )
-    # A row's most stimulated behaviour is the argmax of its stimulations.
+    # A row's most stimulated behaviour is the argmax of its stimulations; the network
+    # selects the highest concentration (eq. 8), so a network decision's recorded
+    # concentrations are the ones it chose by.
     for r in rows:
         stimulation = [float(r[f"stimulation_{i}"]) for i in range(4)]
         assert int(r["most_stimulated"]) == stimulation.index(max(stimulation))
         assert r["source"] in ("memory", "network")
+        if r["source"] == "network":
+            concentration = [float(r[f"concentration_{i}"]) for i in range(4)]
+            assert concentration[int(r["behaviour"])] == max(concentration)
+    assert any(r["source"] == "network" for r in rows)
     summary = json.loads((traced / "summary.json").read_text())
     assert sum(group["decisions"] for group in summary["trace"]) == len(rows)
     assert "## Decisions (`trace.csv`, `--trace`)" in (traced / "REPORT.md").read_text()
@@ -66,7 +72,14 @@ def test_trace_is_refused_for_a_controller_without_b_cells(capsys, tmp_path):
     assert len(err) == 1 and "--trace: controller 'q-learning' has no B-cells" in err[0]
 
 
-def test_the_trace_summary_counts_decisions_by_how_their_episode_ended():
+def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from controllers.teams import Decision
+    from experiments.decisions import DecisionTrace
+
     def episode(index, success, path):
         return {
             "phase": "secondary",
@@ -77,23 +90,36 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended():
             "path_length": path,
         }
 
-    def decision(index, behaviour, stimulation, source="network"):
-        row = {"phase": "secondary", "episode": index, "source": source, "behaviour": behaviour}
-        row.update({f"stimulation_{i}": s for i, s in enumerate(stimulation)})
-        return row
-
     forward_best = [0.1, 0.0, 0.5, -0.2]
-    decisions = [
-        decision(1, FORWARD, forward_best),  # the most stimulated
-        decision(1, TURN_LEFT, [0.5, 0.5, 0.0, 0.0]),  # tied for the highest: most stimulated
-        decision(2, TURN_LEFT, forward_best),  # a turn where forward is the highest
-        decision(2, TURN_LEFT, forward_best),
-        decision(2, BACKWARD, forward_best),  # not the most stimulated, not a turn
-        decision(2, TURN_LEFT, forward_best, source="memory"),  # the memory's: not counted
-        decision(3, BACKWARD, [0.0, 0.0, 0.0, 1.0]),
-    ]
+    decisions = {  # per episode: (behaviour, its antigen's stimulations, source)
+        1: [
+            (FORWARD, forward_best, "network"),  # the most stimulated
+            (TURN_LEFT, [0.5, 0.5, 0.0, 0.0], "network"),  # tied for the highest: the most
+        ],
+        2: [
+            (TURN_LEFT, forward_best, "network"),  # a turn where forward is the highest
+            (TURN_LEFT, forward_best, "network"),
+            (BACKWARD, forward_best, "network"),  # not the most stimulated, not a turn
+            (TURN_LEFT, forward_best, "memory"),  # the memory's: not counted
+        ],
+        3: [(BACKWARD, [0.0, 0.0, 0.0, 1.0], "network")],
+    }
     episodes = [episode(1, True, 3.0), episode(2, False, 0.0), episode(3, False, 2.0)]
-    summary = trace_summary(decisions, {"episodes": episodes})
+    network = SimpleNamespace(concentration=np.full(4, 0.5))
+    cell = SimpleNamespace(network=network, tracer=None)
+    controller = SimpleNamespace(cells=[cell])
+    antigen = np.array([1, -1, 1, -1, 1, -1, 1, -1])
+    with DecisionTrace(tmp_path / "trace.csv") as trace:
+        for row in episodes:
+            trace.attach(controller, row["phase"], row["episode"])
+            for behaviour, stimulation, source in decisions[row["episode"]]:
+                network.stimulation = lambda _, m=stimulation: np.array(m)
+                cell.tracer(cell, Decision(antigen, behaviour, source, 0.0, 2.2), 0.3)
+            trace.finish(controller, row)
+            assert cell.tracer is None
+    assert len(_trace_rows(tmp_path / "trace.csv")) == 7
+    assert {(d["episode"], d["step"]) for d in trace.drawn} == {(2, 0), (2, 1), (2, 2), (2, 3)}
+    summary = trace.summary()
     assert summary == [
         {
             "episodes": "episodes",

@@ -336,7 +336,7 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     (written,) = [r for r in saved["sample_cost"] if r["controller"] == "q-learning"]
     assert written["heldout_learning_success"]["mean"] == pytest.approx(learning_on)
     # The episodes that never left their start, by phase, over both seeds' files.
-    from experiments.compare import still_episodes
+    from experiments.evaluate import is_still
 
     files = {"own": "episodes.csv", "heldout_learning": "heldout_learning.csv"}
     files["frozen"] = "frozen.csv"
@@ -344,7 +344,7 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
     for phase, name in files.items():
         kept = None if phase == "own" else phase
         rows = [r for run in runs for r in read_episodes_csv(run / name, phase=kept)]
-        still[phase] = [still_episodes(rows), sum(not r["success"] for r in rows), len(rows)]
+        still[phase] = [sum(map(is_still, rows)), sum(not r["success"] for r in rows), len(rows)]
     assert cost["still_episodes"] == written["still_episodes"] == still
     assert [n for _, _, n in still.values()] == [40, 6, 6]
     cells = " | ".join(f"{k} of {f} failed ({n})" for k, f, n in still.values())
@@ -366,16 +366,18 @@ def test_compare_reports_frozen_success_where_every_seed_has_it(tmp_path):
 
 
 def test_a_still_episode_runs_out_of_time_with_the_rod_where_it_started():
-    from experiments.compare import still_episodes
-    from experiments.evaluate import STILL_PATH
+    from experiments.evaluate import STILL_PATH, is_still, still_counts
 
     def row(path, success=False, dropped=False, hazard=False):
         return {"success": success, "rod_dropped": dropped, "hazard": hazard, "path_length": path}
 
-    assert still_episodes([row(0.0), row(STILL_PATH / 2), row(STILL_PATH), row(3.0)]) == 2
+    paths = [row(0.0), row(STILL_PATH / 2), row(STILL_PATH), row(3.0)]
+    assert [is_still(r) for r in paths] == [True, True, False, False]
     # An episode that ends otherwise is not still, however short its path.
     ended = [row(0.0, success=True), row(0.0, dropped=True), row(0.0, hazard=True)]
-    assert still_episodes(ended) == 0
+    assert not any(map(is_still, ended))
+    # [still, failed, episodes]: the successful episode alone is not failed.
+    assert still_counts(paths + ended) == [2, 6, 7]
 
 
 def test_frozen_outcomes_count_each_episode_once_by_how_it_ended():
