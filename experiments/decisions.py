@@ -12,7 +12,12 @@ keeps no more than two episodes' in memory, so a trace is as long as the run all
 :meth:`DecisionTrace.summary` groups the decisions by how their episode ended (success, never left
 the start, other failure): how many, how many the network made, how many were turns, and how
 many chose a behaviour other than the antigen's most stimulated one, the concentrations' lag
-behind the stimulations. :func:`plot_trace` draws one episode's concentrations.
+behind the stimulations; and how each B-cell's episode opens (a turn or not) and how it
+passes through the antigens that favour forward: a *pass* is a run of a cell's consecutive
+decisions in which forward (A3) has the antigen's highest stimulation alone, and the summary
+counts the passes, those in which forward was chosen, their lengths, and how far forward's
+concentration lay behind the highest at each pass's first decision. :func:`plot_trace` draws
+one episode's concentrations.
 """
 
 from __future__ import annotations
@@ -175,6 +180,14 @@ def _add(
             "turns": 0,
             "not_most_stimulated": 0,
             "turns_forward_most_stimulated": 0,
+            "openings": 0,
+            "opening_turns": 0,
+            "forward_passes": 0,
+            "forward_passes_taken": 0,
+            "forward_taken_at": {},
+            "forward_missed": {},
+            "forward_gap_taken": 0.0,
+            "forward_gap_missed": 0.0,
         },
     )
     network = [d for d in decisions if d["source"] == "network"]
@@ -188,6 +201,37 @@ def _add(
         d["behaviour"] in (TURN_LEFT, TURN_RIGHT) and _most_stimulated(d, FORWARD, True)
         for d in lagging
     )
+    for cell in sorted({d["cell"] for d in decisions}):
+        own = [d for d in decisions if d["cell"] == cell]
+        entry["openings"] += 1
+        entry["opening_turns"] += own[0]["behaviour"] in (TURN_LEFT, TURN_RIGHT)
+        for favoured, run in itertools.groupby(own, lambda d: _most_stimulated(d, FORWARD, True)):
+            if not favoured:
+                continue
+            run = list(run)
+            taken_at = next((k for k, d in enumerate(run, 1) if d["behaviour"] == FORWARD), 0)
+            key, length = (
+                ("forward_taken_at", taken_at) if taken_at else ("forward_missed", len(run))
+            )
+            entry[key][str(length)] = entry[key].get(str(length), 0) + 1
+            entry["forward_passes"] += 1
+            entry["forward_passes_taken"] += bool(taken_at)
+            entry["forward_gap_taken" if taken_at else "forward_gap_missed"] += _gap(run[0])
+    for key in ("forward_taken_at", "forward_missed"):
+        entry[key] = dict(sorted(entry[key].items(), key=lambda item: int(item[0])))
+
+
+def _gap(decision: dict[str, Any]) -> float:
+    """How far forward's concentration lies below the highest in ``decision`` (0 where it is
+    the highest)."""
+    highest = max(decision[f"concentration_{i}"] for i in range(N_BEHAVIOURS))
+    return highest - decision[f"concentration_{FORWARD}"]
+
+
+def median_of(counts: dict[str, int]) -> float | None:
+    """The median of a histogram ``counts`` (value -> how many); None where it is empty."""
+    values = [int(value) for value, n in counts.items() for _ in range(n)]
+    return float(np.median(values)) if values else None
 
 
 def _ordered(summary: dict[tuple[str, str], dict[str, Any]]) -> list[dict[str, Any]]:
@@ -225,8 +269,45 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
         "the stimulations; *turns where forward is the most stimulated*: of those, a "
         "turn chosen where forward's stimulation is the antigen's highest alone. Counts over "
         "the run's decisions, of every B-cell (`trace.png`: one episode's concentrations).",
+        "",
+        "| episodes | ended | B-cell episodes | opened with a turn | forward's passes | "
+        "forward chosen in | forward first chosen at the pass's decision (median) | "
+        "length of a pass without forward (median) | "
+        "forward's concentration behind the highest at a pass's start, with forward / "
+        "without (mean) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in summary:
+        passes, with_forward = row["forward_passes"], row["forward_passes_taken"]
+        taken, missed = median_of(row["forward_taken_at"]), median_of(row["forward_missed"])
+        gaps = [
+            f"{row[key] / n:.3f}" if n else "-"
+            for key, n in (
+                ("forward_gap_taken", with_forward),
+                ("forward_gap_missed", passes - with_forward),
+            )
+        ]
+        lines.append(
+            f"| {row['episodes']} | {row['outcome']} | {row['openings']} | "
+            f"{row['opening_turns']} | {passes} | {with_forward} | "
+            f"{_length(taken)} | {_length(missed)} | {' / '.join(gaps)} |"
+        )
+    lines += [
+        "",
+        "A *pass* is a run of one B-cell's consecutive decisions in which forward (A3) has "
+        "the antigen's highest stimulation alone: the team crossing the antigens that "
+        "favour forward. *Forward chosen in*: the passes with a forward decision in them, "
+        "and at which of its decisions forward came first (1: at once; `summary.json`'s "
+        "`forward_taken_at`: decision -> passes); a pass without forward lasts as long as "
+        "the team takes to turn through those antigens (`forward_missed`: length -> "
+        "passes); the gap is the highest concentration less forward's at the pass's first "
+        "decision.",
     ]
     return lines
+
+
+def _length(value: float | None) -> str:
+    return "-" if value is None else f"{value:g}"
 
 
 def plot_trace(path: Path, decisions: list[dict[str, Any]], title: str) -> Path:

@@ -78,7 +78,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
     import numpy as np
 
     from controllers.teams import Decision
-    from experiments.decisions import DecisionTrace
+    from experiments.decisions import DecisionTrace, trace_report
 
     def episode(index, success, path):
         return {
@@ -91,18 +91,23 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
         }
 
     forward_best = [0.1, 0.0, 0.5, -0.2]
-    decisions = {  # per episode: (behaviour, its antigen's stimulations, source)
+    even = [0.5] * 4
+    behind = [0.8, 0.5, 0.3, 0.5]  # forward 0.5 below the highest
+    decisions = {  # per episode: (behaviour, its antigen's stimulations, source, concentrations)
         1: [
-            (FORWARD, forward_best, "network"),  # the most stimulated
-            (TURN_LEFT, [0.5, 0.5, 0.0, 0.0], "network"),  # tied for the highest: the most
+            (TURN_LEFT, forward_best, "network", behind),  # a pass opens 0.5 behind
+            (FORWARD, forward_best, "network", even),  # forward at the pass's 2nd decision
+            (TURN_LEFT, [0.5, 0.5, 0.0, 0.0], "network", even),  # tied highest: the most
         ],
         2: [
-            (TURN_LEFT, forward_best, "network"),  # a turn where forward is the highest
-            (TURN_LEFT, forward_best, "network"),
-            (BACKWARD, forward_best, "network"),  # not the most stimulated, not a turn
-            (TURN_LEFT, forward_best, "memory"),  # the memory's: not counted
+            (TURN_LEFT, forward_best, "network", even),  # a turn where forward is the highest
+            (TURN_LEFT, forward_best, "network", behind),
+            (BACKWARD, forward_best, "network", even),  # not the most stimulated, not a turn
+            (TURN_LEFT, forward_best, "memory", even),  # the memory's: not counted
+            (TURN_LEFT, [0.9, 0.0, 0.5, 0.0], "network", even),  # the pass of 4 has ended
+            (TURN_LEFT, forward_best, "network", behind),  # a second pass, of 1
         ],
-        3: [(BACKWARD, [0.0, 0.0, 0.0, 1.0], "network")],
+        3: [(BACKWARD, [0.0, 0.0, 0.0, 1.0], "network", even)],
     }
     episodes = [episode(1, True, 3.0), episode(2, False, 0.0), episode(3, False, 2.0)]
     network = SimpleNamespace(concentration=np.full(4, 0.5))
@@ -112,34 +117,53 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
     with DecisionTrace(tmp_path / "trace.csv") as trace:
         for row in episodes:
             trace.attach(controller, row["phase"], row["episode"])
-            for behaviour, stimulation, source in decisions[row["episode"]]:
+            for behaviour, stimulation, source, concentration in decisions[row["episode"]]:
                 network.stimulation = lambda _, m=stimulation: np.array(m)
+                network.concentration = np.array(concentration)
                 cell.tracer(cell, Decision(antigen, behaviour, source, 0.0, 2.2), 0.3)
             trace.finish(controller, row)
             assert cell.tracer is None
-    assert len(_trace_rows(tmp_path / "trace.csv")) == 7
-    assert {(d["episode"], d["step"]) for d in trace.drawn} == {(2, 0), (2, 1), (2, 2), (2, 3)}
+    assert len(_trace_rows(tmp_path / "trace.csv")) == 10
+    assert {(d["episode"], d["step"]) for d in trace.drawn} == {(2, k) for k in range(6)}
     summary = trace.summary()
+    passes = {"openings": 1, "forward_passes": 0, "forward_passes_taken": 0}
+    none = {"forward_taken_at": {}, "forward_missed": {}}
+    gaps = {"forward_gap_taken": 0.0, "forward_gap_missed": 0.0}
     assert summary == [
         {
             "episodes": "episodes",
             "outcome": "success",
             "count": 1,
-            "decisions": 2,
-            "by_network": 2,
-            "turns": 1,
-            "not_most_stimulated": 0,
-            "turns_forward_most_stimulated": 0,
+            "decisions": 3,
+            "by_network": 3,
+            "turns": 2,
+            "not_most_stimulated": 1,
+            "turns_forward_most_stimulated": 1,
+            **passes,
+            "opening_turns": 1,
+            "forward_passes": 1,
+            "forward_passes_taken": 1,
+            "forward_taken_at": {"2": 1},
+            "forward_missed": {},
+            "forward_gap_taken": pytest.approx(0.5),
+            "forward_gap_missed": 0.0,
         },
         {
             "episodes": "episodes",
             "outcome": "still",
             "count": 1,
-            "decisions": 4,
-            "by_network": 3,
-            "turns": 3,
-            "not_most_stimulated": 3,
-            "turns_forward_most_stimulated": 2,
+            "decisions": 6,
+            "by_network": 5,
+            "turns": 5,
+            "not_most_stimulated": 4,
+            "turns_forward_most_stimulated": 3,
+            **passes,
+            "opening_turns": 1,
+            "forward_passes": 2,
+            "forward_taken_at": {},
+            "forward_missed": {"1": 1, "4": 1},
+            "forward_gap_taken": 0.0,
+            "forward_gap_missed": pytest.approx(0.5),
         },
         {
             "episodes": "episodes",
@@ -150,8 +174,24 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             "turns": 0,
             "not_most_stimulated": 0,
             "turns_forward_most_stimulated": 0,
+            **passes,
+            "opening_turns": 0,
+            **none,
+            **gaps,
         },
     ]
+    report = "\n".join(trace_report(summary))
+    assert "| episodes | success | 1 | 1 | 1 | 1 | 2 | - | 0.500 / - |" in report
+    assert "| episodes | still | 1 | 1 | 2 | 0 | - | 2.5 | - / 0.250 |" in report
+    assert "| episodes | other failure | 1 | 0 | 0 | 0 | - | - | - / - |" in report
+
+
+def test_median_of_a_histogram():
+    from experiments.decisions import median_of
+
+    assert median_of({}) is None
+    assert median_of({"4": 3, "9": 1}) == 4.0
+    assert median_of({"1": 1, "4": 1}) == 2.5
 
 
 def test_a_trace_holds_two_episodes_at_most_and_draws_the_first_still_one(tmp_path):
