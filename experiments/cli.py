@@ -28,6 +28,7 @@ SUBCOMMANDS: dict[str, str] = {
     "compare": "experiments.compare",
     "sweep": "experiments.sweep",
     "study": "experiments.study",
+    "traces": "experiments.traces",
 }
 
 

@@ -46,6 +46,10 @@ TRACE_FIELDS: tuple[str, ...] = (
     *(f"stimulation_{i}" for i in range(N_BEHAVIOURS)),
     *(f"concentration_{i}" for i in range(N_BEHAVIOURS)),
 )
+# Width of the bins of forward's concentration gap at a pass's start (the summary's
+# forward_gap_bins: bin -> [passes without forward, passes with it]; bin k holds gaps in
+# [k, k + 1) times this width).
+GAP_BIN = 0.05
 # Episode outcomes the summary groups decisions by, in its order.
 OUTCOMES: tuple[str, ...] = ("success", "still", "other failure")
 
@@ -188,6 +192,7 @@ def _add(
             "forward_missed": {},
             "forward_gap_taken": 0.0,
             "forward_gap_missed": 0.0,
+            "forward_gap_bins": {},
         },
     )
     network = [d for d in decisions if d["source"] == "network"]
@@ -216,8 +221,11 @@ def _add(
             entry[key][str(length)] = entry[key].get(str(length), 0) + 1
             entry["forward_passes"] += 1
             entry["forward_passes_taken"] += bool(taken_at)
-            entry["forward_gap_taken" if taken_at else "forward_gap_missed"] += _gap(run[0])
-    for key in ("forward_taken_at", "forward_missed"):
+            gap = _gap(run[0])
+            entry["forward_gap_taken" if taken_at else "forward_gap_missed"] += gap
+            bins = entry["forward_gap_bins"].setdefault(str(int(gap // GAP_BIN)), [0, 0])
+            bins[bool(taken_at)] += 1
+    for key in ("forward_taken_at", "forward_missed", "forward_gap_bins"):
         entry[key] = dict(sorted(entry[key].items(), key=lambda item: int(item[0])))
 
 
@@ -301,7 +309,8 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
         "`forward_taken_at`: decision -> passes); a pass without forward lasts as long as "
         "the team takes to turn through those antigens (`forward_missed`: length -> "
         "passes); the gap is the highest concentration less forward's at the pass's first "
-        "decision.",
+        f"decision (`forward_gap_bins`: bins of {GAP_BIN:g} -> [passes without forward, "
+        "passes with it]).",
     ]
     return lines
 

@@ -344,7 +344,7 @@ def test_docs_trace_is_what_its_readme_commands_write(tmp_path):
     from experiments import cli
 
     readme = (ROOT / "README.md").read_text()
-    lines = [ln for ln in readme.splitlines() if "--out docs/trace/" in ln]
+    lines = [ln for ln in readme.splitlines() if "--out docs/trace/" in ln and " evaluate " in ln]
     assert len(lines) == 2
     groups = {}
     for line in lines:
@@ -507,3 +507,90 @@ def test_the_readme_equivalence_figures_are_docs_equivalence():
     assert int(successes) == result["successes"]["batched"] == result["successes"]["single"]
     assert rate == f"{100 * int(successes) / n:.1f}"
     assert result["seeds"][0] == 1000  # the README's --seed
+
+
+def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
+    """docs/trace/joint-immune-nomemory{,-antigen}: each folder follows from the per-seed
+    traces it holds (pooled counts, per-seed rows, the t intervals, REPORT.md); each traced
+    run played the comparison run of its seed (episodes.csv's SHA-256), seed 0's trace is
+    docs/trace/joint-immune-nomemory_s0's, and the README quotes the figures."""
+    import hashlib
+    import json
+
+    from readme_tables import readme_figures
+
+    from experiments.decisions import median_of
+    from experiments.traces import across, merge, pool, report, run_row
+
+    readme = (ROOT / "README.md").read_text()
+    folders = {}
+    for label in ("joint-immune-nomemory", "joint-immune-nomemory-antigen"):
+        assert f"aimem traces runs/trace/{label}_s* --out docs/trace/{label} " in readme
+        folder = ROOT / "docs" / "trace" / label
+        summary = json.loads((folder / "summary.json").read_text())
+        rows = summary["runs"]
+        assert summary["label"] == label and [r["seed"] for r in rows] == list(range(20))
+        assert rows == json.loads(json.dumps([run_row(r) for r in rows]))
+        assert summary["pooled"] == json.loads(json.dumps(pool([r["trace"] for r in rows])))
+        assert summary["across"] == json.loads(json.dumps(across(rows)))
+        text = report(label, rows, summary["pooled"], summary["across"])
+        assert (folder / "REPORT.md").read_text() == text
+        for row in rows:
+            played = ROOT / "docs" / "comparison-runs" / "eval" / f"{label}_s{row['seed']}"
+            digest = hashlib.sha256((played / "episodes.csv").read_bytes()).hexdigest()
+            assert row["episodes_sha256"] == digest, row["seed"]
+        own = merge([e for e in summary["pooled"] if e["episodes"] == "episodes"])
+        folders[label] = summary, own
+    single = json.loads((ROOT / "docs/trace/joint-immune-nomemory_s0/summary.json").read_text())
+    summary, own = folders["joint-immune-nomemory"]
+    assert summary["runs"][0]["trace"] == single["trace"]
+
+    by_outcome = {e["outcome"]: e for e in summary["pooled"] if e["episodes"] == "episodes"}
+    opened, successes, still_opened, still = readme_figures(
+        r"every\s+episode opens with a turn, the successful ones too \((\d+) of (\d+) and "
+        r"(\d+) of (\d+) still"
+    )
+    assert [int(opened), int(successes)] == [
+        by_outcome["success"]["opening_turns"],
+        by_outcome["success"]["openings"],
+    ]
+    assert int(still_opened) == int(still) == by_outcome["still"]["opening_turns"]
+    assert int(still) == by_outcome["still"]["openings"]
+    missed_length, taken_at = readme_figures(
+        r"A pass that forward does not take\s+lasts (\d+) decisions \(median.*?comes at the "
+        r"pass's (\d+)th decision \(median\)"
+    )
+    assert float(missed_length) == median_of(own["forward_missed"])
+    assert float(taken_at) == median_of(own["forward_taken_at"])
+    gap = summary["across"]
+    quoted = readme_figures(
+        r"enters ([\d.]+) \[([\d.]+), ([\d.]+)\] behind the highest\s+concentration, not in "
+        r"those it enters ([\d.]+) \[([\d.]+), ([\d.]+)\] behind.*?difference ([\d.]+) "
+        r"\[([\d.]+), ([\d.]+)\]"
+    )
+    expected = [
+        f"{gap[key][part]:.3f}"
+        for key in ("gap_taken", "gap_missed", "difference")
+        for part in ("mean", "ci_low", "ci_high")
+    ]
+    assert list(quoted) == expected and gap["runs"] == 20
+    lie, passes = readme_figures(r"from 0.30 to 0.65, where (\d+) of the (\d+) passes")
+    bins = own["forward_gap_bins"]
+    shares = {int(k): t / (m + t) for k, (m, t) in bins.items()}
+    assert int(passes) == own["forward_passes"]
+    assert int(lie) == sum(sum(bins[str(k)]) for k in range(6, 13))
+    assert all(shares[k] < 0.10 for k in range(6, 13))
+    assert 0.81 <= min(shares[k] for k in range(4)) and max(shares[k] for k in range(4)) < 0.965
+    assert round(shares[4], 2) == 0.80 and round(shares[5], 2) == 0.50
+    taken, total = readme_figures(r"forward is taken in (\d+) of their (\d+) passes")
+    assert [int(taken), int(total)] == [gap["still_passes_taken"], gap["still_passes"]]
+    assert int(total) == by_outcome["still"]["forward_passes"]
+    _, restarted = folders["joint-immune-nomemory-antigen"]
+    taken, total = readme_figures(
+        r"forward is taken in (\d+) of (\d+) passes, at the pass's first\s+decision \(median\)"
+    )
+    assert [int(taken), int(total)] == [
+        restarted["forward_passes_taken"],
+        restarted["forward_passes"],
+    ]
+    assert median_of(restarted["forward_taken_at"]) == 1.0
