@@ -127,7 +127,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
     assert {(d["episode"], d["step"]) for d in trace.drawn} == {(2, k) for k in range(6)}
     summary = trace.summary()
     passes = {"openings": 1, "forward_passes": 0, "forward_passes_taken": 0}
-    none = {"forward_taken_at": {}, "forward_missed": {}}
+    none = {"forward_taken_at": {}, "forward_missed": {}, "forward_gap_bins": {}}
     gaps = {"forward_gap_taken": 0.0, "forward_gap_missed": 0.0}
     assert summary == [
         {
@@ -147,6 +147,8 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             "forward_missed": {},
             "forward_gap_taken": pytest.approx(0.5),
             "forward_gap_missed": 0.0,
+            # 0.5 // 0.05 is 9: the float 0.05 lies just above 0.05.
+            "forward_gap_bins": {"9": [0, 1]},
         },
         {
             "episodes": "episodes",
@@ -164,6 +166,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             "forward_missed": {"1": 1, "4": 1},
             "forward_gap_taken": 0.0,
             "forward_gap_missed": pytest.approx(0.5),
+            "forward_gap_bins": {"0": [1, 0], "9": [1, 0]},
         },
         {
             "episodes": "episodes",
