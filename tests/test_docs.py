@@ -510,8 +510,9 @@ def test_the_readme_equivalence_figures_are_docs_equivalence():
 
 
 def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
-    """docs/trace/joint-immune-nomemory{,-antigen}: each folder follows from the per-seed
-    traces it holds (pooled counts, per-seed rows, the t intervals, REPORT.md); each traced
+    """docs/trace/joint-immune-nomemory{,-antigen} and per-robot-shared: each folder follows
+    from the per-seed traces it holds (pooled counts, per-seed rows, the t intervals,
+    REPORT.md); each traced
     run played the comparison run of its seed (episodes.csv's SHA-256), seed 0's trace is
     docs/trace/joint-immune-nomemory_s0's, and the README quotes the figures."""
     import hashlib
@@ -524,7 +525,7 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
 
     readme = (ROOT / "README.md").read_text()
     folders = {}
-    for label in ("joint-immune-nomemory", "joint-immune-nomemory-antigen"):
+    for label in ("joint-immune-nomemory", "joint-immune-nomemory-antigen", "per-robot-shared"):
         assert f"aimem traces runs/trace/{label}_s* --out docs/trace/{label} " in readme
         folder = ROOT / "docs" / "trace" / label
         summary = json.loads((folder / "summary.json").read_text())
@@ -594,3 +595,17 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
         restarted["forward_passes"],
     ]
     assert median_of(restarted["forward_taken_at"]) == 1.0
+    summary, _ = folders["per-robot-shared"]
+    pooled = {e["outcome"]: e for e in summary["pooled"] if e["episodes"] == "episodes"}
+    still, seeds, taken, total = readme_figures(
+        r"most stimulated behaviour alone in no decision of its (\d+) still\s+episodes "
+        r"\(0 passes, in the (\d+) seeds that have any\), while in its successful episodes\s+"
+        r"forward is chosen in (\d+) of (\d+) passes, at the pass's first decision \(median\)"
+    )
+    assert int(still) == pooled["still"]["count"] and pooled["still"]["forward_passes"] == 0
+    assert int(seeds) == summary["across"]["runs_with_still"]
+    assert [int(taken), int(total)] == [
+        pooled["success"]["forward_passes_taken"],
+        pooled["success"]["forward_passes"],
+    ]
+    assert median_of(pooled["success"]["forward_taken_at"]) == 1.0
