@@ -82,13 +82,8 @@ def load_run(path: Path) -> dict[str, Any]:
         raise ValueError(
             f"runs: {path} holds no decision trace (expected a run of 'aimem evaluate --trace')"
         )
-    for entry in trace:
-        missing = [key for key in (*_COUNTS, *_HISTOGRAMS, *_PAIRS) if key not in entry]
-        if missing:
-            raise ValueError(
-                f"runs: {summary}'s trace lacks {', '.join(missing)} (written by an older "
-                "aimem evaluate --trace: run it again)"
-            )
+    for index, entry in enumerate(trace):
+        _check_entry(entry, f"runs: {summary}'s trace entry {index}")
     digest = hashlib.sha256((path / "episodes.csv").read_bytes()).hexdigest()
     seed = run_config.get("seed")
     if isinstance(seed, bool) or not isinstance(seed, int):
@@ -100,6 +95,57 @@ def load_run(path: Path) -> dict[str, Any]:
         "trace": trace,
         "episodes_sha256": digest,
     }
+
+
+def _count(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and value >= 0
+
+
+def _histogram(value: Any, width: int) -> bool:
+    """Whether ``value`` is a histogram: integer keys (as strings) to counts (``width`` 1) or
+    to pairs of counts (2)."""
+    if not isinstance(value, dict):
+        return False
+    for key, n in value.items():
+        if not (isinstance(key, str) and key.lstrip("-").isdigit()):
+            return False
+        counts = [n] if width == 1 else n
+        if not isinstance(counts, list) or len(counts) != width:
+            return False
+        if not all(_count(c) and float(c).is_integer() for c in counts):
+            return False
+    return True
+
+
+def _check_entry(entry: Any, where: str) -> None:
+    """A ValueError naming ``where`` and the field, unless ``entry`` is a trace summary's
+    entry of this version (:meth:`experiments.decisions.DecisionTrace.summary`)."""
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where}: expected an object, got {type(entry).__name__}")
+    missing = [
+        key for key in ("episodes", "outcome", *_COUNTS, *_HISTOGRAMS, *_PAIRS) if key not in entry
+    ]
+    if missing:
+        raise ValueError(
+            f"{where} lacks {', '.join(missing)} (written by an older aimem evaluate "
+            "--trace: run it again)"
+        )
+    if entry["outcome"] not in OUTCOMES or not isinstance(entry["episodes"], str):
+        raise ValueError(
+            f"{where}: expected a group name and an outcome of {', '.join(OUTCOMES)}, got "
+            f"{entry['episodes']!r}, {entry['outcome']!r}"
+        )
+    for key in _COUNTS:
+        if not _count(entry[key]):
+            raise ValueError(f"{where}: {key} must be a number >= 0, got {entry[key]!r}")
+    for key in _HISTOGRAMS:
+        if not _histogram(entry[key], 1):
+            raise ValueError(f"{where}: {key} must map integers to counts, got {entry[key]!r}")
+    for key in _PAIRS:
+        if not _histogram(entry[key], 2):
+            raise ValueError(
+                f"{where}: {key} must map integers to [count, count], got {entry[key]!r}"
+            )
 
 
 def merge(entries: list[dict[str, Any]]) -> dict[str, Any]:

@@ -146,6 +146,9 @@ def test_merge_adds_counts_and_merges_histograms():
         ("seed twice", "two runs of seed 3"),
         ("out in a run", "lies in the run"),
         ("not a folder", "is not a folder"),
+        ("a count not a number", "trace entry 0: decisions must be a number >= 0, got 'x'"),
+        ("a histogram's counts", "trace entry 0: forward_gap_bins must map integers to"),
+        ("summary not JSON", "summary.json"),
     ],
 )
 def test_traces_refuses_bad_runs_in_one_line(traced, tmp_path, capsys, case, expected):
@@ -164,8 +167,19 @@ def test_traces_refuses_bad_runs_in_one_line(traced, tmp_path, capsys, case, exp
         runs = [traced / "s3", tmp_path / "copy"]
     elif case == "out in a run":
         out = traced / "s3" / "pooled"
-    else:
+    elif case == "not a folder":
         runs.append(tmp_path / "absent")
+    else:
+        broken = tmp_path / "broken"
+        shutil.copytree(traced / "s5", broken)
+        summary = json.loads((broken / "summary.json").read_text())
+        if case == "a count not a number":
+            summary["trace"][0]["decisions"] = "x"
+        elif case == "a histogram's counts":
+            summary["trace"][0]["forward_gap_bins"] = {"3": [1]}
+        text = json.dumps(summary) if case != "summary not JSON" else "{not json"
+        (broken / "summary.json").write_text(text)
+        runs.append(broken)
     assert cli.main(["traces", *map(str, runs), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0], err
