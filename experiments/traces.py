@@ -25,6 +25,7 @@ from typing import Any
 from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
+    counted,
     read_json,
     repeated,
     staged_run_folder,
@@ -188,19 +189,21 @@ def pool(traces: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
 
 def run_row(run: dict[str, Any]) -> dict[str, Any]:
     """One run's figures over its own episodes (group ``episodes``): how many, how many
-    still and their passes, all passes, and the mean gap of the passes with and without
-    forward."""
+    succeeded, how many stayed still and their passes, all passes, and the mean gap of the
+    passes with and without forward."""
     own = [entry for entry in run["trace"] if entry["episodes"] == "episodes"]
     if not own:
         raise ValueError(f"runs: {run['run']}'s trace has none of the learner's own episodes")
     total = merge(own)
     still = next((e for e in own if e["outcome"] == "still"), None)
+    success = next((e for e in own if e["outcome"] == "success"), None)
     taken = total["forward_passes_taken"]
     missed = total["forward_passes"] - taken
     return {
         "run": run["run"],
         "seed": run["seed"],
         "episodes": total["count"],
+        "success": success["count"] if success else 0,
         "still": still["count"] if still else 0,
         "still_passes": still["forward_passes"] if still else 0,
         "still_passes_taken": still["forward_passes_taken"] if still else 0,
@@ -214,23 +217,34 @@ def run_row(run: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _share(values: list[float]) -> dict[str, Any]:
+    """The mean of per-run shares with its 95% Student-t interval, clipped to [0, 1]."""
+    estimate = t_interval(values, lower=0.0)
+    if estimate["ci_high"] is not None:
+        estimate["ci_high"] = min(1.0, estimate["ci_high"])
+    return estimate
+
+
 def across(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Over the runs with passes of both kinds: the mean gap with forward, without, and
-    their difference per run (without less with), each with a 95% Student-t interval."""
+    """Over the runs: their own episodes' success and still shares, and, over the runs with
+    passes of both kinds, the mean gap with forward, without, and their difference per run
+    (without less with); each a mean with its 95% Student-t interval."""
     both = [r for r in rows if r["gap_taken"] is not None and r["gap_missed"] is not None]
-    still = {
+    shares = {
+        "success": _share([r["success"] / r["episodes"] for r in rows]),
+        "still_share": _share([r["still"] / r["episodes"] for r in rows]),
         "still_passes": sum(r["still_passes"] for r in rows),
         "still_passes_taken": sum(r["still_passes_taken"] for r in rows),
         "runs_with_still": sum(r["still"] > 0 for r in rows),
     }
     if not both:
-        return {"runs": 0, **still}
+        return {"runs": 0, **shares}
     return {
         "runs": len(both),
         "gap_taken": t_interval([r["gap_taken"] for r in both]),
         "gap_missed": t_interval([r["gap_missed"] for r in both]),
         "difference": t_interval([r["gap_missed"] - r["gap_taken"] for r in both]),
-        **still,
+        **shares,
     }
 
 
@@ -259,6 +273,14 @@ def report(
     ]
     own = [entry for entry in pooled if entry["episodes"] == "episodes"]
     total = merge(own) if own else None
+    episodes = sum(r["episodes"] for r in rows)
+    lines += [
+        f"Of the learner's own {episodes} episodes, {sum(r['success'] for r in rows)} "
+        f"succeed and {sum(r['still'] for r in rows)} never leave their start: success "
+        f"{_ci(gap['success'])}, never leaving {_ci(gap['still_share'])} a run (mean over "
+        "runs [95% t interval, clipped to [0, 1]]).",
+        "",
+    ]
     if total and total["forward_passes"]:
         first = median_of(total["forward_taken_at"])
         at = f", first at the pass's decision {first:g} (median)" if first is not None else ""
@@ -269,7 +291,8 @@ def report(
     if gap["runs"]:
         lines += [
             "",
-            f"In the {gap['runs']} runs with passes of both kinds, forward's concentration "
+            f"In the {counted(gap['runs'], 'run')} with passes of both kinds, forward's "
+            "concentration "
             "lies behind the highest at a pass's start by "
             f"{_ci(gap['gap_taken'])} in passes where forward is then chosen and by "
             f"{_ci(gap['gap_missed'])} in passes where it is not (mean over runs [95% t "
@@ -281,7 +304,8 @@ def report(
     if gap.get("runs_with_still"):
         lines += [
             "",
-            f"In the still episodes of the {gap['runs_with_still']} runs that have any, "
+            f"In the still episodes of the {counted(gap['runs_with_still'], 'run')} that have "
+            "any, "
             f"forward is chosen in {gap['still_passes_taken']} of their "
             f"{gap['still_passes']} passes.",
         ]
@@ -291,14 +315,15 @@ def report(
         lines += ["", "![passes by gap](gaps.png)"]
     lines += [
         "",
-        "| seed | own episodes | still | passes in still episodes (forward chosen in) | "
+        "| seed | own episodes | success | still | passes in still episodes (forward chosen in) | "
         "passes (forward chosen in) | gap at the start, with forward / without (mean) | "
         "length of a pass without forward (median) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['seed']} | {r['episodes']} | {r['still']} | {r['still_passes']} "
+            f"| {r['seed']} | {r['episodes']} | {r['success']} | {r['still']} | "
+            f"{r['still_passes']} "
             f"({r['still_passes_taken']}) | {r['passes']} ({r['passes_taken']}) | "
             f"{_value(r['gap_taken'])} / {_value(r['gap_missed'])} | "
             f"{_value(r['missed_length_median'], 1)} |"

@@ -525,7 +525,9 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
 
     readme = (ROOT / "README.md").read_text()
     folders = {}
-    for label in ("joint-immune-nomemory", "joint-immune-nomemory-antigen", "per-robot-shared"):
+    compared = ("joint-immune-nomemory", "joint-immune-nomemory-antigen", "per-robot-shared")
+    timescales = ("joint-immune-nomemory-dt1", "joint-immune-nomemory-dt0.25")
+    for label in (*compared, *timescales):
         assert f"aimem traces runs/trace/{label}_s* --out docs/trace/{label} " in readme
         folder = ROOT / "docs" / "trace" / label
         summary = json.loads((folder / "summary.json").read_text())
@@ -536,7 +538,7 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
         assert summary["across"] == json.loads(json.dumps(across(rows)))
         text = report(label, rows, summary["pooled"], summary["across"])
         assert (folder / "REPORT.md").read_text() == text
-        for row in rows:
+        for row in rows if label in compared else []:
             played = ROOT / "docs" / "comparison-runs" / "eval" / f"{label}_s{row['seed']}"
             digest = hashlib.sha256((played / "episodes.csv").read_bytes()).hexdigest()
             assert row["episodes_sha256"] == digest, row["seed"]
@@ -609,3 +611,23 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
         pooled["success"]["forward_passes"],
     ]
     assert median_of(pooled["success"]["forward_taken_at"]) == 1.0
+    quoted = readme_figures(
+        r"the kept network\s+stays put in (\d+) of its (\d+) episodes and succeeds in "
+        r"([\d.]+) \[([\d.]+), ([\d.]+)\] of them; at\s+0.25, in (\d+), succeeding in "
+        r"([\d.]+) \[([\d.]+), ([\d.]+)\]; at the default, in (\d+), succeeding in\s+"
+        r"([\d.]+) \[([\d.]+), ([\d.]+)\]"
+    )
+    expected = []
+    for label in ("joint-immune-nomemory-dt1", "joint-immune-nomemory-dt0.25"):
+        summary, _ = folders[label]
+        rows, success = summary["runs"], summary["across"]["success"]
+        expected += [str(sum(r["still"] for r in rows))]
+        if label.endswith("dt1"):
+            expected += [str(sum(r["episodes"] for r in rows))]
+        expected += [f"{success[k]:.3f}" for k in ("mean", "ci_low", "ci_high")]
+    summary, _ = folders["joint-immune-nomemory"]
+    success = summary["across"]["success"]
+    expected += [str(sum(r["still"] for r in summary["runs"]))]
+    expected += [f"{success[k]:.3f}" for k in ("mean", "ci_low", "ci_high")]
+    assert list(quoted) == expected
+    assert expected[-4] == "708"  # the comparison's count of the same episodes
