@@ -525,8 +525,13 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
 
     readme = (ROOT / "README.md").read_text()
     folders = {}
-    compared = ("joint-immune-nomemory", "joint-immune-nomemory-antigen", "per-robot-shared")
-    timescales = ("joint-immune-nomemory-dt1", "joint-immune-nomemory-dt0.25")
+    compared = (
+        "joint-immune-nomemory",
+        "joint-immune-nomemory-antigen",
+        "joint-immune-nomemory-dt1",
+        "per-robot-shared",
+    )
+    timescales = ("joint-immune-nomemory-dt0.25",)
     for label in (*compared, *timescales):
         assert f"aimem traces runs/trace/{label}_s* --out docs/trace/{label} " in readme
         folder = ROOT / "docs" / "trace" / label
@@ -631,3 +636,41 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
     expected += [f"{success[k]:.3f}" for k in ("mean", "ci_low", "ci_high")]
     assert list(quoted) == expected
     assert expected[-4] == "708"  # the comparison's count of the same episodes
+
+
+def test_the_readme_timescale_figures_are_docs_comparison():
+    """The README's rows with the network's Euler step doubled: success, steps, path
+    efficiency and sample cost of the network alone and with its memory, as the comparison
+    gives them, and the still count as the comparison's table of them."""
+    import json
+
+    from readme_tables import readme_figures
+
+    costs = _rows(ROOT / "docs" / "comparison" / "sample_cost.csv")
+    final = _rows(ROOT / "docs" / "comparison" / "comparison.csv")
+    success, still, episodes, off_steps, off_path, on_steps, on_path, off_cost, on_cost = (
+        readme_figures(
+            r"network with the memory off succeeds in ([\d.]+ \[[\d.]+, [\d.]+\]) of its "
+            r"episodes \((\d+) of (\d+)\s+stay put, the traces below\) but slowly and "
+            r"crookedly, steps to target ([\d.]+ \[[\d.]+, [\d.]+\])\s+at path efficiency "
+            r"([\d.]+ \[[\d.]+, [\d.]+\]), where the controller with its memory takes "
+            r"([\d.]+\s+\[[\d.]+, [\d.]+\]) steps at ([\d.]+ \[[\d.]+, [\d.]+\]):.*?"
+            r"both sample costs \(([\d,]+ \[[\d,]+,\s+[\d,]+\]) against "
+            r"([\d,]+ \[[\d,]+, [\d,]+\])\)"
+        )
+    )
+    off, on = "joint-immune-nomemory-dt1", "joint-immune-dt1"
+    assert success == final[off]["success_mean_ci"]
+    assert [off_steps, off_path] == [
+        final[off]["steps_to_target_iqm_ci"],
+        final[off]["path_efficiency_iqm_ci"],
+    ]
+    assert " ".join(on_steps.split()) == final[on]["steps_to_target_iqm_ci"]
+    assert on_path == final[on]["path_efficiency_iqm_ci"]
+    assert " ".join(off_cost.split()) == costs[off]["sample_cost_iqm_ci"]
+    assert on_cost == costs[on]["sample_cost_iqm_ci"]
+    assert costs[off]["before_window_iqm_ci"] == costs[on]["before_window_iqm_ci"] == "0 [0, 0]"
+    comparison = json.loads((ROOT / "docs" / "comparison" / "comparison.json").read_text())
+    (row,) = [r for r in comparison["sample_cost"] if r["controller"] == off]
+    assert row["still_episodes"]["own"][0] == int(still)
+    assert row["still_episodes"]["own"][2] == int(episodes)
