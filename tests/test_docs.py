@@ -674,3 +674,14 @@ def test_the_readme_timescale_figures_are_docs_comparison():
     (row,) = [r for r in comparison["sample_cost"] if r["controller"] == off]
     assert row["still_episodes"]["own"][0] == int(still)
     assert row["still_episodes"]["own"][2] == int(episodes)
+    cost, seeds, still, failed, drops = readme_figures(
+        r"\(`per-robot-shared-dt1`\), ([\d,]+ \[[\d,]+, [\d,]+\]) \((\d+)/20 seeds\), "
+        r"(\d+) of their (\d+) failed episodes\s+staying put and ([\d.]+ \[[\d.]+, "
+        r"[\d.]+\]) rod drops an episode"
+    )
+    shared = "per-robot-shared-dt1"
+    assert cost == costs[shared]["sample_cost_iqm_ci"]
+    assert costs[shared]["reached_90"] == f"{seeds}/20"
+    (row,) = [r for r in comparison["sample_cost"] if r["controller"] == shared]
+    assert row["still_episodes"]["own"][:2] == [int(still), int(failed)]
+    assert drops == final[shared]["rod_drops_per_episode"]
