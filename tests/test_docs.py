@@ -424,6 +424,16 @@ def test_the_readme_study_still_counts_are_docs_study():
             "cardinal",
             r"staying put \((\d+) of (\d+) on the cardinal starts, against \d+ of \d+\)",
         ),
+        (
+            "per-robot dt1",
+            "cardinal",
+            r"with (\d+) of its (\d+) failed episodes on the cardinal starts staying put",
+        ),
+        (
+            "per-robot",
+            "cardinal",
+            r"on the cardinal starts staying put\s+\(against (\d+) of (\d+)\)",
+        ),
     ):
         found = readme_figures(pattern)
         assert [int(f) for f in found] == still[f"{cell} | {scenario}"][:2], (cell, scenario)
