@@ -114,6 +114,15 @@ TUNING_ROWS = {
         "the same, joint, memory off, network kept",
         "reset per antigen",
     ),
+    "joint, dt 1": (
+        "the Euler step `network.dt = 0.5` (one unit of time a control step)",
+        "`dt = 1` (two units)",
+    ),
+    "per-robot, dt 1": ("the same, per-robot shared memory", "`dt = 1` (two units)"),
+    "joint, memory off, dt 1": (
+        "the same, joint, memory off, network kept",
+        "`dt = 1` (two units)",
+    ),
     "joint, failure proportional": (
         "a failure teaches −1 (`failure_reinforcement`)",
         "in proportion to the loss",
