@@ -70,8 +70,14 @@ class IdiotypicConfig:
         dt: the Euler step (time units). Default 0.5, with ``substeps`` 2: one control step
             integrates one unit of time. Euler's error is then a few per cent of the change
             of ``A``, and the order of the stimuli under eq. (8), which is all that selection
-            reads, is exact for any ``dt`` that passes validation; finer steps cost more on
-            every control step.
+            reads, is exact for any ``dt`` that passes validation while the antigen stays
+            the same; finer steps cost more on every control step. The time a control step
+            integrates (``dt * substeps``; the paper gives none) does change what is
+            selected once the antigen changes, with persistent stimuli: it sets how far the
+            concentrations move in a decision, so how long a lead carried over from the last
+            antigen lasts (README, the comparison's ``-dt1`` rows and ``docs/trace``: with
+            ``dt = 1`` the kept network without memory stays put in 6 of 2000 episodes, with
+            the default in 708).
         substeps: Euler steps per control step (:meth:`IdiotypicNetwork.step`).
         initial_stimulus: ``A_i`` after a reset. Default 0.5, where eq. (9) gives the
             concentration 0.5: the middle of the squash, where it is most sensitive.
