@@ -98,28 +98,18 @@ def test_traces_pools_the_runs_and_sets_them_side_by_side(traced, tmp_path, caps
     assert (out / "gaps.png").stat().st_size > 0
 
 
-def test_merge_adds_counts_and_merges_histograms():
+def test_merge_adds_counts_and_merges_histograms(traced):
     from experiments.traces import merge
+
+    # The fields of an entry as aimem evaluate --trace writes them, every count set to 1.
+    written = json.loads((traced / "s3" / "summary.json").read_text())["trace"][0]
+    counts = {k: 1 for k, v in written.items() if isinstance(v, int | float)}
 
     def entry(outcome, passes, taken, bins):
         return {
-            "episodes": "episodes",
+            **written,
+            **counts,
             "outcome": outcome,
-            **dict.fromkeys(
-                (
-                    "count",
-                    "decisions",
-                    "by_network",
-                    "turns",
-                    "not_most_stimulated",
-                    "turns_forward_most_stimulated",
-                    "openings",
-                    "opening_turns",
-                    "forward_gap_taken",
-                    "forward_gap_missed",
-                ),
-                1,
-            ),
             "forward_passes": passes,
             "forward_passes_taken": taken,
             "forward_taken_at": {str(k): 1 for k in range(1, taken + 1)},
