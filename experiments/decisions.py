@@ -12,7 +12,8 @@ keeps no more than two episodes' in memory, so a trace is as long as the run all
 :meth:`DecisionTrace.summary` groups the decisions by how their episode ended (success, never left
 the start, other failure): how many, how many the network made, how many were turns, and how
 many chose a behaviour other than the antigen's most stimulated one, the concentrations' lag
-behind the stimulations; and how each B-cell's episode opens (a turn or not) and how it
+behind the stimulations (and of those, the turns where forward has the highest stimulation,
+alone or tied); and how each B-cell's episode opens (a turn or not) and how it
 passes through the antigens that favour forward: a *pass* is a run of a cell's consecutive
 decisions in which forward (A3) has the antigen's highest stimulation alone, and the summary
 counts the passes, those in which forward was chosen, their lengths, and how far forward's
@@ -184,6 +185,7 @@ def _add(
             "turns": 0,
             "not_most_stimulated": 0,
             "turns_forward_most_stimulated": 0,
+            "turns_forward_tied": 0,
             "openings": 0,
             "opening_turns": 0,
             "forward_passes": 0,
@@ -202,9 +204,10 @@ def _add(
     entry["by_network"] += len(network)
     entry["turns"] += sum(d["behaviour"] in (TURN_LEFT, TURN_RIGHT) for d in decisions)
     entry["not_most_stimulated"] += len(lagging)
-    entry["turns_forward_most_stimulated"] += sum(
-        d["behaviour"] in (TURN_LEFT, TURN_RIGHT) and _most_stimulated(d, FORWARD, True)
-        for d in lagging
+    turns = [d for d in lagging if d["behaviour"] in (TURN_LEFT, TURN_RIGHT)]
+    entry["turns_forward_most_stimulated"] += sum(_most_stimulated(d, FORWARD, True) for d in turns)
+    entry["turns_forward_tied"] += sum(
+        _most_stimulated(d, FORWARD) and not _most_stimulated(d, FORWARD, True) for d in turns
     )
     for cell in sorted({d["cell"] for d in decisions}):
         own = [d for d in decisions if d["cell"] == cell]
@@ -258,8 +261,8 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
         "",
         "| episodes | ended | how many | decisions | by the network | turns (A1, A2) "
         "| network decisions not of the most stimulated behaviour | turns where forward is the "
-        "most stimulated |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "most stimulated | turns where forward ties for the highest |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in summary:
         network = row["by_network"]
@@ -267,7 +270,8 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
         share = f"{lag} ({lag / network:.1%})" if network else "0"
         lines.append(
             f"| {row['episodes']} | {row['outcome']} | {row['count']} | {row['decisions']} | "
-            f"{network} | {row['turns']} | {share} | {row['turns_forward_most_stimulated']} |"
+            f"{network} | {row['turns']} | {share} | {row['turns_forward_most_stimulated']} | "
+            f"{row['turns_forward_tied']} |"
         )
     lines += [
         "",
@@ -275,7 +279,8 @@ def trace_report(summary: list[dict[str, Any]]) -> list[str]:
         "the most stimulated behaviour* where its behaviour's stimulation `m_i` for the "
         "antigen is below the antigen's highest: the concentrations (eqs. 7-8) chose against "
         "the stimulations; *turns where forward is the most stimulated*: of those, a "
-        "turn chosen where forward's stimulation is the antigen's highest alone. Counts over "
+        "turn chosen where forward's stimulation is the antigen's highest alone; *where "
+        "forward ties*: where it is the highest together with another's. Counts over "
         "the run's decisions, of every B-cell (`trace.png`: one episode's concentrations).",
         "",
         "| episodes | ended | B-cell episodes | opened with a turn | forward's passes | "

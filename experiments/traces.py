@@ -46,6 +46,7 @@ _COUNTS = (
     "turns",
     "not_most_stimulated",
     "turns_forward_most_stimulated",
+    "turns_forward_tied",
     "openings",
     "opening_turns",
     "forward_passes",

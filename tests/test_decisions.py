@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT
+from aimem_marl.behaviours import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
 from experiments import cli
 from experiments.decisions import TRACE_FIELDS
 from experiments.evaluate import read_episodes_csv
@@ -107,7 +107,10 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             (TURN_LEFT, [0.9, 0.0, 0.5, 0.0], "network", even),  # the pass of 4 has ended
             (TURN_LEFT, forward_best, "network", behind),  # a second pass, of 1
         ],
-        3: [(BACKWARD, [0.0, 0.0, 0.0, 1.0], "network", even)],
+        3: [
+            (BACKWARD, [0.0, 0.0, 0.0, 1.0], "network", even),
+            (TURN_RIGHT, [0.0, -0.5, 0.3, 0.3], "network", even),  # forward ties backward
+        ],
     }
     episodes = [episode(1, True, 3.0), episode(2, False, 0.0), episode(3, False, 2.0)]
     network = SimpleNamespace(concentration=np.full(4, 0.5))
@@ -123,7 +126,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
                 cell.tracer(cell, Decision(antigen, behaviour, source, 0.0, 2.2), 0.3)
             trace.finish(controller, row)
             assert cell.tracer is None
-    assert len(_trace_rows(tmp_path / "trace.csv")) == 10
+    assert len(_trace_rows(tmp_path / "trace.csv")) == 11
     assert {(d["episode"], d["step"]) for d in trace.drawn} == {(2, k) for k in range(6)}
     summary = trace.summary()
     passes = {"openings": 1, "forward_passes": 0, "forward_passes_taken": 0}
@@ -139,6 +142,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             "turns": 2,
             "not_most_stimulated": 1,
             "turns_forward_most_stimulated": 1,
+            "turns_forward_tied": 0,
             **passes,
             "opening_turns": 1,
             "forward_passes": 1,
@@ -159,6 +163,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             "turns": 5,
             "not_most_stimulated": 4,
             "turns_forward_most_stimulated": 3,
+            "turns_forward_tied": 0,
             **passes,
             "opening_turns": 1,
             "forward_passes": 2,
@@ -172,11 +177,12 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
             "episodes": "episodes",
             "outcome": "other failure",
             "count": 1,
-            "decisions": 1,
-            "by_network": 1,
-            "turns": 0,
-            "not_most_stimulated": 0,
+            "decisions": 2,
+            "by_network": 2,
+            "turns": 1,
+            "not_most_stimulated": 1,
             "turns_forward_most_stimulated": 0,
+            "turns_forward_tied": 1,
             **passes,
             "opening_turns": 0,
             **none,
@@ -187,6 +193,7 @@ def test_the_trace_summary_counts_decisions_by_how_their_episode_ended(tmp_path)
     assert "| episodes | success | 1 | 1 | 1 | 1 | 2 | - | 0.500 / - |" in report
     assert "| episodes | still | 1 | 1 | 2 | 0 | - | 2.5 | - / 0.250 |" in report
     assert "| episodes | other failure | 1 | 0 | 0 | 0 | - | - | - / - |" in report
+    assert "| episodes | other failure | 1 | 2 | 2 | 1 | 1 (50.0%) | 0 | 1 |" in report
 
 
 def test_median_of_a_histogram():

@@ -390,6 +390,16 @@ def test_docs_trace_is_what_its_readme_commands_write(tmp_path):
         still["decisions"] - still["by_network"],
     ]
     assert still["turns"] == still["decisions"] and still["turns_forward_most_stimulated"] == 0
+    lagging, made, percent, tied = readme_figures(
+        r"most stimulated alone; but (\d+) of the network's (\d+) decisions\s+\(([\d.]+)%\) go "
+        r"against the highest stimulation, and in (\d+) of those turns forward ties"
+    )
+    assert [int(lagging), int(made), int(tied)] == [
+        still["not_most_stimulated"],
+        still["by_network"],
+        still["turns_forward_tied"],
+    ]
+    assert percent == f"{100 * still['not_most_stimulated'] / still['by_network']:.1f}"
 
 
 def test_the_readme_study_still_counts_are_docs_study():
@@ -616,10 +626,20 @@ def test_docs_trace_pooled_follows_from_its_runs_and_the_readme_quotes_it():
     pooled = {e["outcome"]: e for e in summary["pooled"] if e["episodes"] == "episodes"}
     still, seeds, taken, total = readme_figures(
         r"most stimulated behaviour alone in no decision of its (\d+) still\s+episodes "
-        r"\(0 passes, in the (\d+) seeds that have any\), while in its successful episodes\s+"
-        r"forward is chosen in (\d+) of (\d+) passes, at the pass's first decision \(median\)"
+        r"\(0\s+passes, in the (\d+) seeds that have any\), and ties .*? while in its\s+"
+        r"successful episodes forward is chosen in (\d+) of (\d+) passes, at the pass's first\s+"
+        r"decision \(median\)"
     )
     assert int(still) == pooled["still"]["count"] and pooled["still"]["forward_passes"] == 0
+    tied, lagging, made = readme_figures(
+        r"and ties for it in (\d+) of the network's turns\s+there \((\d+) of its (\d+) "
+        r"decisions there go against the highest stimulation\)"
+    )
+    assert [int(tied), int(lagging), int(made)] == [
+        pooled["still"]["turns_forward_tied"],
+        pooled["still"]["not_most_stimulated"],
+        pooled["still"]["by_network"],
+    ]
     assert int(seeds) == summary["across"]["runs_with_still"]
     assert [int(taken), int(total)] == [
         pooled["success"]["forward_passes_taken"],
