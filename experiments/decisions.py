@@ -23,6 +23,7 @@ one episode's concentrations.
 
 from __future__ import annotations
 
+import copy
 import csv
 import itertools
 from collections.abc import Callable
@@ -51,6 +52,37 @@ TRACE_FIELDS: tuple[str, ...] = (
 # forward_gap_bins: bin -> [passes without forward, passes with it]; bin k holds gaps in
 # [k, k + 1) times this width).
 GAP_BIN = 0.05
+# A summary entry's fields besides its group and outcome, each with its start, in the order
+# summary.json writes them: counters (sums over episodes; the gap sums floats), histograms
+# (value -> count) and histograms of [passes without forward, passes with it].
+_SUMMARY_START: dict[str, Any] = {
+    **dict.fromkeys(
+        (
+            "count",
+            "decisions",
+            "by_network",
+            "turns",
+            "not_most_stimulated",
+            "turns_forward_most_stimulated",
+            "turns_forward_tied",
+            "openings",
+            "opening_turns",
+            "forward_passes",
+            "forward_passes_taken",
+        ),
+        0,
+    ),
+    "forward_taken_at": {},
+    "forward_missed": {},
+    "forward_gap_taken": 0.0,
+    "forward_gap_missed": 0.0,
+    "forward_gap_bins": {},
+}
+SUMMARY_HISTOGRAMS: tuple[str, ...] = ("forward_taken_at", "forward_missed")
+SUMMARY_PAIRS: tuple[str, ...] = ("forward_gap_bins",)
+SUMMARY_COUNTS: tuple[str, ...] = tuple(
+    name for name, start in _SUMMARY_START.items() if not isinstance(start, dict)
+)
 # Episode outcomes the summary groups decisions by, in its order.
 OUTCOMES: tuple[str, ...] = ("success", "still", "other failure")
 
@@ -179,22 +211,7 @@ def _add(
         {
             "episodes": group,
             "outcome": ended,
-            "count": 0,
-            "decisions": 0,
-            "by_network": 0,
-            "turns": 0,
-            "not_most_stimulated": 0,
-            "turns_forward_most_stimulated": 0,
-            "turns_forward_tied": 0,
-            "openings": 0,
-            "opening_turns": 0,
-            "forward_passes": 0,
-            "forward_passes_taken": 0,
-            "forward_taken_at": {},
-            "forward_missed": {},
-            "forward_gap_taken": 0.0,
-            "forward_gap_missed": 0.0,
-            "forward_gap_bins": {},
+            **{name: copy.copy(start) for name, start in _SUMMARY_START.items()},
         },
     )
     network = [d for d in decisions if d["source"] == "network"]
@@ -228,7 +245,7 @@ def _add(
             entry["forward_gap_taken" if taken_at else "forward_gap_missed"] += gap
             bins = entry["forward_gap_bins"].setdefault(str(int(gap // GAP_BIN)), [0, 0])
             bins[bool(taken_at)] += 1
-    for key in ("forward_taken_at", "forward_missed", "forward_gap_bins"):
+    for key in (*SUMMARY_HISTOGRAMS, *SUMMARY_PAIRS):
         entry[key] = dict(sorted(entry[key].items(), key=lambda item: int(item[0])))
 
 

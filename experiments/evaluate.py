@@ -305,9 +305,7 @@ def evaluate_frozen(
 ) -> list[dict[str, Any]]:
     """Play each episode of ``seeds`` from a fresh copy of :func:`frozen_copy` of
     ``controller`` (which is left as it is): nothing one episode learns reaches another."""
-    learned = frozen_copy(controller)
-    players = (copy.deepcopy(learned) for _ in seeds)
-    return _play(players, config, seeds, ["frozen"] * len(seeds), progress, desc, trace)[0]
+    return _play_copies(frozen_copy(controller), config, seeds, "frozen", progress, desc, trace)
 
 
 def evaluate_learning_copies(
@@ -321,9 +319,22 @@ def evaluate_learning_copies(
     """Play each episode of ``seeds`` from its own copy of ``controller`` as it is (which is
     left so), learning on: what :func:`evaluate_frozen`'s episodes give when the learner
     goes on learning within each, and nothing one episode learns reaches another."""
+    return _play_copies(controller, config, seeds, HELDOUT_LEARNING, progress, desc, trace)
+
+
+def _play_copies(
+    controller: Any,
+    config: RodBearingConfig,
+    seeds: list[int],
+    phase: str,
+    progress: bool,
+    desc: str,
+    trace: DecisionTrace | None,
+) -> list[dict[str, Any]]:
+    """Each episode of ``seeds`` (phase ``phase``) from its own deep copy of ``controller``,
+    which is left as it is."""
     players = (copy.deepcopy(controller) for _ in seeds)
-    phases = [HELDOUT_LEARNING] * len(seeds)
-    return _play(players, config, seeds, phases, progress, desc, trace)[0]
+    return _play(players, config, seeds, [phase] * len(seeds), progress, desc, trace)[0]
 
 
 def _play(

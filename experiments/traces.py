@@ -31,32 +31,21 @@ from experiments.common import (
     staged_run_folder,
     write_json,
 )
-from experiments.decisions import GAP_BIN, OUTCOMES, median_of, trace_report
+from experiments.decisions import (
+    GAP_BIN,
+    OUTCOMES,
+    SUMMARY_COUNTS,
+    SUMMARY_HISTOGRAMS,
+    SUMMARY_PAIRS,
+    median_of,
+    trace_report,
+)
 from experiments.stats import t_interval
 
 HELP = (
     "Pool the decision traces of several 'aimem evaluate --trace' runs: by outcome, per run, "
     "and forward's concentration gap at its passes across the runs (a t interval)."
 )
-# The summary's counters that add up across runs, and its histograms that merge.
-_COUNTS = (
-    "count",
-    "decisions",
-    "by_network",
-    "turns",
-    "not_most_stimulated",
-    "turns_forward_most_stimulated",
-    "turns_forward_tied",
-    "openings",
-    "opening_turns",
-    "forward_passes",
-    "forward_passes_taken",
-    "forward_gap_taken",
-    "forward_gap_missed",
-)
-_HISTOGRAMS = ("forward_taken_at", "forward_missed")
-# Histograms whose values are [passes without forward, passes with it].
-_PAIRS = ("forward_gap_bins",)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -125,7 +114,9 @@ def _check_entry(entry: Any, where: str) -> None:
     if not isinstance(entry, dict):
         raise ValueError(f"{where}: expected an object, got {type(entry).__name__}")
     missing = [
-        key for key in ("episodes", "outcome", *_COUNTS, *_HISTOGRAMS, *_PAIRS) if key not in entry
+        key
+        for key in ("episodes", "outcome", *SUMMARY_COUNTS, *SUMMARY_HISTOGRAMS, *SUMMARY_PAIRS)
+        if key not in entry
     ]
     if missing:
         raise ValueError(
@@ -137,13 +128,13 @@ def _check_entry(entry: Any, where: str) -> None:
             f"{where}: expected a group name and an outcome of {', '.join(OUTCOMES)}, got "
             f"{entry['episodes']!r}, {entry['outcome']!r}"
         )
-    for key in _COUNTS:
+    for key in SUMMARY_COUNTS:
         if not _count(entry[key]):
             raise ValueError(f"{where}: {key} must be a number >= 0, got {entry[key]!r}")
-    for key in _HISTOGRAMS:
+    for key in SUMMARY_HISTOGRAMS:
         if not _histogram(entry[key], 1):
             raise ValueError(f"{where}: {key} must map integers to counts, got {entry[key]!r}")
-    for key in _PAIRS:
+    for key in SUMMARY_PAIRS:
         if not _histogram(entry[key], 2):
             raise ValueError(
                 f"{where}: {key} must map integers to [count, count], got {entry[key]!r}"
@@ -156,15 +147,15 @@ def merge(entries: list[dict[str, Any]]) -> dict[str, Any]:
     into: dict[str, Any] = {
         "episodes": entries[0]["episodes"],
         "outcome": entries[0]["outcome"],
-        **dict.fromkeys(_COUNTS, 0),
+        **dict.fromkeys(SUMMARY_COUNTS, 0),
     }
-    for name in _HISTOGRAMS:
+    for name in SUMMARY_HISTOGRAMS:
         merged: dict[str, int] = {}
         for entry in entries:
             for value, n in entry[name].items():
                 merged[value] = merged.get(value, 0) + n
         into[name] = dict(sorted(merged.items(), key=lambda item: int(item[0])))
-    for name in _PAIRS:
+    for name in SUMMARY_PAIRS:
         pairs: dict[str, list[int]] = {}
         for entry in entries:
             for value, (missed, taken) in entry[name].items():
@@ -172,7 +163,7 @@ def merge(entries: list[dict[str, Any]]) -> dict[str, Any]:
                 both[0] += missed
                 both[1] += taken
         into[name] = dict(sorted(pairs.items(), key=lambda item: int(item[0])))
-    for name in _COUNTS:
+    for name in SUMMARY_COUNTS:
         into[name] = sum(entry[name] for entry in entries)
     return into
 
@@ -405,7 +396,8 @@ def main(args: argparse.Namespace) -> int:
         )
         atomic_write_text(folder / "REPORT.md", report(labels[0], rows, pooled, gap))
         own = [entry for entry in pooled if entry["episodes"] == "episodes"]
-        if own and merge(own)["forward_passes"]:
-            plot_gaps(folder / "gaps.png", merge(own), labels[0])
+        total = merge(own) if own else None
+        if total and total["forward_passes"]:
+            plot_gaps(folder / "gaps.png", total, labels[0])
     print(f"wrote {args.out}/ ({len(runs)} runs of {labels[0]})")
     return 0

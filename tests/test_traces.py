@@ -88,10 +88,10 @@ def test_traces_pools_the_runs_and_sets_them_side_by_side(traced, tmp_path, caps
     both = [r for r in rows if r["gap_taken"] is not None and r["gap_missed"] is not None]
     gap = summary["across"]
     assert gap == json.loads(json.dumps(across(rows)))
-    assert gap["runs"] == len(both)
-    if both:
-        expected = t_interval([r["gap_missed"] - r["gap_taken"] for r in both])
-        assert gap["difference"]["mean"] == pytest.approx(expected["mean"])
+    assert gap["runs"] == len(both) == 3  # these seeds have passes of both kinds
+    expected = t_interval([r["gap_missed"] - r["gap_taken"] for r in both])
+    assert gap["difference"]["mean"] == pytest.approx(expected["mean"])
+    assert gap["difference"]["ci_low"] == pytest.approx(expected["ci_low"])
     text = (out / "REPORT.md").read_text()
     assert text == report(summary["label"], rows, summary["pooled"], gap)
     assert "| 3 | 6 |" in text and "## Pooled over the runs" in text
