@@ -27,6 +27,9 @@ ROD_RADIUS = 0.02
 TUNNEL_SAFETY = 0.5
 # More physics substeps per control step than this only cost time (10 is the default).
 MAX_SUBSTEPS = 1000
+# The least mass (kg) and moment of inertia (kg m^2) a body may have: far below any robot,
+# far above where the physics' inverse masses overflow (near 1e-154).
+MIN_INERTIA = 1e-150
 
 
 def _require(condition: bool, name: str, expected: str, value: Any) -> None:
@@ -205,6 +208,28 @@ class RodBearingConfig:
             f"({self.max_wheel_speed}); it needs {turn_wheel_speed:.3f}",
             self.turn_angle,
         )
+        # Chipmunk's solver works with inverse masses and moments and their products, which
+        # overflow to inf (then NaN) for bodies far lighter than MIN_INERTIA.
+        for name, inertia, what in (
+            ("robot_mass", self.robot_mass, "robot_mass"),
+            ("rod_mass", self.rod_mass, "rod_mass"),
+            (
+                "robot_radius",
+                self.robot_mass * self.robot_radius**2 / 2,
+                "the robot's moment robot_mass * robot_radius**2 / 2",
+            ),
+            (
+                "rod_length",
+                self.rod_mass * self.rod_length**2 / 12,
+                "the rod's moment rod_mass * rod_length**2 / 12",
+            ),
+        ):
+            _require(
+                inertia >= MIN_INERTIA,
+                name,
+                f"a value that keeps {what} >= {MIN_INERTIA:g} (it gives {inertia:.3g})",
+                getattr(self, name),
+            )
         _require(
             self.robot_radius * 2 < self.rod_length,
             "rod_length",

@@ -53,6 +53,35 @@ def test_a_physics_step_that_could_tunnel_is_refused_naming_the_bound():
         RodBearingConfig(substeps=2, obstacles=((0.0, 1.0, 0.01, 2.0),))
 
 
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"robot_radius": 9.054181456960089e-299}, "robot_radius"),  # found by test_fuzz
+        ({"rod_mass": 1e-200}, "rod_mass"),  # the rod's rotation went NaN
+        ({"robot_mass": 1e-160}, "robot_mass"),
+        ({"robot_mass": 1e-149}, "robot_radius"),  # its moment, with the default radius
+    ],
+)
+def test_a_body_too_light_for_the_physics_is_refused_naming_the_field(kwargs, field):
+    from aimem_marl.config import MIN_INERTIA
+
+    with pytest.raises(ValueError, match=rf"^RodBearingConfig\.{field}: .*>= {MIN_INERTIA:g}"):
+        RodBearingConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"rod_mass": 1e-140}, {"robot_mass": 1e-140}])
+def test_a_body_just_above_the_floor_stays_finite_and_inside_the_arena(kwargs):
+    env = aimem_marl.parallel_env(**kwargs, start="N")
+    env.reset(seed=1)
+    space = env.action_space("robot_0")
+    space.seed(1)
+    for _ in range(40):  # debug mode (conftest) raises if a body leaves the arena
+        if not env.agents:
+            env.reset()
+        observations, *_ = env.step({agent: space.sample() for agent in env.agents})
+        assert all(np.isfinite(obs).all() for obs in observations.values())
+
+
 def test_at_the_bound_driving_into_a_wall_stays_inside_the_arena():
     # control_dt 0.5 with 3 substeps is the coarsest step the bound allows.
     env = aimem_marl.parallel_env(control_dt=0.5, substeps=3, start="N", grip_time=1e9)
