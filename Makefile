@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export PYGAME_HIDE_SUPPORT_PROMPT ?= 1
 
-.PHONY: setup run demo test lint bench wheel-check
+.PHONY: setup run demo test fuzz lint bench wheel-check
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,11 @@ demo: $(STAMP)
 ## The test suite. Exit code 5 (no tests collected) counts as a failure.
 test: $(STAMP)
 	$(BIN)/python -m pytest tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+
+## A search for new failures: the hypothesis tests with fresh random examples, 25 times as
+## many (the suite draws the same ones every run). Failures are kept in .hypothesis/.
+fuzz: $(STAMP)
+	AIMEM_FUZZ=explore $(BIN)/python -m pytest tests/test_fuzz.py tests/test_kinematics.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import string
 from pathlib import Path
 
@@ -18,8 +19,13 @@ from aimem_marl.config import RodBearingConfig
 from aimem_marl.vector import RodBearingVecEnv
 from experiments import cli
 
+# Examples a test draws: its count here, 25 times as many under `make fuzz` (conftest.py).
+FUZZ_SCALE = 25 if os.environ.get("AIMEM_FUZZ") == "explore" else 1
+
 FAST = settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=40 * FUZZ_SCALE,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 
 junk = st.one_of(
@@ -168,7 +174,7 @@ configs = st.dictionaries(st.sampled_from(sorted(FIELD_VALUES)), st.none(), max_
 )
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150 * FUZZ_SCALE, deadline=None)
 @given(configs, st.integers(0, 3))
 def test_random_configs_are_refused_clearly_or_run_inside_the_arena(kwargs, seed):
     try:
@@ -242,7 +248,7 @@ def cli_tmp(tmp_path_factory) -> Path:
 
 @pytest.mark.slow
 def test_random_command_lines_end_in_exit_0_or_one_error_line(cli_tmp, capsys):
-    @settings(max_examples=60, deadline=None)
+    @settings(max_examples=60 * FUZZ_SCALE, deadline=None)
     @given(_cli_args(cli_tmp))
     def check(argv):
         capsys.readouterr()
