@@ -114,3 +114,14 @@ def test_the_numpy_path_is_numpys_own_sin_and_cos_on_every_cpu(monkeypatch):
 def test_numpy_trig_is_not_taken_for_libm_where_avx512_is_or_may_be_there(monkeypatch, avx512):
     monkeypatch.setattr(libm, "cpu_has_avx512", lambda: avx512)
     assert libm._numpy_trig_is_libm() is False
+
+
+def test_numpys_hypot_differs_from_maths_for_some_pairs_and_libms_for_none():
+    """Why the batched env takes libm's hypot: numpy's is a last bit apart from ``math.hypot``
+    for 532 of 100,000 seeded normal pairs on the development machine (about one in 190;
+    the test allows 1 in 1,000 to 1 in 50 for other builds), ours for none."""
+    a, b = np.random.default_rng(0).normal(0.0, 3.0, (2, 100_000))
+    exact = np.array(list(map(math.hypot, a.tolist(), b.tolist())))
+    differ = int((np.hypot(a, b) != exact).sum())
+    assert 100 <= differ <= 2_000, differ
+    assert (libm.hypot(a, b) == exact).all()
