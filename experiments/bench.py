@@ -19,7 +19,8 @@ What each figure is:
 * **single env vs floor**: parallel-API steps/s of RodBearing-v0 against the same pymunk scene
   with its control bodies set and stepped and nothing else (the floor), stepped through the
   call the world uses (chipmunk's ``cpSpaceStep``); the floor through pymunk's ``Space.step``
-  wrapper is printed too.
+  wrapper is printed too; and the env against its own physics alone (:func:`env_physics_rate`:
+  the env's run with only its ``cpSpaceStep`` calls timed).
 * **batched env**: env-steps/s of :class:`aimem_marl.vector.RodBearingVecEnv` (default layout)
   for N worlds, both robots of a world on the same random behaviour, autoreset; and, as its
   ceiling, the physics of its spaces alone at N = 64 (the same worlds and actions, only
@@ -65,7 +66,7 @@ from typing import Any
 import numpy as np
 
 import aimem_marl
-from aimem_marl import libm
+from aimem_marl import kinematics, libm
 from aimem_marl.behaviours import behaviour_wheel_speeds
 from aimem_marl.physics import WORLDS_PER_SPACE, RodBearingWorld
 from aimem_marl.shards import available_cores, shard_ranges
@@ -232,17 +233,24 @@ def raw_pymunk_rate(steps: int, seed: int, wrapper: bool = False) -> float:
     env.reset(seed=seed)
     world = RodBearingWorld(env.config)
     world.place_team(0.5, 0.5, 0.0)
-    speeds = behaviour_wheel_speeds(env.config)
+    wheel_base = env.config.wheel_base
+    commands = [  # each behaviour's (velocity, omega): eqs. (3)-(4), as the env keeps them
+        (
+            (kinematics.linear_velocity(v_left, v_right), 0.0),
+            kinematics.angular_velocity(v_left, v_right, wheel_base),
+        )
+        for v_left, v_right in behaviour_wheel_speeds(env.config)
+    ]
     actions = np.random.default_rng(seed).integers(0, 4, steps)
     controls, pivots = world.controls, world.drive_pivots
     dt, substeps, space = env.config.substep_dt, env.config.substeps, world.space
     handle = space._space
     start = time.perf_counter()
     for a in actions:
-        v_left, v_right = speeds[int(a)]
+        velocity, omega = commands[int(a)]
         for control, pivot in zip(controls, pivots, strict=True):
-            control.velocity = (0.5 * (v_left + v_right), 0.0)
-            control.angular_velocity = (v_right - v_left) / env.config.wheel_base
+            control.velocity = velocity
+            control.angular_velocity = omega
             pivot.anchor_a = (0.0, 0.0)
         if wrapper:
             for _ in range(substeps):
@@ -251,6 +259,73 @@ def raw_pymunk_rate(steps: int, seed: int, wrapper: bool = False) -> float:
             for _ in range(substeps):
                 lib.cpSpaceStep(handle, dt)
     return steps / (time.perf_counter() - start)
+
+
+class _TimedChipmunk:
+    """Chipmunk's library with ``cpSpaceStep`` timed: every other name is the library's own.
+
+    ``seconds``: the time spent inside ``cpSpaceStep`` calls, less the clock's own cost of an
+    empty interval (:func:`_clock_cost`) for each call.
+    """
+
+    def __init__(self, lib: Any) -> None:
+        self._lib, self.seconds, self.calls = lib, 0.0, 0
+        step, clock = lib.cpSpaceStep, time.perf_counter
+
+        def timed_step(handle: Any, dt: float) -> None:
+            start = clock()
+            step(handle, dt)
+            self.seconds += clock() - start
+            self.calls += 1
+
+        self.cpSpaceStep = timed_step
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._lib, name)
+
+    def physics_seconds(self) -> float:
+        return self.seconds - self.calls * _clock_cost()
+
+
+def _clock_cost(samples: int = 100_000) -> float:
+    """Seconds an empty ``start = clock(); clock() - start`` interval measures (the least of
+    five rounds)."""
+    clock = time.perf_counter
+    rounds = []
+    for _ in range(5):
+        total = 0.0
+        for _ in range(samples):
+            start = clock()
+            total += clock() - start
+        rounds.append(total / samples)
+    return min(rounds)
+
+
+@contextmanager
+def timed_physics() -> Iterator[_TimedChipmunk]:
+    """Every world built or stepped inside steps through a :class:`_TimedChipmunk`; the
+    physics module's own library again on the way out, whatever happens inside."""
+    from aimem_marl import physics
+
+    real = physics._lib
+    timed = _TimedChipmunk(real)
+    physics._lib = timed
+    try:
+        yield timed
+    finally:
+        physics._lib = real
+
+
+def env_physics_rate(steps: int, seed: int) -> float:
+    """Steps/s of the single env's physics alone: :func:`env_rate`'s run, the same episodes
+    and resets, with only chipmunk's steps of its space on the clock (no commands, tension
+    reads, observations, rewards or infos): the floor of what that env steps. The floor of
+    :func:`raw_pymunk_rate` times the setting of its control bodies too (through pymunk's
+    properties), and steps a scene that is never reset, its control bodies moving along x
+    whatever the robots' headings."""
+    with timed_physics() as timed:
+        env_rate(steps, seed)
+    return steps / timed.physics_seconds()
 
 
 def vector_env_rate(steps: int, seed: int, num_envs: int, workers: int = 1) -> float:
@@ -712,20 +787,26 @@ def env_main(args: argparse.Namespace) -> int:
     )
     results: dict[str, Any] = {"steps": steps, "repeats": repeats, "seed": seed}
     results["cpu"] = cpu_facts()
-    env, raw, wrapped = _interleaved(
+    env, raw, wrapped, own_physics = _interleaved(
         [
             lambda: env_rate(steps, seed),
             lambda: raw_pymunk_rate(steps, seed),
             lambda: raw_pymunk_rate(steps, seed, wrapper=True),
+            lambda: env_physics_rate(steps, seed),
         ],
         repeats,
     )
-    results.update(env=env, floor=raw, floor_space_step=wrapped)
+    results.update(env=env, floor=raw, floor_space_step=wrapped, env_physics=own_physics)
     print(f"RodBearing-v0 parallel step  : {env:10.0f} steps/s  ({1e6 / env:6.1f} us/step)")
     print(f"floor (cpSpaceStep)          : {raw:10.0f} steps/s  ({1e6 / raw:6.1f} us/step)")
     print(f"floor (pymunk Space.step)    : {wrapped:10.0f} steps/s  ({1e6 / wrapped:6.1f} us/step)")
+    print(
+        f"the env's own physics alone  : {own_physics:10.0f} steps/s  "
+        f"({1e6 / own_physics:6.1f} us/step)"
+    )
     print(f"env step time / floor        : {raw / env:10.2f} x   (target <= 2)")
     print(f"env step time / Space.step floor: {wrapped / env:7.2f} x")
+    print(f"env step time / its own physics : {own_physics / env:7.2f} x")
 
     # Each N against the single env measured in the same rounds (the load of a shared
     # machine drifts over a run of minutes); in one process, and where N fills more than one
@@ -1004,6 +1085,11 @@ def report(r: dict[str, Any]) -> str:
         f"| floor through pymunk `Space.step` | {r['floor_space_step']:,.0f} steps/s | env = "
         f"{r['floor_space_step'] / env:.2f}x |",
     ]
+    if "env_physics" in r:  # runs before it was measured lack it
+        lines.append(
+            f"| the env's own physics alone (its run's `cpSpaceStep` calls, timed in the run) | "
+            f"{r['env_physics']:,.0f} steps/s | env = {r['env_physics'] / env:.2f}x |"
+        )
     for n, rate in r["batched"].items():
         single = r["batched_single"][n]
         lines.append(
@@ -1395,6 +1481,11 @@ def run_figures(r: dict[str, Any]) -> dict[str, tuple[float, str]]:
     own_ms, own_share = own_work(r["batched"][n], p["rate"], n)
     figures: dict[str, tuple[float, str]] = {
         "single env against its floor": (r["floor"] / r["env"], "{:.2f}x"),
+        **(
+            {"single env against its own physics alone": (r["env_physics"] / r["env"], "{:.2f}x")}
+            if "env_physics" in r
+            else {}
+        ),
         f"batched env, N = {n}, one process": (r["batched"][n], "{:,.0f} env-steps/s"),
         f"batched env, N = {n}, one process, against the single env": (
             r["batched"][n] / single,

@@ -48,6 +48,11 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
         row = r"\| the same physics with its commands and bulk read, \d+ processes at once \|"
         assert re.search(row, (out / "REPORT.md").read_text())
     assert results["floor_end"] > 0
+    assert results["env_physics"] > 0
+    assert (
+        "| the env's own physics alone (its run's `cpSpaceStep` calls"
+        in (out / "REPORT.md").read_text()
+    )
     assert "| the single env in the rounds of those rows |" in (out / "REPORT.md").read_text()
     assert "| floor again, at the end of the run |" in (out / "REPORT.md").read_text()
     assert (
@@ -63,6 +68,88 @@ def test_bench_env_writes_every_figure(tmp_path, capsys):
     assert (out / "batched.png").stat().st_size > 0
     assert "| batched env, N = 64 |" in (out / "REPORT.md").read_text()
     assert "| the batched env's own work, N = 64, one process |" in (out / "REPORT.md").read_text()
+
+
+def test_the_timed_physics_counts_every_substep_and_changes_no_result():
+    """The env's run inside ``timed_physics`` plays as outside it, bit for bit, with each of
+    its 10 substeps a step through the timed call; the library is the real one afterwards,
+    after an error inside too."""
+    import numpy as np
+
+    import aimem_marl
+    from aimem_marl import physics
+    from experiments import bench
+
+    def play():
+        env = aimem_marl.parallel_env(start="random", max_cycles=40)
+        env.reset(seed=3)
+        states = []
+        for a in np.random.default_rng(3).integers(0, 4, 120):
+            env.step({"robot_0": int(a), "robot_1": int(a)})
+            states.append(env.state())
+            if not env.agents:
+                env.reset()
+        return np.array(states)
+
+    real = physics._lib
+    untimed = play()
+    with bench.timed_physics() as timed:
+        assert physics._lib is timed
+        inside = play()
+    assert physics._lib is real
+    np.testing.assert_array_equal(inside, untimed)
+    assert timed.calls == 120 * 10 and timed.seconds > 0.0
+    with pytest.raises(RuntimeError, match="inside"), bench.timed_physics():
+        raise RuntimeError("inside")
+    assert physics._lib is real
+
+
+def test_the_env_physics_rate_is_its_steps_over_the_timed_seconds_less_the_clock(monkeypatch):
+    """With a fake clock that moves 1 us a reading and a step that costs it 5 us, the
+    physics of 30 env steps (300 substeps) takes 300 x 6 us on the clock, 300 x 1 us of it
+    the clock's own (an empty interval): 30 / 1.5 ms."""
+    import types
+
+    from experiments import bench
+
+    now = [0.0]
+
+    def clock():
+        now[0] += 1e-6
+        return now[0]
+
+    class SlowLib:
+        def __init__(self, lib):
+            self._lib = lib
+
+        def cpSpaceStep(self, handle, dt):
+            now[0] += 5e-6
+            self._lib.cpSpaceStep(handle, dt)
+
+        def __getattr__(self, name):
+            return getattr(self._lib, name)
+
+    real_init = bench._TimedChipmunk.__init__
+
+    def init(self, lib):
+        real_init(self, SlowLib(lib))
+
+    monkeypatch.setattr(bench, "time", types.SimpleNamespace(perf_counter=clock))
+    monkeypatch.setattr(bench._TimedChipmunk, "__init__", init)
+    monkeypatch.setattr(bench, "env_rate", lambda steps, seed: _play_env(steps, seed))
+    assert bench.env_physics_rate(30, 0) == pytest.approx(30 / (300 * 5e-6))
+
+
+def _play_env(steps, seed):
+    import aimem_marl
+
+    env = aimem_marl.parallel_env(start="random", max_cycles=10**9)
+    env.reset(seed=seed)
+    for _ in range(steps):
+        env.step({"robot_0": 2, "robot_1": 2})
+        if not env.agents:
+            env.reset()
+    return 0.0
 
 
 def test_the_batched_envs_own_work_is_its_step_less_its_physics():
