@@ -1596,10 +1596,16 @@ def ranges_report(runs: list[tuple[str, dict[str, Any]]]) -> str:
     if left:
         lines += [f"Left out by the load rules: {', '.join(f'`{n}`' for n in left)}.", ""]
     lines += ["| figure | lowest | highest |", "| --- | --- | --- |"]
-    for label in figures[0]:
-        values = [f[label][0] for f in figures if label in f]
-        shape = figures[0][label][1]
-        lines.append(f"| {label} | {shape.format(min(values))} | {shape.format(max(values))} |")
+    # Every figure any kept run has, in report order (a run from before a figure existed
+    # lacks it: the row then says over how many runs it is).
+    labels = list(dict.fromkeys(label for f in figures for label in f))
+    for label in labels:
+        having = [f[label] for f in figures if label in f]
+        values, shape = [value for value, _ in having], having[0][1]
+        over = "" if len(having) == len(figures) else f" ({len(having)} of {len(figures)} runs)"
+        lines.append(
+            f"| {label}{over} | {shape.format(min(values))} | {shape.format(max(values))} |"
+        )
     return "\n".join(lines + [""])
 
 

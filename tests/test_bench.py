@@ -395,6 +395,15 @@ def test_bench_ranges_span_the_runs_and_leave_out_the_ones_the_load_rules_reject
     assert f"| single env against its floor | {low:.2f}x | {high:.2f}x |" in text
     assert "Left out by the load rules: `busy`." in text and "over 2 runs" in text
     assert len(run_figures(one)) == text.count("\n| ") - 2  # every figure, one row each
+    # A figure that only a later run has (bench.json gained it later) gets its row, saying
+    # over how many runs, wherever the run that has it comes in the list.
+    later = copy.deepcopy(one)
+    later["env_physics"] = one["env"] * 2.1
+    assert "env_physics" not in one
+    for runs in ([("a", one), ("later", later)], [("later", later), ("a", one)]):
+        text = ranges_report(runs)
+        row = "| single env against its own physics alone (1 of 2 runs) | 2.10x | 2.10x |"
+        assert row in text, text
     # The command: two folders or more, each with a bench.json; RANGES.md in --out.
     folders = []
     for name, results in (("a", one), ("b", two)):
