@@ -16,7 +16,7 @@ from aimem_marl.rod_bearing import INFO_FIELDS, RodBearingEnv
 # The suite's hypothesis tests draw the same examples on every run and every machine (seeded
 # from each test's name, no example database), so a run's outcome depends on the code alone.
 # `make fuzz` (AIMEM_FUZZ=explore) searches instead: fresh random examples each run, many
-# more of them (tests/test_fuzz.py scales its counts by FUZZ_SCALE), failures kept in
+# more of them (tests/test_fuzz.py scales its own counts by the same factor), failures kept in
 # .hypothesis/ and printed with the blob that replays them.
 settings.register_profile("fixed", derandomize=True, database=None, print_blob=True)
 settings.register_profile("explore", derandomize=False, max_examples=2500, print_blob=True)

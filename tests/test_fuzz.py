@@ -19,8 +19,9 @@ from aimem_marl.config import RodBearingConfig
 from aimem_marl.vector import RodBearingVecEnv
 from experiments import cli
 
-# Examples a test draws: its count here, 25 times as many under `make fuzz` (conftest.py).
-FUZZ_SCALE = 25 if os.environ.get("AIMEM_FUZZ") == "explore" else 1
+# Examples a test draws: its count here, times the loaded profile's share of hypothesis's
+# default 100 (conftest.py: 1 in the suite, 25 under `make fuzz`).
+FUZZ_SCALE = settings.default.max_examples // 100
 
 FAST = settings(
     max_examples=40 * FUZZ_SCALE,
@@ -268,3 +269,13 @@ def test_random_command_lines_end_in_exit_0_or_one_error_line(cli_tmp, capsys):
             assert not errors, (argv, err)
 
     check()
+
+
+def test_the_suite_draws_the_same_examples_every_run_unless_exploring():
+    """The profile conftest.py loads: derandomised, no example database and the counts as
+    written in the suite; under AIMEM_FUZZ=explore fresh examples, 25 times as many."""
+    if os.environ.get("AIMEM_FUZZ") == "explore":
+        assert not settings.default.derandomize and FUZZ_SCALE == 25
+    else:
+        assert settings.default.derandomize and settings.default.database is None
+        assert FUZZ_SCALE == 1
