@@ -4,7 +4,7 @@ The single env computes with :mod:`math`, which calls C's libm. numpy's own vect
 float64 ``sin``, ``cos``, ``exp`` and others is chosen by the CPU: on a CPU with AVX-512 it is
 Intel's SVML, whose last bit differs from libm's for some inputs (numpy issue #23523), and
 ``np.hypot`` differs from ``math.hypot`` in the last bit for about one pair in 200 (532 of
-100,000 seeded normal pairs here, ``tests/test_libm.py``).
+100,000 seeded normal pairs on the development machine, ``tests/test_libm.py``).
 A trajectory turns on such a bit, so the batched env and the networks, which must give the
 single env's numbers and the same numbers everywhere, go through these functions instead.
 Element by element is slower than numpy's loop, so :func:`cos` and :func:`sin` hand their
