@@ -30,6 +30,9 @@ MAX_SUBSTEPS = 1000
 # The least mass (kg) and moment of inertia (kg m^2) a body may have: far below any robot,
 # far above where the physics' inverse masses overflow (near 1e-154).
 MIN_INERTIA = 1e-150
+# The most: far above any robot, far below where products of two masses overflow (a robot
+# of 1e160 kg turned the heading NaN).
+MAX_INERTIA = 1e150
 
 
 def _require(condition: bool, name: str, expected: str, value: Any) -> None:
@@ -38,7 +41,13 @@ def _require(condition: bool, name: str, expected: str, value: Any) -> None:
 
 
 def _finite(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    """A real number that a float holds (an int too large for one is not)."""
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _circles(value: Any) -> bool:
@@ -208,26 +217,28 @@ class RodBearingConfig:
             f"({self.max_wheel_speed}); it needs {turn_wheel_speed:.3f}",
             self.turn_angle,
         )
-        # Chipmunk's solver works with inverse masses and moments and their products, which
-        # overflow to inf (then NaN) for bodies far lighter than MIN_INERTIA.
+        # Chipmunk's solver works with masses, moments, their inverses and their products,
+        # which overflow to inf (then NaN) for bodies far lighter than MIN_INERTIA or far
+        # heavier than MAX_INERTIA.
         for name, inertia, what in (
             ("robot_mass", self.robot_mass, "robot_mass"),
             ("rod_mass", self.rod_mass, "rod_mass"),
             (
                 "robot_radius",
-                self.robot_mass * self.robot_radius**2 / 2,
+                self.robot_mass * self.robot_radius * self.robot_radius / 2,
                 "the robot's moment robot_mass * robot_radius**2 / 2",
             ),
             (
                 "rod_length",
-                self.rod_mass * self.rod_length**2 / 12,
+                self.rod_mass * self.rod_length * self.rod_length / 12,
                 "the rod's moment rod_mass * rod_length**2 / 12",
             ),
         ):
             _require(
-                inertia >= MIN_INERTIA,
+                MIN_INERTIA <= inertia <= MAX_INERTIA,
                 name,
-                f"a value that keeps {what} >= {MIN_INERTIA:g} (it gives {inertia:.3g})",
+                f"a value that keeps {what} within [{MIN_INERTIA:g}, {MAX_INERTIA:g}] (it "
+                f"gives {inertia:.3g})",
                 getattr(self, name),
             )
         _require(
@@ -293,7 +304,8 @@ class RodBearingConfig:
         for size, what in limits:
             allowed = TUNNEL_SAFETY * size
             if step > allowed:
-                needed = math.ceil(self.max_wheel_speed * self.control_dt / allowed)
+                ratio = self.max_wheel_speed * self.control_dt / allowed
+                needed = math.ceil(ratio) if math.isfinite(ratio) else "a count past any float"
                 _require(
                     False,
                     "substeps",

@@ -381,12 +381,12 @@ def run_folder_status(
     return "same", ""
 
 
-def _clear(folder: Path) -> None:
-    for child in folder.iterdir():
-        if child.is_dir() and not child.is_symlink():
-            shutil.rmtree(child)
-        else:
-            child.unlink()
+def followed(out: str | os.PathLike[str]) -> Path:
+    """``out``, or the folder it points to where ``out`` is a symbolic link: a run written
+    to a link is written in place of its target, which is renamed and set aside as a folder
+    would be, and the link is left as it was."""
+    out = Path(out)
+    return Path(os.path.realpath(out)) if out.is_symlink() else out
 
 
 @contextmanager
@@ -402,7 +402,7 @@ def staged_run_folder(
     parent folders of ``out`` this call created) and ``out`` is left as it was; a killed
     process leaves only a hidden ``.NAME.partial-*`` sibling.
     """
-    out = Path(out)
+    out = followed(out)
     check_writable_folder(out, staged=True)
     status, detail = run_folder_status(out, kind, config)
     if status == "other" and not overwrite:
@@ -421,7 +421,7 @@ def updated_folder(out: Path) -> Iterator[Path]:
     copy is removed and ``out`` is left as it was; a killed process leaves only a hidden
     ``.NAME.partial-*`` sibling. ``out`` may be absent (created, with its parents).
     """
-    with _staged(Path(out), copy_old=True) as staging:
+    with _staged(followed(out), copy_old=True) as staging:
         yield staging
 
 
@@ -581,7 +581,7 @@ def claim_run_folder(
     ``kind`` run with this configuration. Otherwise a non-empty ``out`` is refused
     (ValueError), with the flag that would go on. Returns the set-aside run, or None.
     """
-    out = Path(out)
+    out = followed(out)
     check_writable_folder(out, "--resume" if resume else "--out", replaces=overwrite)
     status, detail = run_folder_status(out, kind, config, ignore)
     if resume:
@@ -606,11 +606,8 @@ def claim_run_folder(
                 hint = f"{detail}, and it is the current folder or one above it; expected a "
                 hint += "folder of its own"
             raise ValueError(f"--out {out}: {hint}")
-        if out.is_symlink():
-            _clear(out)
-        else:
-            replaced = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-            os.replace(out, replaced)
+        replaced = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, replaced)
     out.mkdir(parents=True, exist_ok=True)
     return replaced
 
@@ -619,6 +616,7 @@ def settle_replaced(out: Path, replaced: Path | None, kept: bool) -> None:
     """After a run claimed with ``overwrite`` (:func:`claim_run_folder`): the run it
     replaced is removed where the new one is ``kept`` (finished, or resumable), or else
     put back in ``out`` in place of what the new one wrote."""
+    out = followed(out)
     if replaced is None or not replaced.is_dir():
         return
     if kept:

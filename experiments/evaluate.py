@@ -766,11 +766,12 @@ def main(args: argparse.Namespace) -> int:
             # The first episode that never left its start, else the last one.
             plot_trace(folder / "trace.png", decisions.drawn, label)
         atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
-    steps = summary["steps_to_target"]
+    steps, efficiency = summary["steps_to_target"], summary["path_efficiency"]
     print(
         f"{label}: success {summary['success_rate']:.2%}, steps to target "
         f"{'n/a' if steps is None else f'{steps:.1f}'}, "
-        f"path efficiency {summary['path_efficiency']:.3f}, rod drops {summary['rod_drops']}, "
+        f"path efficiency {'n/a' if efficiency is None else f'{efficiency:.3f}'}, "
+        f"rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"
         + (
             f"; frozen, {args.frozen} held-out starts: success "

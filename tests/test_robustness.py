@@ -60,12 +60,28 @@ def test_a_physics_step_that_could_tunnel_is_refused_naming_the_bound():
         ({"rod_mass": 1e-200}, "rod_mass"),  # the rod's rotation went NaN
         ({"robot_mass": 1e-160}, "robot_mass"),
         ({"robot_mass": 1e-149}, "robot_radius"),  # its moment, with the default radius
+        ({"robot_mass": 1e160}, "robot_mass"),  # the heading went NaN
+        ({"rod_length": 1e200}, "rod_length"),  # its moment's square overflowed
+        ({"robot_radius": 1e200}, "robot_radius"),
     ],
 )
-def test_a_body_too_light_for_the_physics_is_refused_naming_the_field(kwargs, field):
-    from aimem_marl.config import MIN_INERTIA
+def test_a_body_too_light_or_heavy_for_the_physics_is_refused_naming_the_field(kwargs, field):
+    with pytest.raises(
+        ValueError, match=rf"^RodBearingConfig\.{field}: .*within \[1e-150, 1e\+150\]"
+    ):
+        RodBearingConfig(**kwargs)
 
-    with pytest.raises(ValueError, match=rf"^RodBearingConfig\.{field}: .*>= {MIN_INERTIA:g}"):
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"arena_size": 10**400}, "arena_size"),  # no float holds it
+        ({"max_wheel_speed": 1e308}, "substeps"),  # its step over a substep's limit: inf
+        ({"control_dt": 1e308}, "substeps"),
+    ],
+)
+def test_a_number_past_a_float_is_refused_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=rf"^RodBearingConfig\.{field}: expected"):
         RodBearingConfig(**kwargs)
 
 
@@ -234,6 +250,71 @@ def test_overwrite_keeps_the_earlier_run_until_the_new_one_saves_its_state(
     assert len(seen) == 1 and seen[0][0].startswith(".run.old-") and seen[0][1:] == ["run"]
     assert _files(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_an_out_that_is_a_link_stands_for_its_folder_and_stays_a_link(
+    capsys, trained, tmp_path, monkeypatch
+):
+    real, link = tmp_path / "real", tmp_path / "link"
+    shutil.copytree(trained, real)
+    link.symlink_to(real)
+    before = _files(real)
+    argv = (
+        f"train --algo ippo --num-envs 2 --num-steps 32 --update-epochs 1 --curriculum-steps 0 "
+        f"--eval-episodes 0 --no-progress --out {link} --checkpoint-every 1 --total-steps 64 "
+        "--overwrite"
+    )
+    import controllers.baselines.ppo as ppo
+
+    def crashed(*_args, **_kwargs):
+        raise RuntimeError("out of memory")
+
+    with monkeypatch.context() as patched:
+        patched.setattr(ppo, "train", crashed)
+        with pytest.raises(RuntimeError, match="out of memory"):
+            cli.main(argv.split())
+    # The run the link points to was set aside, not emptied, and is back as it was.
+    assert link.is_symlink() and link.resolve() == real.resolve()
+    assert _files(real) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+    code, _ = run_cli(capsys, argv)
+    assert code == 0 and link.is_symlink()
+    assert sorted(p.name for p in (real / "checkpoints").glob("step_*.pt")) == ["step_000000064.pt"]
+    # A staged command (written beside the folder, renamed onto it) replaces the target too.
+    evaluation, to_evaluation = tmp_path / "evaluation", tmp_path / "to-evaluation"
+    evaluation.mkdir()
+    to_evaluation.symlink_to(evaluation)
+    code, _ = run_cli(capsys, f"evaluate --controller random --episodes 1 --out {to_evaluation}")
+    assert code == 0 and to_evaluation.is_symlink() and (evaluation / "summary.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "evaluation", "link", "real", "to-evaluation"
+    ]  # fmt: skip
+
+
+def test_an_undefined_path_efficiency_is_printed_and_reported_as_na(capsys, tmp_path, monkeypatch):
+    # None where no success started where the oracle succeeds (aggregate.run_scores);
+    # train reads evaluate's summarise at its call, so one patch serves both commands.
+    import experiments.evaluate as evaluate_module
+
+    summarise = evaluate_module.summarise
+
+    def undefined(rows):
+        return {**summarise(rows), "path_efficiency": None}
+
+    monkeypatch.setattr(evaluate_module, "summarise", undefined)
+    capsys.readouterr()
+    code = cli.main(f"evaluate --controller oracle --episodes 1 --out {tmp_path / 'e'}".split())
+    out = capsys.readouterr().out
+    assert code == 0 and "path efficiency n/a, rod drops" in out, out
+    assert "| path_efficiency | n/a |" in (tmp_path / "e" / "REPORT.md").read_text()
+    code = cli.main(
+        f"train --algo ippo --total-steps 64 --num-envs 2 --num-steps 32 --update-epochs 1 "
+        f"--checkpoint-every 1 --curriculum-steps 0 --out {tmp_path / 't'} --eval-episodes 1 "
+        f"--no-progress".split()
+    )
+    out = capsys.readouterr().out
+    assert code == 0 and "path efficiency n/a" in out, out
+    assert "path efficiency n/a, rod drops" in (tmp_path / "t" / "REPORT.md").read_text()
 
 
 def test_compare_names_the_way_on_for_an_unfinished_run(capsys, trained, tmp_path):
