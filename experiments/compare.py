@@ -157,7 +157,8 @@ def _label(config: dict[str, Any], path: Path) -> str | None:
 
 
 def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    """A finite real number (JSON's ``Infinity`` and ``NaN`` are not)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _check_evaluation_config(config: dict[str, Any], path: Path) -> None:
@@ -355,7 +356,9 @@ def summarise_controller(
     elif REGISTRY.get(kind) is not None and REGISTRY[kind].kind == "learner":
         # The checkpoint's own count (evaluate's summary), else the training run's curve.
         budgets = [
-            float(run.summary["sample_cost"]) for run in runs if "sample_cost" in run.summary
+            float(run.summary["sample_cost"])
+            for run in runs
+            if run.summary.get("sample_cost") is not None
         ] or _training_budgets(runs, trainings)
         cost = float(np.mean(budgets)) if budgets else None
         cost_kind = "training env steps" if budgets else "training env steps (unknown)"
@@ -994,10 +997,13 @@ def training_lines(trainings: list[Training]) -> list[str]:
     for t in ordered:
         s = t.summary
         final = (s.get("final_training") or {}).get("success_rate")
-        minutes = s.get("wall_time_s", math.nan) / 60
+        seconds, rate = s.get("wall_time_s"), s.get("frames_per_s")
+        env_steps = s.get("env_steps")
+        env_steps = t.curve[-1]["env_steps"] if env_steps is None else env_steps
         row = (
-            f"| {t.label} | {t.seed} | {s.get('env_steps', t.curve[-1]['env_steps']):.0f} | "
-            f"{minutes:.1f} | {s.get('frames_per_s', math.nan):.0f} | "
+            f"| {t.label} | {t.seed} | {env_steps:.0f} | "
+            f"{'n/a' if seconds is None else f'{seconds / 60:.1f}'} | "
+            f"{'n/a' if rate is None else f'{rate:.0f}'} | "
             f"{'n/a' if final is None else f'{final:.1%}'} |"
         )
         if greedy:

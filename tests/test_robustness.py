@@ -684,6 +684,36 @@ def test_compare_reads_the_nan_path_efficiency_that_evaluate_writes(capsys, tmp_
     assert run_cli(capsys, f"compare {run} --out {tmp_path / 'c'} --reps 100")[0] == 0
 
 
+def test_compare_reports_a_training_run_with_null_timings_as_na(capsys, trained, tmp_path):
+    # A BenchMARL run timed at 0 s writes frames_per_s NaN, which JSON holds as null.
+    run = _copy(trained, tmp_path)
+    summary = json.loads((run / "summary.json").read_text())
+    summary.update(wall_time_s=None, frames_per_s=None, env_steps=None)
+    (run / "summary.json").write_text(json.dumps(summary))
+    assert run_cli(capsys, f"compare {run} --out {tmp_path / 'c'} --reps 100")[0] == 0
+    report = (tmp_path / "c" / "REPORT.md").read_text()
+    header = "| training | seed | env steps | wall time (min) | frames/s |"
+    lines = report.splitlines()
+    row = lines[next(i for i, line in enumerate(lines) if line.startswith(header)) + 2]
+    assert row.split(" | ")[2:5] == ["128", "n/a", "n/a"], row  # env steps from the curve
+
+
+@pytest.mark.parametrize("value", ["Infinity", "NaN", "-1"])
+def test_compare_refuses_a_sample_cost_that_is_not_a_finite_count(
+    capsys, evaluation, tmp_path, value
+):
+    run = _copy(evaluation, tmp_path)
+    text = (run / "summary.json").read_text()
+    summary = json.loads(text)
+    summary["sample_cost"] = 0
+    (run / "summary.json").write_text(
+        json.dumps(summary).replace('"sample_cost": 0', f'"sample_cost": {value}')
+    )
+    assert_one_line_error(
+        capsys, f"compare {run} --out {tmp_path / 'c'} --reps 100", "sample_cost", ">= 0"
+    )
+
+
 def _edit_config(run: Path, **changes) -> None:
     config = json.loads((run / "config.json").read_text())
     (run / "config.json").write_text(json.dumps({**config, **changes}))
