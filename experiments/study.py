@@ -61,6 +61,7 @@ from experiments.sweep import (
     describe,
     parse_spec,
     read_spec_text,
+    run_folder_lock,
     run_sweep,
     trial_rows,
     write_cells,
@@ -655,21 +656,23 @@ def main(args: argparse.Namespace) -> int:
         return 0
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     begin, cpu_begin = time.perf_counter(), _cpu_seconds()
-    run_sweep(
-        spec, args.out, args.backend, workers, text, progress=not args.no_progress, report=False
-    )
-    wall, cpu = time.perf_counter() - begin, _cpu_seconds() - cpu_begin
-    write_report(
-        args.out,
-        spec,
-        pairs,
-        args.reps,
-        pool,
-        wall_s=wall,
-        cpu_s=cpu,
-        workers=workers,
-        seeds_flag=args.seeds,
-    )
+    with run_folder_lock(args.out):  # the trials and the report: one study at a time
+        run_sweep(
+            spec, args.out, args.backend, workers, text, progress=not args.no_progress,
+            report=False,
+        )  # fmt: skip
+        wall, cpu = time.perf_counter() - begin, _cpu_seconds() - cpu_begin
+        write_report(
+            args.out,
+            spec,
+            pairs,
+            args.reps,
+            pool,
+            wall_s=wall,
+            cpu_s=cpu,
+            workers=workers,
+            seeds_flag=args.seeds,
+        )
     total = time.perf_counter() - begin
     print(
         f"study: {counted(len(spec.trials()), 'trial')} in {wall / 60:.1f} min wall "

@@ -64,6 +64,7 @@ import sys
 import tempfile
 import tomllib
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,7 @@ from experiments.common import (
     SEED_LIMIT,
     append_jsonl,
     atomic_write_text,
+    check_label,
     check_workers,
     check_writable_folder,
     counted,
@@ -254,6 +256,8 @@ class Spec:
                         )
                     fields[key] = value
             check_fields(fields, f"{self.source}: trial {labels or '(the only cell)'}")
+            # The cell is its trials' label, which compare reads back (a table's row).
+            check_label(Trial(fields, labels).cell, f"{self.source}: a cell's grid labels")
             for seed in self.seeds:
                 trial = Trial({**fields, "seed": seed}, labels)
                 if trial.key in seen:
@@ -761,13 +765,30 @@ def write_trial(out: Path, trial: Trial, result: dict[str, Any]) -> dict[str, An
 Runner = Callable[[list[Trial], Callable[[Trial, dict[str, Any]], None]], None]
 
 
+def _failed(trial: Trial, error: BaseException) -> BaseException:
+    """``error``, raised by ``trial``, naming the trial: a ``ValueError`` (bad input met only
+    as the trial ran, as a random start that finds no room) in its one line, anything else
+    with a note. The trials recorded before it stay in the folder, and a rerun resumes."""
+    cause = getattr(error, "cause", None)  # Ray's RayTaskError wraps the trial's own error
+    error = cause if isinstance(cause, BaseException) else error
+    where = f"trial {trial.cell!r}, seed {trial.fields['seed']} (key {trial.key})"
+    if type(error) is ValueError:
+        return ValueError(f"{where}: {error}; the trials finished before it are kept")
+    error.add_note(f"while running sweep {where}")
+    return error
+
+
 def run_local(
     trials: list[Trial], record: Callable[[Trial, dict[str, Any]], None], workers: int
 ) -> None:
     """A process pool of ``workers`` (1: this process)."""
     if workers == 1:
         for trial in trials:
-            record(trial, run_trial(trial.fields))
+            try:
+                line = run_trial(trial.fields)
+            except Exception as error:
+                raise _failed(trial, error)  # noqa: B904 (the trial's error, named)
+            record(trial, line)
         return
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -785,7 +806,12 @@ def run_local(
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
-                    record(pending.pop(future), future.result())
+                    trial = pending.pop(future)
+                    try:
+                        line = future.result()
+                    except Exception as error:
+                        raise _failed(trial, error)  # noqa: B904 (the trial's error, named)
+                    record(trial, line)
         except BaseException:
             for future in pending:
                 future.cancel()
@@ -818,13 +844,65 @@ def run_ray(
         while pending:
             finished, _ = ray.wait(list(pending), num_returns=1)
             for ref in finished:
-                record(pending.pop(ref), ray.get(ref))
+                trial = pending.pop(ref)
+                try:
+                    line = ray.get(ref)
+                except Exception as error:
+                    raise _failed(trial, error)  # noqa: B904 (the trial's error, named)
+                record(trial, line)
     finally:
         if started:
             ray.shutdown()
 
 
 # ====================================================================== driver
+_LOCKED: set[str] = set()  # the run folders this process holds (run_folder_lock)
+
+
+@contextmanager
+def run_folder_lock(out: Path) -> Iterator[None]:
+    """Hold ``out`` for one sweep or study at a time: a second command into the same folder
+    (which would clear the first's staging folders and append the same trials twice) is
+    refused with one line while the first runs. An absent ``out`` is created to be held, and
+    removed again (with the parents this call created) where the command ends with it
+    still empty; a lock this process holds already is held on. An advisory ``flock`` on the
+    folder, released when the process ends however it ends; where the platform has none
+    (Windows), nothing is held."""
+    out = Path(out)
+    key = os.path.realpath(out)
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None  # type: ignore[assignment]
+    if key in _LOCKED or fcntl is None:
+        yield
+        return
+    check_writable_folder(out, staged=True)
+    created = [p for p in (out, *out.parents) if not p.exists()]
+    out.mkdir(parents=True, exist_ok=True)
+    handle = os.open(out, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(
+                f"--out {out}: another sweep or study is running into it; wait for it to "
+                "end, or use a new --out"
+            ) from None
+        _LOCKED.add(key)
+        try:
+            yield
+        finally:
+            _LOCKED.discard(key)
+    finally:
+        os.close(handle)
+        for folder in created:  # innermost first; stop at the first that is not empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+
+
 def run_sweep(
     spec: Spec,
     out: Path,
@@ -841,6 +919,19 @@ def run_sweep(
         raise ValueError(f"--backend: expected one of {BACKENDS}, got {backend!r}")
     workers = workers if workers is not None else (os.cpu_count() or 1)
     _check_workers_for(backend, workers)
+    with run_folder_lock(out):
+        return _run_sweep(spec, out, backend, workers, spec_text, progress, report)
+
+
+def _run_sweep(
+    spec: Spec,
+    out: Path,
+    backend: str,
+    workers: int,
+    spec_text: str | None,
+    progress: bool,
+    report: bool,
+) -> SweepState:
     state = open_run_folder(spec, out, spec_text)
     trials = spec.trials()
     todo = [t for t in trials if t.key not in state.done]

@@ -142,6 +142,16 @@ def test_a_spec_is_the_product_of_its_axes_times_its_seeds(tmp_path):
             'description = [1, 2]\nseeds = 2\n[fixed]\nepisodes = 2\ncontroller = "random"',
             "description: expected a string",
         ),
+        # A cell's labels label its trials' runs, which compare reads back as table rows.
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\n[[grid.cell]]\nname = "a|b"\ncontroller = "random"',
+            "spec.toml: a cell's grid labels: expected a non-empty name without '|'",
+        ),
+        (
+            'seeds = 2\n[fixed]\nepisodes = 2\n[[grid.cell]]\nname = "a\\nb"\n'
+            'controller = "random"',
+            "or line breaks, got 'cell=a\\nb'",
+        ),
     ],
 )
 def test_a_bad_field_is_refused_before_anything_runs(tmp_path, capsys, text, named):
@@ -162,6 +172,79 @@ def test_a_bad_field_is_refused_by_a_dry_run_too(tmp_path, capsys):
 
 
 SMALL = 'seeds = 2\n[fixed]\nepisodes = 1\ncontroller = "random"\n'
+
+
+def test_a_second_sweep_into_a_folder_being_run_is_refused_and_touches_nothing(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    spec = write_spec(tmp_path, SMALL)
+    argv = ["sweep", str(spec), "--out", str(out), "--workers", "1", "--no-progress"]
+    assert cli.main(argv) == 0
+    (out / "trials" / ".staging").mkdir()  # a stand-in for a running sweep's staging folder
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    holder = subprocess.Popen(  # another process holding the folder, as a running sweep does
+        [
+            sys.executable,
+            "-c",
+            "import fcntl, os, sys, time\n"
+            f"fd = os.open({str(out)!r}, os.O_RDONLY)\n"
+            "fcntl.flock(fd, fcntl.LOCK_EX)\n"
+            "print('held', flush=True)\n"
+            "time.sleep(120)\n",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        capsys.readouterr()
+        code = cli.main(argv)
+        error = capsys.readouterr().err
+        assert code == 2 and error.count("\n") == 1, error
+        assert f"--out {out}: another sweep or study is running into it" in error
+        assert (out / "trials" / ".staging").is_dir()  # a second run would clear it
+        assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    finally:
+        holder.kill()
+        holder.wait()
+    assert cli.main(argv) == 0 and len(lines(out)) == 2
+    assert not (out / "trials" / ".staging").exists()
+
+
+def test_the_lock_of_a_sweep_into_an_absent_folder_leaves_none_where_it_is_refused(tmp_path):
+    from experiments.sweep import run_folder_lock
+
+    out = tmp_path / "a" / "b"
+    with pytest.raises(RuntimeError, match="refused"), run_folder_lock(out):
+        assert out.is_dir()
+        with run_folder_lock(out):  # held on within one process
+            raise RuntimeError("refused")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_trial_that_fails_as_it_runs_is_named_and_the_finished_ones_are_kept(
+    tmp_path, capsys, workers
+):
+    # A random start that finds no room passes the spec's checks (no env is reset there)
+    # and fails in its trial; the cell before it has finished by then (one worker: in order).
+    text = (
+        'seeds = 1\n[fixed]\nepisodes = 1\ncontroller = "random"\n'
+        '[[grid.world]]\nname = "open"\nenv.start = "N"\n'
+        '[[grid.world]]\nname = "flooded"\nenv.start = "random"\n'
+        "env.hazards = [[0.0, 0.0, 20.0]]\n"
+    )
+    out = tmp_path / "out"
+    argv = ["sweep", str(write_spec(tmp_path, text)), "--out", str(out), "--no-progress"]
+    code = cli.main([*argv, "--workers", workers])
+    error = capsys.readouterr().err
+    assert code == 2 and error.count("\n") == 1, error
+    assert "trial 'world=flooded', seed 0 (key " in error and "no clear start" in error
+    assert "the trials finished before it are kept" in error
+    if workers == "1":
+        assert [json.loads(line)["cell"] for line in lines(out)] == ["world=open"]
 
 
 def finished_sweep(tmp_path: Path, capsys) -> tuple[Path, Path]:
