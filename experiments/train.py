@@ -540,7 +540,11 @@ def main(ns: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if state is None:
-        write_json(out / "config.json", config)
+        try:
+            write_json(out / "config.json", config)
+        except BaseException:  # a full disk: the replaced run comes back
+            settle_replaced(out, replaced, kept=False)
+            raise
     rows: list[dict[str, Any]] = list(state.curve) if state is not None else []
 
     def on_log(row: dict[str, Any]) -> None:

@@ -252,6 +252,33 @@ def test_overwrite_keeps_the_earlier_run_until_the_new_one_saves_its_state(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
+def test_overwrite_puts_the_earlier_run_back_where_the_new_config_cannot_be_written(
+    capsys, trained, tmp_path, monkeypatch
+):
+    import experiments.train as train_module
+
+    out = tmp_path / "run"
+    shutil.copytree(trained, out)
+    before = _files(out)
+    write_json = train_module.write_json
+
+    def full_disk(path, data):
+        if Path(path).name == "config.json":
+            raise OSError(28, "No space left on device", str(path))
+        return write_json(path, data)
+
+    monkeypatch.setattr(train_module, "write_json", full_disk)
+    argv = (
+        f"train --algo ippo --num-envs 2 --num-steps 32 --update-epochs 1 --curriculum-steps 0 "
+        f"--eval-episodes 0 --no-progress --out {out} --checkpoint-every 1 --total-steps 64 "
+        "--overwrite"
+    )
+    code, lines = run_cli(capsys, argv)
+    assert code == 2 and any("No space left on device" in line for line in lines), lines
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
 def test_an_out_that_is_a_link_stands_for_its_folder_and_stays_a_link(
     capsys, trained, tmp_path, monkeypatch
 ):
