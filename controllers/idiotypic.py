@@ -390,10 +390,12 @@ def antigen_key(antigen: np.ndarray | tuple[int, ...]) -> bytes:
 class IdiotypicNetwork:
     """One B-cell's idiotypic network: stimuli, learned antigen stimulation, selection.
 
-    A control step reads, in the paper's algorithm's order: :meth:`step` (update the
-    concentrations under the current antigen), :meth:`select` (the behaviour of highest
-    concentration), and, once the behaviour's effect on the objective is known,
-    :meth:`reinforce`.
+    A control step reads, by default (``ImmuneConfig(update_order="before_selection")``):
+    :meth:`step` (update the concentrations under the current antigen, eqs. 7-8), then
+    :meth:`select` (the behaviour of highest concentration), and, once the behaviour's
+    effect on the objective is known, :meth:`reinforce` (the learning of ``m_i``). The
+    paper's algorithm selects first (steps 7-8) and updates after (step 12):
+    ``update_order="after_selection"``.
     """
 
     def __init__(self, config: IdiotypicConfig | None = None, seed: int | None = None) -> None:

@@ -105,7 +105,9 @@ class ImmuneConfig:
         fulfil_threshold: the objective is "fulfilled" when ``J`` fell by more than this
             fraction of a forward step and ``D`` did not rise by more than
             ``aimem_marl.physics.DISTANCE_JITTER`` (1 mm; a turn in place moves the rod's
-            centre by ~0.1 mm). Default 0.05; 0 is the paper's "fulfilled" (any fall).
+            centre by ~0.1 mm). Default 0.05; 0: any fall of ``J`` (with ``D`` not rising past
+            the 1 mm, while ``fulfil_needs_distance``), the paper's "fulfilled" where ``J``
+            is ``D`` (``bearing_weight=0``).
         fulfil_needs_distance: the condition on ``D`` in "fulfilled" (above). Default True;
             False: a fall of ``J`` alone fulfils, even where ``D`` rose (the ablation row
             *fulfil: D may rise*; with the paper's pure-``D`` objective the two agree).
@@ -361,8 +363,11 @@ class Decision:
 class BCell:
     """One B-cell: an idiotypic network, a memory it reads and writes, and the algorithm's steps.
 
-    :meth:`respond` is steps 2-11 of the paper's "Primary Immune Memory Response" algorithm,
-    :meth:`learn` steps 12-16. The memory may be shared with another B-cell.
+    :meth:`respond` is steps 2-11 of the paper's "Primary Immune Memory Response" algorithm
+    and step 12, the update of the concentrations (eqs. 7-8), where ``update_order`` puts
+    it (before the selection by default, after it in the paper's order); :meth:`learn` is
+    steps 13-16 with the learning of ``m_i``, which the algorithm does not name. The memory
+    may be shared with another B-cell.
     """
 
     def __init__(
@@ -467,7 +472,8 @@ class BCell:
         return self.decision
 
     def learn(self, distance: float, bearing: float) -> bool:
-        """Learn from the executed behaviour's effect (steps 12-16); True if it was memorised."""
+        """Learn from the executed behaviour's effect (steps 13-16 and ``m_i``'s learning);
+        True if it was memorised."""
         decision = self.decision
         if decision is None:
             return False
@@ -802,8 +808,8 @@ class PerRobotController(_ImmuneController):
         return actions
 
     def _learn(self, observations: dict[str, np.ndarray]) -> dict[str, Any]:
-        """Each robot learns its last behaviour's effect from what it sees now (steps 12-16);
-        returns the robots' views."""
+        """Each robot learns its last behaviour's effect from what it sees now (steps 13-16
+        and ``m_i``'s learning); returns the robots' views."""
         views = {agent: robot_view(observations[agent]) for agent in observations}
         for agent, cell in zip(self.agents, self.cells, strict=True):
             if agent in views:
@@ -845,7 +851,8 @@ def primary_immune_memory_response(
     """The paper's "Primary Immune Memory Response" algorithm, run for one episode.
 
     The outer loop of the algorithm; its inner steps live in :meth:`BCell.respond` (steps
-    2-11) and :meth:`BCell.learn` (steps 12-16), one B-cell per network. Returns the
+    2-12: step 12, the concentrations' update, before or after the selection) and
+    :meth:`BCell.learn` (steps 13-16), one B-cell per network. Returns the
     ``infos`` of ``robot_0`` after each control step (the first entry is the reset's).
     With a filled memory the same loop is the secondary response: step 3 finds a suitable
     response and the network is not consulted.
@@ -856,10 +863,12 @@ def primary_immune_memory_response(
     # Step 1: do while D > R_r (the env terminates on success, a dropped rod or a hazard,
     # and truncates at max_cycles).
     while env.agents:
-        # Steps 2-11: consult the memory, else select by concentration; execute.
+        # Steps 2-12: consult the memory, else select by concentration; execute. Step 12,
+        # the concentrations' update (eqs. 7-8), runs in BCell.respond: before the selection
+        # by default, after it with update_order="after_selection" (the paper's order).
         actions = controller(observations, infos)
         observations, rewards, _, _, infos = env.step(actions)
-        # Steps 12-16: update the concentrations, check the objective, memorise.
+        # Steps 13-16: check the objective, memorise; and learn m_i from the effect.
         controller.observe(actions, rewards, infos)
         # Steps 17-18: check the environment and the robot-team's state (the new infos).
         trace.append(infos[env.possible_agents[0]])

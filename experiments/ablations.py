@@ -37,7 +37,7 @@ import numpy as np
 
 import aimem_marl
 from aimem_marl.config import RodBearingConfig
-from controllers.teams import ImmuneConfig, with_overrides
+from controllers.teams import LEARNED_M_FIELDS, ImmuneConfig, with_overrides
 from experiments import fig7
 from experiments.common import check_workers, die_with_parent
 from experiments.stats import mcnemar_exact
@@ -216,8 +216,20 @@ proportion to the loss, any fall of the objective fulfils it, the concentrations
 after the selection, the memory answering whenever it decodes, eq. 10 over every pair, and
 of them p = 4, eq. 13's ``>=`` at theta). It keeps this package's reading of the network's
 equations (stimuli re-centred, eq. 9 squashing a separate stimulus: the *paper literal,
-eq. 9 on c* row takes the literal ones too) and of the antigen (heading and sector: *antigen from
-location* is the other reading)."""
+eq. 9 on c* row takes the literal ones too), of the antigen (heading and sector: *antigen from
+location* is the other reading), of the stimuli's persistence (the paper does not say when
+they restart) and its learned ``m_i`` (the *paper literal, m_i from D* row computes it from
+``D``, :data:`PAPER_LITERAL_FROM_D`)."""
+
+PAPER_LITERAL_FROM_D: dict[str, Any] = {
+    **{key: value for key, value in PAPER_LITERAL.items() if key not in LEARNED_M_FIELDS},
+    "stimulation": "distance",
+}
+""":data:`PAPER_LITERAL` with ``m_i`` computed from ``D``, the paper's affinity (each
+behaviour's predicted one-step fall of ``D``), instead of learned: the heuristics that act
+only on a learned ``m`` (``LEARNED_M_FIELDS``: the failure's suppression, the memory's
+training of the network, priming) have nothing to act on and stay at their defaults, which
+``ImmuneConfig`` requires."""
 
 ABLATIONS: tuple[Setting, ...] = (
     Setting("default", "the defaults: persistent idiotypic network and every heuristic on"),
@@ -339,6 +351,12 @@ ABLATIONS: tuple[Setting, ...] = (
         "paper literal, eq. 9 on c",
         "every heuristic at the paper's choice, eq. 9 on c and the literal eqs. 7-8",
         {**PAPER_LITERAL, "network.squash_feedback": True, "network.normalise": False},
+    ),
+    Setting(
+        "paper literal, m_i from D",
+        "every heuristic at the paper's choice, m_i computed from D (the paper's affinity), "
+        "not learned",
+        PAPER_LITERAL_FROM_D,
     ),
     Setting(
         "paper literal, limit 600",

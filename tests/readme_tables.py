@@ -51,6 +51,7 @@ HEURISTIC_ROWS = (
     "m_i from J",
     "paper literal",
     "paper literal, eq. 9 on c",
+    "paper literal, m_i from D",
     "paper literal, limit 600",
     "table, paper literal",
 )

@@ -491,3 +491,46 @@ def test_every_step_rewards_progress_less_the_step_and_drop_penalties():
         if terminated["robot_0"]:
             break
     assert infos["robot_0"]["rod_dropped"]
+
+
+def test_the_infos_antigen_fields_are_the_encoding_modules_bit_for_bit():
+    """team_infos writes aimem_marl.encoding's functions out inline (it runs at every step):
+    along random episodes from random starts, every field is what the module computes from
+    the same poses (the team's circular-mean heading, the rod's centre, the robots' headings
+    and their midpoint), the antigens its codewords."""
+    from aimem_marl import encoding
+
+    env = aimem_marl.parallel_env(start="random", max_cycles=40, grip_time=1e9)  # no drops
+    space = env.action_space("robot_0")
+    space.seed(3)
+    checked = 0
+    for seed in range(6):
+        _, infos = env.reset(seed=seed)
+        while True:
+            poses = env.unwrapped._poses_now
+            (x0, y0, a), (x1, y1, b), (cx, cy, _) = poses
+            target = env.config.target
+            heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+            bearing = encoding.target_bearing(heading, (cx, cy), target)
+            midpoint = ((x0 + x1) / 2.0, (y0 + y1) / 2.0)
+            for agent, theta in zip(env.possible_agents, (a, b), strict=True):
+                info = infos[agent]
+                assert (info["heading"], info["bearing"]) == (heading, bearing)
+                assert info["team_status"] == encoding.team_status(heading)
+                assert info["target_status"] == encoding.target_status(bearing)
+                team, own = info["robot_team_status"], info["robot_target_status"]
+                assert team == encoding.team_status(theta)
+                assert info["robot_bearing"] == encoding.target_bearing(theta, midpoint, target)
+                assert own == encoding.target_status(info["robot_bearing"])
+                code = encoding.DEFAULT_CODE
+                for field, t, q in (
+                    ("antigen", info["team_status"], info["target_status"]),
+                    ("robot_antigen", team, own),
+                ):
+                    assert np.array_equal(info[f"{field}_binary"], code.encode(t, q, "binary"))
+                    assert np.array_equal(info[f"{field}_bipolar"], code.encode(t, q))
+                checked += 1
+            if not env.agents:
+                break
+            _, _, _, _, infos = env.step({agent: space.sample() for agent in env.agents})
+    assert checked > 200
