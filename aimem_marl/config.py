@@ -100,8 +100,10 @@ class RodBearingConfig:
     ``start_distance`` from the target on that side of it, the team heading a quarter turn
     counter-clockwise from that direction (N start: heading W), so the target lies to the
     team's left and the team must turn before it can drive in; ``"cardinal"`` draws one of the
-    four per reset; ``"random"`` draws a uniform position (``start_distance`` to
-    ``arena_size/2 - rod_length`` from the target) and heading.
+    four per reset; ``"random"`` draws a uniform position in the square of half-side
+    ``arena_size/2 - (rod_length/2 + robot_radius + 0.1)`` about the arena's centre, at least
+    ``start_distance`` from the target and clear of hazards and obstacles (drawn again until
+    it is), and a uniform heading.
 
     Reward (shared by both robots): ``progress_reward * (D_prev - D)`` each step, plus
     ``success_reward`` on success, minus ``drop_penalty`` for a dropped rod, ``hazard_penalty``

@@ -17,8 +17,8 @@ no Python in between.
 
 The rod is a dynamic segment held at its two ends by pivot joints on the robots' centres, so
 a robot can turn in place under it. When the robots' motions disagree, the joints carry the
-conflict: the rod swings, the wheels slip, and when either joint's force exceeds the
-tension limit the rod is dropped.
+conflict: the rod swings, the wheels slip, and when either joint's force stays above the
+tension limit for longer than ``grip_time`` the rod is dropped.
 
 :class:`WorldBatch` holds many such worlds in a few shared spaces for the batched env
 (:mod:`aimem_marl.vector`). Both step through chipmunk's ``cpSpaceStep`` (and set bodies and

@@ -64,7 +64,8 @@ STATE_FIELDS: tuple[str, ...] = (
 )
 OBS_DIM = len(OBS_FIELDS)
 STATE_DIM = len(STATE_FIELDS)
-# Tension is observed as a fraction of the limit, capped here (the rod drops above 1).
+# Tension is observed as a fraction of the limit, capped here (the rod drops once it has
+# stayed above 1 for longer than grip_time).
 TENSION_OBS_CAP = 2.0
 # ``infos[agent]["start"]`` is an index into this table (infos hold numbers only).
 START_NAMES: tuple[str, ...] = ("N", "E", "S", "W", "random", "pose")
@@ -253,7 +254,6 @@ class RodBearingEnv(ParallelEnv):
         self._agent_set = frozenset(AGENTS)
         self._discrete = config.action_type == "discrete"
         self.agents: list[str] = []
-        self.max_cycles = config.max_cycles
 
         half = config.arena_size / 2.0
         diag = config.arena_size * math.sqrt(2.0)
@@ -326,6 +326,12 @@ class RodBearingEnv(ParallelEnv):
         self._check_fixed_starts()
 
     # ------------------------------------------------------------------ spaces
+    @property
+    def max_cycles(self) -> int:
+        """The episode limit in control steps (``config.max_cycles``; PettingZoo's name):
+        read-only, the config is the env's one source of it."""
+        return self.config.max_cycles
+
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._observation_spaces[agent]
 
@@ -382,8 +388,9 @@ class RodBearingEnv(ParallelEnv):
         """
         cfg = self.config
         if "pose" in options:
-            try:
-                pose = tuple(float(v) for v in options["pose"])
+            try:  # three numbers; a string's characters are not
+                given = options["pose"]
+                pose = () if isinstance(given, str | bytes) else tuple(float(v) for v in given)
             except (TypeError, ValueError):
                 pose = ()
             if len(pose) != 3 or not all(math.isfinite(v) for v in pose):

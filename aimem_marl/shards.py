@@ -462,6 +462,9 @@ class RodBearingShardedVecEnv(_VecEnvBase):
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step the calling process's shard, then gather the workers' results: the step's
         results, as :meth:`step` returns them."""
+        if self._closed:
+            self._sent = None
+            raise RuntimeError("RodBearingShardedVecEnv.step_wait() called after close()")
         if self._sent is None:
             raise RuntimeError("RodBearingShardedVecEnv.step_wait() called before step_async()")
         mine, self._sent = self._sent, None

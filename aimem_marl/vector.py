@@ -33,9 +33,11 @@ truncations         ``(N,)`` bool                      ``max_cycles`` reached, n
                                                        termination
 ==================  =================================  ============================================
 
-Autoreset (gymnasium's "same step" mode): when world ``i`` finishes, ``step`` returns the
-*new* episode's first observation for it, and the finished episode's last observation,
-state and infos under ``infos["final_observation"][i]``, ``infos["final_state"][i]`` and
+Autoreset (the timing of gymnasium's "same step" mode, with this module's own keys, not
+gymnasium 1.x's ``final_obs``/``_final_obs`` and dict-of-arrays ``final_info``; these are
+not gymnasium ``VectorEnv`` objects): when world ``i`` finishes, ``step`` returns the *new*
+episode's first observation for it, and the finished episode's last observation, state and
+infos under ``infos["final_observation"][i]``, ``infos["final_state"][i]`` and
 ``infos["final_info"][i]`` (``infos["_final"][i]`` is True). A trainer bootstraps a truncated
 episode from ``final_observation``/``final_state``, never from the reset observation.
 
@@ -174,6 +176,9 @@ class _VecEnvBase:
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """The results of the step whose actions :meth:`step_async` handed over."""
+        if self._closed:
+            self._sent = None
+            raise RuntimeError(f"{type(self).__name__}.step_wait() called after close()")
         if self._sent is None:
             raise RuntimeError(f"{type(self).__name__}.step_wait() called before step_async()")
         actions, self._sent = self._sent, None
@@ -224,7 +229,8 @@ class _VecEnvBase:
     def _check_actions(self, actions: Any) -> np.ndarray:
         self._ready("step")
         n, a = self.num_envs, self.n_agents
-        actions = np.asarray(actions)
+        # A copy: a caller may refill its buffer between step_async and step_wait.
+        actions = np.array(actions)
         expected = (n, a) if self.discrete else (n, a, 2)
         if actions.shape != expected:
             raise ValueError(

@@ -23,6 +23,13 @@ what :func:`rliable.library.get_interval_estimates` does with its defaults:
 * the interval is the **percentile** interval of the statistic over the replicates
   (``method="percentile"``, 95%, 50,000 replicates).
 
+Where a row is one seed in every task and a seed plays the same random stream in each (the
+study's scenarios: a trial's controller and starts are seeded by its seed alone), the tasks'
+scores of a seed are not independent, and resampling each task's runs apart would leave
+their covariance out (too narrow an interval where they rise and fall together). With
+``aligned=True`` a replicate resamples whole rows instead: ``scores[I_b, :]``, one draw per
+row shared by every task (a departure from rliable, which treats tasks as independent).
+
 The random stream differs from rliable's (``numpy.random.default_rng(seed)`` here), so
 intervals agree with rliable's to Monte Carlo error, not digit for digit.
 """
@@ -78,9 +85,13 @@ def as_matrix(scores: np.ndarray) -> np.ndarray:
 
 
 def stratified_resample_indices(
-    num_runs: int, num_tasks: int, reps: int, rng: np.random.Generator
+    num_runs: int, num_tasks: int, reps: int, rng: np.random.Generator, aligned: bool = False
 ) -> np.ndarray:
-    """Run indices ``(reps, num_runs, num_tasks)``: each cell drawn independently, per task."""
+    """Run indices ``(reps, num_runs, num_tasks)``: each cell drawn independently, per task;
+    ``aligned``: one draw per row, the same in every task (whole seeds resampled)."""
+    if aligned:
+        rows = rng.integers(0, num_runs, size=(reps, num_runs, 1))
+        return np.broadcast_to(rows, (reps, num_runs, num_tasks))
     return rng.integers(0, num_runs, size=(reps, num_runs, num_tasks))
 
 
@@ -90,8 +101,10 @@ def stratified_bootstrap(
     reps: int = 50_000,
     seed: int = 0,
     chunk: int = 5_000,
+    aligned: bool = False,
 ) -> np.ndarray:
-    """The statistic of ``reps`` stratified bootstrap replicates of ``scores``."""
+    """The statistic of ``reps`` stratified bootstrap replicates of ``scores`` (``aligned``:
+    whole rows resampled, see the module docstring)."""
     scores = as_matrix(scores)
     runs, tasks = scores.shape
     rng = np.random.default_rng(seed)
@@ -99,7 +112,7 @@ def stratified_bootstrap(
     out = np.empty(reps, dtype=np.float64)
     for begin in range(0, reps, chunk):
         size = min(chunk, reps - begin)
-        idx = stratified_resample_indices(runs, tasks, size, rng)
+        idx = stratified_resample_indices(runs, tasks, size, rng, aligned)
         out[begin : begin + size] = statistic(scores[idx, task_index])
     return out
 
@@ -143,11 +156,13 @@ def interval_estimate(
     reps: int = 50_000,
     confidence: float = 0.95,
     seed: int = 0,
+    aligned: bool = False,
 ) -> IntervalEstimate:
-    """Point estimate and percentile stratified-bootstrap interval (rliable's defaults)."""
+    """Point estimate and percentile stratified-bootstrap interval (rliable's defaults;
+    ``aligned``: rows are seeds whose tasks' scores are resampled together)."""
     _check_confidence(confidence, reps)
     scores = as_matrix(scores)
-    replicates = stratified_bootstrap(scores, statistic, reps=reps, seed=seed)
+    replicates = stratified_bootstrap(scores, statistic, reps=reps, seed=seed, aligned=aligned)
     alpha = (1.0 - confidence) / 2.0
     low, high = np.percentile(replicates, [100 * alpha, 100 * (1 - alpha)])
     point = float(statistic(scores))
@@ -205,13 +220,15 @@ def probability_of_improvement(
     confidence: float = 0.95,
     seed: int = 0,
     chunk: int = 1_000,
+    aligned: bool = False,
 ) -> IntervalEstimate:
     """rliable's probability of improvement of X over Y, with a stratified-bootstrap interval.
 
     ``x`` ``(n, tasks)`` and ``y`` ``(m, tasks)`` are per-run scores on the same tasks. Per
     task, ``P(X > Y)`` is the Mann-Whitney statistic ``U / (n m)`` (ties count one half); the
     estimate is its mean over tasks (rliable's ``probability_of_improvement``). The interval
-    resamples the runs of X and of Y independently within each task.
+    resamples the runs of X and of Y independently (X's and Y's draws apart), within each
+    task, or with ``aligned`` X's rows whole and Y's rows whole (each a seed in every task).
     """
     _check_confidence(confidence, reps)
     x, y = as_matrix(x), as_matrix(y)
@@ -222,8 +239,8 @@ def probability_of_improvement(
     out = np.empty(reps, dtype=np.float64)
     for begin in range(0, reps, chunk):
         size = min(chunk, reps - begin)
-        ix = stratified_resample_indices(x.shape[0], x.shape[1], size, rng)
-        iy = stratified_resample_indices(y.shape[0], y.shape[1], size, rng)
+        ix = stratified_resample_indices(x.shape[0], x.shape[1], size, rng, aligned)
+        iy = stratified_resample_indices(y.shape[0], y.shape[1], size, rng, aligned)
         out[begin : begin + size] = _improvement(x[ix, tasks], y[iy, tasks])
     alpha = (1.0 - confidence) / 2.0
     low, high = np.percentile(out, [100 * alpha, 100 * (1 - alpha)])
@@ -236,10 +253,12 @@ def minimum_detectable_difference(
 ) -> float | None:
     """The smallest difference of means a two-sided test at ``alpha`` detects with ``power``.
 
-    Normal approximation for two independent samples of per-seed scores:
-    ``(z_{1-alpha/2} + z_power) * sqrt(s_x^2 / n_x + s_y^2 / n_y)`` with the sample standard
-    deviations. None with fewer than 2 seeds on a side (no spread to estimate). Where both
-    samples are constant it is 0: the seeds show no spread, not that any difference is real.
+    Welch's t approximation for two independent samples of per-seed scores:
+    ``(t_{1-alpha/2, df} + t_{power, df}) * sqrt(s_x^2 / n_x + s_y^2 / n_y)`` with the sample
+    standard deviations and the Welch-Satterthwaite degrees of freedom ``df`` (the normal
+    quantiles where both samples are constant, which have none). None with fewer than 2
+    seeds on a side (no spread to estimate). Where both samples are constant it is 0: the
+    seeds show no spread, not that any difference is real.
     """
     xa = np.asarray(x, dtype=np.float64)
     ya = np.asarray(y, dtype=np.float64)
@@ -247,8 +266,12 @@ def minimum_detectable_difference(
         return None
     if not (0.0 < alpha < 1.0 and 0.0 < power < 1.0):
         raise ValueError(f"alpha, power: expected numbers in (0, 1), got {alpha!r}, {power!r}")
-    z = scipy_stats.norm.ppf(1.0 - alpha / 2.0) + scipy_stats.norm.ppf(power)
-    return float(z * np.sqrt(xa.var(ddof=1) / xa.size + ya.var(ddof=1) / ya.size))
+    vx, vy = xa.var(ddof=1) / xa.size, ya.var(ddof=1) / ya.size
+    if vx + vy == 0.0:
+        return 0.0
+    df = (vx + vy) ** 2 / (vx**2 / (xa.size - 1) + vy**2 / (ya.size - 1))
+    t = student_t.ppf(1.0 - alpha / 2.0, df) + student_t.ppf(power, df)
+    return float(t * np.sqrt(vx + vy))
 
 
 def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:

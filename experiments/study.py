@@ -13,12 +13,15 @@ The report (``DIR/REPORT.md``, ``DIR/study.json``, ``DIR/pairs.csv`` and two fig
 
 * per cell and scenario, the pooled success with its 95% bootstrap interval over seeds;
 * per cell over the pooled scenarios (``[report] pool``; by default all), the IQM of each
-  measure with rliable's stratified bootstrap (seeds resampled within each scenario, the
-  scenarios being the strata), and the mean success beside it;
+  measure with a bootstrap that resamples whole seeds (a seed's scores in every scenario
+  together: a trial's controller and starts are seeded by its seed alone, so a seed's
+  scenarios are not independent; ``aligned`` in :mod:`experiments.stats`), and the mean
+  success beside it;
 * for each named pair ``[A, B]`` of ``[report] pairs``: the probability that A improves on B
-  (rliable's, over the same strata) with its interval, the difference of mean per-seed scores
-  with a paired interval (seed ``s`` of A and of B start alike: resampled together) and the
-  smallest difference that many seeds can detect (two-sided 5%, power 80%,
+  (rliable's, each cell's seeds resampled whole) with its interval, the difference of mean
+  per-seed scores with a paired interval (seed ``s`` of A and of B start alike: resampled
+  together, in every scenario at once) and the smallest difference that many seeds can
+  detect (two-sided 5%, power 80%, Welch's t,
   :func:`experiments.stats.minimum_detectable_difference`);
 * ``success_by_episode.png`` (success rate at each episode index per cell, one panel per
   scenario) and ``intervals.png`` (the IQMs with their intervals).
@@ -209,14 +212,16 @@ def analyse(
         overall[cell] = {}
         for measure, _, _ in REPORTED:
             matrix, seeds = score_matrix([runs[cell, s] for s in pooled], measure)
-            est = interval_estimate(matrix, reps=reps) if len(seeds) else None
+            est = interval_estimate(matrix, reps=reps, aligned=True) if len(seeds) else None
             overall[cell][measure] = {
                 "iqm": None if est is None else est.as_dict(),
                 "seeds": len(seeds),
             }
             if measure == "success":
                 # Beside the IQM, which trims a zero-inflated cell's failing quarter away.
-                est = interval_estimate(matrix, mean, reps=reps) if len(seeds) else None
+                est = (
+                    interval_estimate(matrix, mean, reps=reps, aligned=True) if len(seeds) else None
+                )
                 overall[cell][measure]["mean"] = None if est is None else est.as_dict()
     compared = []
     for a, b in pairs:
@@ -228,7 +233,9 @@ def analyse(
                 entry[measure] = None
                 continue
             sign = 1.0 if HIGHER_IS_BETTER[measure] else -1.0
-            poi = probability_of_improvement(sign * xa, sign * xb, reps=min(reps, POI_REPS))
+            poi = probability_of_improvement(
+                sign * xa, sign * xb, reps=min(reps, POI_REPS), aligned=True
+            )
             ma, mb = xa.mean(axis=1), xb.mean(axis=1)
             entry[measure] = {
                 "probability_of_improvement": poi.as_dict(),
@@ -280,9 +287,10 @@ def paired_difference(
 
     A trial's episodes are seeded by its seed alone (:func:`experiments.sweep.run_trial`), so
     seed ``s`` of A and seed ``s`` of B start from the same places: the interval resamples
-    the seeds of the ``(seeds, scenarios)`` matrix of differences within each scenario
-    (stratified, as the IQMs), A and B together. Only seeds that both cells scored in every
-    scenario count (``seeds`` says how many); None where none is left.
+    the seeds of the ``(seeds, scenarios)`` matrix of differences whole (a seed's
+    differences in every scenario together, as the IQMs over scenarios), A and B together.
+    Only seeds that both cells scored in every scenario count (``seeds`` says how many);
+    None where none is left.
     """
     matrix, seeds = score_matrix(
         [runs[a, s] for s in scenarios] + [runs[b, s] for s in scenarios], measure
@@ -290,7 +298,7 @@ def paired_difference(
     if not seeds:
         return None
     half = len(scenarios)
-    est = interval_estimate(matrix[:, :half] - matrix[:, half:], mean, reps=reps)
+    est = interval_estimate(matrix[:, :half] - matrix[:, half:], mean, reps=reps, aligned=True)
     return {**est.as_dict(), "seeds": len(seeds)}
 
 
@@ -350,7 +358,7 @@ def plot_intervals(path: Path, analysis: dict[str, Any]) -> Path:
         ax.grid(alpha=0.3, axis="x")
     pooled = analysis.get("pooled", analysis["scenarios"])
     strata = "all scenarios" if pooled == analysis["scenarios"] else ", ".join(pooled)
-    fig.suptitle(f"IQM over seeds, {strata} as strata, 95% stratified bootstrap intervals")
+    fig.suptitle(f"IQM over seeds, {strata}, 95% bootstrap intervals (whole seeds resampled)")
     return save_figure(fig, path)
 
 
@@ -406,8 +414,14 @@ def report(
         "*pooled* means count every episode once; *IQM* is the interquartile mean of the "
         f"seeds' scores; intervals are 95% percentile bootstrap intervals over seeds "
         f"({analysis['reps']} replicates; P(A better)'s {min(analysis['reps'], POI_REPS)}), "
-        "stratified by scenario where scenarios are pooled "
-        "(rliable's method, `experiments/stats.py`).",
+        "where scenarios are pooled, each seed's scores in every scenario resampled together "
+        "(a seed plays the same random stream in each scenario, so its scenarios rise and fall "
+        "together; rliable's stratified bootstrap, which resamples each scenario apart, would "
+        "leave that out and come out narrower; `experiments/stats.py`, `aligned`). A cell "
+        "whose every seed scores the same (every episode a success, or none) has an interval "
+        "of no width: the bootstrap sees no spread, not certainty; the exact 95% bound over "
+        f"its seeds as units is then [{_all_seeds_bound(analysis['seeds']):.2f}, 1] (or [0, "
+        f"{1 - _all_seeds_bound(analysis['seeds']):.2f}]) at {analysis['seeds']} seeds.",
         "",
         "## Success per scenario (pooled over episodes, 95% CI over seeds)",
         "",
@@ -419,7 +433,7 @@ def report(
     lines += pool_note
     lines += [
         "",
-        f"## Every measure {over_title} (IQM over seeds, scenarios as strata)",
+        f"## Every measure {over_title} (IQM over seeds, whole seeds resampled)",
         "",
         "| cell | success (mean) | " + " | ".join(title for _, title, _ in REPORTED) + " |",
         "| --- | --- |" + " --- |" * len(REPORTED),
@@ -436,7 +450,7 @@ def report(
         lines.append("| " + " | ".join(row) + " |")
     lines += [
         "",
-        "Success (mean): the mean of the seeds' success rates, stratified bootstrap "
+        "Success (mean): the mean of the seeds' success rates, the same bootstrap "
         "interval; beside the IQM, which leaves out each cell's lowest and highest quarter "
         "of seed-scenario scores (a cell that fails in most seeds can have an IQM of 0 and a "
         "mean above it). "
@@ -474,21 +488,22 @@ def report(
         "",
         "P(A better): rliable's probability of improvement, the chance that a seed of A "
         "scores above a seed of B in the same scenario (ties count one half), averaged "
-        f"{over}, with a stratified-bootstrap 95% interval; 0.5 is no difference. "
+        f"{over}, with a bootstrap 95% interval (each cell's seeds resampled whole, A's and "
+        "B's apart); 0.5 is no difference. "
         f"A - B: difference of the mean per-seed scores averaged {over}, with a paired "
         "95% bootstrap interval: the episodes of a seed start from the same places in every "
-        "cell, so seed s of A and seed s of B are resampled together, within each scenario "
-        "(a point after the interval, `(... over N seeds)`, is over the N seeds both cells "
-        "scored, where fewer than all). Smallest "
+        "cell, so seed s of A and seed s of B are resampled together, in every scenario at "
+        "once (a point after the interval, `(... over N seeds)`, is over the N seeds both "
+        "cells scored, where fewer than all). Smallest "
         "detectable: the difference a two-sided test at 5% would find with 80% power at "
-        "this many seeds, from the seeds' spread (normal approximation): that test cannot "
+        "this many seeds, from the seeds' spread (Welch's t): that test cannot "
         "tell a smaller difference from none, while the paired interval, narrower, can (one "
         "that excludes 0 shows a difference at 95%, uncorrected). A difference printed as "
         "±0.00 is under 0.005, not shown to be none: its interval says how large it could "
         "be. The pairs are not corrected for their "
         f"number ({len(analysis['pairs'])} pairs x {len(PAIR_MEASURES)} measures); a P whose "
         "interval only just excludes 0.5 is weak evidence among them. P's bootstrap (rliable's, "
-        "for independent runs) resamples each cell's seeds independently, and the smallest "
+        "for independent runs) resamples the two cells' seeds independently, and the smallest "
         "detectable difference treats them as independent samples: both ignore the pairing, "
         "which makes them wider than a paired figure; the paired interval uses it (and, a "
         "percentile bootstrap over this many seeds, runs slightly narrow).",
@@ -521,6 +536,14 @@ def report(
         "",
     ]
     return "\n".join(lines)
+
+
+def _all_seeds_bound(seeds: int) -> float:
+    """The exact (Clopper-Pearson) 95% lower bound of a rate that every one of ``seeds``
+    seeds reached (the seeds as units): what a zero-width bootstrap interval leaves out."""
+    from experiments.stats import clopper_pearson
+
+    return clopper_pearson(seeds, seeds)[0]
 
 
 def _scenario_table(analysis: dict[str, Any], cell_text: Callable[[str], str]) -> list[str]:

@@ -193,18 +193,25 @@ def _signed(value: float) -> str:
 def tuning_verdict(pair: Mapping[str, Any]) -> str:
     """Whether a default holds against its alternative on the tuning set: its seeds beat the
     alternative's on success (P's interval above 1/2), else it loses on success (P's interval
-    below 1/2), else it is as good, lost on path efficiency (P's interval there below 1/2) or
-    the same on both."""
+    below 1/2), else it is not shown different on success, and then worse or better on path
+    efficiency by the same rule there; where the success's paired interval lies off 0 as P's
+    does not, the verdict says which way (uncorrected)."""
     success, efficiency = pair["success"], pair["path_efficiency"]
     if success["probability_of_improvement"]["ci_low"] > 0.5:
         return "yes"
     if success["probability_of_improvement"]["ci_high"] < 0.5:
         return "**no**: worse on success"
+    verdict = "**no**: not shown different on success"
     if efficiency["probability_of_improvement"]["ci_high"] < 0.5:
-        return "**no**: as good on success, worse on path efficiency"
-    if efficiency["probability_of_improvement"]["ci_low"] > 0.5:
-        return "**no** on success; better on path efficiency"
-    return "**no**: as good"
+        verdict += ", worse on path efficiency"
+    elif efficiency["probability_of_improvement"]["ci_low"] > 0.5:
+        verdict += ", better on path efficiency"
+    paired = success["paired_difference"]
+    if paired["ci_low"] > 0:
+        verdict += " (paired: the default better)"
+    elif paired["ci_high"] < 0:
+        verdict += " (paired: the alternative better)"
+    return verdict
 
 
 def tuning_table(study: Mapping[str, Any]) -> list[str]:

@@ -124,8 +124,16 @@ def test_a_pose_outside_the_arena_is_refused_and_the_env_is_unchanged():
     with pytest.raises(ValueError, match=r"options\['pose'\].*robot_0.*outside the arena"):
         env.reset(options={"pose": (100, 100, 0)})
     np.testing.assert_array_equal(env.state(), before)
-    with pytest.raises(ValueError, match=r"options\['pose'\]"):
-        env.reset(options={"pose": (0.0, 0.0)})
+    for pose in ((0.0, 0.0), "123", b"123"):  # a string's characters are not three numbers
+        with pytest.raises(ValueError, match=r"options\['pose'\]"):
+            env.reset(options={"pose": pose})
+
+
+def test_max_cycles_is_the_configs_and_read_only():
+    env = aimem_marl.parallel_env(max_cycles=7)
+    assert env.max_cycles == env.config.max_cycles == 7
+    with pytest.raises(AttributeError):
+        env.max_cycles = 9  # truncation reads the config: a set value would change nothing
 
 
 # ------------------------------------------------------------------ 2. hangs, bad starts

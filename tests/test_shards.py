@@ -153,6 +153,33 @@ def test_step_async_then_step_wait_is_a_step_and_the_order_is_checked():
         sharded.close()
 
 
+def test_step_async_keeps_the_actions_it_was_handed_and_step_wait_after_close_is_refused():
+    n, per_space = 16, 8
+    rng = np.random.default_rng(5)
+    first, second = team_actions(rng, n), team_actions(rng, n)
+    reference = RodBearingVecEnv(n, worlds_per_space=per_space, max_cycles=12)
+    reference.reset(seed=2)
+    expected = reference.step(first)[0]
+    one = RodBearingVecEnv(n, worlds_per_space=per_space, max_cycles=12)
+    sharded = RodBearingShardedVecEnv(n, workers=2, worlds_per_space=per_space, max_cycles=12)
+    try:
+        for env in (one, sharded):
+            env.reset(seed=2)
+            buffer = first.copy()
+            env.step_async(buffer)
+            buffer[:] = second  # the caller fills its buffer for the next step meanwhile
+            buffer[0, 0] = -1  # even with an action step_async would have refused
+            assert np.array_equal(env.step_wait()[0], expected)
+            env.step_async(first)
+            env.close()
+            with pytest.raises(RuntimeError, match=r"step_wait\(\) called after close"):
+                env.step_wait()
+            with pytest.raises(RuntimeError, match="after close"):
+                env.step_wait()
+    finally:
+        sharded.close()
+
+
 def test_vector_env_shards_only_where_there_is_more_than_one_space():
     assert isinstance(vector_env(16, workers=2), RodBearingVecEnv)
     sharded = vector_env(32, workers=2)

@@ -115,16 +115,47 @@ def test_probability_of_improvement_is_the_mann_whitney_fraction_averaged_over_t
         probability_of_improvement(a, b[:, :1])
 
 
-def test_minimum_detectable_difference_follows_the_normal_power_formula():
+def test_minimum_detectable_difference_follows_welchs_power_formula():
     from experiments.stats import minimum_detectable_difference
 
-    x, y = [0.0, 1.0, 0.0, 1.0], [1.0, 1.0, 0.0, 0.0]
-    z = scipy_stats.norm.ppf(0.975) + scipy_stats.norm.ppf(0.8)
-    expected = z * np.sqrt(np.var(x, ddof=1) / 4 + np.var(y, ddof=1) / 4)
+    x, y = [0.0, 1.0, 0.0, 1.0], [1.0, 1.0, 0.0, 0.0, 1.0, 1.0]
+    vx, vy = np.var(x, ddof=1) / 4, np.var(y, ddof=1) / 6
+    df = (vx + vy) ** 2 / (vx**2 / 3 + vy**2 / 5)  # Welch-Satterthwaite
+    t = scipy_stats.t.ppf(0.975, df) + scipy_stats.t.ppf(0.8, df)
+    expected = t * np.sqrt(vx + vy)
     assert minimum_detectable_difference(x, y) == pytest.approx(expected)
-    # More seeds detect smaller differences.
+    # Wider than the normal approximation at few seeds; more seeds detect smaller differences.
+    z = scipy_stats.norm.ppf(0.975) + scipy_stats.norm.ppf(0.8)
+    assert expected > z * np.sqrt(vx + vy)
     assert minimum_detectable_difference(x * 4, y * 4) < expected
     assert minimum_detectable_difference([1.0], y) is None
+    assert minimum_detectable_difference([1.0, 1.0], [0.5, 0.5]) == 0.0
+
+
+def test_an_aligned_bootstrap_resamples_whole_rows():
+    from experiments.stats import interval_estimate, probability_of_improvement
+
+    rng = np.random.default_rng(0)
+    seeds = rng.normal(size=(20, 1))
+    # Three tasks that rise and fall together by seed (a seed's stream is the same in each).
+    together = seeds + 0.1 * rng.normal(size=(20, 3))
+    # Rows whole: the mean over tasks of a resample is the mean of its rows' means, so the
+    # interval is that of the row means as one task (the same draws from the same seed).
+    aligned = interval_estimate(together, mean, reps=2000, seed=3, aligned=True)
+    rows = interval_estimate(together.mean(axis=1, keepdims=True), mean, reps=2000, seed=3)
+    assert (aligned.low, aligned.high) == pytest.approx((rows.low, rows.high))
+    # Each task apart drops the covariance: an interval about 1/sqrt(3) as wide.
+    apart = interval_estimate(together, mean, reps=2000, seed=3)
+    ratio = (aligned.high - aligned.low) / (apart.high - apart.low)
+    assert 1.4 < ratio < 2.0, ratio
+    # One task: the two resamplings are the same draws.
+    one = together[:, :1]
+    assert interval_estimate(one, reps=500, aligned=True) == interval_estimate(one, reps=500)
+    x, y = together, together - 0.3
+    wide = probability_of_improvement(x, y, reps=500, aligned=True)
+    narrow = probability_of_improvement(x, y, reps=500)
+    assert wide.point == narrow.point
+    assert wide.high - wide.low > narrow.high - narrow.low
 
 
 def test_weighted_mean_counts_every_item_once_and_resamples_whole_runs():

@@ -80,7 +80,7 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
     improvement = joint_vs_private["probability_of_improvement"]
     assert improvement["point"] == pytest.approx(31 / 36) and improvement["runs"] == 3
     # A - B's interval pairs seed s of A with seed s of B (their episodes start alike),
-    # resampled within each scenario: recomputed from the trials' own scores.
+    # resampled whole (a seed's scenarios together): recomputed from the trials' own scores.
     scores = {}
     for line in (out / "results.jsonl").read_text().splitlines():
         result = json.loads(line)
@@ -93,7 +93,7 @@ def test_a_small_study_writes_its_report_from_the_aggregate(tmp_path):
         ]
     )
     paired = joint_vs_private["paired_difference"]
-    expected = interval_estimate(differences, mean, reps=500)
+    expected = interval_estimate(differences, mean, reps=500, aligned=True)
     assert paired["point"] == pytest.approx(joint_vs_private["difference"])
     assert (paired["point"], paired["ci_low"], paired["ci_high"]) == pytest.approx(
         (expected.point, expected.low, expected.high)
