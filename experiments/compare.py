@@ -42,6 +42,7 @@ from controllers import REGISTRY
 from experiments import learning
 from experiments.aggregate import cell_figures
 from experiments.common import (
+    SEED_LIMIT,
     add_overwrite_argument,
     atomic_write_text,
     check_label,
@@ -127,9 +128,13 @@ def _config_value(config: dict[str, Any], path: Path, *keys: str) -> Any:
 
 
 def _seed(config: dict[str, Any], path: Path, *keys: str) -> int:
+    """``config[keys...]``: a seed or a count, an integer in [0, 2**63) (every command's
+    seed range), else a ValueError naming the file and the field."""
     value = _config_value(config, path, *keys)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{path}: {'.'.join(keys)} is {value!r}, expected an integer")
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < SEED_LIMIT:
+        raise ValueError(
+            f"{path}: {'.'.join(keys)} is {value!r}, expected an integer in [0, 2**63)"
+        )
     return value
 
 

@@ -684,6 +684,7 @@ def _copy(evaluation: Path, tmp_path: Path) -> Path:
         (lambda run: _edit_config(run, label="a|b"), ("config.json", "label is 'a|b'", "'|'")),
         (lambda run: _edit_config(run, immune_overrides=[1]), ("immune_overrides", "object")),
         (lambda run: _edit_config(run, episodes=0), ("config.json", "episodes is 0", ">= 1")),
+        (lambda run: _edit_config(run, seed=-1), ("config.json", "seed is -1", "[0, 2**63)")),
         # episodes.csv rows that evaluate cannot have written
         (lambda run: _edit_episodes(run, "phase", "tertiary"), ("line 3", "phase", "'tertiary'")),
         (lambda run: _edit_episodes(run, "start", "Q"), ("line 3", "column start", "'Q'")),
@@ -717,6 +718,17 @@ def test_compare_reads_the_nan_path_efficiency_that_evaluate_writes(capsys, tmp_
         rows = list(csv.DictReader(handle))
     assert any(r["path_efficiency"] == "nan" and r["success"] == "True" for r in rows)
     assert run_cli(capsys, f"compare {run} --out {tmp_path / 'c'} --reps 100")[0] == 0
+
+
+def test_compare_refuses_a_training_run_whose_seed_is_negative(capsys, trained, tmp_path):
+    run = _copy(trained, tmp_path)
+    config = json.loads((run / "config.json").read_text())
+    config["args"]["seed"] = -5
+    (run / "config.json").write_text(json.dumps(config))
+    assert_one_line_error(
+        capsys, f"compare {run} --out {tmp_path / 'c'}", "args.seed is -5", "[0, 2**63)"
+    )
+    assert not (tmp_path / "c").exists()
 
 
 def test_compare_reports_a_training_run_with_null_timings_as_na(capsys, trained, tmp_path):
