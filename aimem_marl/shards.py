@@ -416,14 +416,20 @@ class RodBearingShardedVecEnv(_VecEnvBase):
         seed: int | Sequence[int] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every world; as :meth:`RodBearingVecEnv.reset` (world ``i`` seeded ``s + i``)."""
+        """Reset every world; as :meth:`RodBearingVecEnv.reset` (world ``i`` seeded ``s + i``),
+        except that a reset refused in one shard (a start it cannot place) leaves the other
+        shards reset: the env then refuses to step until a reset succeeds."""
         self._ready("reset", started=False)
         options = check_reset_options(options)
         seeds = self._seeds(seed)
         payloads = [
             (None if seed is None else seeds[start:stop], options) for start, stop in self.ranges
         ]
-        local, replies = self._all("reset", payloads, lambda: self._local.reset(*payloads[0]))
+        try:
+            local, replies = self._all("reset", payloads, lambda: self._local.reset(*payloads[0]))
+        except BaseException:
+            self._started = False  # some shards reset, some not: no step mixes them
+            raise
         self._started = True
         self._state_current = True
         return self._merged("reset", local, replies)

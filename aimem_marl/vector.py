@@ -288,16 +288,22 @@ class RodBearingLoopVecEnv(_VecEnvBase):
         seed: int | Sequence[int] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every world; as :meth:`RodBearingVecEnv.reset`."""
+        """Reset every world; as :meth:`RodBearingVecEnv.reset`, except that a reset refused in
+        one world (a start it cannot place) leaves the worlds before it reset: the env then
+        refuses to step until a reset succeeds."""
         self._ready("reset", started=False)
         options = check_reset_options(options)
         seeds = self._seeds(seed)
         observations = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         team_infos = []
-        for i, (env, world_seed) in enumerate(zip(self.envs, seeds, strict=True)):
-            obs, infos = env.reset(seed=world_seed, options=options)
-            self._write_observation(observations, i, obs)
-            team_infos.append(infos[AGENTS[0]])
+        try:
+            for i, (env, world_seed) in enumerate(zip(self.envs, seeds, strict=True)):
+                obs, infos = env.reset(seed=world_seed, options=options)
+                self._write_observation(observations, i, obs)
+                team_infos.append(infos[AGENTS[0]])
+        except BaseException:
+            self._started = False  # some worlds reset, some not: no step mixes them
+            raise
         self._returns[:] = 0.0
         self._started = True
         return observations, self._collect(team_infos, finals={})

@@ -180,6 +180,36 @@ def test_step_async_keeps_the_actions_it_was_handed_and_step_wait_after_close_is
         sharded.close()
 
 
+def test_a_reset_refused_in_one_world_or_shard_leaves_the_env_to_be_reset_again(monkeypatch):
+    from aimem_marl.vector import RodBearingLoopVecEnv
+
+    n = 16
+    loop = RodBearingLoopVecEnv(4, max_cycles=12)
+    sharded = RodBearingShardedVecEnv(n, workers=2, worlds_per_space=8, max_cycles=12)
+    try:
+        for env, count in ((loop, 4), (sharded, n)):
+            env.reset(seed=1)
+            actions = np.zeros((count, 2), dtype=np.int64)
+            env.step(actions)
+
+            def refused(*_args, **_kwargs):
+                raise ValueError("start='random': no clear start in 1000 tries")
+
+            # The loop env's third world, the sharded env's own shard (the workers reset).
+            target = loop.envs[2] if env is loop else sharded._local
+            with monkeypatch.context() as patch:
+                patch.setattr(target, "reset", refused)
+                with pytest.raises(ValueError, match="no clear start"):
+                    env.reset(seed=2)
+            with pytest.raises(RuntimeError, match="before reset"):
+                env.step(actions)
+            env.reset(seed=2)  # a reset that succeeds: one episode in every world again
+            env.step(actions)
+    finally:
+        sharded.close()
+        loop.close()
+
+
 def test_vector_env_shards_only_where_there_is_more_than_one_space():
     assert isinstance(vector_env(16, workers=2), RodBearingVecEnv)
     sharded = vector_env(32, workers=2)
