@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import warnings
@@ -328,9 +329,14 @@ class RodBearingEnv(ParallelEnv):
     # ------------------------------------------------------------------ spaces
     @property
     def max_cycles(self) -> int:
-        """The episode limit in control steps (``config.max_cycles``; PettingZoo's name):
-        read-only, the config is the env's one source of it."""
+        """The episode limit in control steps, PettingZoo's name for ``config.max_cycles``
+        (its API test sets it): setting it sets the config's, validated, from the next step
+        on."""
         return self.config.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.config = dataclasses.replace(self.config, max_cycles=value)
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._observation_spaces[agent]

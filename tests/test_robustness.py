@@ -129,11 +129,18 @@ def test_a_pose_outside_the_arena_is_refused_and_the_env_is_unchanged():
             env.reset(options={"pose": pose})
 
 
-def test_max_cycles_is_the_configs_and_read_only():
-    env = aimem_marl.parallel_env(max_cycles=7)
+def test_max_cycles_is_the_configs_and_setting_it_sets_the_episode_limit():
+    env = aimem_marl.parallel_env(max_cycles=7, start="N")
     assert env.max_cycles == env.config.max_cycles == 7
-    with pytest.raises(AttributeError):
-        env.max_cycles = 9  # truncation reads the config: a set value would change nothing
+    env.max_cycles = 3  # PettingZoo's API test sets it: truncation must follow
+    assert env.config.max_cycles == 3
+    env.reset(seed=0)
+    for step in range(1, 4):
+        _, _, terminations, truncations, _ = env.step(dict.fromkeys(env.agents, 0))
+        assert not any(terminations.values()) and all(truncations.values()) == (step == 3)
+    with pytest.raises(ValueError, match=r"RodBearingConfig\.max_cycles"):
+        env.max_cycles = 0
+    assert env.max_cycles == 3
 
 
 # ------------------------------------------------------------------ 2. hangs, bad starts
