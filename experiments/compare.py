@@ -1083,6 +1083,15 @@ def compare(
     """Everything ``aimem compare`` writes; returns the table (one dict per controller) and
     the sample-cost rows (one per learner)."""
     evaluations, trainings = load_runs(paths)
+    for training in trainings:
+        config = read_json(training.path / "config.json")
+        if config.get("trainer") == "benchmarl":
+            raise ValueError(
+                f"{training.path}: a BenchMARL training run, which keeps only its final "
+                "policy (compare evaluates a run's checkpoints along it); evaluate the policy "
+                f"with `aimem evaluate --controller benchmarl --checkpoint {training.path}` and "
+                "compare that evaluation"
+            )
     groups: dict[str, list[Evaluation]] = {}
     for evaluation in evaluations:
         groups.setdefault(evaluation.controller, []).append(evaluation)

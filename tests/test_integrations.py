@@ -159,7 +159,7 @@ def test_benchmarl_ippo_continuous_one_iteration(tmp_path):
     assert np.isfinite(logger.rows[0]["policy_loss"])
 
 
-def test_aimem_train_benchmarl_mappo_writes_a_curve_compare_reads(tmp_path, capsys):
+def test_aimem_train_benchmarl_mappo_writes_our_curve_and_compare_refuses_the_folder(tmp_path, capsys):
     from experiments.cli import main
     from experiments.compare import load_runs
 
@@ -184,6 +184,13 @@ def test_aimem_train_benchmarl_mappo_writes_a_curve_compare_reads(tmp_path, caps
     assert training.label == "BenchMARL MAPPO"
     assert [row["phase"] for row in training.curve] == ["curriculum"]
     assert training.curve[-1]["env_steps"] == 256
+    # compare itself evaluates a run's checkpoints along it, which this run does not keep:
+    # refused in one line that says what to do, before any work.
+    capsys.readouterr()
+    assert main(["compare", str(out), "--out", str(tmp_path / "c")]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "a BenchMARL training run" in error, error
+    assert "aimem evaluate --controller benchmarl" in error and not (tmp_path / "c").exists()
 
 
 def test_aimem_evaluate_loads_a_benchmarl_run_and_acts_as_its_training_evaluation(tmp_path, capsys):

@@ -54,13 +54,17 @@ def without_timing(curve: list[dict]) -> str:
         ("mappo", "discrete", 1),  # stopped in the curriculum
         ("mappo", "discrete", 3),  # stopped after the curriculum ended
         ("ippo", "continuous", 4),
+        ("joint-ppo", "discrete", 3),  # one policy input per world
+        ("ippo-antigen", "discrete", 2),  # inputs with the antigen appended
     ],
 )
 def test_a_stopped_and_resumed_run_ends_with_the_uninterrupted_weights(
     tmp_path, algo, action_type, stop_after
 ):
+    antigen = algo.endswith("-antigen")
     args = Args(
-        algo=algo,
+        algo=algo.removesuffix("-antigen"),
+        antigen=antigen,
         total_steps=2 * 16 * 6,
         num_envs=2,
         num_steps=16,

@@ -1012,10 +1012,12 @@ def load_training_state(path: str | os.PathLike[str]) -> TrainingState:
     for name in ("torch_rng", "actions", "actor_in", "critic_in", "value"):
         if not isinstance(payload[name], torch.Tensor):
             raise ValueError(f"{path}: {name} is not a tensor")
-    n, a = args.num_envs, len(AGENTS)
-    if payload["actor_in"].shape != (n, a, OBS_DIM + a):
+    # The policy's inputs: one per robot (MAPPO, IPPO) or one per world (joint PPO), each
+    # with the antigen where --antigen; the actions sent to the worlds are always per robot.
+    n, a, p = args.num_envs, len(AGENTS), policy_agents(args)
+    if payload["actor_in"].shape != (n, p, policy_input_dim(args) + p):
         raise ValueError(f"{path}: actor_in has shape {tuple(payload['actor_in'].shape)}")
-    if payload["value"].shape != (n, a):
+    if payload["value"].shape != (n, p):
         raise ValueError(f"{path}: value has shape {tuple(payload['value'].shape)}")
     if payload["actions"].ndim < 3 or tuple(payload["actions"].shape[1:3]) != (n, a):
         raise ValueError(f"{path}: actions has shape {tuple(payload['actions'].shape)}")
