@@ -159,7 +159,7 @@ def test_benchmarl_ippo_continuous_one_iteration(tmp_path):
     assert np.isfinite(logger.rows[0]["policy_loss"])
 
 
-def test_aimem_train_benchmarl_mappo_writes_our_curve_and_compare_refuses_the_folder(tmp_path, capsys):
+def test_a_benchmarl_mappo_run_writes_our_curve_and_compare_refuses_its_folder(tmp_path, capsys):
     from experiments.cli import main
     from experiments.compare import load_runs
 
