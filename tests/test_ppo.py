@@ -377,6 +377,13 @@ def test_bad_arguments_raise_naming_the_field(field, value, match):
         Args(**{field: value})
 
 
+def test_the_minibatches_divide_the_batch_of_policy_inputs():
+    # Joint PPO has one policy input per world, the others one per robot.
+    Args(algo="mappo", num_envs=1, num_steps=3, num_minibatches=2)  # 6 samples
+    with pytest.raises(ValueError, match=r"num_minibatches.* num_envs \* num_steps \* 1 = 3"):
+        Args(algo="joint-ppo", num_envs=1, num_steps=3, num_minibatches=2)
+
+
 def test_cli_train_writes_config_curve_checkpoints_and_report(tmp_path, capsys):
     out = tmp_path / "run"
     code = cli.main(

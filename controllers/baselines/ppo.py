@@ -270,11 +270,13 @@ class Args:
         number("log_std_init", -10.0, 2.0)
         require(isinstance(self.value_norm, bool), "value_norm", "a bool")
         require(isinstance(self.feature_norm, bool), "feature_norm", "a bool")
-        samples = self.num_envs * self.num_steps * len(AGENTS)
+        # One sample per policy input: per robot, or per world for joint PPO.
+        inputs = 1 if self.algo == "joint-ppo" else len(AGENTS)
+        samples = self.num_envs * self.num_steps * inputs
         require(
             samples % self.num_minibatches == 0,
             "num_minibatches",
-            f"a divisor of the batch size num_envs * num_steps * 2 = {samples}",
+            f"a divisor of the batch size num_envs * num_steps * {inputs} = {samples}",
         )
         try:
             self.env_config()  # names a bad env field
