@@ -386,6 +386,7 @@ def test_bench_ranges_span_the_runs_and_leave_out_the_ones_the_load_rules_reject
 
     docs = Path(__file__).resolve().parents[1] / "docs" / "bench"
     one = json.loads((docs / "bench.json").read_text())
+    one.pop("env_physics", None)  # as a run from before that figure existed
     two = copy.deepcopy(one)
     two["env"] = one["env"] * 0.9  # a slower single env: its floor ratio rises
     busy = copy.deepcopy(one)
