@@ -453,6 +453,7 @@ def test_the_readme_speed_table_quotes_docs_bench():
         f"| {rate(env)} steps/s | {floor / env:.2f}x its floor",
         f"| {rate(floor)} steps/s |",
         f"| {rate(r['floor_space_step'])} steps/s | env = {r['floor_space_step'] / env:.2f}x",
+        f"| {rate(r['env_physics'])} steps/s | env = {r['env_physics'] / env:.2f}x this one",
         " / ".join(rate(one[n]) for n in big)
         + " env-steps/s | "
         + " / ".join(f"{one[n] / single[n]:.2f}x" for n in big),
