@@ -352,13 +352,19 @@ def test_the_readme_rises_paragraph_is_docs_reproduce() -> None:
     readme = " ".join((root / "README.md").read_text().split())
     primary, secondary = fig7["primary"]["rises"], fig7["secondary"]["rises"]
     one, five, ten = primary["1"], primary["5"], primary["10"]
-    turns = one["by_behaviour"]["A1"] + one["by_behaviour"]["A2"]
+
+    def turns(rises):
+        return rises["by_behaviour"]["A1"] + rises["by_behaviour"]["A2"]
+
     late = secondary["1"]
+    assert turns(ten) == 0  # "none 1 cm"
     expected = (
         f"of its {one['total']} rises above 1 mm, {one['total'] - five['total']} are 1–5 mm and "
         f"{ten['total']} exceed 1 cm, and {one['by_behaviour']['A3']} of the {one['total']} come "
-        f"on a forward step (A3), {one['by_behaviour']['A4']} backing up (A4), {turns} turning "
-        f"in place (A1/A2). The secondary response rises {late['total']} times in "
+        f"on a forward step (A3), {one['by_behaviour']['A4']} backing up (A4), {turns(one)} "
+        "turning in place (A1/A2: the kinematic model leaves D unchanged by a turn in place, "
+        f"the physics does not: {turns(five)} of these {turns(one)} rises exceed 5 mm, none 1 "
+        f"cm). The secondary response rises {late['total']} times in "
         f"{late['n_episodes']} episodes ({late['by_behaviour']['A3']} of them forward), in "
         f"{late['episodes_with_rise']} episodes; the other "
         f"{late['n_episodes'] - late['episodes_with_rise']} are monotone."
