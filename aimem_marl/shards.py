@@ -468,12 +468,7 @@ class RodBearingShardedVecEnv(_VecEnvBase):
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step the calling process's shard, then gather the workers' results: the step's
         results, as :meth:`step` returns them."""
-        if self._closed:
-            self._sent = None
-            raise RuntimeError("RodBearingShardedVecEnv.step_wait() called after close()")
-        if self._sent is None:
-            raise RuntimeError("RodBearingShardedVecEnv.step_wait() called before step_async()")
-        mine, self._sent = self._sent, None
+        mine = self._take_sent()
         local, replies = self._gather(lambda: self._local._step(mine))
         # state() is refused between step_async and step_wait: the wish is the one sent.
         self._state_current = self._state_wanted

@@ -172,17 +172,24 @@ class _VecEnvBase:
         name = type(self).__name__
         if self._sent is not None:
             raise RuntimeError(f"{name}.step_async() called twice: call step_wait() first")
-        self._sent = self._check_actions(actions)
+        # A copy: the caller may refill its buffer before step_wait.
+        self._sent = self._check_actions(actions).copy()
+
+    def _take_sent(self) -> np.ndarray:
+        """The actions :meth:`step_async` handed over, taken for :meth:`step_wait`; refused
+        after close() or before step_async()."""
+        name = type(self).__name__
+        if self._closed:
+            self._sent = None
+            raise RuntimeError(f"{name}.step_wait() called after close()")
+        if self._sent is None:
+            raise RuntimeError(f"{name}.step_wait() called before step_async()")
+        actions, self._sent = self._sent, None
+        return actions
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """The results of the step whose actions :meth:`step_async` handed over."""
-        if self._closed:
-            self._sent = None
-            raise RuntimeError(f"{type(self).__name__}.step_wait() called after close()")
-        if self._sent is None:
-            raise RuntimeError(f"{type(self).__name__}.step_wait() called before step_async()")
-        actions, self._sent = self._sent, None
-        return self._step(actions)
+        return self._step(self._take_sent())
 
     def _step(
         self, actions: np.ndarray
@@ -229,8 +236,7 @@ class _VecEnvBase:
     def _check_actions(self, actions: Any) -> np.ndarray:
         self._ready("step")
         n, a = self.num_envs, self.n_agents
-        # A copy: a caller may refill its buffer between step_async and step_wait.
-        actions = np.array(actions)
+        actions = np.asarray(actions)
         expected = (n, a) if self.discrete else (n, a, 2)
         if actions.shape != expected:
             raise ValueError(

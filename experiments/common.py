@@ -430,6 +430,12 @@ def updated_folder(out: Path) -> Iterator[Path]:
 SEED_LIMIT = 2**63
 
 
+def or_na(value: Any, spec: str) -> str:
+    """``value`` formatted with ``spec``, or ``n/a`` where it is None (a figure with nothing
+    to count: no success, no timing)."""
+    return "n/a" if value is None else format(value, spec)
+
+
 def check_seed(seed: Any, flag: str = "--seed") -> int:
     """``seed``: an integer in [0, 2**63) (every command's range)."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:

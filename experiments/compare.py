@@ -47,6 +47,7 @@ from experiments.common import (
     atomic_write_text,
     check_label,
     check_seed,
+    or_na,
     read_json,
     repeated,
     save_figure,
@@ -1002,14 +1003,12 @@ def training_lines(trainings: list[Training]) -> list[str]:
     for t in ordered:
         s = t.summary
         final = (s.get("final_training") or {}).get("success_rate")
-        seconds, rate = s.get("wall_time_s"), s.get("frames_per_s")
-        env_steps = s.get("env_steps")
+        seconds, env_steps = s.get("wall_time_s"), s.get("env_steps")
         env_steps = t.curve[-1]["env_steps"] if env_steps is None else env_steps
+        minutes = None if seconds is None else seconds / 60
         row = (
-            f"| {t.label} | {t.seed} | {env_steps:.0f} | "
-            f"{'n/a' if seconds is None else f'{seconds / 60:.1f}'} | "
-            f"{'n/a' if rate is None else f'{rate:.0f}'} | "
-            f"{'n/a' if final is None else f'{final:.1%}'} |"
+            f"| {t.label} | {t.seed} | {env_steps:.0f} | {or_na(minutes, '.1f')} | "
+            f"{or_na(s.get('frames_per_s'), '.0f')} | {or_na(final, '.1%')} |"
         )
         if greedy:
             value = greedy_of(t)

@@ -69,6 +69,7 @@ from experiments.common import (
     check_label,
     check_seed,
     immune_config,
+    or_na,
     parse_overrides,
     read_csv_rows,
     run_episode,
@@ -766,11 +767,10 @@ def main(args: argparse.Namespace) -> int:
             # The first episode that never left its start, else the last one.
             plot_trace(folder / "trace.png", decisions.drawn, label)
         atomic_write_text(folder / "REPORT.md", report(label, summary, run_config))
-    steps, efficiency = summary["steps_to_target"], summary["path_efficiency"]
     print(
         f"{label}: success {summary['success_rate']:.2%}, steps to target "
-        f"{'n/a' if steps is None else f'{steps:.1f}'}, "
-        f"path efficiency {'n/a' if efficiency is None else f'{efficiency:.3f}'}, "
+        f"{or_na(summary['steps_to_target'], '.1f')}, "
+        f"path efficiency {or_na(summary['path_efficiency'], '.3f')}, "
         f"rod drops {summary['rod_drops']}, "
         f"sample cost {summary['sample_cost']} steps"
         + (

@@ -255,10 +255,9 @@ def minimum_detectable_difference(
 
     Welch's t approximation for two independent samples of per-seed scores:
     ``(t_{1-alpha/2, df} + t_{power, df}) * sqrt(s_x^2 / n_x + s_y^2 / n_y)`` with the sample
-    standard deviations and the Welch-Satterthwaite degrees of freedom ``df`` (the normal
-    quantiles where both samples are constant, which have none). None with fewer than 2
-    seeds on a side (no spread to estimate). Where both samples are constant it is 0: the
-    seeds show no spread, not that any difference is real.
+    standard deviations and the Welch-Satterthwaite degrees of freedom ``df``. None with
+    fewer than 2 seeds on a side (no spread to estimate). Where both samples are constant it
+    is 0: the seeds show no spread, not that any difference is real.
     """
     xa = np.asarray(x, dtype=np.float64)
     ya = np.asarray(y, dtype=np.float64)

@@ -372,6 +372,7 @@ def report(
 ) -> str:
     """REPORT.md; ``seeds_flag``: the run's ``--seeds``, which its command repeats."""
     cells, scenarios = analysis["cells"], analysis["scenarios"]
+    bound = _all_seeds_bound(analysis["seeds"])
     pooled = analysis.get("pooled", scenarios)
     if pooled == scenarios:
         over, over_title = "over scenarios", "over all scenarios"
@@ -420,8 +421,8 @@ def report(
         "leave that out and come out narrower; `experiments/stats.py`, `aligned`). A cell "
         "whose every seed scores the same (every episode a success, or none) has an interval "
         "of no width: the bootstrap sees no spread, not certainty; the exact 95% bound over "
-        f"its seeds as units is then [{_all_seeds_bound(analysis['seeds']):.2f}, 1] (or [0, "
-        f"{1 - _all_seeds_bound(analysis['seeds']):.2f}]) at {analysis['seeds']} seeds.",
+        f"its seeds as units is then [{bound:.2f}, 1] (or [0, {1 - bound:.2f}]) at "
+        f"{analysis['seeds']} seeds.",
         "",
         "## Success per scenario (pooled over episodes, 95% CI over seeds)",
         "",

@@ -39,6 +39,7 @@ from experiments.common import (
     check_label,
     claim_run_folder,
     flag_of,
+    or_na,
     read_csv_rows,
     read_json,
     save_figure,
@@ -394,16 +395,10 @@ def print_outcome(
     if greedy is not None:
         print(
             f"greedy evaluation ({greedy['episodes']} episodes, default scenario): success "
-            f"{greedy['success_rate']:.1%}, path efficiency {efficiency_text(greedy)}"
+            f"{greedy['success_rate']:.1%}, path efficiency "
+            f"{or_na(greedy['path_efficiency'], '.3f')}"
         )
     print(f"wrote {out}/")
-
-
-def efficiency_text(greedy: dict[str, Any]) -> str:
-    """A greedy evaluation's path efficiency, ``n/a`` where none of its successes started
-    where the oracle succeeds (the efficiency is then undefined)."""
-    value = greedy["path_efficiency"]
-    return "n/a" if value is None else f"{value:.3f}"
 
 
 def final_text(final: dict[str, Any]) -> str:
@@ -671,7 +666,8 @@ def report(
         lines.append(
             f"- greedy evaluation, {greedy['episodes']} episodes of the default scenario: success "
             f"{greedy['success_rate']:.1%}, steps to target {steps_text}, "
-            f"path efficiency {efficiency_text(greedy)}, rod drops {greedy['rod_drops']}"
+            f"path efficiency {or_na(greedy['path_efficiency'], '.3f')}, "
+            f"rod drops {greedy['rod_drops']}"
         )
     lines += ["", "![learning curve](curve.png)", ""]
     return "\n".join(lines)

@@ -270,8 +270,7 @@ class Args:
         number("log_std_init", -10.0, 2.0)
         require(isinstance(self.value_norm, bool), "value_norm", "a bool")
         require(isinstance(self.feature_norm, bool), "feature_norm", "a bool")
-        # One sample per policy input: per robot, or per world for joint PPO.
-        inputs = 1 if self.algo == "joint-ppo" else len(AGENTS)
+        inputs = policy_agents(self)  # one sample per policy input
         samples = self.num_envs * self.num_steps * inputs
         require(
             samples % self.num_minibatches == 0,
