@@ -474,3 +474,46 @@ def test_the_readme_counts_docs_reproduces_rows_and_cells() -> None:
     assert f"The committed run took {timing['wall_time_s']:.1f} s wall" in readme
     words = {1: "one worker process", 2: "two worker processes"}
     assert f"{cells} row-scenario cells of 20 pairs each, in {words[timing['workers']]}" in readme
+
+
+def test_the_readme_recognition_caveats_are_computed_from_docs_reproduce() -> None:
+    """The 16-trial test's power, its rejection region and the 32-trial reading the README
+    quotes, from metrics.json's exact rates and experiments.stats.binomial_test; and the
+    count of distinct secondary traces, from traces.csv."""
+    from fractions import Fraction
+
+    from readme_tables import readme_prose
+    from scipy.stats import binom
+
+    from experiments.stats import binomial_test
+
+    root = Path(__file__).resolve().parents[1]
+    readme = readme_prose()
+    ours_1, ours_2 = Fraction(24, 32), Fraction(48, 112)  # bipolar, 1 and 2 bits (exact)
+    rejected = [k for k in range(17) if binomial_test(k, 16, float(ours_1)) < 0.05]
+    assert rejected == [*range(9), 16]
+    power = [sum(binom.pmf(k, 16, p) for k in rejected) for p in (0.90, 0.95)]
+    assert (
+        f"the test rejects only counts of 0–8 or 16, so it would miss a true rate of 90% four "
+        f"times in five (power {power[0]:.2f}; {power[1]:.2f} at 95%)" in readme
+    )
+    # Read as 32 trials: the paper's 68.7% is 22 of them, against ours and against one half.
+    p_two = binomial_test(22, 32, float(ours_2))
+    p_half = binomial_test(22, 32, 0.5)
+    assert (
+        f"read as 32 trials, the bipolar 2-bit count gives p = {p_two:.2g} and the one-half "
+        f"reading below p = {p_half:.3f}" in readme
+    )
+    traces: dict[tuple[str, str], list[str]] = {}
+    with open(root / "docs" / "reproduce" / "traces.csv", newline="") as handle:
+        for row in csv.DictReader(handle):
+            if row["response"] == "secondary":
+                traces.setdefault((row["seed_index"], row["start"]), []).append(row["distance"])
+    counts = sorted(
+        (list(map(tuple, traces.values())).count(t) for t in set(map(tuple, traces.values()))),
+        reverse=True,
+    )
+    assert (
+        f"The {len(traces)} secondary episodes hold {len(counts)} distinct distance traces (one "
+        f"of them {counts[0]} times" in readme
+    )
