@@ -495,7 +495,7 @@ def test_the_readme_recognition_caveats_are_computed_from_docs_reproduce() -> No
     power = [sum(binom.pmf(k, 16, p) for k in rejected) for p in (0.90, 0.95)]
     assert (
         f"the test rejects only counts of 0–8 or 16, so it would miss a true rate of 90% four "
-        f"times in five (power {power[0]:.2f}; {power[1]:.2f} at 95%)" in readme
+        f"times in five (power {power[0]:.2f}; {power[1]:.2f} at 95%" in readme
     )
     # Read as 32 trials: the paper's 68.7% is 22 of them, against ours and against one half.
     p_two = binomial_test(22, 32, float(ours_2))
