@@ -210,8 +210,10 @@ class RodBearingEnv(ParallelEnv):
 
     ## Episode End
 
-    Termination: success (``D <= target_radius``), rod dropped (joint force above
-    ``tension_limit`` for longer than ``grip_time``) or hazard entered. Truncation:
+    Termination: success (``D <= target_radius``, the rod held and no hazard entered on
+    that step), rod dropped (joint force above ``tension_limit`` for longer than
+    ``grip_time``) or hazard entered; a drop or a hazard is a failure even on the step that
+    brings the rod's centre into the target. Truncation:
     ``max_cycles`` control steps. Both robots
     finish together and leave ``agents``.
 
@@ -539,8 +541,9 @@ class RodBearingEnv(ParallelEnv):
         self._trail.append((cx, cy))
         tx, ty = cfg.target
         self._distance = distance = math.hypot(cx - tx, cy - ty)
-        success = distance <= cfg.target_radius
         hazard = self._in_hazard() if cfg.hazards else False
+        # A drop or a hazard is a failure even on the step that reaches the target.
+        success = distance <= cfg.target_radius and not (dropped or hazard)
         self._last_outcome = {"success": success, "rod_dropped": dropped, "hazard": hazard}
 
         reward = cfg.progress_reward * (previous - distance) - cfg.step_penalty

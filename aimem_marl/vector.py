@@ -484,8 +484,9 @@ class RodBearingVecEnv(_VecEnvBase):
         self._path_length += libm.hypot(cx - px, cy - py)
         self._centre = centre
         self._distance = distance = libm.hypot(cx - self._target[0], cy - self._target[1])
-        success = distance <= cfg.target_radius
         hazard = self._in_hazard()
+        # As the single env: a drop or a hazard is a failure even on the step that succeeds.
+        success = (distance <= cfg.target_radius) & ~(dropped | hazard)
         self._success, self._dropped, self._hazard = success, dropped, hazard
 
         reward = cfg.progress_reward * (previous - distance) - cfg.step_penalty

@@ -267,6 +267,20 @@ def test_success_terminates_with_bonus_and_agents_leave():
     assert env.agents == [] and not any(truncs.values())
 
 
+def test_a_drop_on_the_step_that_reaches_the_target_is_a_failure(monkeypatch):
+    # DESIGN: a dropped rod is a failure; reaching the target on the same step does not
+    # make it a success (no success flag, no success bonus).
+    env = aimem_marl.parallel_env(max_cycles=100)
+    env.reset(seed=0, options={"pose": (0.0, 0.40, -math.pi / 2)})
+    drive = env.world.drive
+    monkeypatch.setattr(env.world, "drive", lambda *a, **k: drive(*a, **k) or True)
+    _, rewards, terms, _, infos = env.step(dict.fromkeys(BOTH, FORWARD))
+    info = infos["robot_0"]
+    assert info["distance"] <= env.config.target_radius and info["rod_dropped"]
+    assert not info["success"] and terms == {"robot_0": True, "robot_1": True}
+    assert rewards["robot_0"] < 0 < rewards["robot_0"] + env.config.drop_penalty
+
+
 def test_entering_a_hazard_terminates_as_failure():
     env = aimem_marl.parallel_env(hazards=((0.0, 1.0, 0.3),), max_cycles=100)
     env.reset(seed=0, options={"pose": (0.0, 1.6, -math.pi / 2)})

@@ -256,6 +256,25 @@ def test_the_curve_and_weights_do_not_depend_on_the_update_threads(tmp_path, mon
         assert all(torch.equal(a[k], b[k]) for k in a), net
 
 
+@pytest.mark.parametrize("algo", ["mappo", "joint-ppo"])
+def test_every_value_an_update_starts_from_is_the_critic_s_value_as_it_is(monkeypatch, algo):
+    # The old values of the value clip (and of GAE) are the critic's at the rollout: the
+    # first step's too, not the value its state had before the last update.
+    args = {"algo": algo, "total_steps": 4 * 16 * 3, "num_envs": 4, "num_steps": 16}
+    args |= {"curriculum_steps": 0, "checkpoint_every": 0, "env": {"max_cycles": 12}}
+    gaps: list[float] = []
+
+    def checking(critic, optimizer, a, orders, minibatch, batch):
+        inputs, values, _ = batch
+        with torch.no_grad():
+            gaps.append(float((critic(inputs).reshape(-1) - values).abs().max()))
+        return update_critic(critic, optimizer, a, orders, minibatch, batch)
+
+    monkeypatch.setattr(ppo, "update_critic", checking)
+    train(Args(update_threads=1, **args), progress=False)
+    assert len(gaps) == 3 and max(gaps) < 1e-5, gaps
+
+
 # An easy world: no rod drops, the target 1 m away.
 EASY = {"grip_time": 1e9, "start_distance": 1.0, "max_cycles": 60}
 

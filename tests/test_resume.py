@@ -144,6 +144,12 @@ def _nan_moment(payload):
     moments["exp_avg"] = torch.full_like(moments["exp_avg"], float("nan"))
 
 
+def _earlier_format(payload):
+    # A state of the version whose rollouts began from the value before the last update.
+    payload["format"] = "aimem-ppo-train-state-v1"
+    payload["value"] = torch.zeros(2, 2)
+
+
 @pytest.mark.parametrize(
     "damage, named",
     [
@@ -154,6 +160,7 @@ def _nan_moment(payload):
         (_string_row, "curve row 1 is a str"),
         (_bad_optimizer, "optimizers.critic does not fit"),
         (_nan_moment, "optimizers.actor: exp_avg holds NaN"),
+        (_earlier_format, "in format aimem-ppo-train-state-v1, this version resumes"),
     ],
 )
 def test_a_training_state_with_damaged_contents_is_one_line_naming_it(

@@ -6,12 +6,14 @@ and succeeds as often with a fixed controller.
 """
 
 import functools
+import math
 
 import numpy as np
 import pytest
 
 import aimem_marl
 from aimem_marl import physics
+from aimem_marl.behaviours import FORWARD
 from aimem_marl.physics import WorldBatch
 from aimem_marl.rod_bearing import AGENTS, OBS_DIM, STATE_DIM, _point_box_distance
 from aimem_marl.vector import (
@@ -410,3 +412,18 @@ def test_the_loop_env_restarts_the_episode_return_at_an_autoreset():
     assert truncated.all() and (infos["episode_return"] == 0).all()
     _, rewards, _, _, infos = vec.step(np.full((2, 2), 2))
     np.testing.assert_allclose(infos["episode_return"], rewards[:, 0])
+
+
+def test_a_drop_on_the_step_that_reaches_the_target_is_a_failure_in_the_batch(monkeypatch):
+    # As the single env: the world that drops its rod as it reaches the target fails; the
+    # other, the same step without the drop, succeeds.
+    vec = RodBearingVecEnv(2, max_cycles=100)
+    vec.reset(seed=[0, 1], options={"pose": (0.0, 0.40, -math.pi / 2)})
+    drive = vec.worlds.drive
+    monkeypatch.setattr(vec.worlds, "drive", lambda *a: drive(*a) | np.array([True, False]))
+    _, rewards, terminated, _, infos = vec.step(np.full((2, 2), FORWARD))
+    assert terminated.tolist() == [True, True]
+    assert [i["success"] for i in infos["final_info"]] == [False, True]
+    assert [i["rod_dropped"] for i in infos["final_info"]] == [True, False]
+    assert rewards[0, 0] < 0 < rewards[1, 0] - vec.config.success_reward
+    vec.close()

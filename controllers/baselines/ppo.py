@@ -97,7 +97,7 @@ REWARDS: tuple[str, ...] = ("env", "objective")
 JOINT_ACTIONS: tuple[str, ...] = ("shared", "product")
 ANTIGEN_DIM = 8
 CHECKPOINT_FORMAT = "aimem-ppo-v1"
-TRAIN_STATE_FORMAT = "aimem-ppo-train-state-v1"
+TRAIN_STATE_FORMAT = "aimem-ppo-train-state-v2"
 # Upper bounds of Args' counts: generous (far above any run the README describes), low enough
 # that a typo is refused by Args before anything is written or allocated, not by torch or the
 # allocator minutes later. A rollout holds num_envs * num_steps frames (2 samples each, every
@@ -982,7 +982,6 @@ class TrainingState:
     actions: torch.Tensor
     actor_in: torch.Tensor
     critic_in: torch.Tensor
-    value: torch.Tensor
 
 
 def save_training_state(path: str | os.PathLike[str], state: TrainingState) -> Path:
@@ -999,7 +998,14 @@ def load_training_state(path: str | os.PathLike[str]) -> TrainingState:
     """A :class:`TrainingState` from :func:`save_training_state`'s file; a bad one raises."""
     path = Path(path)
     payload = _torch_load(path, "training state")
-    if payload.get("format") != TRAIN_STATE_FORMAT:
+    found = payload.get("format")
+    if isinstance(found, str) and found.startswith("aimem-ppo-train-state-"):
+        if found != TRAIN_STATE_FORMAT:
+            raise ValueError(
+                f"{path}: a training state in format {found}, this version resumes "
+                f"{TRAIN_STATE_FORMAT} only (train the run anew)"
+            )
+    elif found != TRAIN_STATE_FORMAT:
         raise ValueError(f"{path}: not an {TRAIN_STATE_FORMAT} file")
     names = tuple(f.name for f in fields(TrainingState))
     _require_keys(payload, names, path, "the training state")
@@ -1010,7 +1016,7 @@ def load_training_state(path: str | os.PathLike[str]) -> TrainingState:
             raise ValueError(f"{path}: {name} is {value!r}, expected an integer >= 0")
     if payload["iteration"] > args.iterations:
         raise ValueError(f"{path}: iteration {payload['iteration']} > {args.iterations}")
-    for name in ("torch_rng", "actions", "actor_in", "critic_in", "value"):
+    for name in ("torch_rng", "actions", "actor_in", "critic_in"):
         if not isinstance(payload[name], torch.Tensor):
             raise ValueError(f"{path}: {name} is not a tensor")
     # The policy's inputs: one per robot (MAPPO, IPPO) or one per world (joint PPO), each
@@ -1018,8 +1024,6 @@ def load_training_state(path: str | os.PathLike[str]) -> TrainingState:
     n, a, p = args.num_envs, len(AGENTS), policy_agents(args)
     if payload["actor_in"].shape != (n, p, policy_input_dim(args) + p):
         raise ValueError(f"{path}: actor_in has shape {tuple(payload['actor_in'].shape)}")
-    if payload["value"].shape != (n, p):
-        raise ValueError(f"{path}: value has shape {tuple(payload['value'].shape)}")
     if payload["actions"].ndim < 3 or tuple(payload["actions"].shape[1:3]) != (n, a):
         raise ValueError(f"{path}: actions has shape {tuple(payload['actions'].shape)}")
     if not isinstance(payload["curve"], list) or len(payload["curve"]) != payload["iteration"]:
@@ -1138,8 +1142,6 @@ def train(
     policy_in = policy_inputs(args, observations)
     actor_in = torch.from_numpy(with_agent_id(policy_in))
     critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
-    with torch.no_grad():
-        value = critic(critic_in)
     if resume is not None and done_iterations < args.iterations:
         sent = [a.numpy().astype(np.float32 if not discrete else np.int64) for a in resume.actions]
         for batch in tqdm(sent, desc="replaying the worlds", unit="step", disable=not progress):
@@ -1155,7 +1157,6 @@ def train(
                 "resume: replaying the saved actions did not rebuild the saved worlds "
                 "(the env or its config changed since the state was written)"
             )
-        value = resume.value
     if resume is not None:
         torch.set_rng_state(resume.torch_rng)
 
@@ -1186,7 +1187,6 @@ def train(
                 actions=torch.from_numpy(log.astype(np.uint8 if discrete else np.float32)),
                 actor_in=actor_in,
                 critic_in=critic_in,
-                value=value,
             ),
         )
 
@@ -1198,10 +1198,9 @@ def train(
         truncated: np.ndarray,
         infos: dict[str, Any],
         ended: tuple[list[float], list[float], list[int]],
-    ) -> torch.Tensor:
-        """Step ``t``'s bootstrap value, rewards and ends into the buffers, its finished
-        episodes into ``ended``; returns the value of the state it led to (``buf_values[t +
-        1]``)."""
+    ) -> None:
+        """Step ``t``'s bootstrap value, the value of the state it led to (``buf_values[t +
+        1]``), its rewards and ends into the buffers, its finished episodes into ``ended``."""
         with torch.no_grad():
             value = critic(next_critic_in)
             bootstrap = value.clone()
@@ -1224,7 +1223,6 @@ def train(
                 ended[0].append(info["episode_return"])
                 ended[1].append(float(info["success"]))
                 ended[2].append(info["step"])
-        return value
 
     # The critic's half of each update (update_threads = 2; update_actor's docstring).
     critic_thread = (
@@ -1251,12 +1249,13 @@ def train(
             policy_in = policy_inputs(args, observations)
             actor_in = torch.from_numpy(with_agent_id(policy_in))
             critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
-            with torch.no_grad():
-                value = critic(critic_in)
 
         # ---------------------------------------------------------------- ROLLOUT
         ended: tuple[list[float], list[float], list[int]] = ([], [], [])
-        buf_values[0] = value
+        with torch.no_grad():
+            # The rollout's first state valued by the critic as it is now, after the last
+            # update (as every later state of the rollout is).
+            buf_values[0] = critic(critic_in)
         pending: tuple[Any, ...] | None = None
         for t in range(n_steps):
             buf_actor_in[t] = actor_in
@@ -1275,7 +1274,7 @@ def train(
             if pending is not None:
                 # While the shard workers step: the critic's part of the step before (no
                 # action needs it and it draws no random numbers, so the numbers are the same).
-                value = finish_step(*pending, ended)
+                finish_step(*pending, ended)
             stepped = time.perf_counter()
             observations, rewards, terminated, truncated, infos = vec.step_wait()
             states = vec.state() if mappo else None
@@ -1290,7 +1289,7 @@ def train(
             critic_in = torch.from_numpy(critic_inputs(args.algo, policy_in, states))
             pending = (t, critic_in, rewards[:, :n_agents], terminated, truncated, infos)
         assert pending is not None
-        value = finish_step(*pending, ended)
+        finish_step(*pending, ended)
         episode_returns, successes, lengths = ended
 
         # -------------------------------------------------------------- ADVANTAGE
