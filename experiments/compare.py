@@ -190,6 +190,7 @@ def _check_evaluation_config(config: dict[str, Any], path: Path) -> None:
         ("stochastic", (bool,), "true or false"),
         ("immune_overrides", (dict,), "a JSON object"),
         ("checkpoint", (str,), "a path"),
+        ("checkpoint_sha256", (str,), "a SHA-256 digest"),
     ):
         value = config.get(key)
         if value is not None and not isinstance(value, types):

@@ -48,6 +48,7 @@ import argparse
 import contextlib
 import copy
 import dataclasses
+import hashlib
 import itertools
 import math
 from collections.abc import Iterable
@@ -179,6 +180,15 @@ def parse_env_overrides(items: list[str]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- controllers
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, read in blocks."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def resolve_checkpoint(path: Path) -> Path:
     """A ``.pt`` file as given, or a training run folder's ``checkpoints/final.pt`` (a
     ``--trainer benchmarl`` run's: ``checkpoints/policy.pt``)."""
@@ -709,6 +719,8 @@ def main(args: argparse.Namespace) -> int:
         "controller": args.controller,
         "label": label,
         "checkpoint": str(checkpoint) if checkpoint is not None else None,
+        # A checkpoint's bytes: a policy retrained at the same path is another run.
+        **({"checkpoint_sha256": file_sha256(checkpoint)} if checkpoint is not None else {}),
         "stochastic": bool(args.stochastic),
         "episodes": args.episodes,
         "seed": args.seed,

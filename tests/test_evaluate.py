@@ -195,6 +195,31 @@ def test_compare_reports_iqm_with_intervals_per_controller_and_learning_curves(t
         assert (tmp_path / "cmp" / name).is_file()
 
 
+def test_an_evaluation_of_a_policy_retrained_at_the_same_path_is_another_run(tmp_path, capsys):
+    # The evaluation's config holds its checkpoint's digest: the same command over a
+    # retrained checkpoint is refused without --overwrite, and the old evaluation is kept.
+    import hashlib
+
+    train_dir, evaluated = tmp_path / "train", tmp_path / "eval"
+    trained = "train --algo ippo --total-steps 64 --num-envs 2 --num-steps 32 --update-epochs 1"
+    trained += f" --eval-episodes 0 --no-progress --out {train_dir} --overwrite --seed "
+    evaluation = f"evaluate --controller ippo --checkpoint {train_dir} --episodes 2"
+    evaluation += f" --out {evaluated}"
+    assert cli.main((trained + "0").split()) == 0
+    assert cli.main(evaluation.split()) == 0
+    final = train_dir / "checkpoints" / "final.pt"
+    config = json.loads((evaluated / "config.json").read_text())
+    assert config["checkpoint_sha256"] == hashlib.sha256(final.read_bytes()).hexdigest()
+    assert cli.main(evaluation.split()) == 0  # the same run again: replaced whole
+    before = {p: p.read_bytes() for p in evaluated.rglob("*") if p.is_file()}
+    assert cli.main((trained + "1").split()) == 0
+    capsys.readouterr()
+    assert cli.main(evaluation.split()) == 2
+    err = capsys.readouterr().err
+    assert f"--out {evaluated}" in err and "pass --overwrite" in err, err
+    assert {p: p.read_bytes() for p in evaluated.rglob("*") if p.is_file()} == before
+
+
 def test_compare_refuses_a_folder_that_is_not_a_run(tmp_path):
     from experiments.compare import load_runs
 
