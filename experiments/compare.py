@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,8 @@ from experiments.common import (
     atomic_write_text,
     check_label,
     check_seed,
+    check_workers,
+    die_with_parent,
     or_na,
     read_json,
     repeated,
@@ -79,6 +82,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=learning.WINDOW,
         help="held-out episodes per checkpoint of a training run (cached in heldout.csv; "
         f"1 to {MAX_HELDOUT_EPISODES:,})",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes evaluating the training runs' checkpoints not yet in their "
+        "heldout.csv, one run each at a time; the results do not depend on it",
     )
     add_overwrite_argument(parser)
 
@@ -459,15 +469,59 @@ def frozen_outcomes(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
+def _heldout_curve(job: tuple[Path, int]) -> None:
+    """A pool worker's part of :func:`evaluate_checkpoints`: one training run's held-out
+    curve into its cache, on one torch thread."""
+    import torch
+
+    torch.set_num_threads(1)
+    learning.heldout_curve(*job)
+
+
+def evaluate_checkpoints(
+    trainings: list[Training], heldout_episodes: int, workers: int, progress: bool = False
+) -> None:
+    """Every training run's held-out curve computed into its ``heldout.csv`` (a cache that
+    is current is read, not recomputed), ``workers`` runs at a time in their own processes.
+    Each run's evaluations are seeded by the run alone, so the caches are the same for any
+    ``workers``; :func:`learners` then reads them."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from tqdm import tqdm
+
+    jobs = [(training.path, heldout_episodes) for training in trainings]
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),  # torch's threads are not fork-safe
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
+    with pool:
+        try:
+            done = pool.map(_heldout_curve, jobs)
+            for _ in tqdm(done, total=len(jobs), desc="held-out checkpoints", disable=not progress):
+                pass
+        except BaseException:
+            # Ctrl-C or SIGTERM: the runs not started are dropped, not waited for.
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
 def learners(
     groups: dict[str, list[Evaluation]],
     trainings: list[Training],
     heldout_episodes: int = learning.WINDOW,
     progress: bool = False,
+    workers: int = 1,
 ) -> list[Learner]:
     """Every learner's curves: online learners from their evaluations, trained policies from
-    their training runs' held-out checkpoints."""
+    their training runs' held-out checkpoints (evaluated ``workers`` runs at a time where
+    ``workers > 1``: :func:`evaluate_checkpoints`)."""
     from experiments.evaluate import HELDOUT_LEARNING, still_counts
+
+    if workers > 1 and len(trainings) > 1:
+        evaluate_checkpoints(trainings, heldout_episodes, workers, progress)
 
     out = []
     for name, runs in groups.items():
@@ -1079,9 +1133,10 @@ def compare(
     reps: int = 50_000,
     seed: int = 0,
     heldout_episodes: int = learning.WINDOW,
+    workers: int = 1,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Everything ``aimem compare`` writes; returns the table (one dict per controller) and
-    the sample-cost rows (one per learner)."""
+    the sample-cost rows (one per learner). ``workers``: see :func:`learners`."""
     evaluations, trainings = load_runs(paths)
     for training in trainings:
         config = read_json(training.path / "config.json")
@@ -1113,7 +1168,7 @@ def compare(
     table = [
         summarise_controller(name, runs, reps, seed, trainings) for name, runs in groups.items()
     ]
-    found = learners(groups, trainings, heldout_episodes, progress=True)
+    found = learners(groups, trainings, heldout_episodes, progress=True, workers=workers)
     cost_rows, horizon = sample_cost_rows(found, reps, seed)
     write_json(
         out / "comparison.json",
@@ -1148,6 +1203,7 @@ def main(args: argparse.Namespace) -> int:
     if not 1 <= args.reps <= 10_000_000:
         raise ValueError(f"--reps: expected an integer in [1, 10000000], got {args.reps}")
     check_seed(args.seed)
+    check_workers(args.workers)
     # The same folder under two spellings (r, ./r/, /abs/r, a link to it) is one run.
     twice = repeated(args.runs)
     if twice is not None:
@@ -1184,6 +1240,7 @@ def main(args: argparse.Namespace) -> int:
             reps=args.reps,
             seed=args.seed,
             heldout_episodes=args.heldout_episodes,
+            workers=args.workers,
         )
     for row in table_rows(table):
         print(

@@ -220,6 +220,27 @@ def test_an_evaluation_of_a_policy_retrained_at_the_same_path_is_another_run(tmp
     assert {p: p.read_bytes() for p in evaluated.rglob("*") if p.is_file()} == before
 
 
+def test_compare_s_workers_evaluate_the_checkpoints_to_the_same_caches_and_report(tmp_path):
+    runs = []
+    for seed in (0, 1):
+        run = tmp_path / f"ippo_s{seed}"
+        argv = f"train --algo ippo --total-steps 128 --num-envs 2 --num-steps 16 --seed {seed}"
+        argv += f" --checkpoint-every 2 --eval-episodes 0 --no-progress --out {run}"
+        assert cli.main(argv.split()) == 0
+        runs.append(run)
+    written = {}
+    for workers in (1, 2):
+        for run in runs:
+            (run / "heldout.csv").unlink(missing_ok=True)
+        out = tmp_path / f"cmp{workers}"
+        argv = ["compare", *map(str, runs), "--out", str(out), "--reps", "500"]
+        assert cli.main([*argv, "--heldout-episodes", "3", "--workers", str(workers)]) == 0
+        caches = [(run / "heldout.csv").read_text() for run in runs]
+        assert all(len(cache.splitlines()) == 1 + 2 + 1 for cache in caches)  # 2 + final
+        written[workers] = (caches, (out / "comparison.json").read_text())
+    assert written[1] == written[2]
+
+
 def test_compare_refuses_a_folder_that_is_not_a_run(tmp_path):
     from experiments.compare import load_runs
 
