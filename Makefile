@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 export SDL_VIDEODRIVER ?= dummy
 export PYGAME_HIDE_SUPPORT_PROMPT ?= 1
 
-.PHONY: setup run demo test fuzz lint bench wheel-check
+.PHONY: setup run demo comparison test fuzz lint bench wheel-check
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ run: $(STAMP)
 ## A short demo episode (GIF + metrics).
 demo: $(STAMP)
 	$(BIN)/aimem demo --out runs/demo
+
+## Every run of the comparison, two at a time, then compared (runs/cmp/compare/REPORT.md).
+comparison: $(STAMP)
+	$(BIN)/python -m experiments.comparison_runs --out runs/cmp --jobs 2
 
 ## The test suite. Exit code 5 (no tests collected) counts as a failure.
 test: $(STAMP)
