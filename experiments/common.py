@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import csv
 import glob
+import hashlib
 import io
 import json
 import math
@@ -458,6 +459,15 @@ def check_workers(workers: Any, flag: str = "--workers") -> int:
             f"machine's {cores}), got {workers!r}"
         )
     return workers
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, read in blocks."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def die_with_parent(parent: int) -> None:

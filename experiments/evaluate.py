@@ -48,7 +48,6 @@ import argparse
 import contextlib
 import copy
 import dataclasses
-import hashlib
 import itertools
 import math
 from collections.abc import Iterable
@@ -69,6 +68,7 @@ from experiments.common import (
     atomic_write_text,
     check_label,
     check_seed,
+    file_sha256,
     immune_config,
     or_na,
     parse_overrides,
@@ -180,15 +180,6 @@ def parse_env_overrides(items: list[str]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- controllers
-def file_sha256(path: Path) -> str:
-    """The SHA-256 of a file's bytes, read in blocks."""
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def resolve_checkpoint(path: Path) -> Path:
     """A ``.pt`` file as given, or a training run folder's ``checkpoints/final.pt`` (a
     ``--trainer benchmarl`` run's: ``checkpoints/policy.pt``)."""

@@ -18,7 +18,6 @@ run of the same seed, whose episodes it plays byte for byte.
 from __future__ import annotations
 
 import argparse
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +25,7 @@ from experiments.common import (
     add_overwrite_argument,
     atomic_write_text,
     counted,
+    file_sha256,
     read_json,
     repeated,
     staged_run_folder,
@@ -75,7 +75,7 @@ def load_run(path: Path) -> dict[str, Any]:
         )
     for index, entry in enumerate(trace):
         _check_entry(entry, f"runs: {summary}'s trace entry {index}")
-    digest = hashlib.sha256((path / "episodes.csv").read_bytes()).hexdigest()
+    digest = file_sha256(path / "episodes.csv")
     seed = run_config.get("seed")
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ValueError(f"runs: {config}'s seed must be an integer, got {seed!r}")
