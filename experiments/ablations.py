@@ -27,9 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,7 +37,7 @@ import aimem_marl
 from aimem_marl.config import RodBearingConfig
 from controllers.teams import LEARNED_M_FIELDS, ImmuneConfig, with_overrides
 from experiments import fig7
-from experiments.common import check_workers, die_with_parent
+from experiments.common import check_workers, process_pool
 from experiments.stats import mcnemar_exact
 
 DEFAULT_SEEDS = 20
@@ -535,19 +533,11 @@ def run_study(
             if on_task is not None:
                 on_task(task)
     else:
-        pool = ProcessPoolExecutor(
-            max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
-        )
-        with pool:
-            try:
-                for task, result in zip(tasks, pool.map(run_task, tasks), strict=True):
-                    results.append(result)
-                    if on_task is not None:
-                        on_task(task)
-            except BaseException:
-                # Ctrl-C or SIGTERM: the tasks not started are dropped, not waited for.
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+        with process_pool(workers, spawn=False) as pool:
+            for task, result in zip(tasks, pool.map(run_task, tasks), strict=True):
+                results.append(result)
+                if on_task is not None:
+                    on_task(task)
     study: dict[str, dict[str, dict[str, Any]]] = {}
     digests: dict[tuple[str, str, str], list[str]] = {}
     for task, (row, digest) in zip(tasks, results, strict=True):

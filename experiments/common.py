@@ -16,6 +16,7 @@ import stat
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -468,6 +469,29 @@ def file_sha256(path: Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+@contextmanager
+def process_pool(workers: int, spawn: bool = True) -> Iterator[ProcessPoolExecutor]:
+    """A pool of ``workers`` processes that die with this one (:func:`die_with_parent`);
+    ``spawn``: fresh interpreters rather than forks (torch's threads are not fork-safe). An
+    error or an interrupt (Ctrl-C, SIGTERM) in the block drops the tasks not started
+    instead of waiting for them; those running are waited for."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn") if spawn else None
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=context,
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
+    with pool:
+        try:
+            yield pool
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def die_with_parent(parent: int) -> None:

@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,8 +48,8 @@ from experiments.common import (
     check_label,
     check_seed,
     check_workers,
-    die_with_parent,
     or_na,
+    process_pool,
     read_json,
     repeated,
     save_figure,
@@ -485,27 +484,13 @@ def evaluate_checkpoints(
     is current is read, not recomputed), ``workers`` runs at a time in their own processes.
     Each run's evaluations are seeded by the run alone, so the caches are the same for any
     ``workers``; :func:`learners` then reads them."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
     from tqdm import tqdm
 
     jobs = [(training.path, heldout_episodes) for training in trainings]
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=get_context("spawn"),  # torch's threads are not fork-safe
-        initializer=die_with_parent,
-        initargs=(os.getpid(),),
-    )
-    with pool:
-        try:
-            done = pool.map(_heldout_curve, jobs)
-            for _ in tqdm(done, total=len(jobs), desc="held-out checkpoints", disable=not progress):
-                pass
-        except BaseException:
-            # Ctrl-C or SIGTERM: the runs not started are dropped, not waited for.
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    with process_pool(workers) as pool:
+        done = pool.map(_heldout_curve, jobs)
+        for _ in tqdm(done, total=len(jobs), desc="held-out checkpoints", disable=not progress):
+            pass
 
 
 def learners(

@@ -79,7 +79,7 @@ from experiments.common import (
     check_workers,
     check_writable_folder,
     counted,
-    die_with_parent,
+    process_pool,
     read_json,
     read_jsonl,
     updated_folder,
@@ -790,32 +790,19 @@ def run_local(
                 raise _failed(trial, error)  # noqa: B904 (the trial's error, named)
             record(trial, line)
         return
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=context,
-        initializer=die_with_parent,
-        initargs=(os.getpid(),),
-    )
-    with pool:
+    with process_pool(workers) as pool:
         pending = {pool.submit(run_trial, t.fields): t for t in trials}
-        try:
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    trial = pending.pop(future)
-                    try:
-                        line = future.result()
-                    except Exception as error:
-                        raise _failed(trial, error)  # noqa: B904 (the trial's error, named)
-                    record(trial, line)
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                trial = pending.pop(future)
+                try:
+                    line = future.result()
+                except Exception as error:
+                    raise _failed(trial, error)  # noqa: B904 (the trial's error, named)
+                record(trial, line)
 
 
 def run_ray(
