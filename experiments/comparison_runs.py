@@ -61,22 +61,22 @@ FROZEN = 20
 REFERENCES: dict[str, int] = {"random": 20, "oracle": 20}
 """The references and their episodes (no frozen ones: they learn nothing)."""
 
+# The two budgets: 150k frames, a checkpoint every 5 iterations (10,240 frames), and 1M,
+# every 25 (51,200).
+SHORT = "--total-steps 150000 --curriculum-steps {} --checkpoint-every 5"
+LONG = "--total-steps 1000000 --curriculum-steps {} --checkpoint-every 25"
 # label: (algo, the flags of its training before --seed, after it); the 1M-frame ones
 # first, so that the longest runs start first.
 TRAINED: dict[str, tuple[str, str, str]] = {
-    "mappo-1M": ("mappo", "", "--total-steps 1000000 --curriculum-steps 100000"),
-    "mappo-1M-nocurriculum": ("mappo", "", "--total-steps 1000000 --curriculum-steps 0"),
-    "ippo-1M": ("ippo", "", "--total-steps 1000000 --curriculum-steps 100000"),
-    "joint-ppo": ("joint-ppo", "", "--total-steps 150000 --curriculum-steps 0"),
-    "joint-ppo-curriculum": ("joint-ppo", "", "--total-steps 150000 --curriculum-steps 100000"),
-    "joint-ppo-antigen-J": (
-        "joint-ppo",
-        "--antigen --reward objective",
-        "--total-steps 150000 --curriculum-steps 0",
-    ),
-    "mappo": ("mappo", "", "--total-steps 150000 --curriculum-steps 100000"),
-    "mappo-nocurriculum": ("mappo", "", "--total-steps 150000 --curriculum-steps 0"),
-    "ippo": ("ippo", "", "--total-steps 150000 --curriculum-steps 100000"),
+    "mappo-1M": ("mappo", "", LONG.format(100000)),
+    "mappo-1M-nocurriculum": ("mappo", "", LONG.format(0)),
+    "ippo-1M": ("ippo", "", LONG.format(100000)),
+    "joint-ppo": ("joint-ppo", "", SHORT.format(0)),
+    "joint-ppo-curriculum": ("joint-ppo", "", SHORT.format(100000)),
+    "joint-ppo-antigen-J": ("joint-ppo", "--antigen --reward objective", SHORT.format(0)),
+    "mappo": ("mappo", "", SHORT.format(100000)),
+    "mappo-nocurriculum": ("mappo", "", SHORT.format(0)),
+    "ippo": ("ippo", "", SHORT.format(100000)),
 }
 POLICY_EPISODES = 20
 """Episodes of each trained policy's evaluation at its final checkpoint."""
@@ -123,11 +123,10 @@ def plan(out: Path, jobs: int = 2) -> tuple[list[Run], list[Run], Run]:
     (its ``--workers``: ``jobs``)."""
     first: list[Run] = []
     for label, (algo, before, budget) in TRAINED.items():
-        every = 25 if "1000000" in budget else 5
         for seed in TRAINED_SEEDS:
             folder = out / "train" / f"{label}_s{seed}"
-            argv = f"train --algo {algo} {before} --seed {seed} {budget} --checkpoint-every "
-            argv += f"{every} --eval-episodes 0 --label {label} --workers 1 --update-threads 1"
+            argv = f"train --algo {algo} {before} --seed {seed} {budget} --eval-episodes 0 "
+            argv += f"--label {label} --workers 1 --update-threads 1"
             first.append(Run((*argv.split(), "--out", str(folder)), folder))
     for label, (controller, immune, episodes) in ONLINE.items():
         for seed in ONLINE_SEEDS:

@@ -134,7 +134,7 @@ def test_a_small_plan_runs_end_to_end_and_a_rerun_runs_only_what_is_missing(
     monkeypatch.setattr(comparison_runs, "FROZEN", 2)
     monkeypatch.setattr(comparison_runs, "REFERENCES", {"oracle": 2})
     monkeypatch.setattr(comparison_runs, "REFERENCE_SEEDS", range(1))
-    tiny = "--total-steps 64 --curriculum-steps 0 --num-envs 2 --num-steps 16"
+    tiny = "--total-steps 64 --curriculum-steps 0 --checkpoint-every 5 --num-envs 2 --num-steps 16"
     monkeypatch.setattr(comparison_runs, "TRAINED", {"ippo": ("ippo", "", tiny)})
     monkeypatch.setattr(comparison_runs, "TRAINED_SEEDS", range(1))
     monkeypatch.setattr(comparison_runs, "POLICY_EPISODES", 2)

@@ -220,7 +220,21 @@ def test_an_evaluation_of_a_policy_retrained_at_the_same_path_is_another_run(tmp
     assert {p: p.read_bytes() for p in evaluated.rglob("*") if p.is_file()} == before
 
 
-def test_compare_s_workers_evaluate_the_checkpoints_to_the_same_caches_and_report(tmp_path):
+def test_compare_s_workers_evaluate_the_checkpoints_to_the_same_caches_and_report(
+    tmp_path, monkeypatch
+):
+    from experiments import compare
+
+    # Which runs the pool evaluated (workers > 1 only), and at how many workers.
+    pooled: list[tuple[int, int]] = []
+    evaluate_checkpoints = compare.evaluate_checkpoints
+
+    def recording(trainings, episodes, workers, progress=False):
+        pooled.append((len(trainings), workers))
+        evaluate_checkpoints(trainings, episodes, workers, progress)
+        assert all((t.path / "heldout.csv").is_file() for t in trainings)  # by the pool
+
+    monkeypatch.setattr(compare, "evaluate_checkpoints", recording)
     runs = []
     for seed in (0, 1):
         run = tmp_path / f"ippo_s{seed}"
@@ -239,6 +253,7 @@ def test_compare_s_workers_evaluate_the_checkpoints_to_the_same_caches_and_repor
         assert all(len(cache.splitlines()) == 1 + 2 + 1 for cache in caches)  # 2 + final
         written[workers] = (caches, (out / "comparison.json").read_text())
     assert written[1] == written[2]
+    assert pooled == [(2, 2)]  # both runs in the pool at 2 workers; none at 1
 
 
 def test_compare_refuses_a_folder_that_is_not_a_run(tmp_path):
